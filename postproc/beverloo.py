@@ -1,0 +1,205 @@
+"""Beverloo correlation (thesis eq. 1): fit of C and k across orifice sizes and tube
+diameters, and detection of the un-choking take-off.
+
+Eq. 1:  W = C rho_b sqrt(g) (D_o - k d_p)^(5/2)
+
+W mass flow rate (kg/s), D_o orifice diameter, d_p particle diameter, rho_b = phi rho_p the
+bulk density (eq. 26 without the gas term), g = |gravity|. C and k are fitted jointly by
+weighted nonlinear least squares (weights 1/sigma_i², sigma_i = ci95_i / 1.96 from each
+run's batch-means interval); the 95 % intervals come from the covariance scaled by the
+reduced chi-square, with Student-t on n - 2 degrees of freedom.
+
+Un-choking: when the orifice approaches the tube diameter the tube no longer chokes the
+flow, the points leave the Beverloo curve and the tube goes dilute. At the large-orifice end
+of each tube, a point is excluded when its residual from the fit of the *other* points lies
+more than ``n_sigma`` combined sigmas off, or its tube packing fraction lies more than
+``dilute_drop`` below the dense value (median of the runs). Exclusion is iterative (each
+pass looks at the largest remaining orifice of each tube) and everything above an excluded
+orifice of the same tube is excluded too.
+"""
+from __future__ import annotations
+
+import math
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+from .stats import clean_sigma, fit_curve
+
+
+def beverloo_mass_flow_rate(orifice_diameter, C: float, k: float, bulk_density, particle_diameter,
+                            g: float = 9.81):
+    """Eq. 1: W = C rho_b sqrt(g) (D_o - k d_p)^(5/2) (kg/s); zero where D_o <= k d_p."""
+    base = np.clip(np.asarray(orifice_diameter, dtype=float) - k * np.asarray(particle_diameter, dtype=float), 0, None)
+    return C * np.asarray(bulk_density, dtype=float) * math.sqrt(g) * base ** 2.5
+
+
+def _as_arrays(n, *values):
+    return [np.array(np.broadcast_to(np.asarray(v, dtype=float), (n,))) for v in values]
+
+
+def fit_beverloo(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle_diameter,
+                 bulk_density, g: float = 9.81, C0: float = 0.6, k0: float = 1.5) -> Dict[str, object]:
+    """Joint weighted fit of eq. 1's C and k.
+
+    Arrays (or scalars broadcast over the points): orifice_diameter (m), mass_flow_rate (kg/s),
+    mass_flow_rate_ci95 (kg/s, the weights), particle_diameter (m), bulk_density (kg/m³).
+    Returns C, k, C_ci95, k_ci95, cov (2x2), chi2_reduced, dof, r2, n_points.
+    Raises ValueError with fewer than 3 points (no interval with 2 parameters and 2 points).
+    """
+    Do = np.asarray(orifice_diameter, dtype=float)
+    n = Do.size
+    W, ci, d, rho = _as_arrays(n, mass_flow_rate, mass_flow_rate_ci95, particle_diameter, bulk_density)
+    if n < 3:
+        raise ValueError(f"Beverloo fit needs at least 3 orifice sizes, got {n}")
+    k_max = 0.999 * float(np.min(Do / d))
+    sigma = clean_sigma(ci / 1.96, n)
+
+    def model(idx, C, k):
+        i = idx.astype(int)
+        return beverloo_mass_flow_rate(Do[i], C, k, rho[i], d[i], g)
+
+    idx = np.arange(n, dtype=float)
+    best = None
+    for k_start in (min(k0, 0.9 * k_max), 0.5 * k_max, 0.1 * k_max):
+        base = np.clip(Do - k_start * d, 1e-12, None)
+        c_start = float(np.median(W / (rho * math.sqrt(g) * base ** 2.5)))
+        try:
+            fit = fit_curve(model, idx, W, p0=[c_start, k_start], sigma=sigma,
+                            bounds=([0.0, 0.0], [np.inf, k_max]), names=["C", "k"])
+        except ValueError:
+            continue
+        cost = float(np.sum((fit["residuals"] / (sigma if sigma is not None else 1.0)) ** 2))
+        if best is None or cost < best[0]:
+            best = (cost, fit)
+    if best is None:
+        raise ValueError("Beverloo fit did not converge")
+    fit = best[1]
+    return dict(C=fit["params"]["C"], k=fit["params"]["k"], C_ci95=fit["ci95"]["C"], k_ci95=fit["ci95"]["k"],
+                cov=fit["cov"].tolist(), chi2_reduced=fit["chi2_reduced"], dof=fit["dof"], r2=fit["r2"],
+                n_points=int(n))
+
+
+def _prediction(fit: Dict[str, object], Do, rho, d, g):
+    """Value and 1-sigma (delta method) of eq. 1 at one point for a fit result."""
+    C, k = fit["C"], fit["k"]
+    cov = np.asarray(fit["cov"], dtype=float)
+    f = float(beverloo_mass_flow_rate(Do, C, k, rho, d, g))
+    base = max(Do - k * d, 1e-15)
+    grad = np.array([f / C if C else 0.0, -2.5 * f / base * d])
+    var = float(grad @ cov @ grad) if np.all(np.isfinite(cov)) else 0.0
+    return f, math.sqrt(max(var, 0.0))
+
+
+def detect_unchoking(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle_diameter,
+                     bulk_density, g: float = 9.81, packing_fraction=None, group=None,
+                     n_sigma: float = 4.0, dilute_drop: float = 0.05, min_points: int = 3) -> Dict[str, object]:
+    """Iteratively exclude the un-choked take-off at the large-orifice end (module docstring).
+
+    ``group`` labels the tube (e.g. the tube diameter) of each point; ``packing_fraction``
+    is each run's tube packing fraction (NaN where unknown). Returns ``included`` (bool list),
+    ``excluded`` (list of dicts index/orifice_diameter/group/reason), ``unchoked_orifice_diameter``
+    (smallest excluded orifice over all tubes, None if none) and ``per_group`` (group -> smallest
+    excluded orifice or None), ``dense_packing_fraction``.
+    """
+    Do = np.asarray(orifice_diameter, dtype=float)
+    n = Do.size
+    W, ci, d, rho = _as_arrays(n, mass_flow_rate, mass_flow_rate_ci95, particle_diameter, bulk_density)
+    phi = _as_arrays(n, np.nan if packing_fraction is None else packing_fraction)[0]
+    grp = np.zeros(n) if group is None else np.asarray(group, dtype=float)
+    sigma = clean_sigma(ci / 1.96, n)
+    sigma = np.full(n, np.nan) if sigma is None else sigma
+    dense = float(np.nanmedian(phi)) if np.isfinite(phi).any() else float("nan")
+    included = np.ones(n, dtype=bool)
+    excluded: List[Dict[str, object]] = []
+    while included.sum() > min_points:
+        flagged = []
+        for gval in np.unique(grp[included]):
+            members = np.where(included & (grp == gval))[0]
+            i = int(members[np.argmax(Do[members])])
+            reasons = []
+            if math.isfinite(dense) and math.isfinite(phi[i]) and phi[i] < dense - dilute_drop:
+                reasons.append(f"tube packing fraction {phi[i]:.3f} < dense {dense:.3f} - {dilute_drop}")
+            others = included.copy()
+            others[i] = False
+            if others.sum() >= min_points:
+                try:
+                    f = fit_beverloo(Do[others], W[others], ci[others], d[others], rho[others], g)
+                except ValueError:
+                    f = None
+                if f is not None:
+                    pred, sp = _prediction(f, Do[i], rho[i], d[i], g)
+                    scale = math.sqrt(max(1.0, f["chi2_reduced"])) if math.isfinite(f["chi2_reduced"]) else 1.0
+                    s_i = sigma[i] * scale if math.isfinite(sigma[i]) else 0.05 * pred
+                    z = (W[i] - pred) / math.sqrt(s_i ** 2 + sp ** 2)
+                    if abs(z) > n_sigma:
+                        reasons.append(f"{z:+.1f} sigma off the Beverloo fit of the other points")
+            if reasons:
+                flagged.append((i, "; ".join(reasons)))
+        if not flagged:
+            break
+        for i, reason in flagged:
+            above = np.where(included & (grp == grp[i]) & (Do >= Do[i]))[0]
+            for j in above:
+                included[j] = False
+                excluded.append(dict(index=int(j), orifice_diameter=float(Do[j]), group=float(grp[j]),
+                                     reason=reason if j == i else f"above the un-choked orifice {Do[i]:.4g} m"))
+    per_group = {}
+    for gval in np.unique(grp):
+        ex = [e["orifice_diameter"] for e in excluded if e["group"] == gval]
+        per_group[float(gval)] = min(ex) if ex else None
+    all_ex = [e["orifice_diameter"] for e in excluded]
+    return dict(included=included.tolist(), excluded=excluded,
+                unchoked_orifice_diameter=min(all_ex) if all_ex else None, per_group=per_group,
+                dense_packing_fraction=dense if math.isfinite(dense) else None)
+
+
+def beverloo_analysis(points: Sequence[Dict[str, float]], g: float = 9.81,
+                      fallback_packing_fraction: float = 0.6, n_sigma: float = 4.0,
+                      dilute_drop: float = 0.05) -> Dict[str, object]:
+    """Fit eq. 1 to per-run points (dicts with orifice_diameter, mass_flow_rate,
+    mass_flow_rate_ci95, particle_diameter, tube_diameter, density, packing_fraction).
+
+    rho_b = phi rho_p with phi the mean measured tube packing fraction of the choked runs
+    (``fallback_packing_fraction`` if no run has packing data; stated in the result).
+    Returns the report's ``beverloo`` block: C, k, C_ci95, k_ci95, unchoked_orifice_diameter,
+    bulk_density, packing_fraction, packing_fraction_source, g, points (with ``included``).
+    """
+    if len(points) < 3:
+        raise ValueError(f"Beverloo fit needs at least 3 runs with a flow rate, got {len(points)}")
+    P = {k: np.array([float(p.get(k, np.nan)) for p in points]) for k in
+         ("orifice_diameter", "mass_flow_rate", "mass_flow_rate_ci95", "particle_diameter",
+          "tube_diameter", "density", "packing_fraction")}
+    phi = P["packing_fraction"]
+    have_phi = np.isfinite(phi)
+    if have_phi.any():
+        dense = float(np.nanmedian(phi))
+        dense_runs = have_phi & (phi >= dense - dilute_drop)
+        phi_used, source = float(phi[dense_runs].mean()), "measured (mean tube packing fraction of the dense runs)"
+    else:
+        phi_used, source = fallback_packing_fraction, f"fallback {fallback_packing_fraction} (no packing data)"
+    rho_b = phi_used * P["density"]
+    unch = detect_unchoking(P["orifice_diameter"], P["mass_flow_rate"], P["mass_flow_rate_ci95"],
+                            P["particle_diameter"], rho_b, g, packing_fraction=phi, group=P["tube_diameter"],
+                            n_sigma=n_sigma, dilute_drop=dilute_drop)
+    inc = np.array(unch["included"])
+    if have_phi[inc].any():  # re-evaluate phi on the choked runs only
+        phi_used = float(phi[inc & have_phi].mean())
+        rho_b = phi_used * P["density"]
+    fit = fit_beverloo(P["orifice_diameter"][inc], P["mass_flow_rate"][inc], P["mass_flow_rate_ci95"][inc],
+                       P["particle_diameter"][inc], rho_b[inc], g)
+    pts = []
+    for i, p in enumerate(points):
+        q = dict(p)
+        q["included"] = bool(inc[i])
+        q["bulk_density"] = float(rho_b[i])
+        q["beverloo_prediction"] = float(beverloo_mass_flow_rate(P["orifice_diameter"][i], fit["C"], fit["k"],
+                                                                 rho_b[i], P["particle_diameter"][i], g))
+        pts.append(q)
+    return dict(C=fit["C"], k=fit["k"], C_ci95=fit["C_ci95"], k_ci95=fit["k_ci95"],
+                unchoked_orifice_diameter=unch["unchoked_orifice_diameter"],
+                unchoked_per_tube_diameter={str(k): v for k, v in unch["per_group"].items()},
+                excluded=unch["excluded"], chi2_reduced=fit["chi2_reduced"], dof=fit["dof"], r2=fit["r2"],
+                cov=fit["cov"], n_points=fit["n_points"], bulk_density=float(np.mean(rho_b[inc])),
+                packing_fraction=phi_used, packing_fraction_source=source, g=g,
+                weights="1/sigma^2, sigma = mass_flow_rate_ci95 / 1.96", points=pts)

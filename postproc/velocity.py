@@ -1,0 +1,223 @@
+"""Radial profile of the axial velocity from measuring-plane crossings, and its Gaussian fit
+(thesis eq. 22).
+
+* :func:`ring_edges` — annular rings, thinner near the wall (configurable).
+* :func:`ring_velocity_profile` — ensemble average per ring over the steady window. The
+  crossings are flux-weighted (a fast particle crosses more often), so the default average is
+  the number-density-weighted one, v = sum(-sign(v_z,i)) / sum(1/|v_z,i|) (net downward
+  crossings over the summed inverse speeds; for downward-only crossings the harmonic mean).
+  ``average="arithmetic"`` gives the thesis' plain mean of the crossing velocities.
+  Intervals from batch means over time.
+* :func:`gaussian_profile`, :func:`fit_gaussian_profile` — eq. 22 and its fit with R².
+* :func:`profile_characteristics` — slip and centre velocity, mean velocity from the flow
+  rate, shear-band thickness (in particle diameters) and wall shear rate, with intervals.
+
+Velocities are *downward* speeds (m/s, positive down, v = -v_z), the thesis' profile
+"inverted about the x-axis".
+"""
+from __future__ import annotations
+
+import math
+from typing import Dict, Optional, Sequence
+
+import numpy as np
+
+from .stats import batch_indices, fit_curve, propagate, t975
+
+
+def ring_edges(tube_radius: float, particle_diameter: float, core_width: float = 0.5,
+               wall_width: float = 0.25, wall_zone: float = 2.0) -> np.ndarray:
+    """Ring edges (m) from the axis to the wall: rings ``core_width`` particle diameters wide
+    in the core and ``wall_width`` wide within ``wall_zone`` diameters of the wall (the
+    thesis' "annular rings, thinner near the wall"). The edges end at the tube radius."""
+    for name, v in (("core_width", core_width), ("wall_width", wall_width), ("wall_zone", wall_zone)):
+        if not v > 0:
+            raise ValueError(f"ring_edges: {name} = {v!r} must be > 0 (in particle diameters)")
+    d = particle_diameter
+    r_zone = max(tube_radius - wall_zone * d, 0.0)
+    n_core = max(1, int(round(r_zone / (core_width * d)))) if r_zone > 0 else 0
+    n_wall = max(1, int(round((tube_radius - r_zone) / (wall_width * d))))
+    core = np.linspace(0.0, r_zone, n_core + 1) if n_core else np.array([0.0])
+    wall = np.linspace(r_zone, tube_radius, n_wall + 1)
+    return np.unique(np.concatenate([core, wall]))
+
+
+def ring_velocity_profile(r, vz, time, edges, window: Optional[Sequence[float]] = None,
+                          n_batches: int = 10, average: str = "harmonic", min_crossings: int = 5,
+                          min_speed: float = 1e-4) -> Dict[str, np.ndarray]:
+    """Ensemble-averaged downward speed per ring.
+
+    r, vz, time: crossing radius (m), axial velocity (m/s), time (s); edges: ring edges (m);
+    window: [t0, t1] (s) to use (default all). Returns r (the crossings' number-weighted mean
+    radius per ring), r_lower, r_upper, velocity, velocity_ci95 (batch means), count. Rings
+    with fewer than ``min_crossings`` crossings get NaN. ``min_speed`` (m/s) bounds 1/|v_z|.
+    """
+    if average not in ("harmonic", "arithmetic"):
+        raise ValueError(f"ring_velocity_profile: average = {average!r}, allowed 'harmonic' or 'arithmetic'")
+    r = np.asarray(r, dtype=float)
+    vz = np.asarray(vz, dtype=float)
+    time = np.asarray(time, dtype=float)
+    if window is not None:
+        sel = (time >= window[0]) & (time < window[1])
+        r, vz, time = r[sel], vz[sel], time[sel]
+    edges = np.asarray(edges, dtype=float)
+    n_r = edges.size - 1
+    ring = np.clip(np.searchsorted(edges, r, side="right") - 1, 0, n_r - 1)
+    inside = (r >= edges[0]) & (r <= edges[-1])
+    inv = 1.0 / np.maximum(np.abs(vz), min_speed)
+    down = -np.sign(vz)
+
+    def estimate(mask):
+        num = np.bincount(ring[mask], weights=down[mask] if average == "harmonic" else -vz[mask], minlength=n_r)
+        den = np.bincount(ring[mask], weights=inv[mask] if average == "harmonic" else np.ones(mask.sum()), minlength=n_r)
+        rr = np.bincount(ring[mask], weights=(inv[mask] if average == "harmonic" else 1.0) * r[mask], minlength=n_r)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return num / den, rr / den
+
+    v, r_mean = estimate(inside)
+    count = np.bincount(ring[inside], minlength=n_r)
+    order = np.argsort(time)
+    blocks = []
+    for idx in batch_indices(order.size, n_batches):
+        m = np.zeros(r.size, dtype=bool)
+        m[order[idx]] = True
+        blocks.append(estimate(m & inside)[0])
+    blocks = np.array(blocks)
+    nb = np.sum(np.isfinite(blocks), axis=0)
+    with np.errstate(invalid="ignore"):
+        sd = np.nanstd(blocks, axis=0, ddof=1)
+    ci = np.array([t975(k - 1) * s / math.sqrt(k) if k >= 2 else np.nan for k, s in zip(nb, sd)])
+    few = count < min_crossings
+    v[few] = np.nan
+    ci[few] = np.nan
+    mid = 0.5 * (edges[:-1] + edges[1:])
+    r_mean = np.where(np.isfinite(r_mean), r_mean, mid)
+    return dict(r=r_mean, r_lower=edges[:-1], r_upper=edges[1:], velocity=v, velocity_ci95=ci,
+                count=count, average=average)
+
+
+def gaussian_profile(r, A: float, B: float, Y: float, Z: float):
+    """Eq. 22: v(r) = A exp(-((r - B) / Y)²) + Z (m/s); A, Z in m/s, B, Y in m."""
+    return A * np.exp(-((np.asarray(r, dtype=float) - B) / Y) ** 2) + Z
+
+
+def fit_gaussian_profile(r, velocity, velocity_ci95=None, tube_radius: Optional[float] = None) -> Dict[str, object]:
+    """Fit eq. 22 to a ring profile (NaN rings dropped), weighted by the rings' intervals
+    when given. Several starts (B at the axis, mid-radius, the profile maximum); the best
+    is kept. Returns A, B, Y, Z, their ``ci95`` dict, ``cov``, ``r2``, ``n_points``."""
+    r = np.asarray(r, dtype=float)
+    v = np.asarray(velocity, dtype=float)
+    good = np.isfinite(r) & np.isfinite(v)
+    sig = None
+    if velocity_ci95 is not None:
+        sig = np.asarray(velocity_ci95, dtype=float)[good]
+    r, v = r[good], v[good]
+    if r.size < 5:
+        raise ValueError(f"Gaussian fit (eq. 22) needs at least 5 rings with data, got {r.size}")
+    R = tube_radius if tube_radius else float(r.max())
+    vmin, vmax = float(v.min()), float(v.max())
+    best = None
+    for B0 in (0.0, 0.5 * R, float(r[np.argmax(v)])):
+        for Y0 in (0.3 * R, 0.7 * R, 1.5 * R):
+            try:
+                f = fit_curve(gaussian_profile, r, v, p0=[vmax - vmin + 1e-9, B0, Y0, vmin], sigma=sig,
+                              bounds=([-np.inf, -2 * R, 1e-3 * R, -np.inf], [np.inf, 2 * R, 20 * R, np.inf]),
+                              names=["A", "B", "Y", "Z"])
+            except ValueError:
+                continue
+            w = 1.0 if sig is None or not np.all(np.isfinite(sig) & (sig > 0)) else sig
+            cost = float(np.sum((f["residuals"] / w) ** 2))
+            if best is None or cost < best[0]:
+                best = (cost, f)
+    if best is None:
+        raise ValueError("Gaussian fit (eq. 22) did not converge")
+    f = best[1]
+    out = dict(f["params"])
+    out.update(r2=f["r2"], ci95=f["ci95"], cov=f["cov"].tolist(), n_points=int(r.size), popt=f["popt"].tolist())
+    return out
+
+
+def _band_thickness(p, r_slip: float, level: float) -> float:
+    """Distance (m) from r_slip inward over which (v - v_slip)/(v_c - v_slip) rises to ``level``."""
+    grid = np.linspace(0.0, r_slip, 2001)
+    v = gaussian_profile(grid, *p)
+    vs, vc = v[-1], v[0]
+    if not abs(vc - vs) > 0:
+        return float("nan")
+    norm = (v - vs) / (vc - vs)
+    below = np.where(norm < level)[0]       # first radius (from the axis out) below the level
+    if below.size == 0:
+        return 0.0
+    i = below[0]
+    if i == 0:
+        return float(r_slip)
+    # linear interpolation between grid[i-1] (>= level) and grid[i] (< level)
+    x0, x1, y0, y1 = grid[i - 1], grid[i], norm[i - 1], norm[i]
+    r_level = x0 + (level - y0) * (x1 - x0) / (y1 - y0) if y1 != y0 else x0
+    return float(r_slip - r_level)
+
+
+def profile_characteristics(fit: Dict[str, object], tube_radius: float, particle_diameter: float,
+                            mass_flow_rate: Optional[float] = None, bulk_density: Optional[float] = None,
+                            band_level: float = 0.9) -> Dict[str, object]:
+    """Slip velocity, centre velocity, shear band and wall shear rate from an eq. 22 fit.
+
+    * v_slip = v(r_s), r_s = R - d/2: speed of the particles touching the wall;
+    * v_c = v(0): centre-line speed;
+    * shear-band thickness delta: the distance from r_s inward over which the normalised
+      profile (v - v_slip)/(v_c - v_slip) rises from 0 to ``band_level``; reported in m and
+      in particle diameters;
+    * wall shear rate gamma_w = |dv/dr| at r_s = |2 A (r_s - B) / Y² exp(-((r_s - B)/Y)²)| (1/s);
+    * mean velocity from the flow rate v_mean = W / (rho_b pi R²) if W and rho_b are given.
+    Intervals by Monte Carlo over the fit covariance.
+    """
+    p = np.asarray(fit["popt"] if "popt" in fit else [fit[k] for k in "ABYZ"], dtype=float)
+    cov = np.asarray(fit.get("cov", np.full((4, 4), np.nan)), dtype=float)
+    rs = tube_radius - 0.5 * particle_diameter
+
+    def shear_rate(q):
+        A, B, Y, Z = q
+        return abs(2 * A * (rs - B) / Y ** 2 * math.exp(-((rs - B) / Y) ** 2))
+
+    out = {}
+    for name, func in (("slip_velocity", lambda q: float(gaussian_profile(rs, *q))),
+                       ("centre_velocity", lambda q: float(gaussian_profile(0.0, *q))),
+                       ("shear_band_thickness", lambda q: _band_thickness(q, rs, band_level)),
+                       ("wall_shear_rate", shear_rate)):
+        val, half = propagate(func, p, cov, n_draws=1000)
+        out[name], out[name + "_ci95"] = val, half
+    out["shear_band_thickness_d"] = out["shear_band_thickness"] / particle_diameter
+    out["shear_band_thickness_d_ci95"] = out["shear_band_thickness_ci95"] / particle_diameter
+    out["band_level"] = band_level
+    out["slip_radius"] = rs
+    if mass_flow_rate is not None and bulk_density:
+        out["mean_velocity_from_flow_rate"] = mass_flow_rate / (bulk_density * math.pi * tube_radius ** 2)
+    else:
+        out["mean_velocity_from_flow_rate"] = None
+    return out
+
+
+def normalised_profile(velocity, slip_velocity: float, centre_velocity: float):
+    """(v - v_slip) / (v_c - v_slip), the ordinate of thesis Fig. 5.10."""
+    return (np.asarray(velocity, dtype=float) - slip_velocity) / (centre_velocity - slip_velocity)
+
+
+def analyse_velocity_profile(samples, window: Optional[Sequence[float]] = None, plane: Optional[int] = None,
+                             edges: Optional[Sequence[float]] = None, average: str = "harmonic",
+                             mass_flow_rate: Optional[float] = None, bulk_density: Optional[float] = None,
+                             ring_options: Optional[Dict[str, float]] = None) -> Dict[str, object]:
+    """Ring profile + eq. 22 fit + characteristics for one sample file. ``plane`` selects a
+    measuring plane (default: all planes pooled — fully developed flow is the same at each)."""
+    cols = ["time", "plane", "r", "vz"]
+    samples.require("plane_crossings", cols, min_rows=1, analysis="velocity profile")
+    pc = samples.read("plane_crossings", cols)
+    sel = np.ones(pc["time"].size, dtype=bool) if plane is None else pc["plane"] == plane
+    R, d = samples.tube_radius, samples.particle_diameter
+    edges = np.asarray(edges, dtype=float) if edges is not None else ring_edges(R, d, **(ring_options or {}))
+    prof = ring_velocity_profile(pc["r"][sel], pc["vz"][sel], pc["time"][sel], edges, window=window, average=average)
+    n_used = int(np.sum(prof["count"]))
+    fit = fit_gaussian_profile(prof["r"], prof["velocity"], prof["velocity_ci95"], tube_radius=R)
+    ch = profile_characteristics(fit, R, d, mass_flow_rate, bulk_density)
+    prof["normalised"] = normalised_profile(prof["velocity"], ch["slip_velocity"], ch["centre_velocity"])
+    return dict(profile=prof, gaussian=fit, characteristics=ch, n_crossings=n_used, plane=plane,
+                edges=edges.tolist())

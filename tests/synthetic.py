@@ -1,0 +1,258 @@
+"""Synthetic sample files with planted answers, written with the scene's own writer
+(:class:`tubeflow.h5io.SampleWriter`) so they follow ``docs/hdf5-schema.md`` exactly.
+
+Building blocks (all SI):
+* :func:`geometry` / :func:`geometry_arrays` — ``/geometry`` attributes and datasets
+* generators of table columns: :func:`orifice_crossings`, :func:`plane_crossings`,
+  :func:`wall_samples`, :func:`slab_samples`, :func:`system_samples`, :func:`snapshot_tables`
+* :func:`write_samples` — one ``samples.h5`` (optionally left "running", as a killed run)
+* :func:`write_run` / :func:`write_sweep` — run folders with ``summary.json``
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from typing import Callable, Dict, Optional, Sequence
+
+import numpy as np
+
+from tubeflow.h5io import SampleWriter
+
+DENSITY = 3934.06
+G = 9.81
+
+
+def particle_mass(d: float, density: float = DENSITY) -> float:
+    return density * math.pi * d ** 3 / 6.0
+
+
+def geometry(tube_diameter=0.010, tube_length=0.030, orifice_diameter=float("nan"),
+             particle_diameter=0.001, density=DENSITY, gravity=(0.0, 0.0, -G),
+             funnel_diameter=0.020, funnel_wall_angle=60.0) -> Dict[str, float]:
+    funnel_height = (funnel_diameter - tube_diameter) / 2 * math.tan(math.radians(funnel_wall_angle))
+    return dict(tube_diameter=tube_diameter, tube_length=tube_length, orifice_diameter=orifice_diameter,
+                funnel_diameter=funnel_diameter, funnel_height=funnel_height,
+                funnel_wall_angle=funnel_wall_angle, tube_inclination=0.0,
+                particle_diameter=particle_diameter, density=density,
+                gravity_x=gravity[0], gravity_y=gravity[1], gravity_z=gravity[2])
+
+
+def geometry_arrays(geo: Dict[str, float], n_segments: int = 10, slab_height: Optional[float] = None,
+                    n_funnel_slabs: int = 2, measuring_plane_heights: Sequence[float] = ()) -> Dict[str, np.ndarray]:
+    L, D = geo["tube_length"], geo["tube_diameter"]
+    h = slab_height or 2 * geo["particle_diameter"]
+    zs = np.linspace(0.0, L, n_segments + 1)
+    n_tube_slabs = int(round(L / h))
+    zl = np.concatenate([np.arange(n_tube_slabs) * h, L + np.arange(n_funnel_slabs) * h])
+    zu = zl + h
+    vol = np.pi * (D / 2) ** 2 * h * np.ones_like(zl)
+    t = math.tan(math.radians(geo["funnel_wall_angle"]))
+    for i in range(n_tube_slabs, zl.size):  # cone frustum above the tube
+        r1 = D / 2 + (zl[i] - L) / t
+        r2 = D / 2 + (zu[i] - L) / t
+        vol[i] = math.pi * h / 3 * (r1 * r1 + r1 * r2 + r2 * r2)
+    planes = list(measuring_plane_heights) or [L / 2]
+    return dict(wall_segment_z_lower=zs[:-1], wall_segment_z_upper=zs[1:],
+                wall_segment_area=np.pi * D * np.diff(zs), slab_z_lower=zl, slab_z_upper=zu,
+                slab_volume=vol, measuring_plane_heights=np.asarray(planes, dtype=float))
+
+
+# ---------------------------------------------------------------------------------------
+# column generators
+# ---------------------------------------------------------------------------------------
+def crossing_times(rate: Callable[[np.ndarray], np.ndarray], t0: float, t1: float, mass: float,
+                   rng: np.random.Generator, regular: float = 0.0) -> np.ndarray:
+    """Crossing times of an inhomogeneous Poisson stream whose mean *mass* rate is
+    ``rate(t)`` (kg/s), particles of ``mass``. ``regular`` in [0, 1) makes the stream more
+    regular than Poisson (gamma-distributed gaps with shape 1/(1-regular))."""
+    grid = np.linspace(t0, t1, 20001)
+    lam = np.concatenate([[0.0], np.cumsum(0.5 * (rate(grid[1:]) + rate(grid[:-1])) * np.diff(grid))]) / mass
+    shape = 1.0 / (1.0 - regular)
+    n_max = int(lam[-1] * 1.2 + 50)
+    u = np.cumsum(rng.gamma(shape, 1.0 / shape, size=n_max))
+    u = u[u < lam[-1]]
+    return np.interp(u, lam, grid)
+
+
+def orifice_crossings(times: np.ndarray, mass: float, orifice_diameter: float,
+                      rng: np.random.Generator, step_dt: float = 1e-5) -> Dict[str, np.ndarray]:
+    n = times.size
+    rr = 0.5 * orifice_diameter * np.sqrt(rng.random(n))
+    th = rng.random(n) * 2 * np.pi
+    return dict(step=(times / step_dt).astype(np.int64), time=times, id=np.arange(n, dtype=np.int64),
+                x=rr * np.cos(th), y=rr * np.sin(th), z=np.zeros(n), vx=np.zeros(n), vy=np.zeros(n),
+                vz=-0.3 - 0.05 * rng.random(n), mass=np.full(n, mass))
+
+
+def plane_crossings(profile: Callable[[np.ndarray], np.ndarray], tube_radius: float, radius: float,
+                    duration: float, n_crossings: int, rng: np.random.Generator, plane: int = 0,
+                    rel_noise: float = 0.05, t0: float = 0.0) -> Dict[str, np.ndarray]:
+    """Crossings of a plane by particles whose time-averaged downward speed at radius r is
+    ``profile(r)``: the number density is uniform over the cross-section r <= R - radius, the
+    crossing rate is flux-weighted (∝ r · v(r)), each speed carries ``rel_noise`` scatter."""
+    r_max = tube_radius - radius
+    grid = np.linspace(0, r_max, 4001)
+    w = grid * profile(grid)
+    cdf = np.concatenate([[0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(grid))])
+    r = np.interp(rng.random(n_crossings) * cdf[-1], cdf, grid)
+    v = profile(r)
+    # speeds drawn flux-weighted from a gamma distribution with mean v: a crossing-weighted
+    # sample whose harmonic mean is exactly v (shape k: flux-weighted draw ~ Gamma(k+1, v/k))
+    k = 1.0 / rel_noise ** 2
+    speed = rng.gamma(k + 1, v / k)
+    th = rng.random(n_crossings) * 2 * np.pi
+    t = np.sort(t0 + rng.random(n_crossings) * duration)
+    return dict(step=(t / 1e-5).astype(np.int64), time=t, plane=np.full(n_crossings, plane, dtype=np.int32),
+                id=np.arange(n_crossings, dtype=np.int64), x=r * np.cos(th), y=r * np.sin(th), r=r,
+                vx=np.zeros(n_crossings), vy=np.zeros(n_crossings), vz=-speed,
+                direction=np.full(n_crossings, -1, dtype=np.int8), radius=np.full(n_crossings, radius))
+
+
+def wall_samples(times: np.ndarray, arrays: Dict[str, np.ndarray], normal_stress: Callable, shear_stress: Callable,
+                 rng: np.random.Generator, rel_noise: float = 0.02, contact_count: Optional[np.ndarray] = None,
+                 contact_area_each: float = 1e-8) -> Dict[str, np.ndarray]:
+    """Wall table from stress profiles ``normal_stress(z)``, ``shear_stress(z)`` (Pa) at the
+    segment mid-heights, with multiplicative noise per sample and segment."""
+    zm = 0.5 * (arrays["wall_segment_z_lower"] + arrays["wall_segment_z_upper"])
+    area = arrays["wall_segment_area"]
+    n, m = times.size, zm.size
+    noise = lambda: 1 + rel_noise * rng.standard_normal((n, m))
+    if contact_count is None:
+        contact_count = np.full(m, 50)
+    cc = rng.poisson(np.broadcast_to(contact_count, (n, m))).astype(np.int32)
+    return dict(step=(times / 1e-5).astype(np.int64), time=times,
+                normal_force=normal_stress(zm)[None, :] * area[None, :] * noise(),
+                shear_force=shear_stress(zm)[None, :] * area[None, :] * noise(),
+                contact_count=cc, contact_area=cc * contact_area_each * noise(),
+                plate_force=np.ones(n), funnel_normal_force=np.ones(n))
+
+
+def slab_samples(times: np.ndarray, arrays: Dict[str, np.ndarray], packing: Callable, flow: Callable,
+                 d: float) -> Dict[str, np.ndarray]:
+    """Slab table from fields ``packing(z, t)`` (1) and ``flow(z, t)`` (downward volume flow
+    rate, m³/s) on the slab mid-heights (broadcast over a (n_t, n_slabs) grid)."""
+    zm = 0.5 * (arrays["slab_z_lower"] + arrays["slab_z_upper"])
+    Z, T = np.meshgrid(zm, times)
+    phi = packing(Z, T)
+    vol = phi * arrays["slab_volume"][None, :]
+    return dict(step=(times / 1e-5).astype(np.int64), time=times,
+                count=np.round(vol / (np.pi * d ** 3 / 6)).astype(np.int32), solid_volume=vol,
+                downward_volume_flow_rate=flow(Z, T))
+
+
+def system_samples(times: np.ndarray, n_inserted: int = 1000, discharged: Optional[np.ndarray] = None) -> Dict[str, np.ndarray]:
+    n = times.size
+    dis = np.zeros(n, dtype=np.int64) if discharged is None else discharged.astype(np.int64)
+    return dict(step=(times / 1e-5).astype(np.int64), time=times, n_present=n_inserted - dis, n_discharged=dis,
+                kinetic_energy=np.full(n, 1e-6), max_overlap_pp=np.full(n, 0.01),
+                max_overlap_pw=np.full(n, 0.01), mean_overlap_pp=np.full(n, 0.001))
+
+
+def snapshot_tables(frames: Sequence[Dict[str, np.ndarray]], times: Sequence[float]) -> Dict[str, Dict[str, np.ndarray]]:
+    """``snapshot_index`` + ``snapshots`` tables from frames with x, y, z, radius (and
+    optionally vx, vy, vz)."""
+    starts, counts, cols = [], [], {c: [] for c in ("id", "x", "y", "z", "vx", "vy", "vz", "radius")}
+    start = 0
+    for fr in frames:
+        n = len(fr["x"])
+        starts.append(start)
+        counts.append(n)
+        start += n
+        for c in cols:
+            cols[c].append(np.asarray(fr.get(c, np.arange(n) if c == "id" else np.zeros(n))))
+    times = np.asarray(times, dtype=float)
+    return dict(snapshot_index=dict(step=(times / 1e-5).astype(np.int64), time=times,
+                                    start=np.array(starts, dtype=np.int64), count=np.array(counts, dtype=np.int64)),
+                snapshots={c: np.concatenate(v) for c, v in cols.items()})
+
+
+# ---------------------------------------------------------------------------------------
+# files and folders
+# ---------------------------------------------------------------------------------------
+def write_samples(path: str, stage: str, geo: Dict[str, float], arrays: Dict[str, np.ndarray],
+                  tables: Dict[str, Dict[str, np.ndarray]], status: str = "ok", seed: int = 1,
+                  n_inserted: int = 1000) -> str:
+    """Write ``samples.h5`` with the given tables (others stay empty). ``status='running'``
+    leaves the file as a killed run would (no final status)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    n_segments = arrays["wall_segment_area"].size
+    n_slabs = arrays["slab_volume"].size
+    prov = dict(parameters_json=json.dumps(dict(particle_diameter=geo["particle_diameter"])),
+                yade_version="synthetic", python_version="3", git_commit="synthetic",
+                tubeflow_version="0", seed=seed, dt=1e-5, stage=stage, n_inserted=n_inserted)
+    w = SampleWriter(path, stage=stage, n_segments=n_segments, n_slabs=n_slabs, geometry=geo,
+                     geometry_arrays=arrays, provenance=prov)
+    for t, cols in tables.items():
+        w.add_rows(t, **{c: np.asarray(v).tolist() if np.ndim(v) > 1 else np.asarray(v) for c, v in cols.items()})
+    if status == "running":
+        w.flush()
+        w.f.close()
+        w.f = None
+    else:
+        w.close(final_provenance=dict(status=status, stop_reason="synthetic"))
+    return path
+
+
+def write_run(folder: str, stage: str, geo, arrays, tables, summary: Dict[str, object], status: str = "ok") -> str:
+    os.makedirs(folder, exist_ok=True)
+    write_samples(os.path.join(folder, "samples.h5"), stage, geo, arrays, tables, status=status)
+    summ = dict(status=status, **summary)
+    with open(os.path.join(folder, "summary.json"), "w") as fh:
+        json.dump(summ, fh, indent=1)
+    return folder
+
+
+def write_sweep_summary(folder: str, entries: Sequence[Dict[str, object]]) -> None:
+    with open(os.path.join(folder, "summary.json"), "w") as fh:
+        json.dump(dict(runs=list(entries)), fh, indent=1)
+
+
+# ---------------------------------------------------------------------------------------
+# planted physics
+# ---------------------------------------------------------------------------------------
+def beverloo_rate(orifice_diameter, C, k, bulk_density, particle_diameter, g=G):
+    """Eq. 1: W = C rho_b sqrt(g) (D_o - k d)^(5/2)."""
+    return C * bulk_density * math.sqrt(g) * np.clip(np.asarray(orifice_diameter) - k * particle_diameter, 0, None) ** 2.5
+
+
+def gaussian(r, A, B, Y, Z):
+    """Eq. 22: v(r) = A exp(-((r - B)/Y)^2) + Z."""
+    return A * np.exp(-((np.asarray(r) - B) / Y) ** 2) + Z
+
+
+def janssen(depth, mu_eff, length, bulk_density, g, tube_radius, top=0.0):
+    """Eq. 24 generalised: sigma_w = P_sat (1 - exp(-depth/length)) + top exp(-depth/length)."""
+    p_sat = bulk_density * g * tube_radius / (2 * mu_eff)
+    e = np.exp(-np.asarray(depth) / length)
+    return p_sat * (1 - e) + top * e
+
+
+def discharge_run(folder: str, orifice_diameter: float, mass_flow_rate: float, rng, geo_kwargs=None,
+                  duration: float = 1.0, phi: float = 0.6, status: str = "ok", transient: float = 0.05,
+                  n_segments: int = 10, extra_tables: Optional[Dict] = None) -> str:
+    """A discharge run at a constant planted mass flow rate (with a short start-up ramp),
+    a uniform packing fraction ``phi`` in the slabs, and a plain Janssen wall profile."""
+    geo = geometry(orifice_diameter=orifice_diameter, **(geo_kwargs or {}))
+    arrays = geometry_arrays(geo, n_segments=n_segments)
+    d = geo["particle_diameter"]
+    m = particle_mass(d, geo["density"])
+    rate = lambda t: mass_flow_rate * np.clip(t / transient, 0, 1)
+    times = crossing_times(rate, 0.0, duration, m, rng, regular=0.5)
+    ts = np.arange(0.0, duration, 0.005)
+    R = geo["tube_diameter"] / 2
+    rho_b = phi * geo["density"]
+    L = geo["tube_length"]
+    sig = lambda z: janssen(L - z, 0.4, 0.006, rho_b, G, R)
+    tables = dict(orifice_crossings=orifice_crossings(times, m, orifice_diameter, rng),
+                  wall_samples=wall_samples(ts, arrays, sig, lambda z: 0.4 * sig(z), rng),
+                  slab_samples=slab_samples(ts, arrays, lambda z, t: phi + 0 * z,
+                                            lambda z, t: mass_flow_rate / geo["density"] + 0 * z, d),
+                  system_samples=system_samples(ts, discharged=np.searchsorted(times, ts)))
+    tables.update(extra_tables or {})
+    summary = dict(orifice_diameter=orifice_diameter, n_inserted=1000, n_discharged=int(times.size),
+                   n_remaining=1000 - int(times.size), dt=1e-5, steps=int(duration / 1e-5),
+                   t_simulated=duration, wall_seconds=1.0, particle_steps_per_second=1e6,
+                   mass_flow_rate=mass_flow_rate, mass_flow_rate_ci95=0.03 * mass_flow_rate,
+                   steady_window=[transient, duration])
+    return write_run(folder, "discharge", geo, arrays, tables, summary, status=status)

@@ -1,0 +1,61 @@
+"""Flow rate: a series with a start-up transient and a dry end -> the steady window is found."""
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+import synthetic as S  # noqa: E402
+
+from postproc.flowrate import batch_means, cumulative_mass, detect_steady_window, steady_flow_rate  # noqa: E402
+
+M = S.particle_mass(0.001)
+Q = 2e-3  # kg/s, about 970 particles/s
+
+
+def transient_and_dry_end(t):
+    """Ramp 0.2 Q -> Q over 0.1 s, steady to 0.8 s, then the funnel runs dry over 0.15 s."""
+    r = np.where(t < 0.1, Q * (0.2 + 0.8 * t / 0.1), Q)
+    return np.where(t > 0.8, Q * np.clip(1 - (t - 0.8) / 0.15, 0, 1), r)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_steady_window_excludes_transient_and_dry_end(seed):
+    rng = np.random.default_rng(seed)
+    t = S.crossing_times(transient_and_dry_end, 0.0, 1.0, M, rng, regular=0.5)
+    t0, t1 = detect_steady_window(t, M, t_start=0.0, t_end=1.0)
+    assert 0.06 <= t0 <= 0.2, (t0, t1)     # the ramp (below 0.8 Q before t = 0.06) is cut
+    assert 0.65 <= t1 <= 0.84, (t0, t1)    # the dry end (below 0.73 Q after 0.84 s) is cut
+    res = steady_flow_rate(t, M, t_start=0.0, t_end=1.0)
+    assert abs(res["mass_flow_rate"] - Q) <= max(res["mass_flow_rate_ci95"], 0.03 * Q) * 1.5
+    assert res["steady_window"] == [t0, t1]
+
+
+def test_steady_record_keeps_nearly_everything():
+    rng = np.random.default_rng(11)
+    t = S.crossing_times(lambda tt: Q + 0 * tt, 0.0, 1.0, M, rng)
+    t0, t1 = detect_steady_window(t, M, t_start=0.0, t_end=1.0)
+    assert t0 < 0.1 and t1 > 0.9
+
+
+def test_batch_means_interval_covers_the_planted_rate():
+    hits = 0
+    for seed in range(100):
+        rng = np.random.default_rng(100 + seed)
+        t = S.crossing_times(lambda tt: Q + 0 * tt, 0.0, 1.0, M, rng, regular=0.5)
+        bm = batch_means(t, M, 0.0, 1.0, n_batches=10)
+        hits += abs(bm["rate"] - Q) <= bm["ci95"]
+    assert 88 <= hits <= 100
+
+
+def test_cumulative_mass_sorts():
+    t, m = cumulative_mass([0.3, 0.1, 0.2], [1.0, 2.0, 3.0])
+    assert list(t) == [0.1, 0.2, 0.3] and list(m) == [2.0, 5.0, 6.0]
+
+
+def test_too_few_crossings_raise():
+    with pytest.raises(ValueError, match="too few crossings"):
+        detect_steady_window([0.1, 0.2], M)
+    with pytest.raises(ValueError, match="empty window"):
+        batch_means([0.1], M, 0.5, 0.5)

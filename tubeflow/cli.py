@@ -1,0 +1,116 @@
+"""Command line and yade-batch parameter handling shared by the scenes. Pure Python.
+
+A scene is run either as
+
+    yade -n -x yade_scripts/<scene>.py [--preset NAME] [--material FILE] [--set key=value ...] --out DIR
+
+or as one line of a ``yade-batch`` table whose columns are parameter names (the same names
+as ``--set``) plus the run-control columns ``preset``, ``out``, ``stage``, ``material``.
+In table mode the values are read with YADE's ``readParamsFromTable``.
+"""
+from __future__ import annotations
+
+import argparse
+import fcntl
+import glob
+import json
+import os
+import sys
+from typing import Dict, List, Optional, Tuple
+
+from . import params as P
+
+EXIT_OK = 0
+EXIT_ERROR = 1
+EXIT_BAD_INPUT = 2
+EXIT_UNSTABLE = 3
+
+
+def build_parser(prog: str, description: str, stages: Tuple[str, ...] = ()) -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=prog, description=description)
+    ap.add_argument("--preset", default=None, help=f"parameter preset: {', '.join(P.PRESETS)} (default quick)")
+    ap.add_argument("--material", default=None, help="calibrated material file (JSON, from calibration/)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a parameter (SI units); repeatable")
+    ap.add_argument("--out", default=None, help="output folder")
+    ap.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
+    ap.add_argument("--dry-run", action="store_true", help="print particle count, dt, steps and a CPU estimate")
+    ap.add_argument("--list-params", action="store_true", help="print the parameter table and exit")
+    if stages:
+        ap.add_argument("--stage", default=stages[0], choices=stages, help="which stage(s) to run")
+        ap.add_argument("--filled", default=None, help="folder with the filled state (default OUT/fill)")
+    return ap
+
+
+def table_overrides() -> Optional[Dict[str, object]]:
+    """The explicit columns of this job's yade-batch table line, or None outside yade-batch."""
+    line = os.environ.get("YADE_BATCH", "")
+    if not line:
+        return None
+    from yade import utils  # inside YADE only
+    import yade.params  # noqa: F401
+    table_file, line_no = line.split(":")[0], int(line.split(":")[1])
+    columns = utils.TableParamReader(table_file).paramDict()[line_no]
+    explicit = {k for k in columns if k != "description" and not k.startswith("!")}
+    unknown = sorted(k for k in explicit if k not in P.SPEC_BY_NAME and k not in P.RUN_CONTROL_KEYS)
+    if unknown:
+        raise P.ParameterError(f"table {table_file} line {line_no}: unknown column(s) {unknown}")
+    preset = eval(columns["preset"]) if "preset" in columns else "quick"
+    material = eval(columns["material"]) if "material" in columns else None
+    defaults = P.resolve(preset, material_file=material)
+    defaults.update(preset=preset, out="", stage="all", filled_state="", material=material or "")
+    utils.readParamsFromTable(noTableOk=True, unknownOk=False, **defaults)
+    table = yade.params.table
+    return {k: getattr(table, k) for k in explicit}
+
+
+def resolve_args(args: argparse.Namespace) -> Tuple[Dict[str, object], Dict[str, object]]:
+    """(parameters, run control) from the command line or the yade-batch table line."""
+    control = dict(preset=args.preset or "quick", out=args.out, material=args.material,
+                   stage=getattr(args, "stage", None), filled=getattr(args, "filled", None))
+    overrides = P.parse_assignments(args.sets)
+    tab = table_overrides()
+    if tab is not None:
+        for k in list(tab):
+            if k in P.RUN_CONTROL_KEYS:
+                v = tab.pop(k)
+                key = "filled" if k == "filled_state" else k
+                if v not in ("", None):
+                    control[key] = v
+        overrides.update(tab)
+    params = P.resolve(control["preset"], overrides, control["material"])
+    if not control["out"] and not args.dry_run:
+        raise P.ParameterError("no output folder: give --out DIR (or an 'out' table column)")
+    return params, control
+
+
+def fail(message: str, code: int) -> None:
+    print(f"tubeflow: error: {message}", file=sys.stderr, flush=True)
+    sys.exit(code)
+
+
+def rebuild_sweep_summary(out_dir: str) -> Dict[str, object]:
+    """Collect every ``orifice_*/summary.json`` under ``out_dir`` into ``out_dir/summary.json``
+    (under a file lock, so parallel jobs of one sweep do not lose each other's entries)."""
+    from .scene import write_json
+    lock_path = os.path.join(out_dir, ".summary.lock")
+    with open(lock_path, "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        runs = []
+        for path in sorted(glob.glob(os.path.join(out_dir, "orifice_*", "summary.json"))):
+            with open(path) as fh:
+                s = json.load(fh)
+            s = {k: v for k, v in s.items() if k != "parameters"}
+            s["run_dir"] = os.path.relpath(os.path.dirname(path), out_dir)
+            runs.append(s)
+        runs.sort(key=lambda s: s["orifice_diameter"])
+        fill = None
+        fpath = os.path.join(out_dir, "fill", "summary.json")
+        if os.path.exists(fpath):
+            with open(fpath) as fh:
+                fill = json.load(fh)
+        data = dict(runs=runs, fill=fill, n_runs=len(runs),
+                    statuses={s["run_dir"]: s["status"] for s in runs})
+        write_json(os.path.join(out_dir, "summary.json"), data)
+        fcntl.flock(lock, fcntl.LOCK_UN)
+    return data

@@ -1,0 +1,90 @@
+"""Pure-geometry description of the funnel + tube + orifice domain (no YADE).
+
+Tube frame: z is the tube axis, the orifice plate is at z = 0, the tube spans
+0 <= z <= L, the conical funnel spans L <= z <= L + H_f with its radius growing from R_t to
+R_f. Used by the scene (facets, leak checks, sampling bins) and by the tests.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Dict, Tuple
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Domain:
+    tube_radius: float
+    tube_length: float
+    funnel_radius: float
+    funnel_height: float
+    wall_segments: int
+    slab_height: float
+
+    @classmethod
+    def from_params(cls, p: Dict, d: Dict) -> "Domain":
+        return cls(tube_radius=d["tube_radius"], tube_length=p["tube_length"],
+                   funnel_radius=d["funnel_radius"], funnel_height=d["funnel_height"],
+                   wall_segments=p["wall_segments"], slab_height=d["slab_height"])
+
+    @property
+    def top(self) -> float:
+        return self.tube_length + self.funnel_height
+
+    def wall_radius(self, z):
+        """Inner wall radius at height z (m); the funnel radius above the tube."""
+        z = np.asarray(z, dtype=float)
+        cone = self.tube_radius + (z - self.tube_length) * (self.funnel_radius - self.tube_radius) / self.funnel_height
+        return np.where(z <= self.tube_length, self.tube_radius, np.minimum(cone, self.funnel_radius))
+
+    def segment_edges(self) -> Tuple[np.ndarray, np.ndarray]:
+        """Axial tube-wall segments (bottom first): lower and upper z (m)."""
+        e = np.linspace(0.0, self.tube_length, self.wall_segments + 1)
+        return e[:-1], e[1:]
+
+    def segment_areas(self) -> np.ndarray:
+        lo, hi = self.segment_edges()
+        return 2.0 * math.pi * self.tube_radius * (hi - lo)
+
+    def slab_edges(self) -> np.ndarray:
+        """Edges of the axial sampling slabs from z = 0 to the funnel top (last slab may be thinner)."""
+        n = int(math.ceil(self.top / self.slab_height - 1e-9))
+        e = np.arange(n + 1) * self.slab_height
+        e[-1] = min(e[-1], self.top)
+        return e
+
+    def slab_volumes(self) -> np.ndarray:
+        """Container volume of each slab: cylinder in the tube, cone frustum in the funnel (m^3)."""
+        e = self.slab_edges()
+        return np.array([self._container_volume(a, b) for a, b in zip(e[:-1], e[1:])])
+
+    def _container_volume(self, a: float, b: float) -> float:
+        vol = 0.0
+        lt = self.tube_length
+        if a < lt:
+            vol += math.pi * self.tube_radius ** 2 * (min(b, lt) - a)
+        if b > lt:
+            z0, z1 = max(a, lt), b
+            r0, r1 = float(self.wall_radius(z0)), float(self.wall_radius(z1))
+            vol += math.pi * (z1 - z0) * (r0 * r0 + r0 * r1 + r1 * r1) / 3.0
+        return vol
+
+    def volume(self, z_top: float) -> float:
+        """Container volume from the plate up to z_top (m^3)."""
+        return self._container_volume(0.0, min(z_top, self.top))
+
+
+def sphere_below_plane_volume(center_z, radius, plane_z):
+    """Volume of a sphere below the plane z = plane_z (spherical cap, exact), vectorised:
+    V = pi u^2 (3 r - u) / 3 with u = clip(plane_z - (z_c - r), 0, 2 r)."""
+    u = np.clip(np.asarray(plane_z) - (np.asarray(center_z) - radius), 0.0, 2.0 * np.asarray(radius))
+    return math.pi * u * u * (3.0 * np.asarray(radius) - u) / 3.0
+
+
+def sphere_slab_volumes(center_z: np.ndarray, radius: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Exact volume of each sphere inside each slab [edges[k], edges[k+1]]: shape (n, n_slabs)."""
+    cz = np.asarray(center_z, dtype=float)[:, None]
+    r = np.asarray(radius, dtype=float)[:, None]
+    below = sphere_below_plane_volume(cz, r, np.asarray(edges, dtype=float)[None, :])
+    return np.diff(below, axis=1)

@@ -1,0 +1,182 @@
+"""Appendable, crash-tolerant writer for sample files (layout: :mod:`tubeflow.schema`).
+
+Plain h5py, no YADE. Files are written in HDF5's single-writer/multiple-reader (SWMR) mode:
+every table is created up front, rows are buffered in memory and appended + flushed at each
+sample, so a reader (``postproc``) can open a file that is still being written, and a killed
+run leaves a consistent file holding everything up to its last flush.
+
+Resuming: :meth:`SampleWriter.open_for_resume` truncates every table to the lengths stored
+in a checkpoint row and appends from there, so the resumed file has no gaps or duplicates.
+"""
+from __future__ import annotations
+
+import json
+import os
+from typing import Dict, Iterable, Optional
+
+import h5py
+import numpy as np
+
+from . import schema
+
+_STR = h5py.string_dtype(encoding="utf-8")
+
+
+def _dtype(name: str):
+    return _STR if name == "str" else np.dtype(name)
+
+
+class SampleWriter:
+    """Write one run's sample file.
+
+    Parameters
+    ----------
+    path : output file (``samples.h5``)
+    stage : ``"fill"`` or ``"discharge"`` (or a calibration stage name)
+    n_segments, n_slabs : second-axis lengths of the per-segment / per-slab columns
+    tables : the table names to create (default: all of :data:`schema.TABLES`)
+    """
+
+    def __init__(self, path: str, stage: str, n_segments: int, n_slabs: int,
+                 geometry: Dict[str, object], geometry_arrays: Dict[str, np.ndarray],
+                 provenance: Dict[str, object], tables: Optional[Iterable[str]] = None,
+                 _resume_file: Optional[h5py.File] = None):
+        self.path = path
+        self.n_segments, self.n_slabs = int(n_segments), int(n_slabs)
+        self.tables = list(tables or schema.TABLES)
+        self._buffers: Dict[str, Dict[str, list]] = {t: {c: [] for c in schema.TABLES[t]["columns"]}
+                                                     for t in self.tables}
+        if _resume_file is not None:
+            self.f = _resume_file
+            return
+        tmp = path + ".creating"
+        f = h5py.File(tmp, "w", libver="latest")
+        f.attrs["schema_version"] = schema.SCHEMA_VERSION
+        f.attrs["file_kind"] = schema.FILE_KIND
+        f.attrs["stage"] = stage
+        g = f.create_group("geometry")
+        for k, v in geometry.items():
+            g.attrs[k] = v
+        for k, arr in geometry_arrays.items():
+            ds = g.create_dataset(k, data=np.asarray(arr, dtype=float))
+            ds.attrs["unit"] = schema.GEOMETRY_DATASETS.get(k, "")
+        p = f.create_group("provenance")
+        for k, v in provenance.items():
+            p.attrs[k] = v if v is not None else "null"
+        p.attrs["status"] = "running"
+        for t in self.tables:
+            spec = schema.TABLES[t]
+            grp = f.create_group(t)
+            grp.attrs["doc"] = spec["doc"]
+            grp.attrs["columns"] = list(spec["columns"])
+            for c, (dt, unit, doc) in spec["columns"].items():
+                width = self._width(t, c)
+                shape, maxshape = ((0,), (None,)) if width is None else ((0, width), (None, width))
+                chunks = (1024,) if width is None else (max(1, min(1024, 65536 // max(width, 1))), width)
+                ds = grp.create_dataset(c, shape=shape, maxshape=maxshape, dtype=_dtype(dt),
+                                        chunks=chunks)
+                ds.attrs["unit"] = unit
+                if doc:
+                    ds.attrs["doc"] = doc
+        f.close()
+        os.replace(tmp, path)
+        self.f = h5py.File(path, "r+", libver="latest")
+        self.f.swmr_mode = True
+
+    # -- construction helpers ---------------------------------------------------------------
+    def _width(self, table: str, column: str) -> Optional[int]:
+        if (table, column) in schema.PER_SEGMENT:
+            return self.n_segments
+        if (table, column) in schema.PER_SLAB:
+            return self.n_slabs
+        return None
+
+    @classmethod
+    def open_for_resume(cls, path: str, table_lengths: Dict[str, int]) -> "SampleWriter":
+        """Reopen ``path``, cut every table back to ``table_lengths`` (from a checkpoint row)."""
+        f = h5py.File(path, "r+", libver="latest")
+        if int(f.attrs.get("schema_version", -1)) != schema.SCHEMA_VERSION:
+            f.close()
+            raise ValueError(f"{path}: schema_version {f.attrs.get('schema_version')} != {schema.SCHEMA_VERSION}")
+        tables = [t for t in schema.TABLES if t in f]
+        nseg = f["wall_samples/normal_force"].shape[1] if "wall_samples" in f else 0
+        nslab = f["slab_samples/count"].shape[1] if "slab_samples" in f else 0
+        for t in tables:
+            n = int(table_lengths.get(t, 0))
+            for c in schema.TABLES[t]["columns"]:
+                ds = f[t][c]
+                if ds.shape[0] < n:
+                    f.close()
+                    raise ValueError(f"{path}: table {t}/{c} has {ds.shape[0]} rows, checkpoint says {n}")
+                ds.resize((n,) + ds.shape[1:])
+        f["provenance"].attrs["status"] = "running"
+        f.flush()
+        f.swmr_mode = True
+        return cls(path, stage=str(f.attrs["stage"]), n_segments=nseg, n_slabs=nslab, geometry={},
+                   geometry_arrays={}, provenance={}, tables=tables, _resume_file=f)
+
+    # -- appending --------------------------------------------------------------------------
+    def add_row(self, table: str, **values) -> None:
+        buf = self._buffers[table]
+        if set(values) != set(buf):
+            missing = set(buf) - set(values)
+            extra = set(values) - set(buf)
+            raise KeyError(f"table {table}: missing columns {sorted(missing)}, unknown {sorted(extra)}")
+        for c, v in values.items():
+            buf[c].append(v)
+
+    def add_rows(self, table: str, **columns) -> None:
+        """Append several rows at once: each value is a sequence of equal length."""
+        buf = self._buffers[table]
+        if set(columns) != set(buf):
+            raise KeyError(f"table {table}: columns {sorted(columns)} != {sorted(buf)}")
+        lengths = {len(v) for v in columns.values()}
+        if len(lengths) > 1:
+            raise ValueError(f"table {table}: columns of unequal length {lengths}")
+        for c, v in columns.items():
+            buf[c].extend(list(v))
+
+    def pending(self, table: str) -> int:
+        return len(next(iter(self._buffers[table].values())))
+
+    def table_lengths(self) -> Dict[str, int]:
+        """Rows on disk per table (call after :meth:`flush`)."""
+        return {t: int(self.f[t][next(iter(schema.TABLES[t]["columns"]))].shape[0]) for t in self.tables}
+
+    def flush(self) -> None:
+        for t, buf in self._buffers.items():
+            n_new = len(next(iter(buf.values())))
+            if n_new == 0:
+                continue
+            for c, rows in buf.items():
+                ds = self.f[t][c]
+                n0 = ds.shape[0]
+                ds.resize((n0 + n_new,) + ds.shape[1:])
+                if ds.dtype.kind == "O":
+                    ds[n0:] = np.array(rows, dtype=object)
+                else:
+                    ds[n0:] = np.asarray(rows, dtype=ds.dtype)
+                rows.clear()
+        self.f.flush()
+
+    def close(self, final_provenance: Optional[Dict[str, object]] = None) -> None:
+        """Flush, leave SWMR mode, write the final status attributes, close."""
+        if self.f is None:
+            return
+        self.flush()
+        self.f.close()
+        self.f = None
+        if final_provenance:
+            with h5py.File(self.path, "r+") as f:
+                for k, v in final_provenance.items():
+                    f["provenance"].attrs[k] = v if v is not None else "null"
+
+
+def checkpoint_row(writer: SampleWriter, step: int, time: float, state_file: str) -> None:
+    """Record a restart point (flushes first, so the stored lengths are on disk)."""
+    writer.flush()
+    lengths = writer.table_lengths()
+    lengths["checkpoints"] = lengths.get("checkpoints", 0) + 1
+    writer.add_row("checkpoints", step=step, time=time, state_file=state_file,
+                   table_lengths=json.dumps(lengths))
+    writer.flush()

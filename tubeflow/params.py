@@ -1,0 +1,344 @@
+"""Scene parameters: one table of names, SI units, defaults, allowed ranges, presets.
+
+Pure Python (no YADE): the discharge scene, the calibration scenes, the batch driver and
+the tests all read parameters through this module, so a name, its unit and its allowed
+range are written down exactly once.
+
+A parameter set is built as
+
+    defaults  <-  preset overrides  <-  material file  <-  user overrides (--set / table line)
+
+and then validated as a whole (cross-checks such as "orifice narrower than the tube").
+Bad input raises :class:`ParameterError` naming the parameter, the value and the allowed
+range; nothing is written before validation passes.
+"""
+from __future__ import annotations
+
+import ast
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Dict, Iterable, List, Optional
+
+
+class ParameterError(ValueError):
+    """A parameter is unknown, has the wrong type, or lies outside its allowed range."""
+
+
+@dataclass(frozen=True)
+class Spec:
+    name: str
+    default: Any
+    unit: str
+    doc: str
+    kind: str = "float"          # float | int | bool | str | floatlist | optfloat
+    lo: Optional[float] = None   # allowed range (inclusive unless open_lo / open_hi)
+    hi: Optional[float] = None
+    open_lo: bool = False
+    open_hi: bool = False
+    choices: Optional[tuple] = None
+    fill: bool = False           # True: changes the filled state (part of the fill hash)
+
+    def range_text(self) -> str:
+        if self.choices is not None:
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        lo = "-inf" if self.lo is None else repr(self.lo)
+        hi = "+inf" if self.hi is None else repr(self.hi)
+        return ("(" if self.open_lo else "[") + lo + ", " + hi + (")" if self.open_hi else "]")
+
+
+def _s(*a, **k) -> Spec:
+    return Spec(*a, **k)
+
+
+#: Every scene parameter. Names are what the quantity is; units are SI.
+SPECS: List[Spec] = [
+    # --- geometry (tube frame: z along the tube axis, orifice plate at z = 0) ---
+    _s("tube_diameter", 0.010, "m", "inner diameter of the tube", lo=0, open_lo=True, fill=True),
+    _s("tube_length", 0.030, "m", "tube length from the orifice plate to the funnel neck", lo=0, open_lo=True, fill=True),
+    _s("tube_inclination", 0.0, "deg", "angle of the tube axis from the vertical (gravity is rotated)", lo=0, hi=80, fill=True),
+    _s("funnel_diameter", 0.020, "m", "diameter of the funnel's top rim", lo=0, open_lo=True, fill=True),
+    _s("funnel_wall_angle", 60.0, "deg", "funnel wall angle from the horizontal (steeper than the angle of repose)", lo=30, hi=89, fill=True),
+    _s("funnel_fill_fraction", 0.9, "1", "fill level of the funnel as a fraction of its height", lo=0, hi=1, open_lo=True, fill=True),
+    _s("orifice_diameters", [0.0035, 0.0045, 0.0055, 0.0065], "m", "orifice diameters discharged from the one filled state", kind="floatlist"),
+    _s("facets_per_circle", 24, "1", "facet resolution of tube, funnel and plate (segments per circle)", kind="int", lo=8, hi=512, fill=True),
+    _s("wall_segments", 10, "1", "number of axial tube-wall segments (force/contact sampling bands)", kind="int", lo=1, hi=1000, fill=True),
+    _s("slab_height", 0.0, "m", "height of the axial sampling slabs; 0 = two particle diameters", lo=0),
+    _s("measuring_plane_heights", [], "m", "heights of the velocity measuring planes above the orifice; empty = [tube_length/2]", kind="floatlist"),
+    _s("drop_depth", 0.0, "m", "particles this far below the plate are counted as discharged and removed; 0 = 3 particle diameters", lo=0),
+    # --- particles and contacts (Table 4.1 names) ---
+    _s("particle_diameter", 0.001, "m", "particle diameter (monodisperse)", lo=0, open_lo=True, fill=True),
+    _s("density", 3934.06, "kg/m^3", "particle material density", lo=0, open_lo=True, fill=True),
+    _s("young_modulus", 2.0e6, "Pa", "Young's modulus of particles (and walls unless wall_young_modulus is set)", lo=0, open_lo=True, fill=True),
+    _s("wall_young_modulus", 0.0, "Pa", "Young's modulus of the walls; 0 = same as the particles", lo=0, fill=True),
+    _s("poisson_ratio", 0.235, "1", "Poisson's ratio", lo=0, hi=0.5, open_hi=True, fill=True),
+    _s("friction_pp", 0.8, "1", "particle-particle static friction coefficient", lo=0, hi=10, fill=True),
+    _s("friction_pw", 0.5, "1", "particle-wall static friction coefficient", lo=0, hi=10, fill=True),
+    _s("restitution_pp", 0.6, "1", "particle-particle normal restitution coefficient", lo=0, hi=1, open_lo=True, fill=True),
+    _s("restitution_pw", 0.5, "1", "particle-wall normal restitution coefficient", lo=0, hi=1, open_lo=True, fill=True),
+    _s("tangential_restitution_pp", 0.8, "1", "particle-particle tangential restitution coefficient", lo=0, hi=1, open_lo=True, fill=True),
+    _s("tangential_restitution_pw", 0.5, "1", "particle-wall tangential restitution coefficient", lo=0, hi=1, open_lo=True, fill=True),
+    _s("rolling_friction_pp", 0.001, "1", "particle-particle rolling friction coefficient (YADE: one value for all pairs)", lo=0, hi=1, fill=True),
+    _s("rolling_friction_pw", 0.001, "1", "particle-wall rolling friction coefficient (must equal rolling_friction_pp in YADE)", lo=0, hi=1, fill=True),
+    _s("rolling_stiffness_factor", 2.25, "1", "k_r = factor * mu_r^2 * R^2 * k_n,ref (Ai et al. 2011)", lo=0, fill=True),
+    _s("contact_law", "hertz_mindlin", "-", "contact law", kind="str", choices=("hertz_mindlin",), fill=True),
+    # --- numerics ---
+    _s("dt_safety", 0.25, "1", "time step = dt_safety * min(Rayleigh, Hertz, travel) limits (eq. 18-20)", lo=0, hi=10, open_lo=True, fill=True),
+    _s("impact_velocity", 0.0, "m/s", "impact/particle velocity for eq. 19-20; 0 = sqrt(2 g h), h = max(0.35 fill height, drop depth + largest orifice)", lo=0, fill=True),
+    _s("seed", 1, "1", "random seed (lattice jitter)", kind="int", lo=0, fill=True),
+    _s("verlet_distance_fraction", 0.1, "1", "collider Verlet distance as a fraction of the particle radius", lo=0, hi=2, open_lo=True),
+    _s("lattice_spacing_factor", 1.04, "1", "insertion lattice spacing in particle diameters", lo=1.0, hi=3.0, fill=True),
+    _s("lattice_jitter", 0.015, "1", "random jitter of lattice points in particle diameters", lo=0, hi=0.2, fill=True),
+    _s("fill_rounds", 3, "1", "insertion rounds (top up the free space after each settle)", kind="int", lo=1, hi=20, fill=True),
+    _s("settle_damping", 0.5, "1", "Newton numerical damping during fill/settle only (0 during discharge)", lo=0, hi=0.9, fill=True),
+    _s("settle_kinetic_energy", 1e-4, "1", "settled when kinetic energy per particle < this * m g d", lo=0, open_lo=True, fill=True),
+    _s("settle_time_max", 1.0, "s", "longest settle per insertion round", lo=0, open_lo=True, fill=True),
+    # --- stopping rule of each discharge (whichever comes first) ---
+    _s("discharge_time_max", 1.5, "s", "longest simulated discharge time", lo=0, open_lo=True),
+    _s("funnel_low_fraction", 0.1, "1", "stop when particles above the tube fall below this fraction of those there at opening", lo=0, hi=1),
+    _s("target_ci95_fraction", 0.03, "1", "stop when the flow rate's 95% half-width / rate <= this; 0 = off", lo=0, hi=1),
+    _s("min_discharge_time", 0.25, "s", "no interval-based stop before this simulated time", lo=0),
+    _s("clog_time", 0.2, "s", "no orifice crossing for this long after opening = clogged", lo=0, open_lo=True),
+    _s("stop_check_interval", 0.02, "s", "how often the stopping rule is evaluated", lo=0, open_lo=True),
+    # --- sampling ---
+    _s("record", True, "-", "record samples (off only for overhead benchmarks)", kind="bool"),
+    _s("sample_interval", 0.005, "s", "interval of wall/slab/system samples", lo=0, open_lo=True),
+    _s("snapshot_interval", 0.05, "s", "interval of full particle snapshots (positions, velocities); 0 = off", lo=0),
+    _s("crossing_travel_fraction", 0.5, "1", "crossing checks every n steps with n*dt*v_impact <= this * d", lo=0, hi=5, open_lo=True),
+    _s("checkpoint_interval", 0.25, "s", "interval of restart checkpoints during discharge; 0 = off", lo=0),
+    # --- guards ---
+    _s("max_overlap_fraction", 0.05, "1", "abort when an overlap exceeds this fraction of d", lo=0, hi=1, open_lo=True),
+    _s("energy_blowup_factor", 5.0, "1", "abort when kinetic energy > factor * N m g H", lo=0, open_lo=True),
+    _s("leak_tolerance", 0.5, "1", "a centre beyond the wall by more than this * particle radius is a leak", lo=0, hi=2, open_lo=True),
+]
+
+SPEC_BY_NAME: Dict[str, Spec] = {s.name: s for s in SPECS}
+
+#: Table 4.1 of the thesis (particle properties) as a parameter override set.
+THESIS_MATERIAL = dict(
+    particle_diameter=0.0003, density=3934.06, young_modulus=75.8e9, poisson_ratio=0.235,
+    friction_pp=0.8, friction_pw=0.5, rolling_friction_pp=0.001, rolling_friction_pw=0.001,
+    restitution_pp=0.6, restitution_pw=0.5,
+    tangential_restitution_pp=0.8, tangential_restitution_pw=0.5,
+)
+
+PRESETS: Dict[str, Dict[str, Any]] = {
+    # Scaled-down case: d = 1 mm (D/d = 10), E softened to 1e7 Pa (see README for why this
+    # keeps the flow rate), a 3 D long tube, 4 orifices. Runs in minutes on 2 cores.
+    "quick": dict(),
+    # Table 4.1 + the thesis' short 7.747 mm tube (section 4.2.3). Far too big to run here.
+    "thesis": dict(
+        THESIS_MATERIAL,
+        tube_diameter=0.007747, tube_length=0.075, funnel_diameter=0.02324, funnel_wall_angle=60.0,
+        orifice_diameters=[0.0030, 0.0035, 0.0040, 0.0045, 0.0050, 0.0055, 0.0060, 0.0065, 0.0070, 0.0075],
+        wall_segments=25, facets_per_circle=48, sample_interval=0.002, snapshot_interval=0.02,
+        discharge_time_max=5.0, settle_time_max=2.0,
+    ),
+    # A few hundred particles: for tests (seconds per run).
+    "tiny": dict(
+        tube_diameter=0.008, tube_length=0.016, funnel_diameter=0.012, funnel_wall_angle=60.0,
+        particle_diameter=0.001, orifice_diameters=[0.004, 0.006], wall_segments=4,
+        facets_per_circle=16, fill_rounds=3, settle_time_max=0.4, dt_safety=0.5, discharge_time_max=0.3,
+        min_discharge_time=0.1, sample_interval=0.005, snapshot_interval=0.05,
+        checkpoint_interval=0.0, young_modulus=5e6, clog_time=0.15, funnel_low_fraction=0.0,
+    ),
+}
+
+#: Names that are not scene parameters but may appear on a yade-batch table line.
+RUN_CONTROL_KEYS = ("preset", "out", "stage", "filled_state", "material", "description")
+
+
+def _check_number(spec: Spec, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f"parameter {spec.name!r}: value {value!r} is not a number "
+                             f"(allowed range {spec.range_text()} {spec.unit})")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParameterError(f"parameter {spec.name!r}: value {value!r} is not finite "
+                             f"(allowed range {spec.range_text()} {spec.unit})")
+    bad = False
+    if spec.lo is not None and (v < spec.lo or (spec.open_lo and v == spec.lo)):
+        bad = True
+    if spec.hi is not None and (v > spec.hi or (spec.open_hi and v == spec.hi)):
+        bad = True
+    if bad:
+        raise ParameterError(f"parameter {spec.name!r}: value {value!r} is outside the allowed "
+                             f"range {spec.range_text()} {spec.unit}")
+    return v
+
+
+def coerce(name: str, value: Any) -> Any:
+    """Check one value against its spec and return it in canonical type."""
+    if name not in SPEC_BY_NAME:
+        raise ParameterError(f"unknown parameter {name!r}; known parameters: "
+                             + ", ".join(sorted(SPEC_BY_NAME)))
+    spec = SPEC_BY_NAME[name]
+    if spec.kind == "float":
+        return _check_number(spec, value)
+    if spec.kind == "int":
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParameterError(f"parameter {name!r}: value {value!r} is not an integer "
+                                 f"(allowed range {spec.range_text()})")
+        _check_number(spec, value)
+        return int(value)
+    if spec.kind == "bool":
+        if isinstance(value, bool):
+            return value
+        if value in (0, 1):
+            return bool(value)
+        raise ParameterError(f"parameter {name!r}: value {value!r} is not a boolean (True/False)")
+    if spec.kind == "str":
+        if not isinstance(value, str) or (spec.choices and value not in spec.choices):
+            raise ParameterError(f"parameter {name!r}: value {value!r} is not allowed; "
+                                 f"allowed: {spec.range_text()}")
+        return value
+    if spec.kind == "floatlist":
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            value = [value]
+        if not isinstance(value, (list, tuple)):
+            raise ParameterError(f"parameter {name!r}: value {value!r} is not a list of numbers ({spec.unit})")
+        out = []
+        for v in value:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ParameterError(f"parameter {name!r}: element {v!r} of {list(value)!r} must be a "
+                                     f"positive number in {spec.unit} (allowed range (0, +inf))")
+            out.append(float(v))
+        return out
+    raise AssertionError(spec.kind)  # pragma: no cover - programming error
+
+
+def parse_value(text: str) -> Any:
+    """Parse a ``--set key=value`` value: a Python literal, else the plain string."""
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
+def parse_assignments(items: Iterable[str]) -> Dict[str, Any]:
+    out: Dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ParameterError(f"--set expects key=value, got {item!r}")
+        key, text = item.split("=", 1)
+        out[key.strip()] = parse_value(text.strip())
+    return out
+
+
+def load_material_file(path: str) -> Dict[str, Any]:
+    """A calibrated material file: JSON with a ``parameters`` object (see calibration/)."""
+    try:
+        with open(path) as fh:
+            data = json.load(fh)
+    except FileNotFoundError:
+        raise ParameterError(f"material file {path!r} does not exist")
+    except json.JSONDecodeError as exc:
+        raise ParameterError(f"material file {path!r} is not valid JSON: {exc}")
+    params = data.get("parameters") if isinstance(data, dict) else None
+    if not isinstance(params, dict):
+        raise ParameterError(f"material file {path!r} has no 'parameters' object")
+    for k in params:
+        if k not in SPEC_BY_NAME or not SPEC_BY_NAME[k].fill:
+            raise ParameterError(f"material file {path!r}: {k!r} is not a material/contact parameter")
+    return params
+
+
+def resolve(preset: str = "quick", overrides: Optional[Dict[str, Any]] = None,
+            material_file: Optional[str] = None) -> Dict[str, Any]:
+    """Build and validate a full parameter set (defaults <- preset <- material <- overrides)."""
+    if preset not in PRESETS:
+        raise ParameterError(f"unknown preset {preset!r}; allowed: {', '.join(PRESETS)}")
+    values = {s.name: (list(s.default) if isinstance(s.default, list) else s.default) for s in SPECS}
+    values.update(PRESETS[preset])
+    if material_file:
+        values.update(load_material_file(material_file))
+    for k, v in (overrides or {}).items():
+        if k not in SPEC_BY_NAME:
+            coerce(k, v)  # raises "unknown parameter"
+        values[k] = v
+    values = {k: coerce(k, v) for k, v in values.items()}
+    validate_cross(values)
+    return values
+
+
+def validate_cross(p: Dict[str, Any]) -> None:
+    """Checks that involve several parameters."""
+    d, D = p["particle_diameter"], p["tube_diameter"]
+    if not p["orifice_diameters"]:
+        raise ParameterError("parameter 'orifice_diameters': the list is empty; give at least one diameter in m")
+    for do in p["orifice_diameters"]:
+        if do >= D:
+            raise ParameterError(f"parameter 'orifice_diameters': value {do!r} m is not narrower than "
+                                 f"tube_diameter={D!r} m (allowed range (particle_diameter, tube_diameter) "
+                                 f"= ({d!r}, {D!r}) m)")
+        if do <= d:
+            raise ParameterError(f"parameter 'orifice_diameters': value {do!r} m is not wider than "
+                                 f"particle_diameter={d!r} m (allowed range ({d!r}, {D!r}) m)")
+    if D < 3 * d:
+        raise ParameterError(f"parameter 'tube_diameter': value {D!r} m is less than 3 particle "
+                             f"diameters ({3*d!r} m); allowed range [3 d, +inf)")
+    if p["funnel_diameter"] <= D:
+        raise ParameterError(f"parameter 'funnel_diameter': value {p['funnel_diameter']!r} m must exceed "
+                             f"tube_diameter={D!r} m (allowed range ({D!r}, +inf) m)")
+    if p["tube_length"] < 2 * d:
+        raise ParameterError(f"parameter 'tube_length': value {p['tube_length']!r} m is shorter than "
+                             f"two particle diameters (allowed range [{2*d!r}, +inf) m)")
+    for h in p["measuring_plane_heights"]:
+        if h >= p["tube_length"]:
+            raise ParameterError(f"parameter 'measuring_plane_heights': value {h!r} m is not inside the "
+                                 f"tube (allowed range (0, {p['tube_length']!r}) m)")
+    if p["rolling_friction_pp"] != p["rolling_friction_pw"]:
+        raise ParameterError(
+            "parameters 'rolling_friction_pp'/'rolling_friction_pw': values "
+            f"{p['rolling_friction_pp']!r} and {p['rolling_friction_pw']!r} differ, but YADE's "
+            "Hertz-Mindlin rolling resistance (Ip2 eta/krot) takes one value for all pairs; "
+            "allowed: equal values in [0, 1]")
+    if p["lattice_jitter"] >= 0.5 * (p["lattice_spacing_factor"] - 1.0):
+        raise ParameterError(f"parameter 'lattice_jitter': value {p['lattice_jitter']!r} must be below half the "
+                             f"lattice gap, (lattice_spacing_factor - 1) / 2 = "
+                             f"{0.5 * (p['lattice_spacing_factor'] - 1.0):.4g} (else inserted particles overlap)")
+    if 0 < p["slab_height"] < d:
+        raise ParameterError(f"parameter 'slab_height': value {p['slab_height']!r} m is below one particle "
+                             f"diameter (allowed: 0 or [{d!r}, tube_length] m)")
+
+
+def derived(p: Dict[str, Any]) -> Dict[str, Any]:
+    """Quantities that follow from the parameters (heights, defaults that depend on d)."""
+    d = p["particle_diameter"]
+    rt, rf = p["tube_diameter"] / 2, p["funnel_diameter"] / 2
+    funnel_height = (rf - rt) * math.tan(math.radians(p["funnel_wall_angle"]))
+    out = dict(
+        tube_radius=rt,
+        funnel_radius=rf,
+        funnel_height=funnel_height,
+        fill_top=p["tube_length"] + p["funnel_fill_fraction"] * funnel_height,
+        domain_top=p["tube_length"] + funnel_height,
+        slab_height=p["slab_height"] if p["slab_height"] > 0 else 2 * d,
+        # fastest particles: the collapsing insertion lattice (a fall of ~35 % of the bed height)
+        # or a particle leaving the largest orifice and falling to the removal depth
+        characteristic_fall_height=max(0.35 * (p["tube_length"] + p["funnel_fill_fraction"] * funnel_height),
+                                       (p["drop_depth"] if p["drop_depth"] > 0 else 3 * d)
+                                       + max(p["orifice_diameters"])),
+        drop_depth=p["drop_depth"] if p["drop_depth"] > 0 else 3 * d,
+        measuring_plane_heights=p["measuring_plane_heights"] or [0.5 * p["tube_length"]],
+        particle_mass=p["density"] * math.pi * d ** 3 / 6,
+        wall_young_modulus=p["wall_young_modulus"] or p["young_modulus"],
+    )
+    return out
+
+
+def fill_hash(p: Dict[str, Any]) -> str:
+    """Hash of the parameters that determine the filled state (reuse check)."""
+    sub = {s.name: p[s.name] for s in SPECS if s.fill}
+    return hashlib.sha256(json.dumps(sub, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def describe_markdown() -> str:
+    """The parameter table for the README (name, default, unit, range, meaning)."""
+    rows = ["| name | default (`quick`) | unit | allowed | meaning |", "|---|---|---|---|---|"]
+    for s in SPECS:
+        rows.append(f"| `{s.name}` | `{s.default!r}` | {s.unit} | {s.range_text()} | {s.doc} |")
+    return "\n".join(rows)

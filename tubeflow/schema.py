@@ -1,0 +1,184 @@
+"""The HDF5 sample-file schema: the one place where group, column, dtype and unit names live.
+
+Pure Python. The scene's writer (:mod:`tubeflow.h5io`) creates files from these tables and
+the analysis package (:mod:`postproc`) checks files against them. The human-readable
+version is ``docs/hdf5-schema.md``; bump :data:`SCHEMA_VERSION` on any incompatible change.
+
+Layout idea: every time-series is a *table group* — a group of 1-D (or 2-D with a fixed
+second axis) datasets that all have the same first-axis length, chunked and appendable
+(``maxshape=(None, ...)``). A row is appended to every column of a group at once, so a
+killed run leaves equal-length columns up to its last flush.
+"""
+from __future__ import annotations
+
+SCHEMA_VERSION = 1
+FILE_KIND = "tubeflow.samples"
+
+# column: (dtype, unit, meaning). "per_segment" / "per_slab" / "per_wall" mark 2-D columns
+# whose second axis has the length given by the static geometry.
+TABLES = {
+    "orifice_crossings": {
+        "doc": "every particle centre crossing the orifice plane z = 0 downward; the particle is "
+               "removed once it is drop_depth below the plate (counted as discharged)",
+        "columns": {
+            "step": ("int64", "1", "time step at which the crossing was detected"),
+            "time": ("float64", "s", "crossing time since the orifice opened, interpolated linearly between checks"),
+            "id": ("int64", "1", "YADE body id"),
+            "x": ("float64", "m", "position at the crossing (tube frame)"),
+            "y": ("float64", "m", ""),
+            "z": ("float64", "m", "0 by construction (interpolated)"),
+            "vx": ("float64", "m/s", "velocity at detection"),
+            "vy": ("float64", "m/s", ""),
+            "vz": ("float64", "m/s", ""),
+            "mass": ("float64", "kg", "particle mass"),
+        },
+    },
+    "plane_crossings": {
+        "doc": "particle centres crossing a measuring plane z = measuring_plane_heights[plane], "
+               "either direction (direction = -1 downward, +1 upward)",
+        "columns": {
+            "step": ("int64", "1", ""),
+            "time": ("float64", "s", "interpolated crossing time"),
+            "plane": ("int32", "1", "index into /geometry/measuring_plane_heights"),
+            "id": ("int64", "1", ""),
+            "x": ("float64", "m", "position at the crossing"),
+            "y": ("float64", "m", ""),
+            "r": ("float64", "m", "radial distance from the tube axis"),
+            "vx": ("float64", "m/s", ""),
+            "vy": ("float64", "m/s", ""),
+            "vz": ("float64", "m/s", ""),
+            "direction": ("int8", "1", "-1 downward, +1 upward"),
+            "radius": ("float64", "m", "particle radius"),
+        },
+    },
+    "wall_samples": {
+        "doc": "per axial tube-wall segment (see /geometry/wall_segment_*) and sample time",
+        "columns": {
+            "step": ("int64", "1", ""),
+            "time": ("float64", "s", ""),
+            "normal_force": ("float64", "N", "per_segment: total outward radial force of particles on the segment"),
+            "shear_force": ("float64", "N", "per_segment: total axial force of particles on the segment, positive downward (-z)"),
+            "contact_count": ("int32", "1", "per_segment: particles touching the segment (one per particle)"),
+            "contact_area": ("float64", "m^2", "per_segment: sum of Hertz contact areas pi a^2, a = sqrt(R delta)"),
+            "plate_force": ("float64", "N", "downward force of particles on the orifice plate (plus plug)"),
+            "funnel_normal_force": ("float64", "N", "total force of particles on the funnel, magnitude"),
+        },
+    },
+    "slab_samples": {
+        "doc": "per axial slab (see /geometry/slab_*) and sample time; volumes are exact "
+               "sphere-slab intersections",
+        "columns": {
+            "step": ("int64", "1", ""),
+            "time": ("float64", "s", ""),
+            "count": ("int32", "1", "per_slab: particle centres in the slab"),
+            "solid_volume": ("float64", "m^3", "per_slab: particle volume inside the slab"),
+            "downward_volume_flow_rate": ("float64", "m^3/s", "per_slab: sum(V_i,slab * (-vz_i)) / slab height"),
+        },
+    },
+    "system_samples": {
+        "doc": "whole-system state and invariants at each sample time",
+        "columns": {
+            "step": ("int64", "1", ""),
+            "time": ("float64", "s", ""),
+            "n_present": ("int64", "1", "particles in the domain"),
+            "n_discharged": ("int64", "1", "particles removed below the orifice"),
+            "kinetic_energy": ("float64", "J", "translational + rotational"),
+            "max_overlap_pp": ("float64", "1", "largest particle-particle overlap / d"),
+            "max_overlap_pw": ("float64", "1", "largest particle-wall overlap / d"),
+            "n_outside": ("int64", "1", "particle centres beyond a wall by more than leak_tolerance * r"),
+        },
+    },
+    "snapshot_index": {
+        "doc": "one row per full particle snapshot; rows [start, start+count) of /snapshots",
+        "columns": {
+            "step": ("int64", "1", ""),
+            "time": ("float64", "s", ""),
+            "start": ("int64", "1", "first row in /snapshots"),
+            "count": ("int64", "1", "number of particles in the snapshot"),
+        },
+    },
+    "snapshots": {
+        "doc": "particle positions, velocities, radii of every snapshot, concatenated",
+        "columns": {
+            "id": ("int64", "1", ""),
+            "x": ("float64", "m", ""),
+            "y": ("float64", "m", ""),
+            "z": ("float64", "m", ""),
+            "vx": ("float64", "m/s", ""),
+            "vy": ("float64", "m/s", ""),
+            "vz": ("float64", "m/s", ""),
+            "radius": ("float64", "m", ""),
+        },
+    },
+    "checkpoints": {
+        "doc": "restart points: the saved state plus every table's length at that moment; a "
+               "resume truncates the tables to these lengths and appends from there",
+        "columns": {
+            "step": ("int64", "1", ""),
+            "time": ("float64", "s", ""),
+            "state_file": ("str", "-", "path of the saved YADE state, relative to the run folder"),
+            "table_lengths": ("str", "-", "JSON object: table name -> row count"),
+        },
+    },
+}
+
+PER_SEGMENT = {("wall_samples", c) for c in ("normal_force", "shear_force", "contact_count", "contact_area")}
+PER_SLAB = {("slab_samples", c) for c in ("count", "solid_volume", "downward_volume_flow_rate")}
+
+# static datasets in /geometry (1-D arrays) and the scalar attributes of /geometry
+GEOMETRY_DATASETS = {
+    "wall_segment_z_lower": "m", "wall_segment_z_upper": "m", "wall_segment_area": "m^2",
+    "slab_z_lower": "m", "slab_z_upper": "m", "slab_volume": "m^3",
+    "measuring_plane_heights": "m",
+}
+GEOMETRY_ATTRS = {
+    "tube_diameter": "m", "tube_length": "m", "orifice_diameter": "m (NaN while plugged)",
+    "funnel_diameter": "m", "funnel_height": "m", "funnel_wall_angle": "deg",
+    "tube_inclination": "deg", "particle_diameter": "m", "density": "kg/m^3",
+    "gravity_x": "m/s^2", "gravity_y": "m/s^2", "gravity_z": "m/s^2",
+}
+# attributes of /provenance
+PROVENANCE_ATTRS = (
+    "parameters_json", "yade_version", "python_version", "git_commit", "tubeflow_version",
+    "seed", "dt", "dt_rayleigh", "dt_hertz", "dt_travel", "dt_safety", "dt_limiting",
+    "stage", "status", "stop_reason", "wall_seconds", "n_inserted", "fill_hash",
+    "created_utc", "hostname", "threads",
+)
+# root attributes
+ROOT_ATTRS = ("schema_version", "file_kind", "stage")
+
+STATUSES = ("running", "ok", "clogged", "unstable_energy", "unstable_overlap", "leak",
+            "conservation_violated", "not_settled", "error")
+
+
+def tables_markdown() -> str:
+    """The table section of docs/hdf5-schema.md, generated from :data:`TABLES`."""
+    lines = []
+    for t, spec in TABLES.items():
+        lines.append(f"### `/{t}`\n\n{spec['doc']}.\n")
+        lines.append("| column | dtype | unit | shape | meaning |\n|---|---|---|---|---|")
+        for c, (dt, unit, doc) in spec["columns"].items():
+            shape = "(n, n_segments)" if (t, c) in PER_SEGMENT else "(n, n_slabs)" if (t, c) in PER_SLAB else "(n,)"
+            lines.append(f"| `{c}` | {dt} | {unit} | {shape} | {doc.replace('per_segment: ', '').replace('per_slab: ', '')} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+BEGIN, END = "<!-- tables:begin (generated by python3 -m tubeflow.schema --update DOC) -->", "<!-- tables:end -->"
+
+
+def update_document(path: str) -> None:
+    """Replace the generated table section of the schema document."""
+    text = open(path).read()
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    with open(path, "w") as fh:
+        fh.write(head + BEGIN + "\n" + tables_markdown() + "\n" + END + tail)
+
+
+if __name__ == "__main__":  # python3 -m tubeflow.schema [--update docs/hdf5-schema.md]
+    import sys
+    if len(sys.argv) == 3 and sys.argv[1] == "--update":
+        update_document(sys.argv[2])
+    else:
+        print(tables_markdown())

@@ -1,0 +1,82 @@
+"""Funnel -> tube -> orifice discharge: fill once, discharge every orifice, sample to HDF5.
+
+    yade -n -x yade_scripts/tube_discharge.py [--preset quick|thesis|tiny] [--material FILE]
+        [--set key=value ...] [--stage all|fill|discharge] [--filled DIR] --out DIR
+        [--overwrite] [--dry-run] [--list-params]
+
+Also runs as a yade-batch table line (columns = parameter names + preset/out/stage/...).
+Exit status: 0 every run ok (or clogged: a physical outcome), 2 bad input (nothing written),
+3 a run was stopped by a guard (unstable energy/overlap, leak, conservation), 1 other error.
+"""
+import json
+import os
+import sys
+
+# under yade -x, __file__ is /usr/bin/yade: locate the repository from the script path
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(sys.argv[0]))))
+
+from tubeflow import cli, params as P  # noqa: E402
+
+
+def main(argv):
+    ap = cli.build_parser("tube_discharge.py", __doc__.splitlines()[0], stages=("all", "fill", "discharge"))
+    args = ap.parse_args(argv)
+    if args.list_params:
+        print(P.describe_markdown())
+        return cli.EXIT_OK
+    try:
+        p, control = cli.resolve_args(args)
+    except P.ParameterError as exc:
+        cli.fail(str(exc), cli.EXIT_BAD_INPUT)
+
+    from tubeflow.scene import TubeScene, orifice_run_name  # needs YADE
+    out = control["out"] or "."
+    scene = TubeScene(p, out)
+    if args.dry_run:
+        info = scene.dry_run()
+        print(json.dumps(info, indent=2))
+        return cli.EXIT_OK
+
+    stage = control["stage"] or "all"
+    fill_dir = control["filled"] or os.path.join(out, "fill")
+    # refuse to overwrite finished results unless asked, before anything is written
+    if not args.overwrite and stage in ("all", "discharge"):
+        for do in p["orifice_diameters"]:
+            done = os.path.join(out, orifice_run_name(do), "summary.json")
+            if os.path.exists(done):
+                cli.fail(f"{done} exists (an earlier result); use --overwrite or another --out", cli.EXIT_BAD_INPUT)
+    os.makedirs(out, exist_ok=True)
+
+    worst = cli.EXIT_OK
+    if stage in ("all", "fill"):
+        have = os.path.exists(os.path.join(fill_dir, "fill_meta.json"))
+        reuse = False
+        if have and not args.overwrite:
+            with open(os.path.join(fill_dir, "fill_meta.json")) as fh:
+                reuse = json.load(fh).get("fill_hash") == P.fill_hash(p)
+            if not reuse:
+                cli.fail(f"{fill_dir} holds a filled state made with other parameters; use --overwrite "
+                         f"or another --out", cli.EXIT_BAD_INPUT)
+        if reuse and stage == "all":
+            print(f"[tubeflow] reusing the filled state in {fill_dir}", flush=True)
+        else:
+            s = scene.fill()
+            if s["status"] != "ok":
+                print(f"[tubeflow] fill failed: {s['status']}: {s['message']}", file=sys.stderr, flush=True)
+                return cli.EXIT_UNSTABLE
+    if stage in ("all", "discharge"):
+        for do in p["orifice_diameters"]:
+            s = scene.discharge(fill_dir, do)
+            cli.rebuild_sweep_summary(out)
+            if s["status"] not in ("ok", "clogged"):
+                worst = cli.EXIT_UNSTABLE
+    return worst
+
+
+try:
+    code = main(sys.argv[1:])
+except SystemExit:
+    raise
+except (P.ParameterError, FileNotFoundError) as exc:
+    cli.fail(str(exc), cli.EXIT_BAD_INPUT)
+sys.exit(code)
