@@ -20,7 +20,7 @@ orifice of the same tube is excluded too.
 from __future__ import annotations
 
 import math
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Sequence
 
 import numpy as np
 

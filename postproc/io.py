@@ -338,8 +338,7 @@ def discover(paths: Sequence[str], max_depth: int = 3) -> Collection:
     for p in paths:
         p = os.path.abspath(p)
         if os.path.isfile(p):
-            if os.path.basename(p) != "samples.h5":
-                SampleFile(p)  # raises a clear "not a sample file" error if it is not one
+            SampleFile(p)  # a file named explicitly must be a sample file: raise if not
             p = os.path.dirname(p)
         if not os.path.isdir(p):
             raise SampleFileError(f"{p}: no such file or folder")
@@ -367,6 +366,10 @@ def discover(paths: Sequence[str], max_depth: int = 3) -> Collection:
                 coll.discharge.append(run)
     if not coll.discharge and not coll.fill:
         raise SampleFileError(f"{', '.join(paths)}: no run folders (no samples.h5) found")
+    readable = [r for r in coll.discharge + list(coll.fill.values()) if r.samples is not None]
+    if not readable:
+        first = (coll.discharge + list(coll.fill.values()))[0]
+        raise SampleFileError(f"no readable sample file: {first.error}")
     # sweep entries whose folder has no data (e.g. a run that failed before writing)
     have = {(r.sweep, round(r.orifice_diameter, 9)) for r in coll.discharge if math.isfinite(r.orifice_diameter)}
     for sweep, summ in coll.sweep_summaries.items():

@@ -15,8 +15,8 @@ Sphere (radius a, centre at distance s from the axis) ∩ cylinder of radius rho
 with L(c, s, rho) the area of the lens between a disc of radius c centred at distance s and
 the disc of radius rho at the origin. The integrand is smooth except where the slice circle
 becomes tangent to the cylinder, h = sqrt(a² - (rho ∓ s)²); the integral is split there and
-each piece done by Gauss–Legendre quadrature (relative error ~1e-9), so the result is exact
-to rounding for practical purposes. A shell's volume is V(rho_2) - V(rho_1).
+each piece done, after a smoothstep change of variable, by 24-point Gauss–Legendre quadrature
+(relative error below 1e-12: exact to rounding for practical purposes). A shell's volume is V(rho_2) - V(rho_1).
 """
 from __future__ import annotations
 
@@ -64,11 +64,15 @@ def sphere_cylinder_volume(centre_distance, sphere_radius, cylinder_radius):
     h1 = np.sqrt(np.clip(aa ** 2 - (rr - ss) ** 2, 0, None))
     h2 = np.where(rr + ss < aa, np.sqrt(np.clip(aa ** 2 - (rr + ss) ** 2, 0, None)), 0.0)
     total = np.zeros(ss.shape)
+    # smoothstep map h = lo + (hi - lo)(3u² - 2u³) on each piece: the (h - h_k)^(3/2) tangency
+    # behaviour at the piece ends becomes analytic in u, so Gauss-Legendre converges fast
+    u = 0.5 * (_GL_X + 1.0)
+    hmap, dh = 3 * u ** 2 - 2 * u ** 3, 6 * u * (1 - u)
     for lo, hi in ((np.zeros_like(h2), h2), (h2, h1), (h1, aa)):
-        half = 0.5 * (hi - lo)
-        h = (0.5 * (hi + lo))[:, None] + half[:, None] * _GL_X[None, :]
+        span = hi - lo
+        h = lo[:, None] + span[:, None] * hmap[None, :]
         c = np.sqrt(np.clip(aa[:, None] ** 2 - h ** 2, 0, None))
-        total += half * np.sum(_GL_W[None, :] * lens_area(c, ss[:, None], rr[:, None]), axis=1)
+        total += 0.5 * span * np.sum((_GL_W * dh)[None, :] * lens_area(c, ss[:, None], rr[:, None]), axis=1)
     out[part] = 2.0 * total  # symmetric in h
     return out
 

@@ -13,6 +13,7 @@ keeps working in an interpreter without scipy.
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Callable, Dict, Optional, Sequence
 
 import numpy as np
@@ -67,7 +68,7 @@ def fit_curve(func: Callable, x, y, p0: Sequence[float], sigma=None, bounds=(-np
     ``r2`` (unweighted), ``chi2_reduced`` (with the weights, NaN if unweighted), ``popt``.
     Raises ValueError when the fit does not converge or there are fewer points than parameters.
     """
-    from scipy.optimize import curve_fit
+    from scipy.optimize import OptimizeWarning, curve_fit
 
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -77,8 +78,10 @@ def fit_curve(func: Callable, x, y, p0: Sequence[float], sigma=None, bounds=(-np
         raise ValueError(f"fit needs at least {p} points for {p} parameters, got {n}")
     s = clean_sigma(sigma, n)
     try:
-        popt, pcov = curve_fit(func, x, y, p0=p0, sigma=s, absolute_sigma=absolute_sigma and s is not None,
-                               bounds=bounds, maxfev=maxfev)
+        with warnings.catch_warnings():  # an undefined covariance is reported as NaN intervals
+            warnings.simplefilter("ignore", OptimizeWarning)
+            popt, pcov = curve_fit(func, x, y, p0=p0, sigma=s, absolute_sigma=absolute_sigma and s is not None,
+                                   bounds=bounds, maxfev=maxfev)
     except (RuntimeError, ValueError) as exc:
         raise ValueError(f"fit did not converge: {exc}") from None
     dof = n - p
@@ -156,6 +159,12 @@ def time_average(values, n_batches: int = 10) -> Dict[str, np.ndarray]:
     a = np.asarray(values, dtype=float)
     if a.shape[0] == 0:
         raise ValueError("time_average: no samples")
+    with warnings.catch_warnings():  # all-NaN columns give NaN, which is what we want
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _time_average(a, n_batches)
+
+
+def _time_average(a: np.ndarray, n_batches: int) -> Dict[str, np.ndarray]:
     mean = np.nanmean(a, axis=0)
     blocks = [np.nanmean(a[idx], axis=0) for idx in batch_indices(a.shape[0], n_batches)]
     nb = len(blocks)

@@ -18,6 +18,7 @@ Velocities are *downward* speeds (m/s, positive down, v = -v_z), the thesis' pro
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Dict, Optional, Sequence
 
 import numpy as np
@@ -84,7 +85,8 @@ def ring_velocity_profile(r, vz, time, edges, window: Optional[Sequence[float]] 
         blocks.append(estimate(m & inside)[0])
     blocks = np.array(blocks)
     nb = np.sum(np.isfinite(blocks), axis=0)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # rings empty in some batches
         sd = np.nanstd(blocks, axis=0, ddof=1)
     ci = np.array([t975(k - 1) * s / math.sqrt(k) if k >= 2 else np.nan for k, s in zip(nb, sd)])
     few = count < min_crossings
@@ -137,22 +139,28 @@ def fit_gaussian_profile(r, velocity, velocity_ci95=None, tube_radius: Optional[
     return out
 
 
+_GRID = np.linspace(0.0, 1.0, 2001)
+
+
+def _max_velocity(p, r_slip: float) -> float:
+    """Maximum of the fitted profile over 0 <= r <= r_slip."""
+    return float(np.max(gaussian_profile(_GRID * r_slip, *p)))
+
+
 def _band_thickness(p, r_slip: float, level: float) -> float:
-    """Distance (m) from r_slip inward over which (v - v_slip)/(v_c - v_slip) rises to ``level``."""
-    grid = np.linspace(0.0, r_slip, 2001)
+    """Distance (m) from r_slip inward until (v - v_slip)/(v_max - v_slip) first reaches ``level``."""
+    grid = _GRID * r_slip
     v = gaussian_profile(grid, *p)
-    vs, vc = v[-1], v[0]
-    if not abs(vc - vs) > 0:
+    vs, vmax = v[-1], float(v.max())
+    if not abs(vmax - vs) > 0:
         return float("nan")
-    norm = (v - vs) / (vc - vs)
-    below = np.where(norm < level)[0]       # first radius (from the axis out) below the level
-    if below.size == 0:
+    norm = (v - vs) / (vmax - vs)
+    above = np.where(norm >= level)[0]      # the outermost radius at or above the level
+    i = int(above[-1])
+    if i == grid.size - 1:
         return 0.0
-    i = below[0]
-    if i == 0:
-        return float(r_slip)
-    # linear interpolation between grid[i-1] (>= level) and grid[i] (< level)
-    x0, x1, y0, y1 = grid[i - 1], grid[i], norm[i - 1], norm[i]
+    # linear interpolation between grid[i] (>= level) and grid[i+1] (< level)
+    x0, x1, y0, y1 = grid[i], grid[i + 1], norm[i], norm[i + 1]
     r_level = x0 + (level - y0) * (x1 - x0) / (y1 - y0) if y1 != y0 else x0
     return float(r_slip - r_level)
 
@@ -163,7 +171,9 @@ def profile_characteristics(fit: Dict[str, object], tube_radius: float, particle
     """Slip velocity, centre velocity, shear band and wall shear rate from an eq. 22 fit.
 
     * v_slip = v(r_s), r_s = R - d/2: speed of the particles touching the wall;
-    * v_c = v(0): centre-line speed;
+    * v_c = max of v over [0, r_s]: the centre (maximum) speed, thesis Fig. 5.9 — equal to the
+      axis speed v(0) (also reported, ``axis_velocity``) when the fitted peak sits on the axis
+      (B <= 0), and robust when a noisy fit puts it slightly off-axis;
     * shear-band thickness delta: the distance from r_s inward over which the normalised
       profile (v - v_slip)/(v_c - v_slip) rises from 0 to ``band_level``; reported in m and
       in particle diameters;
@@ -181,7 +191,8 @@ def profile_characteristics(fit: Dict[str, object], tube_radius: float, particle
 
     out = {}
     for name, func in (("slip_velocity", lambda q: float(gaussian_profile(rs, *q))),
-                       ("centre_velocity", lambda q: float(gaussian_profile(0.0, *q))),
+                       ("centre_velocity", lambda q: _max_velocity(q, rs)),
+                       ("axis_velocity", lambda q: float(gaussian_profile(0.0, *q))),
                        ("shear_band_thickness", lambda q: _band_thickness(q, rs, band_level)),
                        ("wall_shear_rate", shear_rate)):
         val, half = propagate(func, p, cov, n_draws=1000)
@@ -198,7 +209,7 @@ def profile_characteristics(fit: Dict[str, object], tube_radius: float, particle
 
 
 def normalised_profile(velocity, slip_velocity: float, centre_velocity: float):
-    """(v - v_slip) / (v_c - v_slip), the ordinate of thesis Fig. 5.10."""
+    """(v - v_slip) / (v_c - v_slip), the ordinate of thesis Fig. 5.10 (v_c: centre/maximum speed)."""
     return (np.asarray(velocity, dtype=float) - slip_velocity) / (centre_velocity - slip_velocity)
 
 

@@ -17,6 +17,7 @@ from typing import Callable, Dict, Optional, Sequence
 
 import numpy as np
 
+from tubeflow import schema
 from tubeflow.h5io import SampleWriter
 
 DENSITY = 3934.06
@@ -146,7 +147,7 @@ def system_samples(times: np.ndarray, n_inserted: int = 1000, discharged: Option
     dis = np.zeros(n, dtype=np.int64) if discharged is None else discharged.astype(np.int64)
     return dict(step=(times / 1e-5).astype(np.int64), time=times, n_present=n_inserted - dis, n_discharged=dis,
                 kinetic_energy=np.full(n, 1e-6), max_overlap_pp=np.full(n, 0.01),
-                max_overlap_pw=np.full(n, 0.01), mean_overlap_pp=np.full(n, 0.001))
+                max_overlap_pw=np.full(n, 0.01))
 
 
 def snapshot_tables(frames: Sequence[Dict[str, np.ndarray]], times: Sequence[float]) -> Dict[str, Dict[str, np.ndarray]]:
@@ -170,6 +171,21 @@ def snapshot_tables(frames: Sequence[Dict[str, np.ndarray]], times: Sequence[flo
 # ---------------------------------------------------------------------------------------
 # files and folders
 # ---------------------------------------------------------------------------------------
+def _schema_columns(table: str, cols: Dict[str, np.ndarray], n_segments: int, n_slabs: int) -> Dict[str, object]:
+    """The columns ``schema.TABLES[table]`` defines, from ``cols``; a column the generator
+    does not provide is zero-filled (so the helper follows the current schema)."""
+    n = len(next(iter(cols.values())))
+    out = {}
+    for c, (dt, _unit, _doc) in schema.TABLES[table]["columns"].items():
+        if c in cols:
+            v = np.asarray(cols[c])
+        else:
+            width = n_segments if (table, c) in schema.PER_SEGMENT else n_slabs if (table, c) in schema.PER_SLAB else None
+            v = np.array([""] * n, dtype=object) if dt == "str" else np.zeros((n,) if width is None else (n, width), dtype=dt)
+        out[c] = v.tolist() if v.ndim > 1 else v
+    return out
+
+
 def write_samples(path: str, stage: str, geo: Dict[str, float], arrays: Dict[str, np.ndarray],
                   tables: Dict[str, Dict[str, np.ndarray]], status: str = "ok", seed: int = 1,
                   n_inserted: int = 1000) -> str:
@@ -184,7 +200,7 @@ def write_samples(path: str, stage: str, geo: Dict[str, float], arrays: Dict[str
     w = SampleWriter(path, stage=stage, n_segments=n_segments, n_slabs=n_slabs, geometry=geo,
                      geometry_arrays=arrays, provenance=prov)
     for t, cols in tables.items():
-        w.add_rows(t, **{c: np.asarray(v).tolist() if np.ndim(v) > 1 else np.asarray(v) for c, v in cols.items()})
+        w.add_rows(t, **_schema_columns(t, cols, n_segments, n_slabs))
     if status == "running":
         w.flush()
         w.f.close()
@@ -256,3 +272,58 @@ def discharge_run(folder: str, orifice_diameter: float, mass_flow_rate: float, r
                    mass_flow_rate=mass_flow_rate, mass_flow_rate_ci95=0.03 * mass_flow_rate,
                    steady_window=[transient, duration])
     return write_run(folder, "discharge", geo, arrays, tables, summary, status=status)
+
+
+def lattice_frame(tube_radius: float, tube_length: float, d: float, rng, spacing: float = 1.0,
+                  jitter: float = 0.0) -> Dict[str, np.ndarray]:
+    """Spheres of diameter d on a simple cubic lattice (pitch ``spacing`` d) inside the tube
+    (centres within R - d/2), optionally jittered; one snapshot frame."""
+    h = spacing * d
+    g = np.arange(-tube_radius, tube_radius + h, h)
+    X, Y, Z = np.meshgrid(g, g, np.arange(d / 2, tube_length, h), indexing="ij")
+    x, y, z = X.ravel(), Y.ravel(), Z.ravel()
+    if jitter:
+        x = x + jitter * d * rng.standard_normal(x.size)
+        y = y + jitter * d * rng.standard_normal(x.size)
+    keep = np.hypot(x, y) <= tube_radius - d / 2
+    n = int(keep.sum())
+    return dict(id=np.arange(n), x=x[keep], y=y[keep], z=z[keep], vx=np.zeros(n), vy=np.zeros(n),
+                vz=np.zeros(n), radius=np.full(n, d / 2))
+
+
+def full_sweep(folder: str, C: float = 0.75, k: float = 1.5, phi: float = 0.6,
+               orifice_diameters: Sequence[float] = (0.0035, 0.0045, 0.0055, 0.0065), seed: int = 0,
+               duration: float = 0.6, statuses: Optional[Sequence[str]] = None,
+               profile=(0.05, 0.0, 0.004, 0.01)) -> str:
+    """A quick-case-like sweep (D = 10 mm, d = 1 mm, L = 30 mm): ``fill/`` with a static bed
+    and one discharge run per orifice with every table filled (planted Beverloo flow rates,
+    Gaussian velocity profile with parameters ``profile`` scaled by the flow rate, Janssen
+    walls, uniform slabs, lattice snapshots)."""
+    rng = np.random.default_rng(seed)
+    os.makedirs(folder, exist_ok=True)
+    geo0 = geometry()
+    d, R, L = geo0["particle_diameter"], geo0["tube_diameter"] / 2, geo0["tube_length"]
+    rho_b = phi * geo0["density"]
+    frame = lattice_frame(R, L, d, rng, spacing=1.0, jitter=0.02)
+    snaps = snapshot_tables([frame, frame], [0.1, 0.2])
+    arrays = geometry_arrays(geo0)
+    ts = np.arange(0.0, 0.2, 0.005)
+    sig = lambda z: janssen(L - z, 0.35, 0.008, rho_b, G, R)
+    fill_tables = dict(wall_samples=wall_samples(ts, arrays, sig, lambda z: 0.35 * sig(z), rng),
+                       slab_samples=slab_samples(ts, arrays, lambda z, t: phi + 0 * z, lambda z, t: 0 * z, d),
+                       system_samples=system_samples(ts), **snaps)
+    write_run(os.path.join(folder, "fill"), "fill", geo0, arrays, fill_tables, dict(stage="fill", n_inserted=1000))
+    entries = []
+    statuses = list(statuses or ["ok"] * len(orifice_diameters))
+    for do, status in zip(orifice_diameters, statuses):
+        W = float(beverloo_rate(do, C, k, rho_b, d))
+        A, B, Y, Z = profile
+        scale = W / float(beverloo_rate(orifice_diameters[0], C, k, rho_b, d))
+        prof = lambda r, s=scale: gaussian(r, A * s, B, Y, Z * s)
+        pc = plane_crossings(prof, R, d / 2, duration, 6000, rng)
+        sub = os.path.join(folder, f"orifice_{do:.5f}")
+        discharge_run(sub, do, W, rng, duration=duration, phi=phi, status=status,
+                      extra_tables=dict(plane_crossings=pc, **snapshot_tables([frame], [duration / 2])))
+        entries.append(dict(orifice_diameter=do, status=status, mass_flow_rate=W))
+    write_sweep_summary(folder, entries)
+    return folder

@@ -92,7 +92,7 @@ def fail(message: str, code: int) -> None:
 def rebuild_sweep_summary(out_dir: str) -> Dict[str, object]:
     """Collect every ``orifice_*/summary.json`` under ``out_dir`` into ``out_dir/summary.json``
     (under a file lock, so parallel jobs of one sweep do not lose each other's entries)."""
-    from .scene import write_json
+    from .runfiles import write_json
     lock_path = os.path.join(out_dir, ".summary.lock")
     with open(lock_path, "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -114,3 +114,34 @@ def rebuild_sweep_summary(out_dir: str) -> Dict[str, object]:
         write_json(os.path.join(out_dir, "summary.json"), data)
         fcntl.flock(lock, fcntl.LOCK_UN)
     return data
+
+
+def check_sweep(out_dir: str, preset: str) -> int:
+    """After a batch: every orifice of ``preset`` must have a summary with an accepted status.
+    Prints one line per run; returns the number of failed runs (yade-batch itself exits 0)."""
+    from .runfiles import orifice_run_name
+    bad = 0
+    for do in P.resolve(preset)["orifice_diameters"]:
+        path = os.path.join(out_dir, orifice_run_name(do), "summary.json")
+        if not os.path.exists(path):
+            print(f"[check] D_o = {do * 1e3:.3f} mm: no summary (job failed; see {out_dir}/orifice_{do!r}.log)")
+            bad += 1
+            continue
+        with open(path) as fh:
+            s = json.load(fh)
+        rate = (f"W = {s['mass_flow_rate'] * 1e3:.4g} +- {s['mass_flow_rate_ci95'] * 1e3:.2g} g/s"
+                if s.get("mass_flow_rate") is not None else "no flow rate")
+        print(f"[check] D_o = {do * 1e3:.3f} mm: {s['status']} ({s.get('stop_reason', '')}), {rate}, "
+              f"t = {s['t_simulated']:.3f} s, {s['wall_seconds']:.0f} s wall, "
+              f"{s['particle_steps_per_second']:.3g} particle-steps/s")
+        if s["status"] not in ("ok", "clogged"):
+            bad += 1
+    rebuild_sweep_summary(out_dir)
+    return bad
+
+
+if __name__ == "__main__":  # python3 -m tubeflow.cli check-sweep OUT PRESET
+    if len(sys.argv) == 4 and sys.argv[1] == "check-sweep":
+        sys.exit(1 if check_sweep(sys.argv[2], sys.argv[3]) else 0)
+    print("usage: python3 -m tubeflow.cli check-sweep OUT PRESET", file=sys.stderr)
+    sys.exit(2)

@@ -61,7 +61,7 @@ SPECS: List[Spec] = [
     _s("funnel_diameter", 0.020, "m", "diameter of the funnel's top rim", lo=0, open_lo=True, fill=True),
     _s("funnel_wall_angle", 60.0, "deg", "funnel wall angle from the horizontal (steeper than the angle of repose)", lo=30, hi=89, fill=True),
     _s("funnel_fill_fraction", 0.9, "1", "fill level of the funnel as a fraction of its height", lo=0, hi=1, open_lo=True, fill=True),
-    _s("orifice_diameters", [0.0035, 0.0045, 0.0055, 0.0065], "m", "orifice diameters discharged from the one filled state", kind="floatlist"),
+    _s("orifice_diameters", [0.004, 0.005, 0.006, 0.007], "m", "orifice diameters discharged from the one filled state", kind="floatlist"),
     _s("facets_per_circle", 24, "1", "facet resolution of tube, funnel and plate (segments per circle)", kind="int", lo=8, hi=512, fill=True),
     _s("wall_segments", 10, "1", "number of axial tube-wall segments (force/contact sampling bands)", kind="int", lo=1, hi=1000, fill=True),
     _s("slab_height", 0.0, "m", "height of the axial sampling slabs; 0 = two particle diameters", lo=0),
@@ -95,14 +95,15 @@ SPECS: List[Spec] = [
     _s("settle_kinetic_energy", 1e-4, "1", "settled when kinetic energy per particle < this * m g d", lo=0, open_lo=True, fill=True),
     _s("settle_time_max", 1.0, "s", "longest settle per insertion round", lo=0, open_lo=True, fill=True),
     # --- stopping rule of each discharge (whichever comes first) ---
-    _s("discharge_time_max", 1.5, "s", "longest simulated discharge time", lo=0, open_lo=True),
+    _s("discharge_time_max", 0.6, "s", "longest simulated discharge time", lo=0, open_lo=True),
     _s("funnel_low_fraction", 0.1, "1", "stop when particles above the tube fall below this fraction of those there at opening", lo=0, hi=1),
     _s("target_ci95_fraction", 0.03, "1", "stop when the flow rate's 95% half-width / rate <= this; 0 = off", lo=0, hi=1),
     _s("min_discharge_time", 0.25, "s", "no interval-based stop before this simulated time", lo=0),
     _s("clog_time", 0.2, "s", "no orifice crossing for this long after opening = clogged", lo=0, open_lo=True),
     _s("stop_check_interval", 0.02, "s", "how often the stopping rule is evaluated", lo=0, open_lo=True),
     # --- sampling ---
-    _s("record", True, "-", "record samples (off only for overhead benchmarks)", kind="bool"),
+    _s("record", True, "-", "record samples and run the sampling guards (off only for overhead benchmarks)", kind="bool"),
+    _s("engine_timing", False, "-", "measure the time spent per engine (O.timingEnabled) into summary.json", kind="bool"),
     _s("sample_interval", 0.005, "s", "interval of wall/slab/system samples", lo=0, open_lo=True),
     _s("snapshot_interval", 0.05, "s", "interval of full particle snapshots (positions, velocities); 0 = off", lo=0),
     _s("crossing_travel_fraction", 0.5, "1", "crossing checks every n steps with n*dt*v_impact <= this * d", lo=0, hi=5, open_lo=True),
@@ -168,12 +169,13 @@ def _check_number(spec: Spec, value: Any) -> float:
     return v
 
 
-def coerce(name: str, value: Any) -> Any:
+def coerce(name: str, value: Any, spec_by_name: Optional[Dict[str, Spec]] = None) -> Any:
     """Check one value against its spec and return it in canonical type."""
-    if name not in SPEC_BY_NAME:
+    spec_by_name = SPEC_BY_NAME if spec_by_name is None else spec_by_name
+    if name not in spec_by_name:
         raise ParameterError(f"unknown parameter {name!r}; known parameters: "
-                             + ", ".join(sorted(SPEC_BY_NAME)))
-    spec = SPEC_BY_NAME[name]
+                             + ", ".join(sorted(spec_by_name)))
+    spec = spec_by_name[name]
     if spec.kind == "float":
         return _check_number(spec, value)
     if spec.kind == "int":
@@ -228,7 +230,7 @@ def parse_assignments(items: Iterable[str]) -> Dict[str, Any]:
     return out
 
 
-def load_material_file(path: str) -> Dict[str, Any]:
+def load_material_file(path: str, spec_by_name: Optional[Dict[str, Spec]] = None) -> Dict[str, Any]:
     """A calibrated material file: JSON with a ``parameters`` object (see calibration/)."""
     try:
         with open(path) as fh:
@@ -240,27 +242,38 @@ def load_material_file(path: str) -> Dict[str, Any]:
     params = data.get("parameters") if isinstance(data, dict) else None
     if not isinstance(params, dict):
         raise ParameterError(f"material file {path!r} has no 'parameters' object")
+    spec_by_name = SPEC_BY_NAME if spec_by_name is None else spec_by_name
     for k in params:
-        if k not in SPEC_BY_NAME or not SPEC_BY_NAME[k].fill:
+        if k not in spec_by_name or not spec_by_name[k].fill:
             raise ParameterError(f"material file {path!r}: {k!r} is not a material/contact parameter")
     return params
 
 
 def resolve(preset: str = "quick", overrides: Optional[Dict[str, Any]] = None,
-            material_file: Optional[str] = None) -> Dict[str, Any]:
-    """Build and validate a full parameter set (defaults <- preset <- material <- overrides)."""
-    if preset not in PRESETS:
-        raise ParameterError(f"unknown preset {preset!r}; allowed: {', '.join(PRESETS)}")
-    values = {s.name: (list(s.default) if isinstance(s.default, list) else s.default) for s in SPECS}
-    values.update(PRESETS[preset])
+            material_file: Optional[str] = None, specs: Optional[List[Spec]] = None,
+            presets: Optional[Dict[str, Dict[str, Any]]] = None,
+            cross: Optional[Callable[[Dict[str, Any]], None]] = None) -> Dict[str, Any]:
+    """Build and validate a full parameter set (defaults <- preset <- material <- overrides).
+
+    ``specs``/``presets``/``cross`` default to the discharge scene's; other scenes (the
+    angle-of-repose heap) pass their own lists built from the same :class:`Spec`.
+    """
+    specs = SPECS if specs is None else specs
+    presets = PRESETS if presets is None else presets
+    cross = validate_cross if cross is None else cross
+    by_name = {s.name: s for s in specs}
+    if preset not in presets:
+        raise ParameterError(f"unknown preset {preset!r}; allowed: {', '.join(presets)}")
+    values = {s.name: (list(s.default) if isinstance(s.default, list) else s.default) for s in specs}
+    values.update(presets[preset])
     if material_file:
-        values.update(load_material_file(material_file))
+        values.update(load_material_file(material_file, by_name))
     for k, v in (overrides or {}).items():
-        if k not in SPEC_BY_NAME:
-            coerce(k, v)  # raises "unknown parameter"
+        if k not in by_name:
+            coerce(k, v, by_name)  # raises "unknown parameter"
         values[k] = v
-    values = {k: coerce(k, v) for k, v in values.items()}
-    validate_cross(values)
+    values = {k: coerce(k, v, by_name) for k, v in values.items()}
+    cross(values)
     return values
 
 

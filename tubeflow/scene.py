@@ -27,6 +27,7 @@ from yade.wrapper import (Bo1_Facet_Aabb, Bo1_Sphere_Aabb, ForceResetter, Insert
 from . import contacts, geometry, h5io, params as P, provenance, sampling
 from .domain import Domain
 from .packing import lattice_points
+from .runfiles import orifice_run_name, write_json
 from .timestep import choose_time_step, free_fall_velocity
 from .tracking import ParticleTracker
 
@@ -40,28 +41,6 @@ class SceneAbort(RuntimeError):
     def __init__(self, status: str, message: str):
         super().__init__(f"{status}: {message}")
         self.status = status
-
-
-def write_json(path: str, data: Dict) -> None:
-    """Write JSON atomically (temporary file + rename), so a kill never leaves half a file."""
-    tmp = path + ".tmp"
-    with open(tmp, "w") as fh:
-        json.dump(data, fh, indent=2, sort_keys=True, default=_json_default)
-    os.replace(tmp, path)
-
-
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o))
-
-
-def orifice_run_name(orifice_diameter: float) -> str:
-    return f"orifice_{orifice_diameter:.5f}"
 
 
 class TubeScene:
@@ -277,6 +256,10 @@ class TubeScene:
                 self.stop_reason = "ci_target"
         if self.stop_reason:
             O.pause()
+        elif t >= self.next_progress:
+            self.next_progress += 0.1
+            self.log(f"[tubeflow]   t = {t:.2f} s: {len(self.crossing_times)} crossings, "
+                     f"{self.tracker.n_present} present")
 
     def _cb_checkpoint(self) -> None:
         self.save_checkpoint()
@@ -297,50 +280,35 @@ class TubeScene:
         self.wall_sampler = sampling.WallSampler(self.walls)
         self.wall_sampler.set_bottom(self.walls["plug"])
         n_rounds_done = 0
-        settled = False
+        # insertion rounds: insert at every free lattice point, let the lattice collapse
+        # (kinetic energy 100x above the settle criterion), top up; then settle once, fully.
         for rnd in range(self.p["fill_rounds"]):
             existing = self._sphere_positions() if rnd else None
             pts = lattice_points(self.domain, self.p["particle_diameter"], self.d["fill_top"],
                                  self.p["lattice_spacing_factor"], self.p["lattice_jitter"],
                                  self.p["facets_per_circle"], self.p["funnel_wall_angle"], rng, existing)
-            if rnd and len(pts) == 0:
+            if rnd and len(pts) < 0.01 * self.n_inserted:
                 break
-            self.final_round = rnd == self.p["fill_rounds"] - 1
             self._insert(pts)
             ids = [b.id for b in O.bodies if b.dynamic]
             self.tracker = ParticleTracker(ids)
             self.n_inserted = len(ids)
             if rnd == 0:
-                n_total = self.n_inserted
-                self.ke_limit = self.p["energy_blowup_factor"] * n_total * self.d["particle_mass"] * GRAVITY * \
-                    self.d["domain_top"] * 10  # the fill starts with a free fall of the whole lattice
                 self._open_writer(os.path.join(fill_dir, "samples.h5"), "fill", float("nan"), self.n_inserted)
+            # the fill starts with the free fall of a whole lattice: a looser energy bound
+            self.ke_limit = 10 * self.p["energy_blowup_factor"] * self.n_inserted * self.d["particle_mass"] * \
+                GRAVITY * self.d["domain_top"]
             self.log(f"[tubeflow] fill round {rnd + 1}: inserted {len(pts)} (total {self.n_inserted})")
-            self._engines(self.p["settle_damping"], [
-                PyRunner(command="tf_sample()", iterPeriod=self.steps(self.p["sample_interval"]), label="sampler"),
-                PyRunner(command="tf_settle_rule()", iterPeriod=self.steps(0.005), label="settle_rule"),
-            ])
-            self.round_t0 = O.time
-            self.stop_reason = ""
-            self._run_until_paused()
+            self._settle(final=False)
             n_rounds_done += 1
             if self.status != "running":
                 break
-            settled = self.stop_reason == "settled"
-            if settled and not self.final_round and self._top_gap() < 0.5 * self.p["particle_diameter"]:
-                self.final_round = True   # already full: settle completely now
-                self.round_t0 = O.time
-                self.stop_reason = ""
-                self._run_until_paused()
-                settled = self.stop_reason == "settled"
-                n_rounds_done += 1
-                break
-            self.log(f"[tubeflow]   {self.stop_reason} after {O.time - self.round_t0:.3f} s, "
-                     f"KE ratio {self.settle_ratio:.2e}")
-        if self.status == "running" and not (settled and self.final_round):
-            self.status = "not_settled"
-            self.message = (f"kinetic energy ratio {self.settle_ratio:.3g} still above settle_kinetic_energy="
-                            f"{self.p['settle_kinetic_energy']} after settle_time_max={self.p['settle_time_max']} s")
+        if self.status == "running":
+            self._settle(final=True)
+            if self.status == "running" and self.stop_reason != "settled":
+                self.status = "not_settled"
+                self.message = (f"kinetic energy ratio {self.settle_ratio:.3g} still above settle_kinetic_energy="
+                                f"{self.p['settle_kinetic_energy']} after settle_time_max={self.p['settle_time_max']} s")
         # final static sample and snapshot of the settled bed
         self.ke_limit = self.p["energy_blowup_factor"] * self.n_inserted * self.d["particle_mass"] * GRAVITY * \
             self.d["domain_top"]
@@ -372,6 +340,19 @@ class TubeScene:
         self.log(f"[tubeflow] fill {status}: {self.n_inserted} particles, bed top {bed_top:.4g} m "
                  f"(target {self.d['fill_top']:.4g} m), {O.iter} steps, {summary['wall_seconds']:.1f} s")
         return summary
+
+    def _settle(self, final: bool) -> None:
+        """Run with settle damping until the kinetic-energy criterion (or settle_time_max)."""
+        self.final_round = final
+        self._engines(self.p["settle_damping"], [
+            PyRunner(command="tf_sample()", iterPeriod=self.steps(self.p["sample_interval"]), label="sampler"),
+            PyRunner(command="tf_settle_rule()", iterPeriod=self.steps(0.005), label="settle_rule"),
+        ])
+        self.round_t0 = O.time
+        self.stop_reason = ""
+        self._run_until_paused()
+        self.log(f"[tubeflow]   {'settle' if final else 'collapse'}: {self.stop_reason} after "
+                 f"{O.time - self.round_t0:.3f} s, kinetic energy ratio {self.settle_ratio:.2e}")
 
     def _top_gap(self) -> float:
         """How far the bed top lies below the fill target (m)."""
@@ -423,6 +404,7 @@ class TubeScene:
         self.last_z = self.tracker.z_prev
         self.funnel_at_open = int(np.count_nonzero(self.last_z > self.p["tube_length"]))
         self.crossing_times: List[float] = []
+        self.next_progress = 0.1
         self.max_overlap_seen, self.n_samples, self.snapshot_rows = 0.0, 0, 0
         self.ke_limit = self.p["energy_blowup_factor"] * self.n_inserted * self.d["particle_mass"] * GRAVITY * \
             (self.d["domain_top"] + self.d["drop_depth"])
@@ -441,7 +423,10 @@ class TubeScene:
         if self.p["checkpoint_interval"] > 0 and self.writer is not None:
             runners.append(PyRunner(command="tf_checkpoint()", iterPeriod=self.steps(self.p["checkpoint_interval"]),
                                     label="checkpointer"))
+        if not self.p["record"]:
+            runners = runners[:1] + runners[2:3]      # crossings + stop rule only: the bare cost
         self._engines(0.0, runners)
+        O.timingEnabled = bool(self.p["engine_timing"])
         self.log(f"[tubeflow] discharge D_o = {orifice_diameter * 1e3:.3f} mm: {self.n_inserted} particles, "
                  f"dt = {self.dt:.3g} s ({self.dtinfo['dt_limiting']}), crossing check every {self.crossing_period} steps")
         self._run_until_paused()
@@ -480,6 +465,8 @@ class TubeScene:
             steady_window=est["steady_window"] if est else None,
             n_crossings_in_window=est["n_crossings_in_window"] if est else None,
             fill_hash=self.fill_hash, parameters=self.p)
+        if self.p["engine_timing"]:
+            summary["engine_seconds"] = {(e.label or type(e).__name__): e.execTime * 1e-9 for e in O.engines}
         if self.writer is not None:
             self.writer.close(dict(status=self.status, stop_reason=self.stop_reason, wall_seconds=wall))
         write_json(os.path.join(run_dir, "summary.json"), summary)

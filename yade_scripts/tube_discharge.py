@@ -29,7 +29,8 @@ def main(argv):
     except P.ParameterError as exc:
         cli.fail(str(exc), cli.EXIT_BAD_INPUT)
 
-    from tubeflow.scene import TubeScene, orifice_run_name  # needs YADE
+    from tubeflow.runfiles import orifice_run_name
+    from tubeflow.scene import TubeScene  # needs YADE
     out = control["out"] or "."
     scene = TubeScene(p, out)
     if args.dry_run:

@@ -1,0 +1,178 @@
+"""Wall stresses vs depth, Janssen fit (thesis eq. 24) and the effective wall friction from
+the Mohr–Coulomb relation (eq. 23) in the saturated zone.
+
+Depth is measured down from the tube inlet (the funnel neck), depth = tube_length - z, as in
+the thesis' Fig. 5.13–5.14. Wall normal stress sigma_w = normal_force / segment area, shear
+stress tau_w = shear_force / area (positive: the wall holds the bed up).
+
+Eq. 24 (static bed, Janssen):  P(z) = (rho_b g R_t / (2 mu_eff)) (1 - exp(-2 mu_eff z / R_t)).
+
+The fit here keeps eq. 24's saturation stress P_sat = rho_b g R_t / (2 mu_eff), which is the
+axial force balance of the saturated zone (wall shear carries the weight: tau_w = rho_b g R_t / 2,
+and eq. 23 tau_w = mu_eff sigma_w), but lets the e-folding length lambda be free, since
+Janssen's stress ratio K enters it, lambda = R_t / (2 K mu_eff) (K = 1 gives eq. 24 exactly),
+and adds the stress sigma_0 the funnel above imposes at the inlet:
+
+    sigma_w(depth) = P_sat (1 - exp(-depth / lambda)) + sigma_0 exp(-depth / lambda).
+
+``saturation_length`` is lambda (m); the depth where 95 % of saturation is reached is
+3 lambda. Segments within ``exclude_bottom`` of the orifice plate (default: one orifice
+diameter, where the converging flow disturbs the stress) are left out of the fit.
+"""
+from __future__ import annotations
+
+import math
+from typing import Dict, Optional, Sequence
+
+import numpy as np
+
+from .stats import fit_curve, time_average
+
+
+def janssen_wall_stress(depth, mu_eff: float, saturation_length: float, bulk_density: float, g: float,
+                        tube_radius: float, top_stress: float = 0.0):
+    """Eq. 24 generalised (module docstring): sigma_w(depth) (Pa)."""
+    p_sat = bulk_density * g * tube_radius / (2.0 * mu_eff)
+    e = np.exp(-np.asarray(depth, float) / saturation_length)
+    return p_sat * (1.0 - e) + top_stress * e
+
+
+def mohr_coulomb_friction(shear_stress, normal_stress):
+    """Eq. 23: mu_eff = tau_w / sigma_w."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.asarray(shear_stress, float) / np.asarray(normal_stress, float)
+
+
+def fit_janssen(depth, normal_stress, bulk_density: float, g: float, tube_radius: float,
+                normal_stress_ci95=None, fit_top_stress: bool = True) -> Dict[str, object]:
+    """Fit the generalised eq. 24 to a wall normal-stress profile.
+
+    Returns mu_eff, saturation_length (lambda, m), top_stress (Pa), their ci95, the
+    saturation stress P_sat = rho_b g R / (2 mu_eff) with ci95, janssen_K = R / (2 mu_eff lambda),
+    saturation_depth_95 = 3 lambda, r2, n_points.
+    """
+    z = np.asarray(depth, float)
+    s = np.asarray(normal_stress, float)
+    good = np.isfinite(z) & np.isfinite(s)
+    sig = None if normal_stress_ci95 is None else np.asarray(normal_stress_ci95, float)[good]
+    z, s = z[good], s[good]
+    n_par = 3 if fit_top_stress else 2
+    if z.size < n_par + 1:
+        raise ValueError(f"Janssen fit (eq. 24) needs at least {n_par + 1} wall segments, got {z.size}")
+    pref = bulk_density * g * tube_radius / 2.0
+    s_max = float(np.max(s))
+    mu0 = pref / s_max if s_max > 0 else 0.5
+    lam0 = max(float(np.ptp(z)) / 3.0, 1e-6)
+    span = max(float(z.max()), 1e-6)
+    if fit_top_stress:
+        func = lambda x, mu, lam, top: janssen_wall_stress(x, mu, lam, bulk_density, g, tube_radius, top)
+        p0, names = [mu0, lam0, max(float(s[np.argmin(z)]), 0.0)], ["mu_eff", "saturation_length", "top_stress"]
+        bounds = ([1e-4, 1e-6 * span, -np.inf], [100.0, 1e3 * span, np.inf])
+    else:
+        func = lambda x, mu, lam: janssen_wall_stress(x, mu, lam, bulk_density, g, tube_radius)
+        p0, names = [mu0, lam0], ["mu_eff", "saturation_length"]
+        bounds = ([1e-4, 1e-6 * span], [100.0, 1e3 * span])
+    best = None
+    for lam_start in (lam0, 0.3 * lam0, 3 * lam0):
+        p0[1] = lam_start
+        try:
+            f = fit_curve(func, z, s, p0=list(p0), sigma=sig, bounds=bounds, names=names)
+        except ValueError:
+            continue
+        cost = float(np.sum(f["residuals"] ** 2))
+        if best is None or cost < best[0]:
+            best = (cost, f)
+    if best is None:
+        raise ValueError("Janssen fit (eq. 24) did not converge")
+    f = best[1]
+    out = dict(f["params"])
+    out.update({k + "_ci95": v for k, v in f["ci95"].items()})
+    if not fit_top_stress:
+        out.update(top_stress=0.0, top_stress_ci95=0.0)
+    mu, lam = out["mu_eff"], out["saturation_length"]
+    out["saturation_stress"] = pref / mu
+    out["saturation_stress_ci95"] = pref / mu ** 2 * out["mu_eff_ci95"]
+    out["janssen_K"] = tube_radius / (2.0 * mu * lam)
+    out["saturation_depth_95"] = 3.0 * lam
+    out.update(r2=f["r2"], n_points=int(z.size), chi2_reduced=f["chi2_reduced"])
+    # saturation far below the deepest segment: only P_sat / lambda is constrained (a nearly
+    # linear profile), so mu_eff and lambda are extrapolations
+    out["saturation_reached"] = bool(lam <= float(z.max()))
+    out["identifiable"] = bool(3.0 * lam <= 2.0 * float(z.max()))
+    if not out["identifiable"]:
+        out["note"] = (f"saturation not reached: 3 lambda = {3 * lam:.3g} m > 2 x the deepest fitted depth "
+                       f"{float(z.max()):.3g} m; mu_eff and lambda are extrapolated (see their intervals)")
+    return out
+
+
+def wall_stress_series(samples, window: Optional[Sequence[float]] = None, last_fraction: Optional[float] = None):
+    """Per-sample wall stresses: (time, z_mid, depth, sigma_w[n_t, n_seg], tau_w[n_t, n_seg])."""
+    cols = ["time", "normal_force", "shear_force"]
+    samples.require("wall_samples", cols, min_rows=1, analysis="walls")
+    ws = samples.read("wall_samples", cols)
+    area = samples.geo_array("wall_segment_area")
+    zm = 0.5 * (samples.geo_array("wall_segment_z_lower") + samples.geo_array("wall_segment_z_upper"))
+    t = ws["time"]
+    if window is not None:
+        sel = (t >= window[0]) & (t <= window[1])
+    elif last_fraction is not None and t.size:
+        sel = t >= t.max() - last_fraction * (t.max() - t.min())
+    else:
+        sel = np.ones(t.size, dtype=bool)
+    if not sel.any():
+        raise ValueError(f"{samples.path}: /wall_samples has no rows in the window {window}")
+    return t[sel], zm, samples.tube_length - zm, ws["normal_force"][sel] / area, ws["shear_force"][sel] / area
+
+
+def analyse_walls(samples, bulk_density: float, window: Optional[Sequence[float]] = None,
+                  last_fraction: Optional[float] = None, exclude_bottom: Optional[float] = None,
+                  saturated_lengths: float = 3.0, n_batches: int = 10) -> Dict[str, object]:
+    """Wall stress profiles, Janssen fit and eq. 23 in the saturated zone for one file.
+
+    ``window``: time window (discharge: the steady window); ``last_fraction``: use the end of
+    the record instead (static fill bed). The saturated zone is depth >= ``saturated_lengths``
+    lambda among the fitted segments; if the tube is shorter than that, the deepest third of
+    the fitted segments is used and ``saturated`` is False. mu_eff (eq. 23) = mean tau_w /
+    mean sigma_w over the zone, with a batch-means interval over time; ``saturated_pressure``
+    is the zone's mean sigma_w (the P of the inertial number).
+    """
+    t, zm, depth, sig, tau = wall_stress_series(samples, window, last_fraction)
+    g = samples.g_axial
+    R = samples.tube_radius
+    nb = min(n_batches, t.size)
+    ts, tt = time_average(sig, nb), time_average(tau, nb)
+    if exclude_bottom is None:
+        do = samples.orifice_diameter
+        exclude_bottom = do if math.isfinite(do) else 0.0
+    use = zm >= exclude_bottom
+    profile = dict(z=zm, depth=depth, normal_stress=ts["mean"], normal_stress_ci95=ts["ci95"],
+                   normal_stress_std=ts["std"], shear_stress=tt["mean"], shear_stress_ci95=tt["ci95"],
+                   shear_stress_std=tt["std"], used_in_fit=use, n_samples=int(t.size))
+    out = dict(profile=profile, exclude_bottom=float(exclude_bottom), bulk_density=bulk_density, g=g)
+    try:  # sigma_0 free with >= 4 segments; with 3, the plain two-parameter form
+        jf = fit_janssen(depth[use], ts["mean"][use], bulk_density, g, R, ts["ci95"][use],
+                         fit_top_stress=int(use.sum()) >= 4)
+    except ValueError as exc:
+        jf = None
+        out["janssen_error"] = str(exc)
+    out["janssen"] = jf
+    fitted = np.where(use)[0]
+    if jf is not None and math.isfinite(jf["saturation_length"]):
+        zone = fitted[depth[fitted] >= saturated_lengths * jf["saturation_length"]]
+    else:
+        zone = np.array([], dtype=int)
+    saturated = zone.size > 0
+    if not saturated and fitted.size:
+        zone = fitted[np.argsort(depth[fitted])[-max(1, fitted.size // 3):]]
+    if zone.size:
+        ratio = tau[:, zone].sum(axis=1) / sig[:, zone].sum(axis=1)
+        mu_series = time_average(ratio, nb)
+        p_series = time_average(sig[:, zone].mean(axis=1), nb)
+        out.update(mu_eff=float(tt["mean"][zone].sum() / ts["mean"][zone].sum()), mu_eff_ci95=float(mu_series["ci95"]),
+                   saturated_pressure=float(p_series["mean"]), saturated_pressure_ci95=float(p_series["ci95"]),
+                   saturated_shear_stress=float(tt["mean"][zone].mean()), saturated=bool(saturated),
+                   saturated_zone_depth=[float(depth[zone].min()), float(depth[zone].max())])
+    else:
+        out.update(mu_eff=None, mu_eff_ci95=None, saturated_pressure=None, saturated_pressure_ci95=None,
+                   saturated=False, saturated_zone_depth=None)
+    return out

@@ -1,0 +1,93 @@
+#!/usr/bin/env bash
+# tubeflow batch driver.
+#
+#   ./run_all.sh            the quick sweep: fill once, 4 orifices in parallel (2 jobs), report
+#   ./run_all.sh sweep PRESET [OUT]   the same for another preset (e.g. thesis: days of CPU)
+#   ./run_all.sh check      only check (and, as root, install) the dependencies
+#
+# Environment: JOBS (parallel jobs, default 2), OUT (output folder, default runs/<preset>).
+set -euo pipefail
+cd "$(dirname "$0")"
+ROOT=$(pwd)
+PY=/usr/bin/python3
+JOBS=${JOBS:-2}
+DEB_PACKAGES="yade python3-numpy python3-scipy python3-matplotlib python3-h5py python3-pytest"
+
+log() { echo "[run_all] $*"; }
+
+check_deps() {
+    local missing=""
+    command -v yade >/dev/null 2>&1 || missing="$missing yade"
+    command -v yade-batch >/dev/null 2>&1 || missing="$missing yade"
+    if [ -x "$PY" ]; then
+        for mod in numpy scipy matplotlib h5py pytest; do
+            "$PY" -c "import $mod" >/dev/null 2>&1 || missing="$missing python3-$mod"
+        done
+    else
+        missing="$missing python3"
+    fi
+    if [ -n "$missing" ]; then
+        if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
+            log "installing missing Debian packages:$missing"
+            apt-get update
+            DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends $DEB_PACKAGES
+        else
+            echo "tubeflow needs these Debian packages:$missing" >&2
+            echo "install them with:  sudo apt-get update && sudo apt-get install -y $DEB_PACKAGES" >&2
+            exit 1
+        fi
+    fi
+}
+
+# A yade-batch table with one line per orifice, all discharging the one filled state.
+write_table() {
+    local preset=$1 out=$2 table=$3
+    local diameters
+    diameters=$("$PY" -c "import sys; sys.path.insert(0, '$ROOT'); from tubeflow import params; print(' '.join(repr(x) for x in params.resolve('$preset')['orifice_diameters']))")
+    {
+        echo "description preset out stage orifice_diameters"
+        for d in $diameters; do
+            echo "orifice_$d '$preset' '$out' 'discharge' [$d]"
+        done
+    } > "$table"
+}
+
+sweep() {
+    local preset=$1 out=$2
+    mkdir -p "$out"
+    out=$(cd "$out" && pwd)
+    local t0=$SECONDS
+    log "preset $preset -> $out"
+    # 1. fill once (reused if a filled state with the same parameters is there)
+    if [ -f "$out/fill/fill_meta.json" ]; then
+        log "filled state found in $out/fill: reusing it"
+    else
+        yade -n -x yade_scripts/tube_discharge.py --preset "$preset" --stage fill --out "$out" 2>&1 \
+            | tee "$out/fill.log" | grep '^\[tubeflow\]' || true
+        [ "${PIPESTATUS[0]}" = "0" ] || { echo "fill failed: see $out/fill.log" >&2; exit 3; }
+    fi
+    # 2. every orifice from the filled state, JOBS at a time, through yade-batch
+    rm -rf "$out"/orifice_*
+    write_table "$preset" "$out" "$out/orifices.table"
+    (cd "$out" && yade-batch --job-threads=1 -j "$JOBS" --log "$out/@.log" --plot-update=0 \
+        "$out/orifices.table" "$ROOT/yade_scripts/tube_discharge.py" > "$out/batch.log" 2>&1) || true
+    # yade-batch exits 0 even when jobs fail: check every job's own summary
+    local bad=0
+    "$PY" -m tubeflow.cli check-sweep "$out" "$preset" || bad=1
+    # 3. analysis: figures, tables, report.json
+    "$PY" -m postproc report "$out" --out "$out/report" || { echo "report failed" >&2; bad=1; }
+    log "sweep finished in $((SECONDS - t0)) s; results in $out, report in $out/report"
+    return $bad
+}
+
+mode=${1:-quick}
+case "$mode" in
+    check)
+        check_deps; log "all dependencies present" ;;
+    quick)
+        check_deps; sweep quick "${OUT:-runs/quick}" ;;
+    sweep)
+        check_deps; preset=${2:?usage: ./run_all.sh sweep PRESET [OUT]}; sweep "$preset" "${3:-runs/$preset}" ;;
+    *)
+        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], check" >&2; exit 2 ;;
+esac

@@ -1,0 +1,97 @@
+"""Beverloo (eq. 1): planted C, k with noise -> recovered within the reported interval;
+an un-choked take-off at the large-orifice end is detected and excluded."""
+import numpy as np
+import pytest
+
+from postproc.beverloo import beverloo_analysis, beverloo_mass_flow_rate, detect_unchoking, fit_beverloo
+
+C_TRUE, K_TRUE = 0.75, 1.5
+D_P, RHO_B, G = 0.001, 0.6 * 3934.06, 9.81
+
+
+def planted(rng, orifices, rel_noise=0.02, tube_diameter=0.01):
+    W = beverloo_mass_flow_rate(orifices, C_TRUE, K_TRUE, RHO_B, D_P, G)
+    sigma = rel_noise * W
+    return W + sigma * rng.standard_normal(W.size), 1.96 * sigma
+
+
+def test_eq1_value():
+    # W = C rho_b sqrt(g) (Do - k d)^2.5 by hand for one point
+    assert beverloo_mass_flow_rate(0.005, 0.75, 1.5, 2000.0, 0.001, 9.81) == pytest.approx(
+        0.75 * 2000.0 * 9.81 ** 0.5 * 0.0035 ** 2.5, rel=1e-12)
+
+
+def test_planted_C_k_recovered_within_interval():
+    rng = np.random.default_rng(3)
+    Do = np.linspace(0.0035, 0.0075, 8)
+    W, ci = planted(rng, Do)
+    f = fit_beverloo(Do, W, ci, D_P, RHO_B, G)
+    assert abs(f["C"] - C_TRUE) <= f["C_ci95"]
+    assert abs(f["k"] - K_TRUE) <= f["k_ci95"]
+    assert f["C_ci95"] < 0.15 and f["k_ci95"] < 0.4  # the interval is informative
+
+
+def test_interval_coverage_is_about_95_percent():
+    hits_C = hits_k = 0
+    n = 200
+    Do = np.linspace(0.0035, 0.0075, 8)
+    for seed in range(n):
+        W, ci = planted(np.random.default_rng(1000 + seed), Do)
+        f = fit_beverloo(Do, W, ci, D_P, RHO_B, G)
+        hits_C += abs(f["C"] - C_TRUE) <= f["C_ci95"]
+        hits_k += abs(f["k"] - K_TRUE) <= f["k_ci95"]
+    assert 0.89 * n <= hits_C <= 0.995 * n
+    assert 0.89 * n <= hits_k <= 0.995 * n
+
+
+def test_two_tube_diameters_one_curve():
+    rng = np.random.default_rng(6)  # one draw; the ~95 % coverage is checked above
+    Do = np.r_[np.linspace(0.003, 0.0055, 5), np.linspace(0.0035, 0.0075, 6)]
+    W, ci = planted(rng, Do)
+    tube = np.r_[np.full(5, 0.007747), np.full(6, 0.010922)]
+    pts = [dict(orifice_diameter=a, mass_flow_rate=b, mass_flow_rate_ci95=c, particle_diameter=D_P,
+                tube_diameter=t, density=3934.06, packing_fraction=0.6) for a, b, c, t in zip(Do, W, ci, tube)]
+    res = beverloo_analysis(pts, g=G)
+    assert res["unchoked_orifice_diameter"] is None
+    assert abs(res["C"] - C_TRUE) <= res["C_ci95"] and abs(res["k"] - K_TRUE) <= res["k_ci95"]
+    assert res["bulk_density"] == pytest.approx(RHO_B)
+
+
+def test_unchoking_takeoff_excluded_and_reported():
+    rng = np.random.default_rng(8)
+    Do = np.linspace(0.0030, 0.0090, 9)
+    W, ci = planted(rng, Do, rel_noise=0.015)
+    phi = np.full(Do.size, 0.6) + 0.003 * rng.standard_normal(Do.size)
+    # take-off above 7.5 mm: flow leaves the curve and the tube goes dilute
+    W[Do >= 0.0075] *= np.array([1.35, 1.8, 2.4])
+    phi[Do >= 0.0075] = [0.52, 0.45, 0.40]
+    pts = [dict(orifice_diameter=a, mass_flow_rate=b, mass_flow_rate_ci95=c, particle_diameter=D_P,
+                tube_diameter=0.01, density=3934.06, packing_fraction=p) for a, b, c, p in zip(Do, W, ci, phi)]
+    res = beverloo_analysis(pts, g=G)
+    assert res["unchoked_orifice_diameter"] == pytest.approx(0.0075)
+    assert [p["included"] for p in res["points"]] == [True] * 6 + [False] * 3
+    assert abs(res["C"] - C_TRUE) <= res["C_ci95"] and abs(res["k"] - K_TRUE) <= res["k_ci95"]
+
+
+def test_takeoff_detected_from_residual_alone():
+    rng = np.random.default_rng(9)
+    Do = np.linspace(0.0030, 0.0080, 8)
+    W, ci = planted(rng, Do, rel_noise=0.015)
+    W[-1] *= 1.5  # no packing data: only the residual tells
+    res = detect_unchoking(Do, W, ci, D_P, RHO_B, G)
+    assert res["unchoked_orifice_diameter"] == pytest.approx(Do[-1])
+    assert res["included"] == [True] * 7 + [False]
+
+
+def test_no_false_takeoff_on_clean_data():
+    false = 0
+    Do = np.linspace(0.0035, 0.0075, 8)
+    for seed in range(40):
+        W, ci = planted(np.random.default_rng(seed), Do)
+        false += detect_unchoking(Do, W, ci, D_P, RHO_B, G)["unchoked_orifice_diameter"] is not None
+    assert false <= 1
+
+
+def test_too_few_points():
+    with pytest.raises(ValueError, match="at least 3"):
+        fit_beverloo([0.004, 0.005], [1e-3, 2e-3], [1e-4, 1e-4], D_P, RHO_B)

@@ -1,0 +1,77 @@
+"""Walls: a Janssen profile (eq. 24) with known mu_eff and saturation length, written as wall
+forces in the documented layout, is recovered with its interval; eq. 23 in the saturated zone."""
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+import synthetic as S  # noqa: E402
+
+from postproc.io import SampleFile  # noqa: E402
+from postproc.walls import analyse_walls, fit_janssen, janssen_wall_stress, mohr_coulomb_friction  # noqa: E402
+
+MU, LAM, TOP = 0.35, 0.006, 20.0
+RHO_B, R = 0.6 * 3934.06, 0.005
+
+
+def test_eq24_limits():
+    # K = 1 (lambda = R / (2 mu)): the thesis' eq. 24 exactly
+    z = np.array([0.0, 0.001, 1.0])
+    p = janssen_wall_stress(z, MU, R / (2 * MU), RHO_B, S.G, R)
+    want = RHO_B * S.G * R / (2 * MU) * (1 - np.exp(-2 * MU * z / R))
+    assert p == pytest.approx(want, rel=1e-12)
+    assert mohr_coulomb_friction(2.0, 4.0) == pytest.approx(0.5)
+
+
+def make_file(tmp_path, seed=0, rel_noise=0.03, top=TOP):
+    rng = np.random.default_rng(seed)
+    geo = S.geometry(tube_length=0.05, orifice_diameter=0.004)
+    arrays = S.geometry_arrays(geo, n_segments=25)
+    L = geo["tube_length"]
+    sig = lambda z: S.janssen(L - z, MU, LAM, RHO_B, S.G, R, top)
+    ts = np.arange(0, 0.5, 0.005)
+    tables = dict(wall_samples=S.wall_samples(ts, arrays, sig, lambda z: MU * sig(z), rng, rel_noise=rel_noise))
+    return S.write_samples(str(tmp_path / f"samples{seed}.h5"), "discharge", geo, arrays, tables)
+
+
+def test_planted_janssen_recovered_within_interval(tmp_path):
+    res = analyse_walls(SampleFile(make_file(tmp_path)), RHO_B, window=[0.0, 0.5])
+    j = res["janssen"]
+    assert abs(j["mu_eff"] - MU) <= j["mu_eff_ci95"] and j["mu_eff_ci95"] < 0.02
+    assert abs(j["saturation_length"] - LAM) <= j["saturation_length_ci95"] and j["saturation_length_ci95"] < 0.001
+    assert abs(j["top_stress"] - TOP) <= j["top_stress_ci95"]
+    assert j["saturation_stress"] == pytest.approx(RHO_B * S.G * R / (2 * MU), rel=0.02)
+    # eq. 23 in the saturated zone (depth >= 3 lambda)
+    assert res["saturated"] is True
+    assert res["saturated_zone_depth"][0] >= 3 * j["saturation_length"]
+    assert abs(res["mu_eff"] - MU) <= max(res["mu_eff_ci95"], 0.005)
+    # the segments within one orifice diameter of the plate are not fitted
+    prof = res["profile"]
+    assert not prof["used_in_fit"][prof["z"] < 0.004].any() and prof["used_in_fit"][prof["z"] > 0.004].all()
+
+
+def test_interval_coverage_over_repeats(tmp_path):
+    hits = 0
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        depth = np.linspace(0.001, 0.05, 20)
+        true = S.janssen(depth, MU, LAM, RHO_B, S.G, R, TOP)
+        sd = 0.02 * true + 0.5
+        s = true + sd * rng.standard_normal(depth.size)
+        j = fit_janssen(depth, s, RHO_B, S.G, R, 1.96 * sd)
+        hits += abs(j["mu_eff"] - MU) <= j["mu_eff_ci95"] and abs(j["saturation_length"] - LAM) <= j["saturation_length_ci95"]
+    assert hits >= 16
+
+
+def test_short_tube_not_saturated(tmp_path):
+    rng = np.random.default_rng(1)
+    geo = S.geometry(tube_length=0.01, orifice_diameter=0.004)
+    arrays = S.geometry_arrays(geo, n_segments=10)
+    sig = lambda z: S.janssen(0.01 - z, MU, LAM, RHO_B, S.G, R)
+    ts = np.arange(0, 0.2, 0.005)
+    path = S.write_samples(str(tmp_path / "s.h5"), "discharge", geo, arrays,
+                           dict(wall_samples=S.wall_samples(ts, arrays, sig, lambda z: MU * sig(z), rng)))
+    res = analyse_walls(SampleFile(path), RHO_B, exclude_bottom=0.0)
+    assert res["saturated"] is False and res["mu_eff"] == pytest.approx(MU, abs=0.02)

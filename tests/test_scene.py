@@ -1,0 +1,187 @@
+"""Real tiny YADE scenes: conservation, static Janssen saturation, flow vs orifice, walls,
+determinism, exit codes, bad input. Each scene runs in seconds."""
+import json
+import os
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import ROOT, load_json, requires_yade, run_yade
+
+pytestmark = requires_yade
+
+
+def _h5(path):
+    return h5py.File(path, "r")
+
+
+def test_particles_are_conserved_through_fill_and_discharge(tiny_sweep):
+    fill = load_json(tiny_sweep / "fill" / "summary.json")
+    assert fill["status"] == "ok"
+    assert fill["n_present"] == fill["n_inserted"] > 300
+    sweep = load_json(tiny_sweep / "summary.json")
+    assert sweep["n_runs"] == 2
+    for run in sweep["runs"]:
+        assert run["n_inserted"] == fill["n_inserted"]
+        assert run["n_inserted"] == run["n_remaining"] + run["n_discharged"]
+        with _h5(tiny_sweep / run["run_dir"] / "samples.h5") as f:
+            n_cross = f["orifice_crossings/id"].shape[0]
+            ids = f["orifice_crossings/id"][:]
+            present = f["system_samples/n_present"][:]
+            gone = f["system_samples/n_discharged"][:]
+            assert np.all(present + gone == run["n_inserted"])      # at every sample
+            assert len(np.unique(ids)) == n_cross                   # each particle counted once
+            assert n_cross >= run["n_discharged"]                   # removal happens below the plate
+            assert n_cross - run["n_discharged"] < 60               # ... a few diameters below it
+
+
+def test_plugged_orifice_gives_no_flow(tiny_sweep):
+    with _h5(tiny_sweep / "fill" / "samples.h5") as f:
+        assert f["orifice_crossings/id"].shape[0] == 0
+        assert f["provenance"].attrs["status"] == "ok"
+        assert f["system_samples/n_discharged"][-1] == 0
+        creep = f["slab_samples/downward_volume_flow_rate"][-1].max() * f["geometry"].attrs["density"]
+    flowing = min(r["mass_flow_rate"] for r in load_json(tiny_sweep / "summary.json")["runs"])
+    assert creep < 0.05 * flowing          # the settled bed only creeps (KE criterion)
+
+
+def test_open_orifice_flow_is_positive_steady_and_grows_with_orifice(tiny_sweep):
+    runs = load_json(tiny_sweep / "summary.json")["runs"]
+    rates = [r["mass_flow_rate"] for r in runs]
+    assert all(r["status"] == "ok" for r in runs), [(r["status"], r["message"]) for r in runs]
+    assert all(w > 0 for w in rates)
+    assert rates[1] > 1.5 * rates[0]           # 4 mm -> 6 mm: Beverloo predicts ~3x
+    for r in runs:
+        t0, t1 = r["steady_window"]
+        assert 0 < t0 < t1 <= r["t_simulated"] + 1e-9
+        assert r["mass_flow_rate_ci95"] < 0.5 * r["mass_flow_rate"]
+        # steady: the discharged mass grows linearly over the window (rate of first and second half agree)
+        with _h5(tiny_sweep / r["run_dir"] / "samples.h5") as f:
+            t = np.sort(f["orifice_crossings/time"][:])
+        mid = 0.5 * (t0 + t1)
+        first = np.count_nonzero((t >= t0) & (t < mid))
+        second = np.count_nonzero((t >= mid) & (t < t1))
+        assert abs(first - second) < 4 * np.sqrt(first + second) + 5
+
+
+def test_no_particle_outside_the_walls_and_small_overlaps(tiny_sweep):
+    for name in ["fill"] + [r["run_dir"] for r in load_json(tiny_sweep / "summary.json")["runs"]]:
+        with _h5(tiny_sweep / name / "samples.h5") as f:
+            assert f["system_samples/n_outside"][:].max() == 0
+            assert f["system_samples/max_overlap_pp"][:].max() < 0.05
+            assert f["system_samples/max_overlap_pw"][:].max() < 0.05
+            # crossings of the orifice plane lie inside the hole
+            r = np.hypot(f["orifice_crossings/x"][:], f["orifice_crossings/y"][:])
+            if r.size:
+                assert r.max() < 0.5 * f["geometry"].attrs["orifice_diameter"]
+
+
+def test_summary_has_the_documented_keys(tiny_sweep):
+    keys = {"status", "orifice_diameter", "n_inserted", "n_discharged", "n_remaining", "dt", "steps",
+            "t_simulated", "wall_seconds", "particle_steps_per_second", "mass_flow_rate",
+            "mass_flow_rate_ci95", "steady_window"}
+    for r in load_json(tiny_sweep / "summary.json")["runs"]:
+        assert keys <= set(r)
+        prov = _h5(tiny_sweep / r["run_dir"] / "samples.h5")["provenance"].attrs
+        for k in ("dt_rayleigh", "dt_hertz", "dt_travel", "seed", "git_commit", "yade_version", "parameters_json"):
+            assert k in prov
+        assert prov["dt"] == pytest.approx(r["dt"])
+        assert prov["dt"] <= min(prov["dt_rayleigh"], prov["dt_hertz"], prov["dt_travel"])
+
+
+def test_static_wall_stress_saturates_with_depth(tmp_path):
+    """Plugged narrow tube, 5 D tall: the wall normal stress grows with depth ever more slowly
+    (Janssen, eq. 24) and stays far below the hydrostatic value rho_b g depth."""
+    out = tmp_path / "janssen"
+    proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny", "--stage", "fill", "--out", str(out),
+                    "--set", "tube_diameter=0.007", "--set", "tube_length=0.035", "--set", "wall_segments=7",
+                    "--set", "funnel_diameter=0.009", "--set", "orifice_diameters=[0.004]",
+                    "--set", "settle_kinetic_energy=1e-3")
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    with _h5(out / "fill" / "samples.h5") as f:
+        g = f["geometry"]
+        sigma = f["wall_samples/normal_force"][-1] / g["wall_segment_area"][:]
+        z_mid = 0.5 * (g["wall_segment_z_lower"][:] + g["wall_segment_z_upper"][:])
+        top = load_json(out / "fill" / "summary.json")["bed_top"]
+        phi = f["slab_samples/solid_volume"][-1] / g["slab_volume"][:]
+        rho_b = g.attrs["density"] * np.median(phi[phi > 0.3])
+    depth = top - z_mid
+    # the segment on the plate feels the corner; use the others, deepest first
+    sig, dep = sigma[1:][::-1], depth[1:][::-1]
+    hydro = rho_b * 9.81 * dep
+    assert np.all(sig[-2:] < 0.6 * hydro[-2:])                     # far below hydrostatic when deep
+    upper_slope = (sig[2] - sig[0]) / (dep[2] - dep[0])
+    lower_slope = (sig[-1] - sig[-3]) / (dep[-1] - dep[-3])
+    assert lower_slope < 0.5 * upper_slope, (sigma, depth)
+
+
+def _tiny_det_args(out):
+    return ["--preset", "tiny", "--out", str(out), "--set", "fill_rounds=1", "--set", "settle_time_max=0.1",
+            "--set", "settle_kinetic_energy=10.0", "--set", "discharge_time_max=0.06", "--set",
+            "orifice_diameters=[0.006]", "--set", "target_ci95_fraction=0", "--set", "tube_length=0.008",
+            "--set", "min_discharge_time=0.0"]
+
+
+def test_same_seed_gives_identical_output(tmp_path):
+    results = []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        proc = run_yade("yade_scripts/tube_discharge.py", *_tiny_det_args(out))
+        assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+        with _h5(out / "orifice_0.00600" / "samples.h5") as f:
+            results.append({k: f[k][:] for k in ("orifice_crossings/time", "orifice_crossings/id",
+                                                  "wall_samples/normal_force", "snapshots/z")})
+    for key in results[0]:
+        assert results[0][key].size > 0
+        assert np.array_equal(results[0][key], results[1][key]), key
+    # and a different seed gives a different packing
+    out = tmp_path / "seed2"
+    proc = run_yade("yade_scripts/tube_discharge.py", *_tiny_det_args(out), "--set", "seed=2")
+    assert proc.returncode == 0
+    with _h5(out / "orifice_0.00600" / "samples.h5") as f:
+        assert not np.array_equal(f["snapshots/z"][:], results[0]["snapshots/z"])
+
+
+def test_failing_script_makes_yade_exit_nonzero(tmp_path):
+    bad = tmp_path / "bad.py"
+    bad.write_text("raise RuntimeError('deliberate failure')\n")
+    proc = run_yade(str(bad))
+    assert proc.returncode != 0
+    ok = tmp_path / "ok.py"
+    ok.write_text("import sys\nsys.exit(0)\n")
+    assert run_yade(str(ok)).returncode == 0
+
+
+@pytest.mark.parametrize("setting, needle", [
+    ("particle_diameter=-0.001", "'particle_diameter'"),
+    ("orifice_diameters=[0.02]", "'orifice_diameters'"),
+    ("no_such_parameter=1", "unknown parameter 'no_such_parameter'"),
+    ("restitution_pp=1.5", "'restitution_pp'"),
+    ("restitution_pw=0", "'restitution_pw'"),
+])
+def test_bad_parameter_is_named_and_writes_nothing(tmp_path, setting, needle):
+    out = tmp_path / "out"
+    proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny", "--out", str(out), "--set", setting)
+    assert proc.returncode == 2
+    assert needle in proc.stderr
+    assert not out.exists()
+
+
+def test_existing_results_are_not_overwritten(tiny_sweep):
+    before = (tiny_sweep / "summary.json").read_bytes()
+    proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny", "--out", str(tiny_sweep))
+    assert proc.returncode == 2 and "exists" in proc.stderr
+    assert (tiny_sweep / "summary.json").read_bytes() == before
+
+
+def test_guard_stops_an_unstable_run_with_a_clear_status(tmp_path):
+    """A time step far beyond the stability limit must end with an 'unstable_*' status and no
+    flow rate, not with silent garbage."""
+    out = tmp_path / "unstable"
+    proc = run_yade("yade_scripts/tube_discharge.py", *_tiny_det_args(out)[2:], "--out", str(out),
+                    "--preset", "tiny", "--set", "dt_safety=6")
+    assert proc.returncode == 3, proc.stdout[-2000:] + proc.stderr[-2000:]
+    s = load_json(out / "fill" / "summary.json")
+    assert s["status"] in ("unstable_energy", "unstable_overlap", "leak")
+    assert not (out / "fill" / "filled.yade.gz").exists()

@@ -1,0 +1,31 @@
+"""Run-folder names and atomic JSON files (pure Python; shared by scenes, drivers, tests)."""
+from __future__ import annotations
+
+import json
+import os
+from typing import Dict
+
+import numpy as np
+
+
+def orifice_run_name(orifice_diameter: float) -> str:
+    """Folder of one orifice run inside a sweep folder, e.g. ``orifice_0.00350``."""
+    return f"orifice_{orifice_diameter:.5f}"
+
+
+def _json_default(o):
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+def write_json(path: str, data: Dict) -> None:
+    """Write JSON atomically (temporary file + rename), so a kill never leaves half a file."""
+    tmp = path + ".tmp"
+    with open(tmp, "w") as fh:
+        json.dump(data, fh, indent=2, sort_keys=True, default=_json_default)
+    os.replace(tmp, path)
