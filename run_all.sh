@@ -69,7 +69,7 @@ sweep() {
     # 2. every orifice from the filled state, JOBS at a time, through yade-batch
     rm -rf "$out"/orifice_*
     write_table "$preset" "$out" "$out/orifices.table"
-    (cd "$out" && yade-batch --job-threads=1 -j "$JOBS" --log "$out/@.log" --plot-update=0 \
+    (cd "$out" && yade-batch --job-threads=1 -j "$JOBS" --nice 0 --log "$out/@.log" --plot-update=0 \
         "$out/orifices.table" "$ROOT/yade_scripts/tube_discharge.py" > "$out/batch.log" 2>&1) || true
     # yade-batch exits 0 even when jobs fail: check every job's own summary
     local bad=0

@@ -37,14 +37,15 @@ def clearance_radius(z, container: str, radius: float, cone_wall_angle_deg: floa
 def heap_lattice_points(container: str, radius: float, cone_wall_angle_deg: float, fill_height: float,
                         particle_diameter: float, spacing_factor: float, jitter: float, n_facets: int,
                         rng: np.random.RandomState, existing: Optional[np.ndarray] = None,
-                        gap: float = 0.02) -> np.ndarray:
-    """Jittered simple-cubic insertion points (n, 3) inside the container up to ``fill_height``;
-    in top-up rounds, points that would overlap ``existing`` particles are dropped."""
+                        gap: float = 0.02, floor: float = 0.0) -> np.ndarray:
+    """Jittered simple-cubic insertion points (n, 3) inside the container from ``floor`` (the
+    top of the base) up to ``fill_height``; in top-up rounds, points that would overlap
+    ``existing`` particles are dropped."""
     d = particle_diameter
     r = 0.5 * d
     s = spacing_factor * d
     xs = np.arange(-radius, radius + 1e-12, s)
-    zs = np.arange(r * (1 + gap) + jitter * d, fill_height - r + 1e-12, s)
+    zs = np.arange(floor + r * (1 + gap) + jitter * d, fill_height - r + 1e-12, s)
     if zs.size == 0:
         return np.zeros((0, 3))
     X, Y, Z = np.meshgrid(xs, xs, zs, indexing="ij")
@@ -53,7 +54,7 @@ def heap_lattice_points(container: str, radius: float, cone_wall_angle_deg: floa
         pts = pts + rng.uniform(-jitter * d, jitter * d, size=pts.shape)
     rr = np.hypot(pts[:, 0], pts[:, 1])
     keep = rr <= clearance_radius(pts[:, 2], container, radius, cone_wall_angle_deg, r, n_facets, gap)
-    keep &= (pts[:, 2] >= r * (1 + gap)) & (pts[:, 2] <= fill_height - r)
+    keep &= (pts[:, 2] >= floor + r * (1 + gap)) & (pts[:, 2] <= fill_height - r)
     pts = pts[keep]
     if existing is not None and len(existing) and len(pts):
         from scipy.spatial import cKDTree
@@ -76,3 +77,22 @@ def count_outside_container(pos: np.ndarray, container: str, radius: float, cone
         slack = tolerance * particle_radius
         inside_z = z >= 0.0
     return int(np.count_nonzero(inside_z & (rr > wall + slack)))
+
+
+def rough_base_points(plate_radius: float, particle_diameter: float, spacing: float, jitter: float,
+                      rng: np.random.RandomState) -> np.ndarray:
+    """Centres (n, 3) of the rough base: a hexagonal layer of spacing ``spacing * d`` with a
+    random in-plane jitter of ``jitter * d``, resting on the plate (z = d / 2), inside
+    ``plate_radius``. With spacing 1.25 the gaps (<= 0.45 d) are too narrow for a particle to
+    reach the plate, and the pockets stop particles rolling."""
+    d = particle_diameter
+    s = spacing * d
+    n = int(math.ceil(plate_radius / s)) + 1
+    i, j = np.meshgrid(np.arange(-n, n + 1), np.arange(-2 * n, 2 * n + 1), indexing="ij")
+    x = (i + 0.5 * (j % 2)) * s
+    y = j * s * math.sqrt(0.75)
+    pts = np.column_stack([x.ravel(), y.ravel()])
+    if jitter > 0:
+        pts = pts + rng.uniform(-jitter * d, jitter * d, size=pts.shape)
+    pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= plate_radius - 0.5 * d]
+    return np.column_stack([pts, np.full(len(pts), 0.5 * d)])

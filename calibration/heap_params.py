@@ -55,8 +55,14 @@ HEAP_ONLY: List[Spec] = [
     _s("lift_speed", 0.0, "m/s", "speed at which the container is lifted; 0 = removed at once", lo=0, hi=5),
     _s("lift_clearance", 0.0, "m", "the lifted container is removed once its rim is this far above the "
        "highest particle; 0 = one particle diameter", lo=0),
-    _s("plate_radius", 0.0, "m", "radius of the base plate (particles beyond it have escaped); "
-       "0 = 3 container radii", lo=0),
+    _s("plate_radius", 0.0, "m", "radius of the base plate (particles rolling beyond it are removed); "
+       "0 = 2 container radii", lo=0),
+    _s("base", "rough", "-", "base plate: 'rough' (a jittered layer of fixed particles of the particle material "
+       "on the plate) or 'smooth' (the bare plate, wall material: spheres without rolling resistance roll away "
+       "on it and the heap spreads out)", kind="str", choices=("rough", "smooth")),
+    _s("base_spacing", 1.25, "1", "centre spacing of the rough base's hexagonal layer, in particle diameters",
+       lo=1.02, hi=1.9),
+    _s("base_jitter", 0.08, "1", "random jitter of the rough base's particles, in particle diameters", lo=0, hi=0.4),
     _s("heap_damping", 0.0, "1", "Newton numerical damping while the heap forms (0 = physical; the fill/settle "
        "stages use settle_damping)", lo=0, hi=0.9),
     # --- rest criterion and guards ---
@@ -68,8 +74,8 @@ HEAP_ONLY: List[Spec] = [
        open_lo=True),
     _s("check_interval", 0.005, "s", "how often the rest criterion and the guards are evaluated", lo=0,
        open_lo=True),
-    _s("max_escaped_fraction", 0.02, "1", "more particles than this fraction leaving the plate = 'escaped'",
-       lo=0, hi=1),
+    _s("max_escaped_fraction", 0.25, "1", "particles rolling over the plate edge are removed; more than this "
+       "fraction of them = 'escaped' (the heap spread over the plate)", lo=0, hi=1),
     # --- measurement of the angle (calibration/slope.py) ---
     _s("n_sectors", 12, "1", "azimuthal sectors: one flank fit each", kind="int", lo=3, hi=72),
     _s("apex_exclusion", 0.25, "1", "surface points above (1 - this) * heap height are the apex: excluded",
@@ -127,6 +133,9 @@ def validate_heap(p: Dict[str, Any]) -> None:
             "parameters 'rolling_friction_pp'/'rolling_friction_pw': values "
             f"{p['rolling_friction_pp']!r} and {p['rolling_friction_pw']!r} differ, but YADE's Hertz-Mindlin "
             "rolling resistance takes one value for all pairs; allowed: equal values in [0, 1]")
+    if p["base"] == "rough" and p["base_jitter"] >= 0.5 * (p["base_spacing"] - 1.0):
+        raise ParameterError(f"parameter 'base_jitter': value {p['base_jitter']!r} must be below half the base "
+                             f"layer's gap, (base_spacing - 1) / 2 = {0.5 * (p['base_spacing'] - 1.0):.4g}")
     if p["lattice_jitter"] >= 0.5 * (p["lattice_spacing_factor"] - 1.0):
         raise ParameterError(f"parameter 'lattice_jitter': value {p['lattice_jitter']!r} must be below half the "
                              f"lattice gap, (lattice_spacing_factor - 1) / 2 = "
@@ -155,7 +164,9 @@ def derived_heap(p: Dict[str, Any]) -> Dict[str, Any]:
         height = fill + 2 * d          # the cylinder reaches a little above the fill
     return dict(
         container_height=height, fill_height=fill,
-        plate_radius=p["plate_radius"] or 3 * R,
+        plate_radius=p["plate_radius"] or 2 * R,
+        # heights are measured from the top of the base (the rough layer's particles' tops)
+        base_top=d if p["base"] == "rough" else 0.0,
         lift_clearance=p["lift_clearance"] or d,
         surface_bin_width=p["surface_bin_width"] or d,
         particle_mass=p["density"] * math.pi * d ** 3 / 6,

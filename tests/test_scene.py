@@ -185,3 +185,65 @@ def test_guard_stops_an_unstable_run_with_a_clear_status(tmp_path):
     s = load_json(out / "fill" / "summary.json")
     assert s["status"] in ("unstable_energy", "unstable_overlap", "leak")
     assert not (out / "fill" / "filled.yade.gz").exists()
+
+
+def _resume_args(tiny_sweep, out):
+    return ["--preset", "tiny", "--stage", "discharge", "--filled", str(tiny_sweep / "fill"), "--out", str(out),
+            "--set", "orifice_diameters=[0.006]", "--set", "discharge_time_max=0.2", "--set",
+            "checkpoint_interval=0.05", "--set", "target_ci95_fraction=0", "--set", "sample_interval=0.004"]
+
+
+def _assert_no_gaps_or_duplicates(f, sample_interval_steps=None):
+    for table in ("system_samples", "wall_samples", "slab_samples"):
+        steps = f[table + "/step"][:]
+        assert np.all(np.diff(steps) > 0), table                   # no duplicate, in order
+        if sample_interval_steps:
+            assert np.all(np.diff(steps) == sample_interval_steps), table   # no gap
+    ids = f["orifice_crossings/id"][:]
+    assert len(np.unique(ids)) == len(ids)
+
+
+def test_killed_discharge_resumes_without_gaps_or_duplicates(tiny_sweep, tmp_path):
+    import shutil
+    import signal
+    import subprocess
+    import time as _time
+    from conftest import YADE
+    full = tmp_path / "full"
+    proc = run_yade("yade_scripts/tube_discharge.py", *_resume_args(tiny_sweep, full))
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    run_full = full / "orifice_0.00600"
+    ref = load_json(run_full / "summary.json")
+    # a run killed after its first checkpoint
+    killed = tmp_path / "killed"
+    cmd = [YADE, "-n", "-x", os.path.join(ROOT, "yade_scripts/tube_discharge.py"), *_resume_args(tiny_sweep, killed)]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ck = killed / "orifice_0.00600" / "checkpoint.json"
+    deadline = _time.time() + 120
+    while not ck.exists() and _time.time() < deadline and p.poll() is None:
+        _time.sleep(0.05)
+    _time.sleep(0.3)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert ck.exists()
+    assert not (killed / "orifice_0.00600" / "summary.json").exists()
+    with h5py.File(killed / "orifice_0.00600" / "samples.h5", "r") as f:   # readable after the kill
+        assert f["provenance"].attrs["status"] == "running"
+    t_ck = load_json(ck)["time"]
+    proc = run_yade("yade_scripts/tube_discharge.py", *_resume_args(tiny_sweep, killed), "--resume")
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    res = load_json(killed / "orifice_0.00600" / "summary.json")
+    assert res["status"] == "ok"
+    assert res["steps"] == ref["steps"] and res["t_simulated"] == pytest.approx(ref["t_simulated"])
+    assert res["n_inserted"] == res["n_remaining"] + res["n_discharged"]
+    with h5py.File(killed / "orifice_0.00600" / "samples.h5", "r") as f, h5py.File(run_full / "samples.h5", "r") as g:
+        period = int(np.median(np.diff(g["system_samples/step"][:])))
+        _assert_no_gaps_or_duplicates(f, period)
+        _assert_no_gaps_or_duplicates(g, period)
+        assert f["system_samples/step"].shape == g["system_samples/step"].shape
+        assert f["provenance"].attrs["status"] == "ok"
+        # identical up to the checkpoint the resumed run started from
+        a, b = f["orifice_crossings/time"][:], g["orifice_crossings/time"][:]
+        assert np.array_equal(np.sort(a[a < t_ck - 1e-9]), np.sort(b[b < t_ck - 1e-9]))
+    # the same flow rate within the intervals
+    assert abs(res["mass_flow_rate"] - ref["mass_flow_rate"]) < 2 * (res["mass_flow_rate_ci95"] + ref["mass_flow_rate_ci95"])

@@ -39,6 +39,8 @@ def build_parser(prog: str, description: str, stages: Tuple[str, ...] = ()) -> a
     if stages:
         ap.add_argument("--stage", default=stages[0], choices=stages, help="which stage(s) to run")
         ap.add_argument("--filled", default=None, help="folder with the filled state (default OUT/fill)")
+        ap.add_argument("--resume", action="store_true",
+                        help="continue killed discharges from their last checkpoint (appends to samples.h5)")
     return ap
 
 

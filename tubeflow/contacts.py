@@ -6,6 +6,13 @@ normal restitution and tangential restitution set separately through ``MatchMake
 by material id). Walls are ``hertzian=True`` facets: the facet acts as an infinite-radius
 body, so R_eq = R_particle as in the thesis (section 4.1.1).
 
+Alternative for the cost study (``contact_law="linear"``): YADE's linear visco-elastic law
+(``ViscElMat`` + ``Ip2_ViscElMat_ViscElMat_ViscElPhys`` + ``Law2_ScGeom_ViscElPhys_Basic``) with
+the same friction and restitution per pair and a constant contact duration t_c chosen equal to
+the Hertz impact duration (eq. 19 without its safety meaning) at the reference velocity
+``LINEAR_REFERENCE_VELOCITY``: the linear spring then has the Hertz stiffness of a typical
+dense-flow collision ("matched stiffness"). No rolling resistance in that law.
+
 Rolling friction (eq. 17): YADE's Mindlin law has an elastic-plastic rolling spring, moment
 increment = k_r * relative rotation, capped at |M| <= eta * R * |F_n|. With eta = mu_r the cap
 is the thesis' constant resisting torque mu_r |r_c| |F|; below the cap YADE's moment is
@@ -21,10 +28,14 @@ from typing import Dict
 
 from yade import O, utils  # noqa: F401  (inside YADE)
 from yade.wrapper import (FrictMat, Ig2_Facet_Sphere_ScGeom, Ig2_Sphere_Sphere_ScGeom,
-                          Ip2_FrictMat_FrictMat_MindlinPhys, InteractionLoop,
-                          Law2_ScGeom_MindlinPhys_Mindlin, MatchMaker)
+                          Ip2_FrictMat_FrictMat_MindlinPhys, Ip2_ViscElMat_ViscElMat_ViscElPhys,
+                          InteractionLoop, Law2_ScGeom_MindlinPhys_Mindlin, Law2_ScGeom_ViscElPhys_Basic,
+                          MatchMaker, ViscElMat)
 
-REFERENCE_OVERLAP = 1e-3  # fraction of d used to define "the" Hertz stiffness for k_r and linear k_n
+from .timestep import hertz_impact_time
+
+REFERENCE_OVERLAP = 1e-3  # fraction of d used to define "the" Hertz stiffness for k_r
+LINEAR_REFERENCE_VELOCITY = 0.1  # m/s: typical collision speed in the dense flow (linear law's t_c)
 
 
 def effective_modulus(p: Dict) -> float:
@@ -40,6 +51,13 @@ def hertz_normal_stiffness(p: Dict, overlap: float) -> float:
 
 def add_materials(p: Dict, wall_young_modulus: float):
     """Create the particle and wall materials; return (particle_material_id, wall_material_id)."""
+    if p["contact_law"] == "linear":
+        mats = []
+        for label, mu in (("particles", p["friction_pp"]), ("walls", p["friction_pw"])):
+            mats.append(O.materials.append(ViscElMat(density=p["density"], frictionAngle=math.atan(mu),
+                                                     young=p["young_modulus"], poisson=p["poisson_ratio"],
+                                                     label=label)))
+        return mats[0], mats[1]
     mat_p = O.materials.append(FrictMat(young=p["young_modulus"], poisson=p["poisson_ratio"],
                                         density=p["density"], frictionAngle=math.atan(p["friction_pp"]),
                                         label="particles"))
@@ -56,6 +74,14 @@ def _pairs(mat_p: int, mat_w: int, pp: float, pw: float) -> MatchMaker:
 def interaction_loop(p: Dict, mat_p: int, mat_w: int) -> InteractionLoop:
     """The labelled ``InteractionLoop`` for the chosen contact law."""
     fric = _pairs(mat_p, mat_w, math.atan(p["friction_pp"]), math.atan(p["friction_pw"]))
+    if p["contact_law"] == "linear":
+        tc = linear_contact_time(p)
+        ip2 = Ip2_ViscElMat_ViscElMat_ViscElPhys(
+            en=_pairs(mat_p, mat_w, p["restitution_pp"], p["restitution_pw"]),
+            et=_pairs(mat_p, mat_w, p["tangential_restitution_pp"], p["tangential_restitution_pw"]),
+            tc=_pairs(mat_p, mat_w, tc, tc), frictAngle=fric)
+        return InteractionLoop([Ig2_Sphere_Sphere_ScGeom(), Ig2_Facet_Sphere_ScGeom()], [ip2],
+                               [Law2_ScGeom_ViscElPhys_Basic()], label="interactions")
     rolling = p["rolling_friction_pp"] > 0
     ip2 = Ip2_FrictMat_FrictMat_MindlinPhys(
         en=_pairs(mat_p, mat_w, p["restitution_pp"], p["restitution_pw"]),
@@ -71,3 +97,10 @@ def interaction_loop(p: Dict, mat_p: int, mat_w: int) -> InteractionLoop:
         [ip2],
         [Law2_ScGeom_MindlinPhys_Mindlin(includeMoment=rolling)], label="interactions")
 
+
+
+def linear_contact_time(p: Dict) -> float:
+    """Contact duration of the linear law: the Hertz impact time (eq. 19, coefficient 2.94) of
+    two particles at LINEAR_REFERENCE_VELOCITY."""
+    return hertz_impact_time(0.5 * p["particle_diameter"], p["young_modulus"], p["poisson_ratio"],
+                             p["density"], LINEAR_REFERENCE_VELOCITY)

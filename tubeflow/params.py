@@ -82,7 +82,7 @@ SPECS: List[Spec] = [
     _s("rolling_friction_pp", 0.001, "1", "particle-particle rolling friction coefficient (YADE: one value for all pairs)", lo=0, hi=1, fill=True),
     _s("rolling_friction_pw", 0.001, "1", "particle-wall rolling friction coefficient (must equal rolling_friction_pp in YADE)", lo=0, hi=1, fill=True),
     _s("rolling_stiffness_factor", 2.25, "1", "k_r = factor * mu_r^2 * R^2 * k_n,ref (Ai et al. 2011)", lo=0, fill=True),
-    _s("contact_law", "hertz_mindlin", "-", "contact law", kind="str", choices=("hertz_mindlin",), fill=True),
+    _s("contact_law", "hertz_mindlin", "-", "contact law: Hertz-Mindlin, or linear visco-elastic at matched stiffness (cost study)", kind="str", choices=("hertz_mindlin", "linear"), fill=True),
     # --- numerics ---
     _s("dt_safety", 0.25, "1", "time step = dt_safety * min(Rayleigh, Hertz, travel) limits (eq. 18-20)", lo=0, hi=10, open_lo=True, fill=True),
     _s("impact_velocity", 0.0, "m/s", "impact/particle velocity for eq. 19-20; 0 = sqrt(2 g h), h = max(0.35 fill height, drop depth + largest orifice)", lo=0, fill=True),
@@ -135,6 +135,12 @@ PRESETS: Dict[str, Dict[str, Any]] = {
         orifice_diameters=[0.0030, 0.0035, 0.0040, 0.0045, 0.0050, 0.0055, 0.0060, 0.0065, 0.0070, 0.0075],
         wall_segments=25, facets_per_circle=48, sample_interval=0.002, snapshot_interval=0.02,
         discharge_time_max=5.0, settle_time_max=2.0,
+    ),
+    # The speed/accuracy study's reference (tubeflow.study): D/d = 8, one orifice, fixed-length runs.
+    "study": dict(
+        tube_diameter=0.008, tube_length=0.024, funnel_diameter=0.014, funnel_wall_angle=60.0,
+        particle_diameter=0.001, orifice_diameters=[0.005], wall_segments=6, discharge_time_max=0.5,
+        target_ci95_fraction=0.0, funnel_low_fraction=0.1, snapshot_interval=0.1, checkpoint_interval=0.0,
     ),
     # A few hundred particles: for tests (seconds per run).
     "tiny": dict(

@@ -46,12 +46,12 @@ class SceneAbort(RuntimeError):
 class TubeScene:
     """One parameter set; :meth:`fill` once, then :meth:`discharge` for each orifice."""
 
-    def __init__(self, p: Dict, out_dir: str, log=print):
+    def __init__(self, p: Dict, out_dir: str, log=None):
         self.p = p
         self.d = P.derived(p)
         self.domain = Domain.from_params(p, self.d)
         self.out = out_dir
-        self.log = log
+        self.log = log or (lambda msg: print(msg, flush=True))
         self.radius = 0.5 * p["particle_diameter"]
         velocity = p["impact_velocity"] or free_fall_velocity(self.d["characteristic_fall_height"], GRAVITY)
         self.dtinfo = choose_time_step(self.radius, p["young_modulus"], p["poisson_ratio"], p["density"],
@@ -262,7 +262,9 @@ class TubeScene:
                      f"{self.tracker.n_present} present")
 
     def _cb_checkpoint(self) -> None:
-        self.save_checkpoint()
+        if O.iter > self.iter0:
+            self.checkpoint_due = True   # written by the main loop between steps
+            O.pause()
 
     # ------------------------------------------------------------------ stage: fill
     def fill(self) -> Dict:
@@ -406,12 +408,54 @@ class TubeScene:
         self.crossing_times: List[float] = []
         self.next_progress = 0.1
         self.max_overlap_seen, self.n_samples, self.snapshot_rows = 0.0, 0, 0
+        self.wall_seconds_before = 0.0
+        self.run_dir = run_dir
+        self._open_writer(os.path.join(run_dir, "samples.h5"), "discharge", orifice_diameter, self.n_inserted)
+        self._discharge_engines()
+        self.log(f"[tubeflow] discharge D_o = {orifice_diameter * 1e3:.3f} mm: {self.n_inserted} particles, "
+                 f"dt = {self.dt:.3g} s ({self.dtinfo['dt_limiting']}), crossing check every {self.crossing_period} steps")
+        return self._discharge_loop(run_dir, wall_t0, cpu_t0)
+
+    def resume(self, fill_dir: str, orifice_diameter: float) -> Dict:
+        """Continue a killed discharge from its last checkpoint, appending to the same samples.h5
+        (every table is cut back to its length at the checkpoint: no gaps, no duplicates)."""
+        run_dir = os.path.join(self.out, orifice_run_name(orifice_diameter))
+        ck_path = os.path.join(run_dir, "checkpoint.json")
+        if not os.path.exists(ck_path):
+            raise FileNotFoundError(f"no checkpoint in {run_dir!r} (checkpoint.json); cannot resume")
+        wall_t0 = time.time()
+        cpu_t0 = time.process_time()
+        with open(ck_path) as fh:
+            ck = json.load(fh)
+        meta = self.load_filled(fill_dir)       # checks the fill parameters
+        O.reset()
+        O.load(os.path.join(run_dir, ck["state_file"]))
+        O.dt = self.dt
+        self.walls = ck["walls"]
+        self.mat_p, self.mat_w = meta["materials"]
+        self.n_inserted = meta["n_inserted"]
+        self.status, self.stop_reason, self.message = "running", "", ""
+        self.orifice_diameter = ck["orifice_diameter"]
+        self.t0, self.iter0 = ck["t0"], ck["iter0"]
+        self.tracker = ParticleTracker.from_state_dict(ck["tracker"])
+        self.last_z = self.tracker.z_prev
+        self.funnel_at_open = ck["funnel_at_open"]
+        self.crossing_times = ck["crossing_times"]
+        self.next_progress = ck["next_progress"]
+        self.max_overlap_seen, self.n_samples, self.snapshot_rows = ck["max_overlap_seen"], ck["n_samples"], ck["snapshot_rows"]
+        self.wall_seconds_before = ck["wall_seconds"]
+        self.run_dir = run_dir
+        self.writer = h5io.SampleWriter.open_for_resume(os.path.join(run_dir, "samples.h5"), ck["table_lengths"])
+        self._discharge_engines(ck["runner_iter_last"])
+        self.log(f"[tubeflow] resume D_o = {self.orifice_diameter * 1e3:.3f} mm at t = {self._now():.4f} s "
+                 f"(step {O.iter - self.iter0})")
+        return self._discharge_loop(run_dir, wall_t0, cpu_t0)
+
+    def _discharge_engines(self, iter_last: Optional[Dict[str, int]] = None) -> None:
         self.ke_limit = self.p["energy_blowup_factor"] * self.n_inserted * self.d["particle_mass"] * GRAVITY * \
             (self.d["domain_top"] + self.d["drop_depth"])
         self.wall_sampler = sampling.WallSampler(self.walls)
         self.wall_sampler.set_bottom(self.walls["plate"])
-        self.run_dir = run_dir
-        self._open_writer(os.path.join(run_dir, "samples.h5"), "discharge", orifice_diameter, self.n_inserted)
         runners = [
             PyRunner(command="tf_crossings()", iterPeriod=self.crossing_period, label="crossings"),
             PyRunner(command="tf_sample()", iterPeriod=self.steps(self.p["sample_interval"]), label="sampler"),
@@ -425,11 +469,26 @@ class TubeScene:
                                     label="checkpointer"))
         if not self.p["record"]:
             runners = runners[:1] + runners[2:3]      # crossings + stop rule only: the bare cost
+        for r in runners:
+            if iter_last and r.label in iter_last:
+                r.iterLast = iter_last[r.label]
         self._engines(0.0, runners)
         O.timingEnabled = bool(self.p["engine_timing"])
-        self.log(f"[tubeflow] discharge D_o = {orifice_diameter * 1e3:.3f} mm: {self.n_inserted} particles, "
-                 f"dt = {self.dt:.3g} s ({self.dtinfo['dt_limiting']}), crossing check every {self.crossing_period} steps")
-        self._run_until_paused()
+        self.checkpoint_due = False
+
+    def _discharge_loop(self, run_dir: str, wall_t0: float, cpu_t0: float) -> Dict:
+        """Run to discharge_time_max unless a callback pauses earlier; checkpoints are written
+        here, between two steps, so a resumed run continues from a consistent state."""
+        end_iter = self.iter0 + self.steps(self.p["discharge_time_max"])
+        while O.iter < end_iter:
+            O.run(end_iter - O.iter, True)
+            if self.checkpoint_due and self.status == "running" and not self.stop_reason:
+                self.checkpoint_due = False
+                self.save_checkpoint(wall_t0)
+                continue
+            break
+        if not self.stop_reason and self.status == "running":
+            self.stop_reason = "time_limit"
         return self._finish_discharge(run_dir, wall_t0, cpu_t0)
 
     def _flow_rate(self, t_end: float) -> Optional[Dict]:
@@ -442,7 +501,7 @@ class TubeScene:
     def _finish_discharge(self, run_dir: str, wall_t0: float, cpu_t0: float) -> Dict:
         t_sim = self._now()
         steps = O.iter - self.iter0
-        wall = time.time() - wall_t0
+        wall = self.wall_seconds_before + time.time() - wall_t0
         if self.status == "running":
             self.status = "ok"
         est = self._flow_rate(t_sim) if self.status == "ok" else None
@@ -477,17 +536,20 @@ class TubeScene:
         return summary
 
     # ------------------------------------------------------------------ checkpoints
-    def save_checkpoint(self) -> None:
+    def save_checkpoint(self, wall_t0: float) -> None:
         """State + tracker + table lengths, each written to a temporary name and renamed."""
         state = os.path.join(self.run_dir, "checkpoint.yade.gz")
         O.save(state + ".tmp.yade.gz")
         os.replace(state + ".tmp.yade.gz", state)
         h5io.checkpoint_row(self.writer, O.iter, self._now(), "checkpoint.yade.gz")
         write_json(os.path.join(self.run_dir, "checkpoint.json"), dict(
-            step=O.iter, time=self._now(), t0=self.t0, iter0=self.iter0, tracker=self.tracker.state_dict(),
-            crossing_times=self.crossing_times, snapshot_rows=self.snapshot_rows,
-            table_lengths=self.writer.table_lengths(), funnel_at_open=self.funnel_at_open,
-            walls=self.walls, orifice_diameter=self.orifice_diameter))
+            step=O.iter, time=self._now(), t0=self.t0, iter0=self.iter0, state_file="checkpoint.yade.gz",
+            tracker=self.tracker.state_dict(), crossing_times=self.crossing_times,
+            snapshot_rows=self.snapshot_rows, n_samples=self.n_samples, max_overlap_seen=self.max_overlap_seen,
+            next_progress=self.next_progress, table_lengths=self.writer.table_lengths(),
+            funnel_at_open=self.funnel_at_open, walls=self.walls, orifice_diameter=self.orifice_diameter,
+            runner_iter_last={e.label: e.iterLast for e in O.engines if isinstance(e, PyRunner)},
+            wall_seconds=self.wall_seconds_before + time.time() - wall_t0))
 
     # ------------------------------------------------------------------ dry run
     def dry_run(self, sample_steps: int = 30) -> Dict:

@@ -1,8 +1,8 @@
 """Funnel -> tube -> orifice discharge: fill once, discharge every orifice, sample to HDF5.
 
-    yade -n -x yade_scripts/tube_discharge.py [--preset quick|thesis|tiny] [--material FILE]
+    yade -n -x yade_scripts/tube_discharge.py [--preset quick|thesis|study|tiny] [--material FILE]
         [--set key=value ...] [--stage all|fill|discharge] [--filled DIR] --out DIR
-        [--overwrite] [--dry-run] [--list-params]
+        [--overwrite] [--resume] [--dry-run] [--list-params]
 
 Also runs as a yade-batch table line (columns = parameter names + preset/out/stage/...).
 Exit status: 0 every run ok (or clogged: a physical outcome), 2 bad input (nothing written),
@@ -40,6 +40,18 @@ def main(argv):
 
     stage = control["stage"] or "all"
     fill_dir = control["filled"] or os.path.join(out, "fill")
+    if args.resume:
+        worst = cli.EXIT_OK
+        for do in p["orifice_diameters"]:
+            run_dir = os.path.join(out, orifice_run_name(do))
+            if os.path.exists(os.path.join(run_dir, "summary.json")):
+                print(f"[tubeflow] {run_dir} is finished; nothing to resume", flush=True)
+                continue
+            s = scene.resume(fill_dir, do)
+            cli.rebuild_sweep_summary(out)
+            if s["status"] not in ("ok", "clogged"):
+                worst = cli.EXIT_UNSTABLE
+        return worst
     # refuse to overwrite finished results unless asked, before anything is written
     if not args.overwrite and stage in ("all", "discharge"):
         for do in p["orifice_diameters"]:

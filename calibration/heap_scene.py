@@ -1,0 +1,446 @@
+"""Angle-of-repose heap: fill -> settle -> lift -> rest -> measure (runs inside YADE).
+
+A cone (apex up, the thesis' Fig. 4.5) or a cylinder stands on a base plate; particles are
+inserted on a jittered lattice inside it and settle at rest (``fill`` with top-up rounds,
+then ``settle``, both with the fill's numerical damping like the discharge scene). The
+container is then removed at once or lifted at ``lift_speed`` and removed once its rim
+clears the heap (``lift``); the heap forms with physical contacts only (``rest``, Newton
+damping ``heap_damping``, default 0) until its kinetic energy stays below the rest
+criterion, or ``rest_time_max`` passes (status ``not_settled``: no angle is reported).
+``measure`` fits the free surface (:mod:`calibration.slope`).
+
+Contacts are the discharge scene's (:mod:`tubeflow.contacts`: Hertz-Mindlin, separate p-p and
+p-w friction and restitution); the plate and the container use the wall material. The
+default ``rough`` base covers the plate with a jittered hexagonal layer of fixed particles of
+the particle material (spheres with almost no rolling resistance roll away on a smooth plate
+like ball bearings and the heap spreads to a monolayer), so the heap's angle depends on the
+particle-particle contacts only; heights are measured from the top of that layer.
+The plate is one large triangular facet whose inscribed circle is the plate radius (no
+internal edges, so no sphere gets two plate contacts). It acts as a finite base: particles
+that roll beyond the plate radius are removed and counted (``n_escaped``; with almost no
+rolling resistance a sphere rolling off the heap would roll on for ever); too many of them
+means the heap spread over the whole plate (status ``escaped``).
+
+One callback, ``aor_check`` (a labelled PyRunner), samples the invariants, applies the
+guards (energy blow-up, overlap, leak through the container, escaped particles) and the
+current stage's stopping rule; it pauses the simulation when the stage is done or a guard
+fires.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from typing import Dict, List, Optional
+
+import numpy as np
+from yade import O, geom, utils
+from yade.minieigenHP import Vector3
+from yade.wrapper import (Bo1_Facet_Aabb, Bo1_Sphere_Aabb, ForceResetter, InsertionSortCollider,
+                          NewtonIntegrator, PyRunner, TranslationEngine)
+
+from tubeflow import contacts, h5io, provenance
+from tubeflow.runfiles import write_json
+from tubeflow.timestep import choose_time_step, free_fall_velocity
+
+from . import heap_params as HP
+from .heap_geometry import count_outside_container, heap_lattice_points, rough_base_points
+from .slope import measure_angle
+
+GRAVITY = 9.81
+HEAP_TABLES = ["heap_samples", "snapshot_index", "snapshots", "heap_surface", "heap_sectors"]
+GUARD_STATUSES = ("unstable_energy", "unstable_overlap", "leak", "escaped")
+# collider masks: bodies interact only if their masks share a bit, so the fixed base layer
+# never touches the fixed plate or container (YADE would create those inert interactions)
+MASK_PARTICLE, MASK_PLATE, MASK_BASE, MASK_CONTAINER = 7, 1, 2, 4
+
+
+class HeapScene:
+    """One heap: :meth:`run` does fill, settle, lift, rest and measure and returns the summary."""
+
+    def __init__(self, p: Dict, out_dir: str, log=print):
+        self.p = p
+        self.d = HP.derived_heap(p)
+        self.out = out_dir
+        self.log = log
+        self.radius = 0.5 * p["particle_diameter"]
+        velocity = p["impact_velocity"] or free_fall_velocity(max(self.d["fill_height"], p["particle_diameter"]),
+                                                              GRAVITY)
+        self.dtinfo = choose_time_step(self.radius, p["young_modulus"], p["poisson_ratio"], p["density"],
+                                       velocity, p["dt_safety"])
+        self.dt = self.dtinfo["dt"]
+        self.status = "running"
+        self.message = ""
+        self.stage = ""
+        self.stop_reason = ""
+        self.writer: Optional[h5io.SampleWriter] = None
+        self.n_escaped = 0
+        self.ke_ratio = float("inf")
+        self.max_overlap_seen = 0.0
+        self.snapshot_rows = 0
+        self.stage_times: Dict[str, float] = {}
+        self.wall_lift = 0.0
+        self.container: List[int] = []
+
+    # ------------------------------------------------------------------ helpers
+    def steps(self, seconds: float) -> int:
+        return max(1, int(round(seconds / self.dt)))
+
+    def _build(self) -> None:
+        O.reset()
+        O.dt = self.dt
+        self.mat_p, self.mat_w = contacts.add_materials(self.p, self.d["wall_young_modulus"])
+        kw = dict(material=self.mat_w, fixed=True, color=(0.6, 0.6, 0.7))
+        # base plate: one triangle whose inscribed circle has the plate radius
+        rp = self.d["plate_radius"]
+        verts = [Vector3(2 * rp * math.cos(a), 2 * rp * math.sin(a), 0.0)
+                 for a in (math.pi / 2, math.pi / 2 + 2 * math.pi / 3, math.pi / 2 + 4 * math.pi / 3)]
+        self.plate = O.bodies.append(utils.facet(verts, wire=False, mask=MASK_PLATE, **kw))
+        p, n = self.p, self.p["facets_per_circle"]
+        self.base_ids: List[int] = []
+        if p["base"] == "rough":
+            pts = rough_base_points(rp, p["particle_diameter"], p["base_spacing"], p["base_jitter"],
+                                    np.random.RandomState(p["seed"] + 7919))
+            self.base_ids = list(O.bodies.append([utils.sphere(tuple(pt), self.radius, material=self.mat_p,
+                                                               fixed=True, color=(0.4, 0.4, 0.4), mask=MASK_BASE)
+                                                  for pt in pts]))
+        H = self.d["container_height"]
+        if p["container"] == "cone":
+            # apex up; a small opening at the top avoids degenerate facets at the apex
+            r_top = min(p["particle_diameter"], 0.25 * p["container_radius"])
+            h = H - r_top * math.tan(math.radians(p["cone_wall_angle"]))
+            facets = geom.facetCone(center=Vector3(0, 0, 0.5 * h), radiusTop=r_top,
+                                    radiusBottom=p["container_radius"], height=h, segmentsNumber=n,
+                                    wallMask=4, wire=True, mask=MASK_CONTAINER, **kw)
+        else:
+            facets = geom.facetCylinder(center=Vector3(0, 0, 0.5 * H), radius=p["container_radius"], height=H,
+                                        segmentsNumber=n, wallMask=4, wire=True, mask=MASK_CONTAINER, **kw)
+        self.container = list(O.bodies.append(facets))
+
+    def _engines(self, damping: float, extra: Optional[list] = None) -> None:
+        O.engines = [
+            ForceResetter(),
+            InsertionSortCollider([Bo1_Sphere_Aabb(), Bo1_Facet_Aabb()],
+                                  verletDist=self.p["verlet_distance_fraction"] * self.radius, label="collider"),
+            contacts.interaction_loop(self.p, self.mat_p, self.mat_w),
+            NewtonIntegrator(gravity=(0, 0, -GRAVITY), damping=damping, label="newton"),
+        ] + (extra or []) + [
+            PyRunner(command="aor_check()", iterPeriod=self.steps(self.p["check_interval"]), label="check"),
+        ]
+        import __main__
+        __main__.aor_check = self._cb_check
+
+    def _refresh(self) -> None:
+        self.ids = [b.id for b in O.bodies if b.dynamic]
+        self.states = [O.bodies[i].state for i in self.ids]
+
+    def positions(self) -> np.ndarray:
+        pos = np.empty((len(self.states), 3))
+        for k, s in enumerate(self.states):
+            q = s.pos
+            pos[k, 0], pos[k, 1], pos[k, 2] = q[0], q[1], q[2]
+        return pos
+
+    def _velocities(self) -> np.ndarray:
+        vel = np.empty((len(self.states), 3))
+        for k, s in enumerate(self.states):
+            v = s.vel
+            vel[k, 0], vel[k, 1], vel[k, 2] = v[0], v[1], v[2]
+        return vel
+
+    # ------------------------------------------------------------------ callback and guards
+    def _abort(self, status: str, message: str) -> None:
+        if self.status == "running":
+            self.status, self.message = status, message
+            self.log(f"[aor] ABORT {status}: {message}")
+        O.pause()
+
+    def _max_overlap_pw(self) -> float:
+        m = 0.0
+        for fid in [self.plate] + self.container:
+            for i in O.interactions.withBody(fid):
+                if i.isReal and i.geom.penetrationDepth > m:
+                    m = i.geom.penetrationDepth
+        return m / self.p["particle_diameter"]
+
+    def _remove_escaped(self, pos: np.ndarray) -> np.ndarray:
+        """Particles that rolled over the plate's edge are removed (runoff: the plate is a finite
+        base, and a sphere with almost no rolling resistance would roll on forever). Falling
+        through the plate is a leak, being flung far above the fill an escape: both are guards."""
+        rr = np.hypot(pos[:, 0], pos[:, 1])
+        d = self.p["particle_diameter"]
+        off = rr > self.d["plate_radius"]
+        through = (~off) & (pos[:, 2] < -d)
+        flung = pos[:, 2] > 10 * self.d["fill_height"] + 10 * d
+        if through.any():
+            self._abort("leak", f"{int(through.sum())} particle(s) fell through the base plate")
+        elif flung.any():
+            self._abort("escaped", f"{int(flung.sum())} particle(s) flung above {10 * self.d['fill_height'] + 10 * d:.3g} m")
+        if off.any():
+            for k in np.nonzero(off)[0]:
+                O.bodies.erase(self.ids[int(k)])
+            self.n_escaped += int(off.sum())
+            self._refresh()
+            pos = pos[~off]
+            if self.n_escaped > self.p["max_escaped_fraction"] * self.n_inserted:
+                self._abort("escaped", f"{self.n_escaped} of {self.n_inserted} particles rolled off the plate "
+                                       f"(max_escaped_fraction={self.p['max_escaped_fraction']}): the heap spread "
+                                       f"over the whole plate; use a larger plate_radius")
+        return pos
+
+    def _cb_check(self) -> None:
+        pos = self.positions()
+        pos = self._remove_escaped(pos)
+        n = max(1, len(self.ids))
+        ke = float(utils.kineticEnergy())
+        self.ke_ratio = ke / (n * self.d["particle_mass"] * GRAVITY * self.p["particle_diameter"])
+        ov_pp = 0.5 * float(utils.maxOverlapRatio())
+        ov_pw = self._max_overlap_pw()
+        self.max_overlap_seen = max(self.max_overlap_seen, ov_pp, ov_pw)
+        top = float(pos[:, 2].max()) if len(pos) else 0.0
+        if self.writer is not None:
+            self.writer.add_row("heap_samples", step=O.iter, time=O.time, stage=self.stage, n_present=len(self.ids),
+                                n_escaped=self.n_escaped, kinetic_energy=ke, kinetic_energy_ratio=self.ke_ratio,
+                                max_overlap_pp=ov_pp, max_overlap_pw=ov_pw,
+                                wall_lift=self.wall_lift if self.container else float("nan"), heap_top=top)
+            if self.writer.pending("heap_samples") >= 20:
+                self.writer.flush()
+        limit = self.p["energy_blowup_factor"] * self.n_inserted * self.d["particle_mass"] * GRAVITY * \
+            self.d["fill_height"] * (10.0 if self.stage == "fill" else 1.0)
+        if not math.isfinite(ke) or ke > limit:
+            return self._abort("unstable_energy", f"kinetic energy {ke:.4g} J exceeds {limit:.4g} J "
+                                                  f"(energy_blowup_factor * N m g H)")
+        if max(ov_pp, ov_pw) > self.p["max_overlap_fraction"]:
+            return self._abort("unstable_overlap", f"overlap {max(ov_pp, ov_pw):.4g} d exceeds max_overlap_fraction="
+                                                   f"{self.p['max_overlap_fraction']}")
+        if self.stage in ("fill", "settle") and len(pos):
+            n_out = count_outside_container(pos, self.p["container"], self.p["container_radius"],
+                                            self.p["cone_wall_angle"], self.radius, self.p["leak_tolerance"])
+            if n_out:
+                return self._abort("leak", f"{n_out} particle centre(s) beyond the container wall")
+        if self.status == "running":
+            getattr(self, "_rule_" + self.stage)(top)
+
+    # ------------------------------------------------------------------ stage rules
+    def _rule_fill(self, top: float) -> None:
+        """Intermediate rounds only wait for the lattice to collapse (100x the settle criterion)."""
+        t = O.time - self.stage_t0
+        if t >= 0.02 and self.ke_ratio < 100 * self.p["settle_kinetic_energy"]:
+            self.stop_reason = "collapsed"
+            O.pause()
+        elif t >= self.p["settle_time_max"]:
+            self.stop_reason = "settle_time_max"
+            O.pause()
+
+    def _rule_settle(self, top: float) -> None:
+        t = O.time - self.stage_t0
+        if t >= 0.02 and self.ke_ratio < self.p["settle_kinetic_energy"]:
+            self.stop_reason = "settled"
+            O.pause()
+        elif t >= self.p["settle_time_max"]:
+            self.stop_reason = "settle_time_max"
+            O.pause()
+
+    def _rule_lift(self, top: float) -> None:
+        self.wall_lift = self.p["lift_speed"] * (O.time - self.stage_t0)
+        if self.wall_lift >= top + self.radius + self.d["lift_clearance"]:
+            self.stop_reason = "cleared"
+            O.pause()
+        elif O.time - self.stage_t0 > self.p["rest_time_max"] + (self.d["container_height"] + 0.1) / \
+                max(self.p["lift_speed"], 1e-9):
+            self.stop_reason = "lift_time_max"
+            O.pause()
+
+    def _rule_rest(self, top: float) -> None:
+        t = O.time - self.stage_t0
+        if self.ke_ratio >= self.p["rest_kinetic_energy"] or t < self.p["rest_time_min"]:
+            self.quiet_since = None
+        elif self.quiet_since is None:
+            self.quiet_since = O.time
+        if self.quiet_since is not None and O.time - self.quiet_since >= self.p["rest_hold_time"] - 0.5 * self.dt:
+            self.stop_reason = "at_rest"
+            O.pause()
+        elif t >= self.p["rest_time_max"]:
+            self.stop_reason = "rest_time_max"
+            O.pause()
+
+    # ------------------------------------------------------------------ stages
+    def _run_stage(self, stage: str, damping: float, extra: Optional[list] = None) -> None:
+        self.stage = stage
+        self.stop_reason = ""
+        self.stage_t0 = O.time
+        self._engines(damping, extra)
+        O.run(10 ** 9, True)
+        self.stage_times[stage] = self.stage_times.get(stage, 0.0) + O.time - self.stage_t0
+        if self.writer is not None:
+            self.writer.flush()
+
+    def fill(self) -> None:
+        """Lattice insertion rounds inside the container, each waiting for the lattice to collapse."""
+        self._build()
+        rng = np.random.RandomState(self.p["seed"])
+        p, d = self.p, self.d
+        self.n_inserted = 0
+        for rnd in range(p["fill_rounds"]):
+            existing = self.positions() if rnd else None
+            pts = heap_lattice_points(p["container"], p["container_radius"], p["cone_wall_angle"], d["fill_height"],
+                                      p["particle_diameter"], p["lattice_spacing_factor"], p["lattice_jitter"],
+                                      p["facets_per_circle"], rng, existing, floor=d["base_top"])
+            if rnd and len(pts) < 0.01 * self.n_inserted:
+                break
+            O.bodies.append([utils.sphere(tuple(pt), self.radius, material=self.mat_p, color=(0.85, 0.7, 0.3),
+                                          mask=MASK_PARTICLE) for pt in pts])
+            self._refresh()
+            self.n_inserted = len(self.ids) + self.n_escaped
+            if rnd == 0:
+                self._open_writer()
+            self.log(f"[aor] fill round {rnd + 1}: inserted {len(pts)} (total {self.n_inserted})")
+            self._run_stage("fill", p["settle_damping"])
+            if self.status != "running":
+                return
+
+    def settle(self) -> None:
+        """Full settle in the container (kinetic-energy criterion) and a snapshot of the bed."""
+        self._run_stage("settle", self.p["settle_damping"])
+        if self.status == "running" and self.stop_reason != "settled":
+            self.status = "not_settled"
+            self.message = (f"the filled container did not settle: kinetic energy ratio {self.ke_ratio:.3g} above "
+                            f"settle_kinetic_energy={self.p['settle_kinetic_energy']} after "
+                            f"settle_time_max={self.p['settle_time_max']} s")
+        self._snapshot()
+        self.log(f"[aor] settle: {self.stop_reason} after {self.stage_times['settle']:.3f} s, "
+                 f"{len(self.ids)} particles, kinetic energy ratio {self.ke_ratio:.2e}")
+
+    def lift(self) -> None:
+        """Remove the container at once, or lift it at lift_speed until it clears the heap."""
+        self.wall_lift = 0.0
+        if self.p["lift_speed"] > 0:
+            mover = TranslationEngine(ids=self.container, translationAxis=(0, 0, 1), velocity=self.p["lift_speed"],
+                                      label="lift")
+            self._run_stage("lift", self.p["heap_damping"], [mover])
+            self.log(f"[aor] lift: {self.stop_reason} after {self.stage_times['lift']:.3f} s "
+                     f"(lifted {self.wall_lift * 1e3:.2f} mm)")
+            if self.status == "running" and self.stop_reason != "cleared":
+                self.status, self.message = "not_settled", "the lifted container did not clear the heap"
+        for i in self.container:
+            O.bodies.erase(i)
+        self.container = []
+
+    def rest(self) -> None:
+        self.quiet_since = None
+        self._run_stage("rest", self.p["heap_damping"])
+        self.log(f"[aor] rest: {self.stop_reason} after {self.stage_times['rest']:.3f} s, "
+                 f"kinetic energy ratio {self.ke_ratio:.2e}, {self.n_escaped} escaped")
+        if self.status == "running" and self.stop_reason != "at_rest":
+            self.status = "not_settled"
+            self.message = (f"the heap was still moving after rest_time_max={self.p['rest_time_max']} s "
+                            f"(kinetic energy ratio {self.ke_ratio:.3g} > rest_kinetic_energy="
+                            f"{self.p['rest_kinetic_energy']}): no angle reported")
+
+    def measure(self) -> Dict:
+        pos = self.positions()
+        self._snapshot()
+        pos[:, 2] -= self.d["base_top"]          # heights above the base
+        p = self.p
+        m = measure_angle(pos, self.radius, n_sectors=p["n_sectors"], bin_width=self.d["surface_bin_width"],
+                          apex_exclusion=p["apex_exclusion"], toe_exclusion=p["toe_exclusion"],
+                          min_points_per_sector=p["min_points_per_sector"], axis_xy=None)
+        if self.writer is not None:
+            s = m["surface"]
+            ids = np.asarray(self.ids, dtype=np.int64)[s["index"]]
+            self.writer.add_rows("heap_surface", id=ids, sector=s["sector"], azimuth=s["azimuth"], r=s["r"], z=s["z"],
+                                 used=s["used"].astype(np.int8))
+            for row in m["sectors"]:
+                self.writer.add_row("heap_sectors", **{k: row[k] for k in schema_columns("heap_sectors")})
+            self.writer.flush()
+        return m
+
+    def _snapshot(self) -> None:
+        if self.writer is None:
+            return
+        pos, vel = self.positions(), self._velocities()
+        n = len(pos)
+        self.writer.add_rows("snapshots", id=self.ids, x=pos[:, 0], y=pos[:, 1], z=pos[:, 2], vx=vel[:, 0],
+                             vy=vel[:, 1], vz=vel[:, 2], radius=np.full(n, self.radius))
+        self.writer.add_row("snapshot_index", step=O.iter, time=O.time, start=self.snapshot_rows, count=n)
+        self.snapshot_rows += n
+        self.writer.flush()
+
+    # ------------------------------------------------------------------ output
+    def _open_writer(self) -> None:
+        p, d = self.p, self.d
+        prov = provenance.basic()
+        prov.update(parameters_json=json.dumps(p, sort_keys=True), seed=p["seed"], stage="heap",
+                    fill_hash=HP.run_hash(p), threads=int(O.numThreads), n_inserted=self.n_inserted)
+        for k in ("dt", "dt_rayleigh", "dt_hertz", "dt_travel", "dt_safety", "dt_limiting"):
+            prov[k] = self.dtinfo[k]
+        geometry = dict(container=p["container"], container_radius=p["container_radius"],
+                        container_height=d["container_height"], cone_wall_angle=p["cone_wall_angle"],
+                        fill_height=d["fill_height"], plate_radius=d["plate_radius"], lift_speed=p["lift_speed"],
+                        particle_diameter=p["particle_diameter"], density=p["density"],
+                        gravity_x=0.0, gravity_y=0.0, gravity_z=-GRAVITY)
+        self.writer = h5io.SampleWriter(os.path.join(self.out, "samples.h5"), stage="heap", n_segments=0, n_slabs=0,
+                                        geometry=geometry, geometry_arrays={}, provenance=prov, tables=HEAP_TABLES)
+
+    def run(self) -> Dict:
+        os.makedirs(self.out, exist_ok=True)
+        wall_t0 = time.time()
+        m: Dict = {}
+        self.fill()
+        if self.status == "running":
+            self.settle()
+        if self.status == "running":
+            self.lift()
+        if self.status == "running":
+            self.rest()
+        if self.status == "running" or (self.status == "not_settled" and len(getattr(self, "ids", []))):
+            try:
+                m = self.measure()
+            except ValueError as exc:
+                m = dict(ok=False, message=str(exc))
+        if self.status == "running":
+            if not m.get("ok"):
+                self.status, self.message = "measurement_failed", m.get("message", "")
+            elif self.p["container"] == "cone" and m["angle_deg"] >= self.p["cone_wall_angle"] - 2.0:
+                self.status = "container_limited"
+                self.message = (f"the heap kept the cone's shape (angle {m['angle_deg']:.1f} deg >= cone_wall_angle - 2 "
+                                f"= {self.p['cone_wall_angle'] - 2:.1f} deg): use a steeper cone")
+            else:
+                self.status = "settled"
+        return self._finish(m, wall_t0)
+
+    def _finish(self, m: Dict, wall_t0: float) -> Dict:
+        wall = time.time() - wall_t0
+        valid = self.status == "settled"
+        keys = ("angle_deg", "angle_ci95_deg", "angle_spread_deg", "angle_pooled_deg", "angle_com_deg")
+        res = {k: (float(m[k]) if valid and k in m else None) for k in keys}
+        # measured values of a heap that did not settle are kept apart, for diagnosis only
+        unsettled = {k: float(m[k]) for k in keys if not valid and k in m and m.get("ok")}
+        summary = dict(
+            stage="heap", status=self.status, message=self.message, stop_reason=self.stop_reason,
+            friction_pp=self.p["friction_pp"], friction_pw=self.p["friction_pw"], seed=self.p["seed"],
+            container=self.p["container"], lift_speed=self.p["lift_speed"], **res,
+            measured_but_not_valid=unsettled or None,
+            n_sectors_fitted=m.get("n_sectors_fitted"), heap_height=m.get("heap_height"),
+            fit_window=m.get("window"), radial_window=m.get("radial_window"),
+            sector_angles_deg=[s["angle_deg"] for s in m.get("sectors", [])] or None,
+            n_inserted=getattr(self, "n_inserted", 0), n_particles=len(getattr(self, "ids", [])),
+            n_escaped=self.n_escaped, t_simulated=O.time, stage_times=self.stage_times, steps=O.iter, dt=self.dt,
+            dt_limiting=self.dtinfo["dt_limiting"], kinetic_energy_ratio=self.ke_ratio,
+            max_overlap_fraction=self.max_overlap_seen, wall_seconds=wall,
+            particle_steps_per_second=len(getattr(self, "ids", [])) * O.iter / max(wall, 1e-9),
+            run_hash=HP.run_hash(self.p), parameters=self.p)
+        if self.writer is not None:
+            self.writer.close(dict(status=self.status, stop_reason=self.stop_reason, wall_seconds=wall))
+        write_json(os.path.join(self.out, "summary.json"), summary)
+        ang = f"{res['angle_deg']:.2f} +- {res['angle_ci95_deg']:.2f} deg (COM {res['angle_com_deg']:.2f})" \
+            if valid else "-"
+        self.log(f"[aor] {self.status}: friction_pp = {self.p['friction_pp']}, angle {ang}, "
+                 f"{summary['n_particles']} particles, t = {O.time:.3f} s, {O.iter} steps, {wall:.1f} s wall")
+        return summary
+
+
+def schema_columns(table: str) -> List[str]:
+    from tubeflow import schema
+    return list(schema.TABLES[table]["columns"])
