@@ -3,6 +3,8 @@
 #
 #   ./run_all.sh            the quick sweep: fill once, 4 orifices in parallel (2 jobs), report
 #   ./run_all.sh sweep PRESET [OUT]   the same for another preset (e.g. thesis: days of CPU)
+#   ./run_all.sh study      the speed/accuracy study (docs/study.csv, docs/study_pareto.png)
+#   ./run_all.sh bench      the performance benchmark (runs/bench/bench.json)
 #   ./run_all.sh check      only check (and, as root, install) the dependencies
 #
 # Environment: JOBS (parallel jobs, default 2), OUT (output folder, default runs/<preset>).
@@ -82,6 +84,12 @@ sweep() {
 
 mode=${1:-quick}
 case "$mode" in
+    study)
+        # speed against accuracy: one factor at a time, 2 parallel yade-batch jobs; -> docs/study.*
+        check_deps; "$PY" -m tubeflow.study --out "${OUT:-runs/study}" --jobs "$JOBS" --docs docs ;;
+    bench)
+        # particle-steps/s on 1 and 2 threads, per-engine shares, sampling overhead -> bench.json
+        check_deps; "$PY" -m tubeflow.bench --preset quick --out "${OUT:-runs/bench}" ;;
     check)
         check_deps; log "all dependencies present" ;;
     quick)
@@ -89,5 +97,5 @@ case "$mode" in
     sweep)
         check_deps; preset=${2:?usage: ./run_all.sh sweep PRESET [OUT]}; sweep "$preset" "${3:-runs/$preset}" ;;
     *)
-        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], check" >&2; exit 2 ;;
+        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], study, bench, check" >&2; exit 2 ;;
 esac

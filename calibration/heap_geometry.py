@@ -96,3 +96,37 @@ def rough_base_points(plate_radius: float, particle_diameter: float, spacing: fl
         pts = pts + rng.uniform(-jitter * d, jitter * d, size=pts.shape)
     pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= plate_radius - 0.5 * d]
     return np.column_stack([pts, np.full(len(pts), 0.5 * d)])
+
+
+def random_base_points(plate_radius: float, particle_diameter: float, coverage: float,
+                       rng: np.random.RandomState, min_gap: float = 0.02) -> np.ndarray:
+    """Centres (n, 3) of a disordered rough base: random sequential addition of non-overlapping
+    particles resting on the plate (z = d / 2) inside ``plate_radius`` until the area
+    ``coverage`` is reached (the jamming limit of random sequential addition is 0.547) or the
+    attempts run out. Its pockets differ in shape and depth, so no ordered packing grows on it."""
+    from scipy.spatial import cKDTree
+    d = particle_diameter
+    r_max = plate_radius - 0.5 * d
+    target = int(coverage * (r_max / (0.5 * d)) ** 2)
+    pts = np.zeros((0, 2))
+    tree = None
+    batch = max(64, target // 4)
+    for _ in range(200):
+        if len(pts) >= target:
+            break
+        rr = r_max * np.sqrt(rng.uniform(0, 1, batch))
+        ph = rng.uniform(0, 2 * math.pi, batch)
+        cand = np.column_stack([rr * np.cos(ph), rr * np.sin(ph)])
+        accepted = []
+        for c in cand:
+            if tree is not None and tree.query(c, k=1)[0] < d * (1 + min_gap):
+                continue
+            if accepted and np.min(np.hypot(*(np.asarray(accepted) - c).T)) < d * (1 + min_gap):
+                continue
+            accepted.append(c)
+            if len(pts) + len(accepted) >= target:
+                break
+        if accepted:
+            pts = np.vstack([pts, np.asarray(accepted)])
+            tree = cKDTree(pts)
+    return np.column_stack([pts, np.full(len(pts), 0.5 * d)])

@@ -57,12 +57,15 @@ HEAP_ONLY: List[Spec] = [
        "highest particle; 0 = one particle diameter", lo=0),
     _s("plate_radius", 0.0, "m", "radius of the base plate (particles rolling beyond it are removed); "
        "0 = 2 container radii", lo=0),
-    _s("base", "rough", "-", "base plate: 'rough' (a jittered layer of fixed particles of the particle material "
-       "on the plate) or 'smooth' (the bare plate, wall material: spheres without rolling resistance roll away "
-       "on it and the heap spreads out)", kind="str", choices=("rough", "smooth")),
-    _s("base_spacing", 1.25, "1", "centre spacing of the rough base's hexagonal layer, in particle diameters",
-       lo=1.02, hi=1.9),
-    _s("base_jitter", 0.08, "1", "random jitter of the rough base's particles, in particle diameters", lo=0, hi=0.4),
+    _s("base", "random", "-", "base plate: 'random' (a disordered layer of fixed particles of the particle "
+       "material, random sequential addition), 'hex' (a jittered hexagonal layer: an ordered packing grows on it "
+       "and traps even frictionless spheres at ~20 deg) or 'smooth' (the bare plate, wall material: spheres "
+       "without rolling resistance roll away on it and the heap spreads out)", kind="str",
+       choices=("random", "hex", "smooth")),
+    _s("base_coverage", 0.5, "1", "area fraction covered by the random base layer (jamming limit 0.547)",
+       lo=0.1, hi=0.54),
+    _s("base_spacing", 1.25, "1", "centre spacing of the hex base layer, in particle diameters", lo=1.02, hi=1.9),
+    _s("base_jitter", 0.08, "1", "random jitter of the hex base's particles, in particle diameters", lo=0, hi=0.4),
     _s("heap_damping", 0.0, "1", "Newton numerical damping while the heap forms (0 = physical; the fill/settle "
        "stages use settle_damping)", lo=0, hi=0.9),
     # --- rest criterion and guards ---
@@ -133,7 +136,7 @@ def validate_heap(p: Dict[str, Any]) -> None:
             "parameters 'rolling_friction_pp'/'rolling_friction_pw': values "
             f"{p['rolling_friction_pp']!r} and {p['rolling_friction_pw']!r} differ, but YADE's Hertz-Mindlin "
             "rolling resistance takes one value for all pairs; allowed: equal values in [0, 1]")
-    if p["base"] == "rough" and p["base_jitter"] >= 0.5 * (p["base_spacing"] - 1.0):
+    if p["base"] == "hex" and p["base_jitter"] >= 0.5 * (p["base_spacing"] - 1.0):
         raise ParameterError(f"parameter 'base_jitter': value {p['base_jitter']!r} must be below half the base "
                              f"layer's gap, (base_spacing - 1) / 2 = {0.5 * (p['base_spacing'] - 1.0):.4g}")
     if p["lattice_jitter"] >= 0.5 * (p["lattice_spacing_factor"] - 1.0):
@@ -166,7 +169,7 @@ def derived_heap(p: Dict[str, Any]) -> Dict[str, Any]:
         container_height=height, fill_height=fill,
         plate_radius=p["plate_radius"] or 2 * R,
         # heights are measured from the top of the base (the rough layer's particles' tops)
-        base_top=d if p["base"] == "rough" else 0.0,
+        base_top=d if p["base"] != "smooth" else 0.0,
         lift_clearance=p["lift_clearance"] or d,
         surface_bin_width=p["surface_bin_width"] or d,
         particle_mass=p["density"] * math.pi * d ** 3 / 6,

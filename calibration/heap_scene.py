@@ -45,7 +45,7 @@ from tubeflow.runfiles import write_json
 from tubeflow.timestep import choose_time_step, free_fall_velocity
 
 from . import heap_params as HP
-from .heap_geometry import count_outside_container, heap_lattice_points, rough_base_points
+from .heap_geometry import count_outside_container, heap_lattice_points, random_base_points, rough_base_points
 from .slope import measure_angle
 
 GRAVITY = 9.81
@@ -99,9 +99,12 @@ class HeapScene:
         self.plate = O.bodies.append(utils.facet(verts, wire=False, mask=MASK_PLATE, **kw))
         p, n = self.p, self.p["facets_per_circle"]
         self.base_ids: List[int] = []
-        if p["base"] == "rough":
-            pts = rough_base_points(rp, p["particle_diameter"], p["base_spacing"], p["base_jitter"],
-                                    np.random.RandomState(p["seed"] + 7919))
+        if p["base"] != "smooth":
+            base_rng = np.random.RandomState(p["seed"] + 7919)
+            if p["base"] == "random":
+                pts = random_base_points(rp, p["particle_diameter"], p["base_coverage"], base_rng)
+            else:
+                pts = rough_base_points(rp, p["particle_diameter"], p["base_spacing"], p["base_jitter"], base_rng)
             self.base_ids = list(O.bodies.append([utils.sphere(tuple(pt), self.radius, material=self.mat_p,
                                                                fixed=True, color=(0.4, 0.4, 0.4), mask=MASK_BASE)
                                                   for pt in pts]))
@@ -224,9 +227,13 @@ class HeapScene:
 
     # ------------------------------------------------------------------ stage rules
     def _rule_fill(self, top: float) -> None:
-        """Intermediate rounds only wait for the lattice to collapse (100x the settle criterion)."""
+        """An insertion round waits for the lattice to collapse: the top has stopped dropping
+        (by less than d/20 since the last check) and the kinetic energy is below 10x the
+        settle criterion; the last round then settles fully (:meth:`_rule_settle`)."""
         t = O.time - self.stage_t0
-        if t >= 0.02 and self.ke_ratio < 100 * self.p["settle_kinetic_energy"]:
+        dropping = self.last_top - top > 0.05 * self.p["particle_diameter"]
+        self.last_top = top
+        if t >= 0.03 and not dropping and self.ke_ratio < 10 * self.p["settle_kinetic_energy"]:
             self.stop_reason = "collapsed"
             O.pause()
         elif t >= self.p["settle_time_max"]:
@@ -295,8 +302,10 @@ class HeapScene:
             self.n_inserted = len(self.ids) + self.n_escaped
             if rnd == 0:
                 self._open_writer()
-            self.log(f"[aor] fill round {rnd + 1}: inserted {len(pts)} (total {self.n_inserted})")
+            self.last_top = float("inf")
             self._run_stage("fill", p["settle_damping"])
+            self.log(f"[aor] fill round {rnd + 1}: inserted {len(pts)} (total {self.n_inserted}), {self.stop_reason} "
+                     f"after {O.time - self.stage_t0:.3f} s")
             if self.status != "running":
                 return
 

@@ -247,3 +247,43 @@ def test_killed_discharge_resumes_without_gaps_or_duplicates(tiny_sweep, tmp_pat
         assert np.array_equal(np.sort(a[a < t_ck - 1e-9]), np.sort(b[b < t_ck - 1e-9]))
     # the same flow rate within the intervals
     assert abs(res["mass_flow_rate"] - ref["mass_flow_rate"]) < 2 * (res["mass_flow_rate_ci95"] + ref["mass_flow_rate_ci95"])
+
+
+def test_scene_runs_as_a_yade_batch_table_line(tmp_path):
+    """Parameters arrive through readParamsFromTable: same names as --set, plus run control."""
+    import subprocess
+    out = tmp_path / "batch_out"
+    table = tmp_path / "cases.table"
+    table.write_text(
+        "description preset out stage fill_rounds settle_time_max settle_kinetic_energy discharge_time_max "
+        "orifice_diameters target_ci95_fraction tube_length min_discharge_time seed\n"
+        f"ok_case 'tiny' '{out}' 'all' 1 0.1 10.0 0.04 [0.006] 0 0.008 0.0 7\n"
+        f"bad_case 'tiny' '{out}_bad' 'all' 1 0.1 10.0 0.04 [0.006] 0 0.008 0.0 -1\n")
+    proc = subprocess.run(["yade-batch", "--job-threads=1", "-j", "1", "--nice", "0", "--plot-update=0",
+                           "--log", str(tmp_path / "@.log"), str(table),
+                           os.path.join(ROOT, "yade_scripts/tube_discharge.py")],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0          # yade-batch exits 0 even when a job fails ...
+    s = load_json(out / "orifice_0.00600" / "summary.json")
+    assert s["status"] == "ok"
+    assert s["parameters"]["seed"] == 7 and s["parameters"]["tube_length"] == 0.008
+    assert s["parameters"]["orifice_diameters"] == [0.006]
+    # ... so the driver must look at each job: the bad line wrote nothing and its log names the value
+    assert not (tmp_path / "batch_out_bad").exists()
+    log = (tmp_path / "bad_case.log").read_text()
+    assert "'seed'" in log and "-1" in log
+
+
+def test_dry_run_estimates_without_running(tmp_path):
+    out = tmp_path / "dry"
+    proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny", "--dry-run", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    text = proc.stdout[proc.stdout.index("{"):proc.stdout.rindex("}") + 1]
+    info = json.loads(text)
+    for k in ("n_particles_estimate", "dt", "dt_limits", "total_steps_estimate", "cpu_hours_estimate",
+              "particle_steps_per_second"):
+        assert k in info
+    assert 300 < info["n_particles_estimate"] < 3000
+    assert info["dt"] <= min(info["dt_limits"].values())
+    assert info["cpu_hours_estimate"] > 0
+    assert not out.exists()

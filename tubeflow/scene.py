@@ -356,11 +356,6 @@ class TubeScene:
         self.log(f"[tubeflow]   {'settle' if final else 'collapse'}: {self.stop_reason} after "
                  f"{O.time - self.round_t0:.3f} s, kinetic energy ratio {self.settle_ratio:.2e}")
 
-    def _top_gap(self) -> float:
-        """How far the bed top lies below the fill target (m)."""
-        z = self.tracker.read_z()
-        return self.d["fill_top"] - (float(np.max(z)) + self.radius if len(z) else 0.0)
-
     def _run_until_paused(self, max_steps: int = 10 ** 9) -> None:
         """Run until a callback pauses the simulation (stop rule, settle rule or guard)."""
         O.run(max_steps, True)

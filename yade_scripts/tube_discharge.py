@@ -92,4 +92,8 @@ except SystemExit:
     raise
 except (P.ParameterError, FileNotFoundError) as exc:
     cli.fail(str(exc), cli.EXIT_BAD_INPUT)
+except RuntimeError as exc:
+    if getattr(exc, "status", None):          # SceneAbort: an invariant failed outside a callback
+        cli.fail(str(exc), cli.EXIT_UNSTABLE)
+    raise
 sys.exit(code)

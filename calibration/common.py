@@ -1,0 +1,182 @@
+"""Shared pieces of the calibration drivers (plain /usr/bin/python3): running YADE scenes
+as subprocesses, reusing finished run folders, writing record files. No YADE import.
+
+Run folders are named after a hash of every parameter except the searched ones, so two
+calibrations with different settings never share (or overwrite) a run, and every finished
+run is found again by the next invocation: that is what makes the drivers resumable.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+from typing import Dict, Iterable, List, Optional, Sequence
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+from tubeflow import params as P  # noqa: E402
+from tubeflow.runfiles import orifice_run_name, write_json  # noqa: E402
+
+
+class RunFailed(RuntimeError):
+    """A scene subprocess failed in a way that is not a physical outcome (exit 1 or 2)."""
+
+
+def yade_executable(name: Optional[str] = None) -> str:
+    exe = name or os.environ.get("TUBEFLOW_YADE") or shutil.which("yade") or "/usr/bin/yade"
+    return exe
+
+
+def params_hash(p: Dict, exclude: Iterable[str] = ()) -> str:
+    ex = set(exclude)
+    sub = {k: p[k] for k in sorted(p) if k not in ex}
+    return hashlib.sha256(json.dumps(sub, sort_keys=True).encode()).hexdigest()[:10]
+
+
+def set_args(overrides: Dict) -> List[str]:
+    """``--set key=value`` arguments; values as Python literals (repr), lists included."""
+    out: List[str] = []
+    for k in sorted(overrides):
+        out += ["--set", f"{k}={overrides[k]!r}"]
+    return out
+
+
+def run_scene(script: str, args: Sequence[str], log_path: str, yade: Optional[str] = None,
+              timeout: Optional[float] = None) -> int:
+    """Run ``yade -n -x script args`` single-threaded, its output to ``log_path``; the exit code."""
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    env.pop("YADE_BATCH", None)
+    os.makedirs(os.path.dirname(log_path), exist_ok=True)
+    cmd = [yade_executable(yade), "-n", "-x", os.path.join(ROOT, script), *args]
+    with open(log_path, "w") as log:
+        log.write("# " + " ".join(cmd) + "\n")
+        log.flush()
+        proc = subprocess.run(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env, timeout=timeout)
+    return proc.returncode
+
+
+def log_tail(path: str, n: int = 25) -> str:
+    try:
+        with open(path) as fh:
+            return "".join(fh.readlines()[-n:])
+    except OSError:
+        return ""
+
+
+def read_json(path: str) -> Optional[Dict]:
+    try:
+        with open(path) as fh:
+            return json.load(fh)
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def csv_floats(text: str, name: str) -> List[float]:
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise P.ParameterError(f"option {name}: {text!r} is not a comma-separated list of numbers")
+    if not vals:
+        raise P.ParameterError(f"option {name}: the list is empty")
+    return vals
+
+
+# ------------------------------------------------------------------------------ discharge runs
+def discharge_point(out_dir: str, preset: str, material: Optional[str], overrides: Dict,
+                    orifices: Sequence[float], yade: Optional[str] = None, log=print) -> Dict:
+    """Fill (once) and discharge ``orifices`` with the discharge scene in ``out_dir``, reusing
+    every finished orifice run whose parameters match. Returns dict(runs={d: {...}},
+    wall_seconds (cost of this call), reused (bool), statuses)."""
+    p = P.resolve(preset, dict(overrides, orifice_diameters=list(orifices)), material)
+    ref = {k: v for k, v in p.items() if k != "orifice_diameters"}
+    runs, missing = {}, []
+    for do in orifices:
+        s = read_json(os.path.join(out_dir, orifice_run_name(do), "summary.json"))
+        same = s is not None and {k: v for k, v in s.get("parameters", {}).items() if k != "orifice_diameters"} == ref
+        if same:
+            runs[do] = s
+        else:
+            missing.append(do)
+    wall = 0.0
+    if missing:
+        args = ["--preset", preset] + (["--material", material] if material else []) + \
+            set_args(dict(overrides, orifice_diameters=list(missing))) + ["--stage", "all", "--out", out_dir]
+        # a stale (other-parameter) orifice summary would block the scene: it is a re-run by design
+        stale = [do for do in missing if os.path.exists(os.path.join(out_dir, orifice_run_name(do), "summary.json"))]
+        if stale:
+            args.append("--overwrite")
+        t0 = time.time()
+        os.makedirs(out_dir, exist_ok=True)
+        n_logs = sum(1 for f in os.listdir(out_dir) if f.startswith("discharge_") and f.endswith(".log"))
+        log_path = os.path.join(out_dir, f"discharge_{n_logs}.log")
+        rc = run_scene("yade_scripts/tube_discharge.py", args, log_path, yade)
+        wall = time.time() - t0
+        if rc not in (0, 3):
+            raise RunFailed(f"tube_discharge.py exited {rc} in {out_dir} (see {log_path}):\n{log_tail(log_path)}")
+        for do in missing:
+            s = read_json(os.path.join(out_dir, orifice_run_name(do), "summary.json"))
+            if s is None:
+                if rc == 3:       # the fill was stopped by a guard: no orifice run
+                    fill = read_json(os.path.join(out_dir, "fill", "summary.json")) or {}
+                    s = dict(status="fill_" + str(fill.get("status", "failed")), mass_flow_rate=None,
+                             mass_flow_rate_ci95=None, message=fill.get("message", ""), wall_seconds=0.0)
+                else:
+                    raise RunFailed(f"no summary for D_o = {do} in {out_dir} (see {log_path})")
+            runs[do] = s
+    return dict(runs=runs, wall_seconds=wall, reused=not missing, parameters=p)
+
+
+# ------------------------------------------------------------------------------ record files
+def write_records(path: str, stage: str, tables: Dict[str, List[Dict]], attrs: Dict[str, object]) -> None:
+    """Write a calibration record file (HDF5, :mod:`tubeflow.schema` tables) atomically."""
+    from tubeflow import provenance
+    from tubeflow.h5io import SampleWriter
+    tmp = path + ".new"
+    prov = provenance.basic()
+    prov.update({k: (json.dumps(v) if isinstance(v, (dict, list)) else v) for k, v in attrs.items()})
+    w = SampleWriter(tmp, stage=stage, n_segments=0, n_slabs=0, geometry={}, geometry_arrays={},
+                     provenance=prov, tables=list(tables))
+    for t, rows in tables.items():
+        for row in rows:
+            w.add_row(t, **row)
+    w.close(dict(status="ok"))
+    os.replace(tmp, path)
+
+
+def finite_or_nan(v) -> float:
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return float("nan")
+    return v if math.isfinite(v) else float("nan")
+
+
+def material_file(path: str, p: Dict, names: Sequence[str], calibration: Dict, valid_for: Dict) -> Dict:
+    """Write a calibrated material file the discharge scene takes with ``--material``."""
+    from tubeflow import provenance
+    params = {k: p[k] for k in names}
+    for k in params:
+        spec = P.SPEC_BY_NAME.get(k)
+        if spec is None or not spec.fill:
+            raise AssertionError(f"{k} is not a material parameter of the discharge scene")
+    data = dict(parameters=params, calibration=calibration, valid_for=valid_for,
+                note=("Calibrated at the scale in 'valid_for' (particle size, softened Young's modulus); "
+                      "see docs/calibration.md before using it at another scale."),
+                provenance=provenance.basic())
+    write_json(path, data)
+    return data
+
+
+def uniq(values: Iterable[float]) -> List[float]:
+    out: List[float] = []
+    for v in values:
+        if v not in out:
+            out.append(v)
+    return out
