@@ -3,13 +3,13 @@
     /usr/bin/python3 calibration/calibrate_friction.py --target-angle 26 --out DIR
         [--preset quick] [--material FILE] [--set key=value ...] [--seeds 2]
         [--initial 0.25,0.5,1.0] [--bounds 0.05,2.0] [--max-runs 12] [--tolerance 0.05]
-        [--window 0.5] [--material-out FILE] [--yade yade]
+        [--window 0.7] [--material-out FILE] [--yade yade]
 
 Runs heaps (calibration/angle_of_repose.py) at several friction_pp values and seeds and finds
 the friction whose seed-averaged angle is the target (calibration/search.py:
 local_root_search: monotone means, a local straight-line fit of angle vs ln(friction), its
-root and a 95 % interval; new points at the estimate until the interval is below
---tolerance or --max-runs heaps have run).
+root and its 95 % inverse-regression interval; new points at the estimate until the
+interval's half-width is below --tolerance or --max-runs heaps have run).
 
 Every heap is kept in DIR/runs/<settings hash>/fpp_<friction>_seed_<seed>/ and reused: an
 interrupted calibration resumes where it stopped, a finished one costs nothing to rerun.
@@ -52,7 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--bounds", default="0.05,2.0", help="search range of friction_pp")
     ap.add_argument("--max-runs", type=int, default=12, help="heap budget")
     ap.add_argument("--tolerance", type=float, default=0.05, help="stop when the 95 %% half-width <= this")
-    ap.add_argument("--window", type=float, default=0.5, help="half-width in ln(friction) of the local fit")
+    ap.add_argument("--window", type=float, default=0.7, help="half-width in ln(friction) of the local fit "
+                    "(0.7: a factor 2 either side)")
     ap.add_argument("--material-out", default=None, help="material file to write (default OUT/material.json)")
     ap.add_argument("--yade", default=None, help="YADE executable")
     return ap
@@ -118,6 +119,10 @@ def make_evaluator(a, overrides, base, out, log):
     return evaluate, cost
 
 
+def _txt(v) -> str:
+    return "unbounded" if v is None else f"{v:.3f}"
+
+
 def plot(path: str, res: dict, target: float, title: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
@@ -143,8 +148,9 @@ def plot(path: str, res: dict, target: float, title: str) -> None:
     ax.axhline(target, color="k", lw=0.8, ls=":", label=f"target {target:g} deg")
     if math.isfinite(res["root"]):
         ax.axvline(res["root"], color="C3", lw=1)
-        if math.isfinite(res["lo"]) and math.isfinite(res["hi"]):
-            ax.axvspan(res["lo"], res["hi"], color="C3", alpha=0.12, label="friction 95 % interval")
+        lo = res["lo"] if math.isfinite(res["lo"]) else ax.get_xlim()[0]
+        hi = res["hi"] if math.isfinite(res["hi"]) else ax.get_xlim()[1]
+        ax.axvspan(lo, hi, color="C3", alpha=0.12, label="friction 95 % interval")
     ax.set_xscale("log")
     ax.set_xlabel("particle-particle friction coefficient")
     ax.set_ylabel("angle of repose (deg)")
@@ -158,6 +164,9 @@ def plot(path: str, res: dict, target: float, title: str) -> None:
 def write_outputs(a, out, base, res, cost, wall, log) -> int:
     ok_status = res["status"] in ("converged", "budget") and math.isfinite(res["root"])
     mu = round(res["root"], 3) if math.isfinite(res["root"]) else None
+    # JSON has no infinity: an unbounded interval (side) is None
+    fin = lambda v: v if (v is not None and math.isfinite(v)) else None  # noqa: E731
+    ci, lo, hi = fin(res["ci95"]), fin(res["lo"]), fin(res["hi"])
     rows = []
     fit_x = set(res["rounds"][-1].get("fit_x", []))
     for e in res["evaluations"]:
@@ -173,14 +182,15 @@ def write_outputs(a, out, base, res, cost, wall, log) -> int:
                 residual_sd=C.finite_or_nan(r["residual_sd"]),
                 status=r.get("status", "not_bracketed" if not r["bracketed"] else "searching"))
            for r in res["rounds"]]
-    summary = dict(target_angle_deg=a.target_angle, friction_pp=mu, friction_pp_ci95=res["ci95"],
-                   friction_pp_interval=[res["lo"], res["hi"]], status=res["status"], preset=a.preset,
+    summary = dict(target_angle_deg=a.target_angle, friction_pp=mu, friction_pp_ci95=ci,
+                   friction_pp_interval=[lo, hi], status=res["status"], preset=a.preset,
                    material_in=a.material, overrides=P.parse_assignments(a.sets), seeds_per_point=a.seeds,
                    n_runs=len(res["evaluations"]), n_settled=sum(1 for e in res["evaluations"] if e["ok"]),
                    runs_this_call=cost["ran"], reused_this_call=cost["reused"],
                    heap_wall_seconds_this_call=cost["wall"], wall_seconds=wall,
                    method="local_root_search (calibration/search.py): seed means, pool-adjacent-violators, local "
-                          "straight-line fit of angle vs ln(friction_pp), delta-method 95 % interval",
+                          "straight-line fit of angle vs ln(friction_pp) around the first crossing of the seed means, "
+                          "Fieller (inverse-regression) 95 % interval",
                    search=res)
     C.write_json(os.path.join(out, "calibration.json"), summary)
     C.write_records(os.path.join(out, "calibration.h5"), "calibration_friction_pp",
@@ -189,12 +199,12 @@ def write_outputs(a, out, base, res, cost, wall, log) -> int:
                          result_json=json.dumps({k: v for k, v in summary.items() if k != "search"})))
     plot(os.path.join(out, "angle_vs_friction.png"), res, a.target_angle,
          f"angle of repose vs friction_pp ({a.preset} heap, {a.seeds} seeds/point): "
-         + (f"mu_pp = {mu:.3f} +- {res['ci95']:.3f}" if mu is not None else res["status"]))
+         + (f"mu_pp = {mu:.3f}, 95 % interval {_txt(lo)} - {_txt(hi)}" if mu is not None else res["status"]))
     # the material file: the input material with friction_pp replaced (the bound if not bracketed)
     mat_p = dict(base)
     if mu is not None:
         mat_p["friction_pp"] = mu
-    calib = dict(friction_pp=dict(value=mat_p["friction_pp"], ci95=res["ci95"], interval=[res["lo"], res["hi"]],
+    calib = dict(friction_pp=dict(value=mat_p["friction_pp"], ci95=ci, interval=[lo, hi],
                                   status=res["status"], target_angle_deg=a.target_angle,
                                   method="angle of repose, calibration/calibrate_friction.py",
                                   n_heaps=len(res["evaluations"]), record=os.path.abspath(out)))
@@ -207,7 +217,7 @@ def write_outputs(a, out, base, res, cost, wall, log) -> int:
     path = a.material_out or os.path.join(out, "material.json")
     C.material_file(path, mat_p, HP.MATERIAL_NAMES, calib, valid_for)
     log(f"[calibrate] {res['status']}: friction_pp = "
-        + (f"{mu:.3f} +- {res['ci95']:.3f} (95 % interval {res['lo']:.3f} - {res['hi']:.3f})" if mu is not None
+        + (f"{mu:.3f} (95 % interval {_txt(lo)} - {_txt(hi)}, half-width {_txt(ci)})" if mu is not None
            else "-") + f" from {summary['n_settled']} settled heaps; material file {path}")
     return cli.EXIT_OK if ok_status else cli.EXIT_UNSTABLE
 

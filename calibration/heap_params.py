@@ -69,8 +69,10 @@ HEAP_ONLY: List[Spec] = [
     _s("heap_damping", 0.0, "1", "Newton numerical damping while the heap forms (0 = physical; the fill/settle "
        "stages use settle_damping)", lo=0, hi=0.9),
     # --- rest criterion and guards ---
-    _s("rest_kinetic_energy", 1e-5, "1", "at rest when kinetic energy per particle < this * m g d ...", lo=0,
-       open_lo=True),
+    _s("rest_kinetic_energy", 1e-5, "1", "at rest when the translational kinetic energy per particle, without "
+       "the fastest rest_ignore_fraction of them, is < this * m g d ...", lo=0, open_lo=True),
+    _s("rest_ignore_fraction", 0.01, "1", "fraction of the fastest particles left out of the rest criterion "
+       "(stragglers rolling away over the base at the toe)", lo=0, hi=0.2),
     _s("rest_hold_time", 0.03, "s", "... for this long without interruption", lo=0),
     _s("rest_time_min", 0.05, "s", "no rest check before this time after the wall is gone", lo=0),
     _s("rest_time_max", 1.0, "s", "longest heap formation after the wall is gone; then 'not_settled'", lo=0,
@@ -93,14 +95,14 @@ HEAP_SPECS: List[Spec] = [P.SPEC_BY_NAME[n] for n in SHARED_NAMES] + HEAP_ONLY
 HEAP_SPEC_BY_NAME: Dict[str, Spec] = {s.name: s for s in HEAP_SPECS}
 
 HEAP_PRESETS: Dict[str, Dict[str, Any]] = {
-    # quick-scale particles (d = 1 mm, E = 2 MPa), a 40 deg cone of ~1000 particles removed at
-    # once: ~30-60 s per heap on one core.
-    "quick": dict(dt_safety=0.5, fill_rounds=2, settle_time_max=0.5),
+    # quick-scale particles (d = 1 mm, E = 2 MPa): a 40 deg cone of radius 12 d, ~850 particles,
+    # removed at once; ~20-30 s per heap on one core.
+    "quick": dict(container_radius=0.012, dt_safety=0.5, fill_rounds=2, settle_time_max=0.5),
     # the lifted-cylinder bench test at the same scale
     "cylinder": dict(container="cylinder", container_radius=0.008, fill_height=0.016, lift_speed=0.05,
                      dt_safety=0.5, fill_rounds=2, settle_time_max=0.5),
     # a few hundred particles: for the tests (seconds)
-    "tiny": dict(container_radius=0.0065, dt_safety=0.5, fill_rounds=1, settle_time_max=0.3,
+    "tiny": dict(container_radius=0.0085, dt_safety=0.5, fill_rounds=2, settle_time_max=0.3,
                  rest_time_max=0.6, n_sectors=8, min_points_per_sector=2),
     # Table 4.1 particles (d = 0.3 mm, E = 75.8 GPa): a cone of ~20 d radius. Far more steps
     # (dt ~ 5e-7 s): hours on one core.

@@ -192,12 +192,25 @@ class HeapScene:
                                        f"over the whole plate; use a larger plate_radius")
         return pos
 
+    def _rest_ratio(self) -> float:
+        """Translational kinetic energy per particle / (m g d), without the fastest
+        rest_ignore_fraction of the particles (a straggler rolling off over the base at the toe
+        would otherwise keep a heap that has stopped from ever being 'at rest')."""
+        vel = self._velocities()
+        if not len(vel):
+            return 0.0
+        v2 = np.sort(np.einsum("ij,ij->i", vel, vel))
+        keep = len(v2) - int(self.p["rest_ignore_fraction"] * len(v2))
+        return 0.5 * float(v2[:keep].mean()) / (GRAVITY * self.p["particle_diameter"]) if keep > 0 else 0.0
+
     def _cb_check(self) -> None:
         pos = self.positions()
         pos = self._remove_escaped(pos)
         n = max(1, len(self.ids))
         ke = float(utils.kineticEnergy())
-        self.ke_ratio = ke / (n * self.d["particle_mass"] * GRAVITY * self.p["particle_diameter"])
+        # fill/settle: the total kinetic energy (the discharge scene's criterion); rest: trimmed
+        self.ke_ratio = self._rest_ratio() if self.stage == "rest" else \
+            ke / (n * self.d["particle_mass"] * GRAVITY * self.p["particle_diameter"])
         ov_pp = 0.5 * float(utils.maxOverlapRatio())
         ov_pw = self._max_overlap_pw()
         self.max_overlap_seen = max(self.max_overlap_seen, ov_pp, ov_pw)
@@ -343,9 +356,10 @@ class HeapScene:
                  f"kinetic energy ratio {self.ke_ratio:.2e}, {self.n_escaped} escaped")
         if self.status == "running" and self.stop_reason != "at_rest":
             self.status = "not_settled"
-            self.message = (f"the heap was still moving after rest_time_max={self.p['rest_time_max']} s "
-                            f"(kinetic energy ratio {self.ke_ratio:.3g} > rest_kinetic_energy="
-                            f"{self.p['rest_kinetic_energy']}): no angle reported")
+            self.message = (f"the heap was still moving after rest_time_max={self.p['rest_time_max']} s: its "
+                            f"kinetic energy ratio (now {self.ke_ratio:.3g}) did not stay below "
+                            f"rest_kinetic_energy={self.p['rest_kinetic_energy']} for rest_hold_time="
+                            f"{self.p['rest_hold_time']} s: no angle reported")
 
     def measure(self) -> Dict:
         pos = self.positions()

@@ -9,15 +9,25 @@ to rerun.
 
 :func:`local_root_search` — angle of repose vs friction (several seeds per point):
     1. evaluate the initial points with ``seeds_per_level`` seeds each;
-    2. seed-average per point, enforce monotonicity (pool-adjacent-violators), check that the
-       target is bracketed (else evaluate the bound on the target's side, once);
-    3. locate the root by linear interpolation of the monotone means, then fit a straight line
+    2. seed-average per point and find the first pair of neighbouring points whose means
+       enclose the target (or pool the means into a monotone sequence first,
+       ``bracket="isotonic"``); if none, evaluate the bound on the target's side, once;
+    3. locate the root by linear interpolation between that pair, then fit a straight line
        y = a + b t(x) (t = ln x or x) to every evaluation within ``window`` of it in t
-       (at least two points and three evaluations); the root of the line is the estimate, its
-       95 % interval comes from the line's covariance (delta method, Student-t with n - 2
-       dof; the scatter of the evaluations about the line is the noise);
+       and always the bracketing pair; at least two points and three evaluations); the root of
+       the line is the estimate, its 95 % interval the inverse-regression (Fieller) interval
+       from the line's covariance (Student-t with n - 2 dof; the scatter of the evaluations
+       about the line is the noise): asymmetric, and unbounded when the local slope is not
+       significant (``target_near_max`` flags a target within noise of the largest mean: a
+       plateau at the target, where larger x are hardly distinguishable from the root);
     4. stop when the interval half-width <= ``x_tol`` or ``max_evaluations`` is reached, else
-       evaluate the estimate (rounded to ``decimals``) with new seeds and go to 2.
+       evaluate around the estimate with new seeds and go to 2: half of the round's
+       evaluations at root * exp(-spread), half at root * exp(+spread) (in t; rounded to
+       ``decimals``; with ``first_crossing`` not beyond the far end, see below). The symmetric pair
+       pins the root as well as points at the root would, and keeps giving the slope a lever
+       arm (points piled up at the root do not). With ``first_crossing`` the local fit also
+       stops at the far end: the point of highest mean at or beyond the crossing (the last
+       point for a monotone response; the peak for one that levels off and falls back).
 
 :func:`regression_secant` — wall friction vs flow-rate misfit (one noisy value per point):
     the first step uses a prior slope (Newton step), later steps the root of a weighted
@@ -144,10 +154,39 @@ def line_root(a: float, b: float, cov: np.ndarray, dof: int, target: float) -> T
     return ts, t975(dof) * math.sqrt(max(var, 0.0))
 
 
+def fieller_interval(a: float, b: float, cov: np.ndarray, dof: int, target: float) -> Tuple[float, float]:
+    """95 % inverse-regression (Fieller) interval of the t where a + b t = target: every t whose
+    predicted response's 95 % band contains the target. Asymmetric in general; (-inf, inf) when
+    the slope is not significantly different from zero (a flat response cannot locate a root)."""
+    if dof < 1 or not np.all(np.isfinite(cov)):
+        return float("-inf"), float("inf")
+    q2 = t975(dof) ** 2
+    va, vb, cab = cov[0, 0], cov[1, 1], cov[0, 1]
+    A = b * b - q2 * vb
+    B = 2 * (b * (a - target) - q2 * cab)
+    Cc = (a - target) ** 2 - q2 * va
+    if A <= 0:
+        return float("-inf"), float("inf")
+    disc = B * B - 4 * A * Cc
+    if disc < 0:                                # cannot happen when A > 0 and the root is inside; be safe
+        return float("-inf"), float("inf")
+    r = math.sqrt(disc)
+    return (-B - r) / (2 * A), (-B + r) / (2 * A)
+
+
 # ------------------------------------------------------------------------------ search 1
 def estimate_root(evals: Sequence[Evaluation], target: float, increasing: bool = True,
-                  transform: str = "log", window: float = 0.5, min_levels: int = 2) -> Dict:
-    """The root estimate from the evaluations so far (step 2-3 of the module docstring)."""
+                  transform: str = "log", window: float = 0.7, min_levels: int = 2,
+                  bracket: str = "first_crossing") -> Dict:
+    """The root estimate from the evaluations so far (step 2-3 of the module docstring).
+
+    ``bracket``: ``"first_crossing"`` takes the first pair of neighbouring points (from the low
+    end, in the direction of increasing response) whose seed means enclose the target: right
+    for a response that rises and then levels off (or even falls back: the angle of repose of
+    spheres saturates), where noise on the plateau must not hide the rise.
+    ``"isotonic"`` first pools the means into a monotone sequence (pool-adjacent-violators):
+    right for a response known to be monotone everywhere.
+    """
     fwd = (lambda x: math.log(x)) if transform == "log" else (lambda x: x)
     inv = (lambda t: math.exp(t)) if transform == "log" else (lambda t: t)
     ok = [e for e in evals if e.ok and math.isfinite(e.y)]
@@ -155,33 +194,52 @@ def estimate_root(evals: Sequence[Evaluation], target: float, increasing: bool =
     out = dict(root=float("nan"), ci95=float("inf"), lo=float("nan"), hi=float("nan"), bracketed=False,
                side=None, levels=levels, means=[], monotone_means=[], window_lo=float("nan"),
                window_hi=float("nan"), intercept=float("nan"), slope=float("nan"), residual_sd=float("nan"),
-               n_evaluations=len(ok), n_fit=0, fit_x=[])
+               n_evaluations=len(ok), n_fit=0, fit_x=[], bracket=bracket, max_mean=float("nan"),
+               x_at_max_mean=float("nan"), target_near_max=False)
     if not levels:
         return out
     means = np.array([np.mean([e.y for e in ok if e.x == x]) for x in levels])
     counts = np.array([sum(1 for e in ok if e.x == x) for x in levels], dtype=float)
-    mono = isotonic(means, counts, increasing)
-    out.update(means=means.tolist(), monotone_means=mono.tolist())
-    lo_val, hi_val = (mono[0], mono[-1]) if increasing else (mono[-1], mono[0])
-    if not (lo_val <= target <= hi_val) or len(levels) < 2:
-        # which end needs extending: target above the largest response -> the side giving larger y
-        above = target > max(mono)
-        out["side"] = "hi" if (above == increasing) else "lo"
-        out["root"] = levels[-1] if out["side"] == "hi" else levels[0]
+    mono = isotonic(means, counts, increasing) if bracket == "isotonic" else means
+    out.update(means=means.tolist(), monotone_means=isotonic(means, counts, increasing).tolist(),
+               max_mean=float(means.max()), x_at_max_mean=float(levels[int(np.argmax(means))]))
+    # scan from the low-response end (low x if increasing) for the first point reaching the target
+    order = range(len(levels)) if increasing else range(len(levels) - 1, -1, -1)
+    prev, found = None, None
+    for k in order:
+        if mono[k] >= target:
+            found = k
+            break
+        prev = k
+    if found is None or prev is None:
+        # every point below the target: go towards higher response; the first already above: lower
+        towards_hi = (found is None) == increasing
+        out["side"] = "hi" if towards_hi else "lo"
+        out["root"] = levels[-1] if towards_hi else levels[0]
         return out
+    k0, k1 = sorted((prev, found))
     out["bracketed"] = True
-    tl = np.array([fwd(x) for x in levels])
-    # linear interpolation of the monotone means (first crossing)
     s = 1 if increasing else -1
-    k = int(np.nonzero(s * (mono - target) >= 0)[0][0])
-    if k == 0:
-        t0 = tl[0]
-    else:
-        y0, y1 = mono[k - 1], mono[k]
-        t0 = tl[k - 1] + (target - y0) * (tl[k] - tl[k - 1]) / (y1 - y0) if y1 != y0 else 0.5 * (tl[k - 1] + tl[k])
-    # local window: levels within `window` of t0, widened until >= min_levels levels, >= 3 evaluations
+    tl = np.array([fwd(x) for x in levels])
+    y0, y1 = mono[k0], mono[k1]
+    t0 = tl[k0] + (target - y0) * (tl[k1] - tl[k0]) / (y1 - y0) if y1 != y0 else 0.5 * (tl[k0] + tl[k1])
+    # local window: the bracketing pair and every point within `window` of t0 (in t), widened
+    # until it holds >= min_levels points and >= 3 evaluations
+    # (first_crossing: nothing beyond the bracket on the far side, where the response may
+    # level off or fall back and would flatten the line)
+    # The far end is the point of highest mean at or beyond the crossing: for a monotone response
+    # the last point (a symmetric window), for one that peaks and falls back the peak.
     order = np.argsort(np.abs(tl - t0))
-    chosen = [i for i in order if abs(tl[i] - t0) <= window]
+    if increasing:
+        peak = k1 + int(np.argmax(mono[k1:]))
+        far_ok = lambda i: tl[i] <= tl[peak]  # noqa: E731
+    else:
+        peak = int(np.argmax(mono[:k0 + 1]))
+        far_ok = lambda i: tl[i] >= tl[peak]  # noqa: E731
+    if bracket == "isotonic":
+        far_ok = lambda i: True  # noqa: E731
+    chosen = sorted({int(i) for i in order if abs(tl[i] - t0) <= window and far_ok(i)} | {k0, k1})
+    out.update(bracket_lo=levels[k0], bracket_hi=levels[k1], far_end=levels[peak])
     for i in order:
         n_eval = sum(counts[j] for j in chosen)
         if len(chosen) >= min_levels and n_eval >= 3:
@@ -198,19 +256,31 @@ def estimate_root(evals: Sequence[Evaluation], target: float, increasing: bool =
     if (b > 0) != increasing or b == 0:
         out.update(root=inv(t0), ci95=float("inf"))        # no usable local slope: interpolation only
         return out
-    ts, h = line_root(a, b, cov, dof, target)
+    ts, _ = line_root(a, b, cov, dof, target)
     if not math.isfinite(ts):
         out.update(root=inv(t0))
         return out
-    lo, hi = inv(ts - h) if math.isfinite(h) else float("nan"), inv(ts + h) if math.isfinite(h) else float("nan")
-    out.update(root=inv(ts), lo=lo, hi=hi, ci95=0.5 * (hi - lo) if math.isfinite(h) else float("inf"))
+    tlo, thi = fieller_interval(a, b, cov, dof, target)
+    # Diagnostic (does not change the interval): is the target within noise of the largest
+    # seed mean? Then the response barely exceeds the target anywhere (a plateau at the target),
+    # and values beyond the root are hardly distinguishable from it.
+    sd = sd if math.isfinite(sd) else float(np.std([e.y for e in ok], ddof=1))
+    i_max = int(np.argmax(s * means))
+    if math.isfinite(sd):
+        out["target_near_max"] = bool(s * (means[i_max] - target) <= t975(max(dof, 1)) * sd /
+                                      math.sqrt(counts[i_max]))
+    lo = inv(tlo) if math.isfinite(tlo) else float("nan")
+    hi = inv(thi) if math.isfinite(thi) else float("nan")
+    out.update(root=inv(ts), lo=lo, hi=hi,
+               ci95=0.5 * (hi - lo) if (math.isfinite(tlo) and math.isfinite(thi)) else float("inf"))
     return out
 
 
 def local_root_search(evaluate: Callable[[float, int], Evaluation], target: float, bounds: Tuple[float, float],
                       initial: Sequence[float], seeds_per_level: int = 2, max_evaluations: int = 12,
-                      x_tol: float = 0.05, window: float = 0.5, transform: str = "log", increasing: bool = True,
-                      decimals: int = 3, log: Callable[[str], None] = print) -> Dict:
+                      x_tol: float = 0.05, window: float = 0.7, transform: str = "log", increasing: bool = True,
+                      decimals: int = 3, bracket: str = "first_crossing", spread: float = 0.2,
+                      log: Callable[[str], None] = print) -> Dict:
     """Find x with E[f(x)] = target (module docstring). ``evaluate(x, seed)`` -> Evaluation.
 
     Returns dict(status, root, ci95, lo, hi, evaluations (list of dicts), rounds (estimates)).
@@ -219,6 +289,8 @@ def local_root_search(evaluate: Callable[[float, int], Evaluation], target: floa
     lo_b, hi_b = bounds
     evals: List[Evaluation] = []
     rounds: List[Dict] = []
+    fwd = (lambda x: math.log(x)) if transform == "log" else (lambda x: x)
+    inv = (lambda t: math.exp(t)) if transform == "log" else (lambda t: t)
 
     def run_level(x: float, n_new: int) -> int:
         x = round(min(max(x, lo_b), hi_b), decimals)
@@ -236,7 +308,7 @@ def local_root_search(evaluate: Callable[[float, int], Evaluation], target: floa
     status = "budget"
     tried_bounds = set()
     while True:
-        est = estimate_root(evals, target, increasing, transform, window)
+        est = estimate_root(evals, target, increasing, transform, window, bracket=bracket)
         est["round"] = len(rounds)
         rounds.append(est)
         if not est["bracketed"]:
@@ -256,7 +328,19 @@ def local_root_search(evaluate: Callable[[float, int], Evaluation], target: floa
             break
         if len(evals) >= max_evaluations:
             break
-        if run_level(est["root"], seeds_per_level) == 0:
+        # refine around the estimate: a symmetric pair root * exp(+-spread) (in t), the points
+        # split between them; the pair pins the root and keeps a lever arm for the slope
+        if spread > 0 and seeds_per_level >= 2:
+            t_root = fwd(est["root"])
+            x_lo, x_hi = inv(t_root - spread), inv(t_root + spread)
+            if bracket != "isotonic":       # not past the far end (the response may fall back there)
+                far = est["far_end"]
+                x_lo, x_hi = (min(x_lo, far), min(x_hi, far)) if increasing else (max(x_lo, far), max(x_hi, far))
+            n_lo = seeds_per_level // 2
+            got = run_level(x_lo, n_lo) + run_level(x_hi, seeds_per_level - n_lo)
+        else:
+            got = run_level(est["root"], seeds_per_level)
+        if got == 0:
             break
     final = rounds[-1]
     final["status"] = status

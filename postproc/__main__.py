@@ -31,7 +31,7 @@ def _parser() -> argparse.ArgumentParser:
                  waves="axial profiles, space-time diagram, wave speed and growth",
                  info="what a sample file / folder holds and how complete it is")
     for name in ("report",) + ANALYSES + ("info",):
-        sp = sub.add_parser(name, help=helps[name], description=helps[name])
+        sp = sub.add_parser(name, help=helps[name].replace("%", "%%"), description=helps[name])
         sp.add_argument("paths", nargs="+", metavar="RUN_OR_SWEEP_DIR")
         if name == "info":
             continue

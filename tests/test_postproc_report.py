@@ -85,3 +85,12 @@ def test_info_subcommand(sweep, capsys):
     info = json.loads(capsys.readouterr().out)
     assert len(info["runs"]) == 5 and {r["status"] for r in info["runs"]} == {"ok", "clogged"}
     assert info["runs"][0]["rows"]["orifice_crossings"] > 100
+
+
+def test_cli_help_works_for_every_subcommand():
+    import subprocess
+    import sys
+    for sub in ("", "report", "flowrate", "beverloo", "profiles", "walls", "rheology", "contacts", "waves", "info"):
+        args = [sys.executable, "-m", "postproc"] + ([sub] if sub else []) + ["--help"]
+        proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True)
+        assert proc.returncode == 0, (sub, proc.stderr[-500:])

@@ -227,7 +227,7 @@ def test_killed_discharge_resumes_without_gaps_or_duplicates(tiny_sweep, tmp_pat
     p.wait()
     assert ck.exists()
     assert not (killed / "orifice_0.00600" / "summary.json").exists()
-    with h5py.File(killed / "orifice_0.00600" / "samples.h5", "r") as f:   # readable after the kill
+    with h5py.File(killed / "orifice_0.00600" / "samples.h5", "r", swmr=True) as f:   # readable after the kill
         assert f["provenance"].attrs["status"] == "running"
     t_ck = load_json(ck)["time"]
     proc = run_yade("yade_scripts/tube_discharge.py", *_resume_args(tiny_sweep, killed), "--resume")

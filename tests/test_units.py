@@ -190,3 +190,40 @@ def test_schema_document_is_in_sync():
     text = open(os.path.join(ROOT, "docs", "hdf5-schema.md")).read()
     assert schema.tables_markdown() in text
     assert f"version {schema.SCHEMA_VERSION}" in text
+
+
+def test_readme_parameter_table_is_in_sync():
+    text = open(os.path.join(ROOT, "README.md")).read()
+    assert P.describe_markdown() in text
+
+
+def test_resume_after_a_killed_swmr_writer(tmp_path):
+    """A writer killed with SIGKILL leaves the file flagged 'open for write'; it stays readable in
+    SWMR mode and open_for_resume repairs it."""
+    import subprocess
+    path = tmp_path / "killed.h5"
+    code = f"""
+import os, sys, numpy as np
+sys.path.insert(0, {ROOT!r})
+from tubeflow.h5io import SampleWriter, checkpoint_row
+w = SampleWriter({str(path)!r}, stage="discharge", n_segments=2, n_slabs=2, geometry={{}}, geometry_arrays={{}},
+                 provenance={{}})
+w.add_rows("orifice_crossings", step=[1, 2], time=[0.1, 0.2], id=[5, 6], x=[0, 0], y=[0, 0], z=[0, 0],
+           vx=[0, 0], vy=[0, 0], vz=[-1, -1], mass=[1e-6, 1e-6])
+checkpoint_row(w, 2, 0.2, "c.yade.gz")
+w.add_rows("orifice_crossings", step=[3], time=[0.3], id=[7], x=[0], y=[0], z=[0], vx=[0], vy=[0], vz=[-1], mass=[1e-6])
+w.flush()
+os.kill(os.getpid(), 9)
+"""
+    proc = subprocess.run([sys.executable, "-c", code])
+    assert proc.returncode == -9
+    with pytest.raises(OSError):
+        h5py.File(path, "r")
+    with h5py.File(path, "r", swmr=True) as f:
+        assert f["orifice_crossings/id"][:].tolist() == [5, 6, 7]
+        lengths = json.loads(f["checkpoints/table_lengths"][-1])
+    w = SampleWriter.open_for_resume(str(path), lengths)
+    w.close({"status": "ok"})
+    with h5py.File(path, "r") as f:
+        assert f["orifice_crossings/id"][:].tolist() == [5, 6]
+        assert f["provenance"].attrs["status"] == "ok"

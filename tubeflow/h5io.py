@@ -43,7 +43,7 @@ class SampleWriter:
                  _resume_file: Optional[h5py.File] = None):
         self.path = path
         self.n_segments, self.n_slabs = int(n_segments), int(n_slabs)
-        self.tables = list(tables or schema.TABLES)
+        self.tables = list(tables or schema.SCENE_TABLES)
         self._buffers: Dict[str, Dict[str, list]] = {t: {c: [] for c in schema.TABLES[t]["columns"]}
                                                      for t in self.tables}
         if _resume_file is not None:
@@ -94,7 +94,13 @@ class SampleWriter:
     @classmethod
     def open_for_resume(cls, path: str, table_lengths: Dict[str, int]) -> "SampleWriter":
         """Reopen ``path``, cut every table back to ``table_lengths`` (from a checkpoint row)."""
-        f = h5py.File(path, "r+", libver="latest")
+        try:
+            f = h5py.File(path, "r+", libver="latest")
+        except OSError:
+            # a writer killed in SWMR mode leaves the "open for write" flag set: copy the file
+            # (readable in SWMR read mode) into a clean one, then reopen
+            _rewrite_after_crash(path)
+            f = h5py.File(path, "r+", libver="latest")
         if int(f.attrs.get("schema_version", -1)) != schema.SCHEMA_VERSION:
             f.close()
             raise ValueError(f"{path}: schema_version {f.attrs.get('schema_version')} != {schema.SCHEMA_VERSION}")
@@ -170,6 +176,31 @@ class SampleWriter:
             with h5py.File(self.path, "r+") as f:
                 for k, v in final_provenance.items():
                     f["provenance"].attrs[k] = v if v is not None else "null"
+
+
+def _rewrite_after_crash(path: str) -> None:
+    """Copy a file whose SWMR writer was killed into a fresh file of the same content."""
+    tmp = path + ".repair"
+    with h5py.File(path, "r", swmr=True) as src, h5py.File(tmp, "w", libver="latest") as dst:
+        for k, v in src.attrs.items():
+            dst.attrs[k] = v
+        _copy_group(src, dst)
+    os.replace(tmp, path)
+
+
+def _copy_group(src: h5py.Group, dst: h5py.Group) -> None:
+    """Element-wise copy (HDF5's object copy crashes on files left open by a SWMR writer)."""
+    for name, obj in src.items():
+        if isinstance(obj, h5py.Group):
+            g = dst.create_group(name)
+            for k, v in obj.attrs.items():
+                g.attrs[k] = v
+            _copy_group(obj, g)
+        else:
+            data = obj[()]
+            ds = dst.create_dataset(name, data=data, maxshape=obj.maxshape, chunks=obj.chunks, dtype=obj.dtype)
+            for k, v in obj.attrs.items():
+                ds.attrs[k] = v
 
 
 def checkpoint_row(writer: SampleWriter, step: int, time: float, state_file: str) -> None:

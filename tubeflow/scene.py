@@ -466,7 +466,10 @@ class TubeScene:
             runners = runners[:1] + runners[2:3]      # crossings + stop rule only: the bare cost
         for r in runners:
             if iter_last and r.label in iter_last:
+                # a fresh PeriodicEngine re-bases iterLast on its first call; firstIterRun keeps
+                # the resumed run on the uninterrupted run's sampling grid
                 r.iterLast = iter_last[r.label]
+                r.firstIterRun = iter_last[r.label] + r.iterPeriod
         self._engines(0.0, runners)
         O.timingEnabled = bool(self.p["engine_timing"])
         self.checkpoint_due = False

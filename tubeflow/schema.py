@@ -131,7 +131,7 @@ TABLES = {
             "n_present": ("int64", "1", "particles in the scene"),
             "n_escaped": ("int64", "1", "particles removed so far because they left the base plate"),
             "kinetic_energy": ("float64", "J", "translational + rotational"),
-            "kinetic_energy_ratio": ("float64", "1", "kinetic energy per particle / (m g d): the rest criterion"),
+            "kinetic_energy_ratio": ("float64", "1", "kinetic energy per particle / (m g d): the stage criterion (rest: translational, fastest rest_ignore_fraction left out)"),
             "max_overlap_pp": ("float64", "1", "largest particle-particle overlap / d"),
             "max_overlap_pw": ("float64", "1", "largest particle-wall (plate, container) overlap / d"),
             "wall_lift": ("float64", "m", "how far the container has been lifted (NaN once removed)"),
@@ -255,6 +255,10 @@ TABLES = {
         },
     },
 }
+
+#: the tables of a discharge/fill sample file (the calibration scenes add their own below)
+SCENE_TABLES = ("orifice_crossings", "plane_crossings", "wall_samples", "slab_samples", "system_samples",
+                "snapshot_index", "snapshots", "checkpoints")
 
 PER_SEGMENT = {("wall_samples", c) for c in ("normal_force", "shear_force", "contact_count", "contact_area")}
 PER_SLAB = {("slab_samples", c) for c in ("count", "solid_volume", "downward_volume_flow_rate")}

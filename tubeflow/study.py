@@ -80,7 +80,9 @@ def cases() -> List[Dict[str, object]]:
 
 # ---------------------------------------------------------------------------------------------
 def write_table(case_list: List[Dict[str, object]], out_dir: str, path: str) -> None:
-    """A yade-batch table: every case a line; '*' = the preset's value."""
+    """A yade-batch table: every case a line; columns a case does not vary carry the preset's
+    value (yade-batch's '*' would hand strings to eval unquoted)."""
+    ref = P.resolve("study")
     keys = sorted({k for c in case_list for k in c["overrides"]})
     cols = ["description", "!THREADS", "preset", "out", "stage"] + keys
     with open(path, "w") as fh:
@@ -89,8 +91,8 @@ def write_table(case_list: List[Dict[str, object]], out_dir: str, path: str) -> 
             row = [c["name"], str(c["threads"]), "'study'",
                    repr(os.path.join(out_dir, c["name"])), "'all'"]
             for k in keys:
-                v = c["overrides"].get(k)
-                row.append("*" if v is None else repr(v).replace(" ", ""))
+                v = c["overrides"].get(k, ref[k])
+                row.append(repr(v).replace(" ", ""))
             fh.write(" ".join(row) + "\n")
 
 

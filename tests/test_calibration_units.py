@@ -1,0 +1,369 @@
+"""Calibration, pure Python: the heap slope measurement on synthetic heaps, the noisy root
+searches on analytic stand-ins (convergence, resumption), heap parameters, targets, the
+Beverloo C fit, and the drivers' bad-input exits (no YADE needed)."""
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from calibration import heap_params as HP  # noqa: E402
+from calibration.beverloo_fit import beverloo_mass_flow_rate, fit_C_k_held  # noqa: E402
+from calibration.heap_geometry import heap_lattice_points, random_base_points  # noqa: E402
+from calibration.search import (Evaluation, JsonMemo, MisfitPoint, deterministic_noise,  # noqa: E402
+                                isotonic, local_root_search, regression_secant)
+from calibration.slope import measure_angle, synthetic_heap  # noqa: E402
+from calibration.targets import beverloo_rows, check_against_scene, read_targets, write_targets  # noqa: E402
+from tubeflow import params as P  # noqa: E402
+
+PY = "/usr/bin/python3" if os.path.exists("/usr/bin/python3") else sys.executable
+D = 0.001
+
+
+# ----------------------------------------------------------------------------- slope fitting
+@pytest.mark.parametrize("angle", [18.0, 26.0, 34.0, 41.0])
+@pytest.mark.parametrize("rounding, toe", [(0.0, 0), (0.3, 80)])
+def test_slope_fit_recovers_the_angle_of_synthetic_heaps(angle, rounding, toe):
+    rng = np.random.RandomState(int(angle * 10) + toe)
+    pts = synthetic_heap(angle, 20 * D, D, rng, noise=0.12, apex_rounding=rounding, toe_particles=toe)
+    m = measure_angle(pts, 0.5 * D, n_sectors=12)
+    assert m["ok"], m["message"]
+    assert m["n_sectors_fitted"] == 12
+    assert abs(m["angle_deg"] - angle) < 1.5, (m["angle_deg"], angle)
+    assert 0 < m["angle_ci95_deg"] < 2.0
+    assert abs(m["angle_pooled_deg"] - angle) < 1.5
+    # the window excludes the toe (loose particles on the plate) and the apex
+    z0, z1 = m["window"]
+    used = m["surface"]["used"]
+    assert np.all(m["surface"]["z"][used] <= z1 + 2 * D) and np.all(m["surface"]["z"][used] >= z0 - 2 * D)
+
+
+def test_excluding_toe_and_apex_beats_fitting_the_whole_surface():
+    angle = 30.0
+    pts = synthetic_heap(angle, 20 * D, D, np.random.RandomState(5), noise=0.1, apex_rounding=0.45,
+                         toe_particles=150)
+    good = measure_angle(pts, 0.5 * D)
+    naive = measure_angle(pts, 0.5 * D, apex_exclusion=0.0, toe_exclusion=0.0)
+    assert abs(good["angle_deg"] - angle) < 1.5
+    assert abs(naive["angle_deg"] - angle) > abs(good["angle_deg"] - angle) + 1.0
+
+
+def test_centre_of_mass_estimate_of_a_perfect_cone():
+    pts = synthetic_heap(28.0, 25 * D, D, np.random.RandomState(2), noise=0.05)
+    m = measure_angle(pts, 0.5 * D)
+    assert abs(m["angle_com_deg"] - 28.0) < 3.0
+
+
+def test_slope_fit_is_not_biased_by_the_heap_axis_offset():
+    pts = synthetic_heap(25.0, 18 * D, D, np.random.RandomState(3), noise=0.1)
+    shifted = pts + np.array([0.004, -0.003, 0.0])
+    a = measure_angle(pts, 0.5 * D)["angle_deg"]
+    b = measure_angle(shifted, 0.5 * D)["angle_deg"]
+    assert abs(a - b) < 1.0
+
+
+def test_a_flat_layer_gives_no_angle_but_a_message():
+    rng = np.random.RandomState(0)
+    xy = rng.uniform(-0.01, 0.01, size=(400, 2))
+    pts = np.column_stack([xy, np.full(400, 0.5 * D) + rng.normal(0, 1e-6, 400)])
+    m = measure_angle(pts, 0.5 * D)
+    assert (not m["ok"] and m["message"]) or abs(m["angle_deg"]) < 3.0
+    with pytest.raises(ValueError):
+        measure_angle(np.zeros((3, 3)), 0.5 * D)
+
+
+# ----------------------------------------------------------------------------- search logic
+def angle_standin(mu, seed, noise=1.0):
+    """A saturating, increasing 'angle of repose' with seed noise (deterministic per (mu, seed))."""
+    return 30.0 - 12.0 * math.exp(-mu / 0.4) + deterministic_noise(mu, seed, noise)
+
+
+TRUE_ROOT = 0.62
+TARGET = 30.0 - 12.0 * math.exp(-TRUE_ROOT / 0.4)
+
+
+def test_isotonic_regression_is_monotone_and_pools_violators():
+    y = isotonic([1.0, 3.0, 2.0, 4.0], [1, 1, 1, 1])
+    assert np.allclose(y, [1.0, 2.5, 2.5, 4.0])
+    assert np.allclose(isotonic([3.0, 1.0], [1, 3], increasing=False), [3.0, 1.0])
+
+
+def test_local_root_search_converges_to_the_known_root_despite_noise():
+    calls = []
+
+    def ev(x, seed):
+        calls.append((x, seed))
+        return Evaluation(x, seed, angle_standin(x, seed), True)
+
+    # noise sd 1 deg, slope ~4 deg per unit ln(mu): one heap pins ln(mu) to ~0.25, so a 0.1
+    # half-width (Fieller, Student-t) needs ~20 evaluations
+    res = local_root_search(ev, TARGET, (0.05, 2.0), [0.2, 0.5, 1.0], seeds_per_level=2, max_evaluations=24,
+                            x_tol=0.1, log=lambda s: None)
+    assert res["status"] == "converged"
+    assert res["ci95"] <= 0.1
+    assert abs(res["root"] - TRUE_ROOT) < 2 * res["ci95"]
+    assert len(res["rounds"]) >= 3                      # it refined the estimate with new points
+    assert res["lo"] < TRUE_ROOT < res["hi"] or abs(res["root"] - TRUE_ROOT) < 0.05
+    assert len(set(calls)) == len(calls)               # never the same (point, seed) twice
+    # noise-free: the same search lands much closer
+    res0 = local_root_search(lambda x, s: Evaluation(x, s, angle_standin(x, s, 0.0), True), TARGET, (0.05, 2.0),
+                             [0.2, 0.5, 1.0], seeds_per_level=1, max_evaluations=12, x_tol=0.01, log=lambda s: None)
+    assert abs(res0["root"] - TRUE_ROOT) < 0.03
+
+
+def test_local_root_search_skips_failed_runs_and_reports_an_unreachable_target():
+    def ev(x, seed):
+        if seed == 2 and x > 0.9:
+            return Evaluation(x, seed, float("nan"), False, dict(status="not_settled"))
+        return Evaluation(x, seed, angle_standin(x, seed), True)
+
+    res = local_root_search(ev, TARGET, (0.05, 2.0), [0.2, 0.5, 1.0], max_evaluations=16, x_tol=0.1,
+                            log=lambda s: None)
+    assert math.isfinite(res["root"]) and abs(res["root"] - TRUE_ROOT) < 0.2
+    high = local_root_search(ev, 45.0, (0.05, 2.0), [0.2, 0.5, 1.0], max_evaluations=16, log=lambda s: None)
+    assert high["status"] == "not_bracketed"
+    assert any(e["x"] == 2.0 for e in high["evaluations"])          # it tried the bound
+
+
+class Interrupted(Exception):
+    pass
+
+
+def memo_evaluator(memo, fail_after=None, counter=None):
+    def ev(x, seed):
+        key = JsonMemo.key(x, seed)
+        got = memo.get(key)
+        if got is None:
+            if fail_after is not None and counter["n"] >= fail_after:
+                raise Interrupted()
+            counter["n"] += 1
+            got = dict(y=angle_standin(x, seed))
+            memo.put(key, got)
+        return Evaluation(x, seed, got["y"], True)
+    return ev
+
+
+def test_local_root_search_resumes_from_its_records_after_an_interruption(tmp_path):
+    kw = dict(seeds_per_level=2, max_evaluations=16, x_tol=0.05, log=lambda s: None)
+    # reference: one uninterrupted search
+    ref_count = {"n": 0}
+    ref = local_root_search(memo_evaluator(JsonMemo(str(tmp_path / "ref.json")), None, ref_count), TARGET,
+                            (0.05, 2.0), [0.2, 0.5, 1.0], **kw)
+    # interrupted after 5 evaluations, then resumed from the records on disk
+    path = str(tmp_path / "memo.json")
+    count = {"n": 0}
+    with pytest.raises(Interrupted):
+        local_root_search(memo_evaluator(JsonMemo(path), 5, count), TARGET, (0.05, 2.0), [0.2, 0.5, 1.0], **kw)
+    assert count["n"] == 5 and len(json.load(open(path))) == 5
+    res = local_root_search(memo_evaluator(JsonMemo(path), None, count), TARGET, (0.05, 2.0), [0.2, 0.5, 1.0], **kw)
+    assert count["n"] == ref_count["n"]                 # no evaluation was repeated
+    assert res["root"] == ref["root"] and res["ci95"] == ref["ci95"]
+    # a finished search costs nothing to rerun
+    before = count["n"]
+    again = local_root_search(memo_evaluator(JsonMemo(path), 0, count), TARGET, (0.05, 2.0), [0.2, 0.5, 1.0], **kw)
+    assert count["n"] == before and again["root"] == res["root"]
+
+
+def misfit_standin(x, noise=0.015):
+    """A decreasing, slightly curved 'flow-rate misfit' with its root at 0.37."""
+    return MisfitPoint(x, -0.6 * (x - 0.37) + 0.3 * (x - 0.37) ** 2 + deterministic_noise(x, 1, noise), 0.03, True)
+
+
+def test_regression_secant_converges_and_resumes(tmp_path):
+    res = regression_secant(misfit_standin, 0.8, -0.6, (0.02, 1.5), tol=0.01, max_iterations=8, log=lambda s: None)
+    assert res["status"] in ("converged", "converged_within_noise")
+    assert abs(res["history"][-1]["x"] - 0.37) < 0.08
+    assert abs(res["root"] - 0.37) < max(0.06, res["ci95"])
+    assert abs(res["history"][-1]["misfit"]) < abs(res["history"][0]["misfit"])
+    # resume: interrupted after two evaluations, rerun from a memo of the points
+    path = str(tmp_path / "m.json")
+    n = {"k": 0}
+
+    def ev(x, stop=None):
+        memo = JsonMemo(path)
+        got = memo.get(JsonMemo.key(x))
+        if got is None:
+            if stop is not None and n["k"] >= stop:
+                raise Interrupted()
+            n["k"] += 1
+            p = misfit_standin(x)
+            memo.put(JsonMemo.key(x), dict(m=p.misfit))
+            got = dict(m=p.misfit)
+        return MisfitPoint(x, got["m"], 0.03, True)
+
+    with pytest.raises(Interrupted):
+        regression_secant(lambda x: ev(x, 2), 0.8, -0.6, (0.02, 1.5), 0.01, 8, log=lambda s: None)
+    again = regression_secant(ev, 0.8, -0.6, (0.02, 1.5), 0.01, 8, log=lambda s: None)
+    assert [h["x"] for h in again["history"]] == [h["x"] for h in res["history"]]
+    assert n["k"] == len(res["history"])
+
+
+def test_regression_secant_stops_at_a_bound_that_does_not_bracket():
+    res = regression_secant(lambda x: MisfitPoint(x, 0.5 - 0.1 * x, 0.01, True), 0.5, -0.6, (0.02, 1.5), 0.01, 10,
+                            log=lambda s: None)
+    assert res["status"] == "not_bracketed"
+    assert res["history"][-1]["x"] == 1.5
+
+
+# ----------------------------------------------------------------------------- heap parameters
+def test_heap_specs_reuse_the_discharge_scene_material_specs():
+    for name in ("friction_pp", "friction_pw", "young_modulus", "particle_diameter", "restitution_pp", "seed"):
+        assert HP.HEAP_SPEC_BY_NAME[name] is P.SPEC_BY_NAME[name]
+    q = HP.resolve_heap("quick")
+    dq = P.resolve("quick")
+    assert q["particle_diameter"] == dq["particle_diameter"] and q["young_modulus"] == dq["young_modulus"]
+    for name in HP.HEAP_PRESETS:
+        HP.resolve_heap(name)
+    th = HP.resolve_heap("thesis")
+    assert th["particle_diameter"] == 0.0003 and th["young_modulus"] == 75.8e9
+
+
+@pytest.mark.parametrize("overrides, needle", [
+    ({"container_radius": 0.002}, "'container_radius'"),
+    ({"container": "box"}, "'container'"),
+    ({"apex_exclusion": 0.5, "toe_exclusion": 0.4}, "'apex_exclusion'"),
+    ({"friction_pp": -1}, "'friction_pp'"),
+    ({"fill_height": 0.5}, "'fill_height'"),
+    ({"lift_speed": 10.0}, "'lift_speed'"),
+    ({"no_such_thing": 1}, "unknown parameter 'no_such_thing'"),
+])
+def test_bad_heap_parameters_are_named(overrides, needle):
+    with pytest.raises(P.ParameterError) as exc:
+        HP.resolve_heap("quick", overrides)
+    assert needle in str(exc.value)
+
+
+def test_heap_lattice_stays_inside_the_container_and_base_is_disordered():
+    rng = np.random.RandomState(1)
+    for container in ("cone", "cylinder"):
+        pts = heap_lattice_points(container, 0.01, 40.0, 0.008, D, 1.04, 0.015, 24, rng, floor=D)
+        assert len(pts) > 100
+        rr = np.hypot(pts[:, 0], pts[:, 1])
+        wall = 0.01 - pts[:, 2] / math.tan(math.radians(40)) if container == "cone" else np.full(len(pts), 0.01)
+        assert np.all(rr < wall) and np.all(pts[:, 2] >= 1.5 * D)
+    base = random_base_points(0.01, D, 0.45, np.random.RandomState(0))
+    from scipy.spatial import cKDTree
+    dist, _ = cKDTree(base[:, :2]).query(base[:, :2], k=2)
+    assert dist[:, 1].min() >= D                                    # no overlaps
+    assert dist[:, 1].std() > 0.05 * D                              # not a lattice
+    cover = len(base) * math.pi * (0.5 * D) ** 2 / (math.pi * 0.0095 ** 2)
+    assert 0.4 < cover < 0.55
+
+
+# ----------------------------------------------------------------------------- targets, Beverloo
+def test_shipped_targets_are_the_thesis_beverloo_curve():
+    for name in ("thesis_beverloo.csv", "quick_beverloo.csv", "tiny_beverloo.csv"):
+        t = read_targets(os.path.join(ROOT, "calibration", "targets_data", name))
+        assert any("Beverloo" in c for c in t["comments"])
+        for r in t["rows"]:
+            want = 0.75 * 0.6 * 3934.06 * math.sqrt(9.81) * (r["orifice_diameter"] - 1.5 * r["particle_diameter"]) ** 2.5
+            assert r["mass_flow_rate"] == pytest.approx(want, rel=1e-9)
+    t = read_targets(os.path.join(ROOT, "calibration", "targets_data", "quick_beverloo.csv"))
+    check_against_scene(t, P.resolve("quick"))
+    with pytest.raises(P.ParameterError, match="particle_diameter"):
+        check_against_scene(t, P.resolve("thesis"))
+
+
+def test_targets_file_errors_are_named(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("# x\norifice_diameter,flow\n0.004,1\n")
+    with pytest.raises(P.ParameterError, match="mass_flow_rate"):
+        read_targets(str(bad))
+    rows = beverloo_rows([0.004, 0.005], D, 0.008)
+    write_targets(str(tmp_path / "ok.csv"), rows, ["made in a test"])
+    back = read_targets(str(tmp_path / "ok.csv"))
+    assert [r["mass_flow_rate"] for r in back["rows"]] == [r["mass_flow_rate"] for r in rows]
+    with pytest.raises(P.ParameterError, match="k d"):
+        beverloo_rows([0.001], D)
+
+
+def test_C_with_k_held_recovers_the_coefficient():
+    Do = np.array([0.0035, 0.0045, 0.0055, 0.0065])
+    rho_b = 0.6 * 3934.06
+    W = beverloo_mass_flow_rate(Do, 0.62, 1.5, rho_b, D)
+    rng = np.random.RandomState(0)
+    ci = 0.03 * W
+    Wn = W * (1 + rng.normal(0, 0.015, W.size))
+    f = fit_C_k_held(Do, Wn, ci, D, rho_b, 1.5)
+    assert abs(f["C"] - 0.62) < 2 * f["C_ci95"] and f["C_ci95"] < 0.05
+    one = fit_C_k_held(Do[:1], W[:1], ci[:1], D, rho_b)
+    assert one["C"] == pytest.approx(0.62) and one["n_points"] == 1
+
+
+# ----------------------------------------------------------------------------- driver bad input
+def _run(args, cwd):
+    return subprocess.run([PY, *args], cwd=cwd, capture_output=True, text=True, timeout=120)
+
+
+def test_drivers_reject_bad_input_with_exit_2_and_write_nothing(tmp_path):
+    cases = [
+        (["calibration/calibrate_friction.py", "--target-angle", "26", "--set", "friction_pp=0.5"], "friction_pp"),
+        (["calibration/calibrate_friction.py", "--target-angle", "26", "--set", "container_radius=0.001"],
+         "container_radius"),
+        (["calibration/calibrate_friction.py", "--target-angle", "95"], "target-angle"),
+        (["calibration/tune_wall_friction.py", "--targets", "calibration/targets_data/thesis_beverloo.csv"],
+         "particle_diameter"),
+        (["calibration/tune_wall_friction.py", "--targets", "calibration/targets_data/quick_beverloo.csv",
+          "--set", "friction_pw=0.3"], "friction_pw"),
+        (["calibration/tune_wall_friction.py", "--targets", "calibration/targets_data/quick_beverloo.csv",
+          "--bounds", "0.5,0.1"], "bounds"),
+        (["calibration/sensitivity.py", "--pw", "0.1,-0.2"], "friction_pw"),
+    ]
+    for i, (args, needle) in enumerate(cases):
+        out = tmp_path / f"out{i}"
+        proc = _run(args + ["--out", str(out)], ROOT)
+        assert proc.returncode == 2, (args, proc.stdout, proc.stderr)
+        assert needle in proc.stderr, (needle, proc.stderr)
+        assert not out.exists()
+
+
+def test_first_crossing_bracket_finds_the_rise_of_a_plateauing_response():
+    """Rise, plateau just above the target, and a fall at high x (as the angle of repose of
+    spheres does): pooled monotone means would hide the crossing, the first crossing does not."""
+    def f(x, seed):
+        y = 26.4 - 8 * max(0.0, math.log(0.5 / x)) - 2.5 * max(0.0, math.log(x / 0.5)) + deterministic_noise(x, seed, 0.3)
+        return Evaluation(x, seed, y, True)
+    res = local_root_search(f, 26.0, (0.05, 4.0), [0.25, 0.5, 1.0, 2.0], max_evaluations=14, x_tol=0.03,
+                            window=0.4, log=lambda s: None)
+    assert res["status"] in ("converged", "budget") and res["root"] < 0.5
+    truth = 0.5 * math.exp(-0.4 / 8)
+    assert abs(res["root"] - truth) < max(0.05, 2 * res["ci95"])
+    iso = local_root_search(f, 26.0, (0.05, 4.0), [0.25, 0.5, 1.0, 2.0], max_evaluations=14, bracket="isotonic",
+                            log=lambda s: None)
+    assert iso["status"] == "not_bracketed"
+
+
+def test_search_handles_a_decreasing_response():
+    def f(x, seed):
+        return Evaluation(x, seed, 10.0 - 4.0 * math.log(x) + deterministic_noise(x, seed, 0.2), True)
+    truth = math.exp((10.0 - 12.0) / 4.0)
+    res = local_root_search(f, 12.0, (0.05, 4.0), [0.2, 1.0, 3.0], max_evaluations=12, x_tol=0.03,
+                            increasing=False, log=lambda s: None)
+    assert abs(res["root"] - truth) < max(0.05, 2 * res["ci95"])
+    low = local_root_search(f, 30.0, (0.05, 4.0), [0.2, 1.0, 3.0], max_evaluations=12, increasing=False,
+                            log=lambda s: None)
+    assert low["status"] == "not_bracketed" and any(e["x"] == 0.05 for e in low["evaluations"])
+
+
+def test_root_interval_has_close_to_nominal_coverage_over_noise_realisations():
+    """60 independent noise realisations of the stand-in: the 95 % interval holds the true root
+    in >= 85 % of them and the estimate is nearly unbiased."""
+    errs, cover = [], 0
+    for r in range(60):
+        res = local_root_search(lambda x, s: Evaluation(x, s, 30.0 - 12.0 * math.exp(-x / 0.4)
+                                                        + deterministic_noise(x, s + 1000 * r, 1.0), True),
+                                TARGET, (0.05, 2.0), [0.25, 0.5, 1.0], seeds_per_level=2, max_evaluations=16,
+                                x_tol=0.001, log=lambda s: None)
+        errs.append(res["root"] - TRUE_ROOT)
+        lo = res["lo"] if math.isfinite(res["lo"]) else -np.inf
+        hi = res["hi"] if math.isfinite(res["hi"]) else np.inf
+        cover += lo <= TRUE_ROOT <= hi
+    errs = np.array(errs)
+    assert cover / 60 >= 0.85
+    assert abs(errs.mean()) < 0.03 and np.sqrt((errs ** 2).mean()) < 0.08
