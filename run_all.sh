@@ -61,10 +61,11 @@ sweep() {
     local t0=$SECONDS
     log "preset $preset -> $out"
     # 1. fill once (reused if a filled state with the same parameters is there)
-    if [ -f "$out/fill/fill_meta.json" ]; then
-        log "filled state found in $out/fill: reusing it"
+    if "$PY" -m tubeflow.cli fill-matches "$out/fill" "$preset"; then
+        log "filled state with the same parameters found in $out/fill: reusing it"
     else
-        yade -n -x yade_scripts/tube_discharge.py --preset "$preset" --stage fill --out "$out" 2>&1 \
+        [ -d "$out/fill" ] && log "$out/fill was made with other parameters: filling again"
+        yade -n -x yade_scripts/tube_discharge.py --preset "$preset" --stage fill --overwrite --out "$out" 2>&1 \
             | tee "$out/fill.log" | grep '^\[tubeflow\]' || true
         [ "${PIPESTATUS[0]}" = "0" ] || { echo "fill failed: see $out/fill.log" >&2; exit 3; }
     fi

@@ -114,8 +114,8 @@ def make_evaluator(a, overrides, base, out, log):
             + (f", angle {y:.2f} +- {s['angle_ci95_deg']:.2f} deg (COM {s['angle_com_deg']:.2f})" if ok else
                f" ({s.get('message', '')})") + (" [reused]" if reused else f" [{s['wall_seconds']:.0f} s]"))
         return Evaluation(x, seed, y, ok, dict(run_dir=rel, status=s["status"], ci95=s.get("angle_ci95_deg"),
-                                               com=s.get("angle_com_deg"), wall_seconds=0.0 if reused else
-                                               s["wall_seconds"], n_particles=s.get("n_particles"), reused=reused))
+                                               com=s.get("angle_com_deg"), wall_seconds=s["wall_seconds"],
+                                               n_particles=s.get("n_particles"), reused=reused))
     return evaluate, cost
 
 
@@ -139,7 +139,7 @@ def plot(path: str, res: dict, target: float, title: str) -> None:
     last = res["rounds"][-1]
     if last["levels"] and last["means"]:
         ax.plot(last["levels"], last["means"], "s", mfc="none", color="C0", ms=8, label="seed mean")
-        ax.plot(last["levels"], last["monotone_means"], "-", color="C0", lw=1, alpha=0.6, label="monotone means")
+        ax.plot(last["levels"], last["means"], "-", color="C0", lw=1, alpha=0.5, label="seed means joined")
     if math.isfinite(last.get("slope", float("nan"))) and math.isfinite(last.get("window_lo", float("nan"))):
         xs = np.exp(np.linspace(math.log(last["window_lo"]) - 0.2, math.log(last["window_hi"]) + 0.2, 50))
         ax.plot(xs, last["intercept"] + last["slope"] * np.log(xs), "--", color="C3", label="local fit a + b ln(mu)")
@@ -198,8 +198,9 @@ def write_outputs(a, out, base, res, cost, wall, log) -> int:
                     dict(parameters_json=json.dumps(base, sort_keys=True), target=a.target_angle,
                          result_json=json.dumps({k: v for k, v in summary.items() if k != "search"})))
     plot(os.path.join(out, "angle_vs_friction.png"), res, a.target_angle,
-         f"angle of repose vs friction_pp ({a.preset} heap, {a.seeds} seeds/point): "
-         + (f"mu_pp = {mu:.3f}, 95 % interval {_txt(lo)} - {_txt(hi)}" if mu is not None else res["status"]))
+         f"angle of repose vs friction_pp ({a.preset} heaps, {a.seeds} seeds per point, {len(res['evaluations'])} heaps)\n"
+         + (f"friction_pp = {mu:.3f}, 95 % interval {_txt(lo)} - {_txt(hi)} ({res['status']})" if mu is not None
+            else res["status"]))
     # the material file: the input material with friction_pp replaced (the bound if not bracketed)
     mat_p = dict(base)
     if mu is not None:

@@ -93,7 +93,8 @@ def discharge_point(out_dir: str, preset: str, material: Optional[str], override
                     orifices: Sequence[float], yade: Optional[str] = None, log=print) -> Dict:
     """Fill (once) and discharge ``orifices`` with the discharge scene in ``out_dir``, reusing
     every finished orifice run whose parameters match. Returns dict(runs={d: {...}},
-    wall_seconds (cost of this call), reused (bool), statuses)."""
+    wall_seconds (time spent in this call), run_wall_seconds (what the fill and the orifice runs
+    cost when they ran, from their summaries), reused (bool), parameters)."""
     p = P.resolve(preset, dict(overrides, orifice_diameters=list(orifices)), material)
     ref = {k: v for k, v in p.items() if k != "orifice_diameters"}
     runs, missing = {}, []
@@ -130,7 +131,9 @@ def discharge_point(out_dir: str, preset: str, material: Optional[str], override
                 else:
                     raise RunFailed(f"no summary for D_o = {do} in {out_dir} (see {log_path})")
             runs[do] = s
-    return dict(runs=runs, wall_seconds=wall, reused=not missing, parameters=p)
+    fill = read_json(os.path.join(out_dir, "fill", "summary.json")) or {}
+    cost = float(fill.get("wall_seconds", 0.0)) + sum(float(runs[do].get("wall_seconds") or 0.0) for do in orifices)
+    return dict(runs=runs, wall_seconds=wall, reused=not missing, parameters=p, run_wall_seconds=cost)
 
 
 # ------------------------------------------------------------------------------ record files

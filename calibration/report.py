@@ -44,9 +44,11 @@ def aor_section(c: dict) -> list:
         lines.append(f"| {x:.3f} | {len(ys)} | {sum(ys) / len(ys):.2f} | {_f(sd, '.2f')} | {sum(com) / len(com):.2f} |")
     last = s["rounds"][-1]
     if math.isfinite(last.get("max_mean", float("nan"))):
-        lines += ["", f"Largest seed-mean angle: {last['max_mean']:.2f} deg at friction_pp = "
-                      f"{last['x_at_max_mean']:.3f} (spheres with almost no rolling resistance: the angle levels "
-                      f"off, so friction above the root is poorly constrained by the angle)."]
+        lines += ["", f"Largest seed-mean angle: {last['max_mean']:.2f} deg at friction_pp = {last['x_at_max_mean']:.3f}."
+                  + (" The target lies within noise of it (`target_near_max`): the angle of these spheres (almost no "
+                     "rolling resistance) levels off near the target, so frictions above the root give hardly "
+                     "distinguishable heaps; the interval is that of the rising part." if last.get("target_near_max")
+                     else "")]
     return lines + [""]
 
 

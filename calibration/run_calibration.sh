@@ -22,8 +22,8 @@
 #   TARGET_ANGLE (26)  AOR_PRESET (quick)  AOR_SEEDS (2)  AOR_MAX_RUNS (10)  AOR_TOL (0.05)
 #   AOR_INITIAL (0.25,0.5,1.0)
 #   TUNE_PRESET (quick)  TUNE_TARGETS (calibration/targets_data/quick_beverloo.csv)
-#   TUNE_MAX_IT (3)  TUNE_TOL (0.05)
-#   TUNE_SETS ("discharge_time_max=0.3 min_discharge_time=0.15 snapshot_interval=0.0 checkpoint_interval=0.0")
+#   TUNE_MAX_IT (3)  TUNE_TOL (0.05)  TUNE_MAX_STEP (0.45)
+#   TUNE_SETS ("discharge_time_max=0.25 min_discharge_time=0.12 snapshot_interval=0.0 checkpoint_interval=0.0")
 #   SENS_PRESET (tiny)  SENS_PW (0.1,0.5,0.9)  SENS_PP (0.3,0.55,0.8)  SENS_ORIFICES (0.004,0.005)
 #   SENS_SETS ("snapshot_interval=0.0")  SKIP_SENSITIVITY (0)
 # Exit status: 0 done, 2 bad input, 3 a calibration step did not produce a value, 1 error.
@@ -44,7 +44,8 @@ TUNE_PRESET=${TUNE_PRESET:-quick}
 TUNE_TARGETS=${TUNE_TARGETS:-calibration/targets_data/quick_beverloo.csv}
 TUNE_MAX_IT=${TUNE_MAX_IT:-3}
 TUNE_TOL=${TUNE_TOL:-0.05}
-TUNE_SETS=${TUNE_SETS:-discharge_time_max=0.3 min_discharge_time=0.15 snapshot_interval=0.0 checkpoint_interval=0.0}
+TUNE_MAX_STEP=${TUNE_MAX_STEP:-0.45}
+TUNE_SETS=${TUNE_SETS:-discharge_time_max=0.25 min_discharge_time=0.12 snapshot_interval=0.0 checkpoint_interval=0.0}
 SENS_PRESET=${SENS_PRESET:-tiny}
 SENS_PW=${SENS_PW:-0.1,0.5,0.9}
 SENS_PP=${SENS_PP:-0.3,0.55,0.8}
@@ -70,20 +71,24 @@ log "    done after $((SECONDS - t0)) s"
 log "2/4 wall-friction tuning ($TUNE_PRESET preset, targets $TUNE_TARGETS) -> $OUT/tuning"
 # shellcheck disable=SC2046
 "$PY" calibration/tune_wall_friction.py --targets "$TUNE_TARGETS" --preset "$TUNE_PRESET" \
-    --material "$OUT/aor/material.json" $(sets "$TUNE_SETS") --tolerance "$TUNE_TOL" \
+    --material "$OUT/aor/material.json" $(sets "$TUNE_SETS") --tolerance "$TUNE_TOL" --max-step "$TUNE_MAX_STEP" \
     --max-iterations "$TUNE_MAX_IT" --out "$OUT/tuning" --material-out "$OUT/material.json" || rc=$?
-if [ "$rc" != 0 ]; then
-    echo "calibration: the wall-friction tuning did not produce a friction (exit $rc); see $OUT/tuning" >&2
+if [ ! -f "$OUT/material.json" ]; then
+    echo "calibration: the wall-friction tuning wrote no material file (exit $rc); see $OUT/tuning" >&2
     exit "$rc"
 fi
+[ "$rc" = 0 ] || echo "calibration: the wall-friction tuning ended without a tuned value (exit $rc, see" \
+    "$OUT/tuning/tuning.json); the material file keeps its best value, flagged" >&2
 log "    done after $((SECONDS - t0)) s; calibrated material: $OUT/material.json"
 
 if [ "$SKIP_SENSITIVITY" != 1 ]; then
     log "3/4 Beverloo C vs friction ($SENS_PRESET scale) -> $OUT/sensitivity"
     # shellcheck disable=SC2046
+    src=0
     "$PY" calibration/sensitivity.py --out "$OUT/sensitivity" --preset "$SENS_PRESET" --material "$OUT/material.json" \
-        --pw "$SENS_PW" --pp "$SENS_PP" --orifices "$SENS_ORIFICES" $(sets "$SENS_SETS") || rc=$?
-    [ "$rc" = 0 ] || echo "calibration: some sensitivity points failed (exit $rc); see $OUT/sensitivity" >&2
+        --pw "$SENS_PW" --pp "$SENS_PP" --orifices "$SENS_ORIFICES" $(sets "$SENS_SETS") || src=$?
+    [ "$src" = 0 ] || echo "calibration: some sensitivity points failed (exit $src); see $OUT/sensitivity" >&2
+    [ "$rc" != 0 ] || rc=$src
     log "    done after $((SECONDS - t0)) s"
 fi
 

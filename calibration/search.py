@@ -34,8 +34,8 @@ to rerun.
     straight line through every point so far (weights 1 / sigma^2: a secant step that
     averages noise instead of amplifying it); steps are limited to ``max_step`` and the
     bounds; stop when |misfit| <= ``tol``, when the misfit is within its own 95 % interval
-    of zero, on a repeated point, at a bound that does not bracket, or after
-    ``max_iterations``.
+    of zero, when the response proves flat (``insensitive``), on a repeated point, at a
+    bound that does not bracket, or after ``max_iterations``.
 """
 from __future__ import annotations
 
@@ -223,12 +223,11 @@ def estimate_root(evals: Sequence[Evaluation], target: float, increasing: bool =
     tl = np.array([fwd(x) for x in levels])
     y0, y1 = mono[k0], mono[k1]
     t0 = tl[k0] + (target - y0) * (tl[k1] - tl[k0]) / (y1 - y0) if y1 != y0 else 0.5 * (tl[k0] + tl[k1])
-    # local window: the bracketing pair and every point within `window` of t0 (in t), widened
-    # until it holds >= min_levels points and >= 3 evaluations
-    # (first_crossing: nothing beyond the bracket on the far side, where the response may
-    # level off or fall back and would flatten the line)
-    # The far end is the point of highest mean at or beyond the crossing: for a monotone response
-    # the last point (a symmetric window), for one that peaks and falls back the peak.
+    # Local window: the bracketing pair and every point within `window` of t0 (in t), widened
+    # until it holds >= min_levels points and >= 3 evaluations. With first_crossing nothing
+    # beyond the "far end", the point of highest mean at or beyond the crossing (for a monotone
+    # response the last point, i.e. a symmetric window; for one that peaks and falls back, the
+    # peak: the fall would flatten the line).
     order = np.argsort(np.abs(tl - t0))
     if increasing:
         peak = k1 + int(np.argmax(mono[k1:]))
@@ -360,10 +359,12 @@ class MisfitPoint:
 
 def regression_estimate(points: Sequence[MisfitPoint]) -> Dict:
     """Root of the weighted straight line misfit = a + b x through the successful points, with
-    a 95 % interval (needs >= 2 points; with exactly 2 the interval propagates the points' own
-    intervals, otherwise the residual-scaled covariance)."""
+    95 % intervals of the root and the slope (needs >= 2 points). The points' own intervals give
+    the covariance; with 3 or more points it is scaled by the reduced chi^2 (and Student-t used)
+    when the points scatter more than their intervals say."""
     ok = [p for p in points if p.ok and math.isfinite(p.misfit)]
-    out = dict(root=float("nan"), ci95=float("inf"), slope=float("nan"), intercept=float("nan"), n=len(ok))
+    out = dict(root=float("nan"), ci95=float("inf"), slope=float("nan"), intercept=float("nan"), n=len(ok),
+               slope_ci95=float("inf"))
     if len(ok) < 2 or len({p.x for p in ok}) < 2:
         return out
     x = np.array([p.x for p in ok])
@@ -382,22 +383,37 @@ def regression_estimate(points: Sequence[MisfitPoint]) -> Dict:
         ts, _ = line_root(a, b, cov, 1, 0.0)
         g = np.array([-1.0 / b, -ts / b]) if b else np.array([np.nan, np.nan])
         h = 1.96 * math.sqrt(max(float(g @ cov @ g), 0.0)) if b else float("inf")
+        slope_h = 1.96 * math.sqrt(max(cov[1, 1], 0.0))
     else:
-        # scale by max(1, reduced chi^2): the points' intervals are a lower bound on the noise
+        # The points' intervals are a lower bound on the noise: if the scatter about the line is
+        # consistent with them (reduced chi^2 <= 1) they are the noise (normal quantile); if it
+        # is larger, the covariance is scaled by chi^2 and the quantile is Student-t.
         chi2r = float(np.sum(w * (y - a - b * x) ** 2) / dof)
-        ts, h = line_root(a, b, cov / max(chi2r, 1e-300) * max(chi2r, 1.0), dof, 0.0)
-    out.update(root=ts, ci95=h, slope=b, intercept=a)
+        A = np.column_stack([np.ones_like(x), x])
+        cov = np.linalg.inv(A.T @ (A * w[:, None]))
+        q = 1.96
+        if chi2r > 1.0:
+            cov, q = cov * chi2r, t975(dof)
+        ts = -a / b if b else float("nan")
+        g = np.array([-1.0 / b, -ts / b]) if b else np.array([np.nan, np.nan])
+        h = q * math.sqrt(max(float(g @ cov @ g), 0.0)) if b else float("inf")
+        slope_h = q * math.sqrt(max(cov[1, 1], 0.0))
+    out.update(root=ts, ci95=h, slope=b, intercept=a, slope_ci95=slope_h)
     return out
 
 
 def regression_secant(evaluate: Callable[[float], MisfitPoint], x0: float, prior_slope: float,
                       bounds: Tuple[float, float], tol: float, max_iterations: int, max_step: float = 0.3,
-                      decimals: int = 3, log: Callable[[str], None] = print) -> Dict:
+                      decimals: int = 3, detect_insensitive: bool = True,
+                      log: Callable[[str], None] = print) -> Dict:
     """Drive the misfit to zero (module docstring). ``evaluate(x)`` -> MisfitPoint.
 
     Returns dict(status, root, ci95, best (the point with the smallest |misfit|), history
     (list of dicts with the step taken from each point)). status: converged |
-    converged_within_noise | max_iterations | stalled | not_bracketed | failed.
+    converged_within_noise | max_iterations | stalled | not_bracketed | insensitive | failed.
+    ``insensitive``: after two or more points the misfit has kept its sign and the fitted slope's
+    95 % interval holds 0 but not ``prior_slope``: the response is significantly flatter than
+    expected and not distinguishable from flat, so more steps would only follow noise.
     """
     lo_b, hi_b = bounds
     pts: List[MisfitPoint] = []
@@ -425,6 +441,13 @@ def regression_secant(evaluate: Callable[[float], MisfitPoint], x0: float, prior
         ok = [q for q in pts if q.ok]
         best = min(ok, key=lambda q: abs(q.misfit))
         reg = regression_estimate(ok)
+        same_sign = len({math.copysign(1.0, q.misfit) for q in ok}) == 1
+        if detect_insensitive and same_sign and math.isfinite(reg["slope_ci95"]) and \
+                abs(reg["slope"]) <= reg["slope_ci95"] and abs(reg["slope"] - prior_slope) > reg["slope_ci95"]:
+            status = "insensitive"
+            log(f"[tune] the misfit does not respond: slope {reg['slope']:+.3f} +- {reg['slope_ci95']:.3f} per unit x "
+                f"(0 inside, the prior {prior_slope:+.3f} outside): x is not identifiable from this response")
+            break
         if math.isfinite(reg["root"]) and reg["slope"] * prior_slope > 0:
             x_new = reg["root"]
         else:                               # one point, or a line with the wrong sign: prior Newton step
@@ -442,4 +465,5 @@ def regression_secant(evaluate: Callable[[float], MisfitPoint], x0: float, prior
     reg = regression_estimate(ok)
     best = min(ok, key=lambda q: abs(q.misfit)) if ok else None
     return dict(status=status, root=reg["root"], ci95=reg["ci95"], slope=reg["slope"], intercept=reg["intercept"],
-                best=asdict(best) if best else None, history=history)
+                slope_ci95=reg.get("slope_ci95", float("inf")), best=asdict(best) if best else None,
+                history=history)

@@ -164,7 +164,7 @@ def main(argv=None) -> int:
         if key not in done:
             r = C.discharge_point(os.path.join(out, rel), a.preset, a.material,
                                   dict(v["overrides"], friction_pp=pp, friction_pw=pw), v["orifices"], a.yade, log)
-            cost += r["wall_seconds"]
+            cost += r["run_wall_seconds"]
             done[key] = dict(r, fit=fit_point(r["runs"], v["orifices"], v["base"], a))
             f = done[key]["fit"]
             rates = ", ".join(f"{do * 1e3:.2f} mm: " + (f"{r['runs'][do]['mass_flow_rate'] * 1e3:.3g} g/s"
@@ -216,7 +216,7 @@ def main(argv=None) -> int:
         fh.write("\n".join(md) + "\n")
     summary = dict(preset=a.preset, material_in=a.material, overrides=v["overrides"], orifices=v["orifices"],
                    k_held=a.k, phi=a.phi, fits=fits, sweeps=result, n_failed=bad, wall_seconds=time.time() - t0,
-                   run_wall_seconds_this_call=cost,
+                   run_wall_seconds=cost,
                    beverloo_fit="k held: calibration.beverloo_fit.fit_C_k_held; C and k: postproc.beverloo.fit_beverloo")
     C.write_json(os.path.join(out, "sensitivity.json"), summary)
     C.write_records(os.path.join(out, "sensitivity.h5"), "sensitivity",

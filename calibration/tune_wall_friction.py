@@ -11,15 +11,17 @@ target orifice of FILE.csv (calibration/targets.py). The misfit is the mean rela
 residual m = mean_i (W_sim,i - W_target,i) / W_target,i (a clogged orifice counts as W = 0);
 the cost is mean_i of the squared residual. The next friction is a root-finding step on m
 (calibration/search.py: regression_secant; the first step uses --prior-slope dm/dmu_pw,
-default -0.6 from the thesis' C falling from 1.15 to 0.69 over mu_pw 0.1 -> 0.9). Stop at
-|m| <= --tolerance, at |m| within its own 95 % interval, or after --max-iterations.
+default -0.64 from the thesis' C falling from 1.15 to 0.69 over mu_pw 0.1 -> 0.9). Stop at
+|m| <= --tolerance, at |m| within its own 95 % interval, when the flow rate proves not to
+respond to the friction ('insensitive': the starting friction is kept, flagged as not
+identified), or after --max-iterations.
 
 Every iteration's runs stay in DIR/runs/<settings hash>/fpw_<friction>/ and are reused, so an
 interrupted tuning resumes and a finished one costs nothing to rerun. Writes
 DIR/tuning.json, DIR/tuning.h5 (tables tuning_history, tuning_runs), DIR/tuning_history.png
 and the material file (default DIR/material.json: the input material with the tuned
-friction_pw). Exit status: 0 tuned (an estimate with an interval), 2 bad input (nothing
-written), 3 a run failed or the target lies outside --bounds, 1 error.
+friction_pw). Exit status: 0 tuned (an estimate with an interval) or insensitive, 2 bad input
+(nothing written), 3 a run failed or the target lies outside --bounds, 1 error.
 """
 from __future__ import annotations
 
@@ -121,8 +123,8 @@ def make_evaluator(a, v, out, log):
         t0 = time.time()
         r = C.discharge_point(os.path.join(out, rel), a.preset, a.material, dict(v["overrides"], friction_pw=x),
                               v["orifices"], a.yade, log)
-        wall = time.time() - t0 if not r["reused"] else 0.0
-        cost["wall"] += wall
+        cost["wall"] += time.time() - t0
+        wall = r["run_wall_seconds"]
         cost["reused" if r["reused"] else "ran"] += 1
         mf = misfit_of(r["runs"], v["targets"]["rows"])
         for row in mf["rows"]:
@@ -131,18 +133,25 @@ def make_evaluator(a, v, out, log):
         rates = ", ".join(f"{row['orifice_diameter'] * 1e3:.2f} mm: {row['mass_flow_rate'] * 1e3:.3g} g/s "
                           f"(target {row['target_mass_flow_rate'] * 1e3:.3g})" for row in mf["rows"])
         log(f"[tune] friction_pw = {x:.3f}: {rates}; misfit {mf['misfit']:+.4f} +- {mf['ci95']:.4f}"
-            + (" [reused]" if r["reused"] else f" [{wall:.0f} s]") + ("" if ok else f"; FAILED: {mf['failed']}"))
+            + (" [reused]" if r["reused"] else f" [{time.time() - t0:.0f} s]") + ("" if ok else f"; FAILED: {mf['failed']}"))
         return MisfitPoint(x, mf["misfit"] if ok else float("nan"), mf["ci95"], ok,
                            dict(rows=mf["rows"], cost=mf["cost"], wall_seconds=wall, reused=r["reused"], run_dir=rel,
                                 failed=mf["failed"]))
     return evaluate, cost
 
 
-def choose(res: dict, bounds, prior_slope: float) -> dict:
+def choose(res: dict, bounds, prior_slope: float, x0: float) -> dict:
     """The tuned friction: the root of the weighted line through all iterations if it lies inside
-    the bounds, else the best point; with a single point, its interval from the prior slope."""
+    the bounds, else the best point; with a single point, its interval from the prior slope.
+    If the flow rate proved insensitive to the friction, the starting value is kept (not
+    identifiable: no interval)."""
     best = res["best"]
     lo, hi = bounds
+    if res["status"] == "insensitive":
+        return dict(value=round(x0, 3), ci95=None, interval=None, identified=False,
+                    how=(f"not identifiable: the misfit does not respond to friction_pw (slope "
+                         f"{res['slope']:+.3f} +- {res['slope_ci95']:.3f} per unit friction, prior {prior_slope:+.3f}); "
+                         f"the starting value is kept"))
     if math.isfinite(res["root"]) and lo <= res["root"] <= hi:
         v, ci, how = res["root"], res["ci95"], "root of the weighted line misfit(friction_pw) through all iterations"
     elif best is not None:
@@ -153,7 +162,15 @@ def choose(res: dict, bounds, prior_slope: float) -> dict:
             ci = max(ci, res["ci95"])
     else:
         return dict(value=None, ci95=None, how="no successful iteration")
-    return dict(value=round(v, 3), ci95=ci, interval=[v - ci, v + ci], how=how)
+    return dict(value=round(v, 3), ci95=ci if math.isfinite(ci) else None,
+                interval=[v - ci, v + ci] if math.isfinite(ci) else None, how=how,
+                identified=res["status"] not in ("not_bracketed", "failed"))
+
+
+def _pick_text(pick: dict) -> str:
+    if pick["value"] is None:
+        return "-"
+    return f"{pick['value']:.3f}" + (f" +- {pick['ci95']:.3f}" if pick["ci95"] is not None else " (not identified)")
 
 
 def plot(path: str, res: dict, targets: list, title: str, tol: float) -> None:
@@ -191,7 +208,7 @@ def plot(path: str, res: dict, targets: list, title: str, tol: float) -> None:
 
 
 def write_outputs(a, v, out, res, cost, wall, log) -> int:
-    pick = choose(res, v["bounds"], a.prior_slope)
+    pick = choose(res, v["bounds"], a.prior_slope, v["x0"])
     hist_rows, run_rows, total = [], [], 0.0
     for h in res["history"]:
         info = h["info"]
@@ -208,9 +225,11 @@ def write_outputs(a, v, out, res, cost, wall, log) -> int:
                                  target_mass_flow_rate=r["target_mass_flow_rate"], target_ci95=r["target_ci95"],
                                  relative_residual=C.finite_or_nan(r["relative_residual"]), status=r["status"],
                                  run_dir=r["run_dir"]))
+    fin = lambda v: v if (v is not None and math.isfinite(v)) else None  # noqa: E731
     summary = dict(status=res["status"], friction_pw=pick["value"], friction_pw_ci95=pick["ci95"],
-                   friction_pw_interval=pick.get("interval"), how=pick["how"], regression_root=res["root"],
-                   regression_ci95=res["ci95"], regression_slope=res["slope"], best=res["best"],
+                   friction_pw_interval=pick.get("interval"), identified=pick.get("identified"), how=pick["how"],
+                   regression_root=fin(res["root"]), regression_ci95=fin(res["ci95"]),
+                   regression_slope=fin(res["slope"]), regression_slope_ci95=fin(res["slope_ci95"]), best=res["best"],
                    iterations=len(res["history"]), targets=v["targets"], preset=a.preset, material_in=a.material,
                    overrides=v["overrides"], prior_slope=a.prior_slope, tolerance=a.tolerance,
                    runs_this_call=cost["ran"], reused_this_call=cost["reused"], wall_seconds=wall,
@@ -221,16 +240,16 @@ def write_outputs(a, v, out, res, cost, wall, log) -> int:
                     dict(parameters_json=json.dumps(v["base"], sort_keys=True), targets_file=v["targets"]["path"],
                          result_json=json.dumps({k: val for k, val in summary.items() if k not in ("history", "targets")})))
     plot(os.path.join(out, "tuning_history.png"), res, v["targets"]["rows"],
-         f"wall-friction tuning ({a.preset}): {res['status']}, friction_pw = "
-         + (f"{pick['value']:.3f} +- {pick['ci95']:.3f}" if pick["value"] is not None else "-"), a.tolerance)
-    code = cli.EXIT_OK if res["status"] in ("converged", "converged_within_noise", "max_iterations", "stalled") \
-        and pick["value"] is not None else cli.EXIT_UNSTABLE
+         f"wall-friction tuning ({a.preset}): {res['status']}, friction_pw = " + _pick_text(pick), a.tolerance)
+    code = cli.EXIT_OK if res["status"] in ("converged", "converged_within_noise", "max_iterations", "stalled",
+                                            "insensitive") and pick["value"] is not None else cli.EXIT_UNSTABLE
     if pick["value"] is not None:
         mat = dict(v["base"], friction_pw=pick["value"])
         prev = C.read_json(a.material) if a.material else None
         calib = dict(prev.get("calibration", {})) if prev else {}
         calib["friction_pw"] = dict(value=pick["value"], ci95=pick["ci95"], interval=pick.get("interval"),
-                                    status=res["status"], how=pick["how"], iterations=len(res["history"]),
+                                    identified=pick.get("identified"), status=res["status"], how=pick["how"],
+                                    iterations=len(res["history"]),
                                     targets=v["targets"]["path"], method="flow-rate tuning, "
                                     "calibration/tune_wall_friction.py", record=os.path.abspath(out))
         valid_for = dict(prev.get("valid_for", {})) if prev else {}
@@ -238,8 +257,7 @@ def write_outputs(a, v, out, res, cost, wall, log) -> int:
         valid_for["discharge_preset"] = a.preset
         path = a.material_out or os.path.join(out, "material.json")
         C.material_file(path, mat, HP.MATERIAL_NAMES, calib, valid_for)
-        log(f"[tune] {res['status']}: friction_pw = {pick['value']:.3f} +- {pick['ci95']:.3f} ({pick['how']}); "
-            f"material file {path}")
+        log(f"[tune] {res['status']}: friction_pw = {_pick_text(pick)} ({pick['how']}); material file {path}")
     else:
         log(f"[tune] {res['status']}: no tuned value")
     return code

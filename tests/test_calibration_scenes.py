@@ -83,29 +83,37 @@ def test_heap_bad_input_exits_2_and_writes_nothing(tmp_path):
 
 
 def test_tiny_tuning_loop_moves_the_misfit_towards_zero(tmp_path):
-    """Targets 30 % below what the tiny scene discharges at friction_pw = 0.2: the loop must raise
-    the wall friction and reduce |misfit| (two iterations), record them, and cost nothing to rerun."""
+    """The loop on a real scene where wall friction controls the rate: a converging hopper (the
+    tiny funnel widened, a 3 mm tube, the orifice nearly as wide as the tube; measured here
+    19.1 +- 0.5 g/s at friction_pw = 0 and 16.0 +- 0.5 at 0.9; a flat orifice plate's rate
+    hardly depends on wall friction, see docs/calibration.md). Target 16.5 g/s from
+    friction_pw = 0: two iterations, more wall friction, |misfit| shrinks; recorded; a rerun
+    costs nothing."""
     targets = tmp_path / "targets.csv"
-    targets.write_text("# test targets: 0.7 x the tiny scene's flow at friction_pw ~ 0.2\n"
+    targets.write_text("# test target for the tiny hopper\n"
                        "orifice_diameter,mass_flow_rate,particle_diameter,tube_diameter\n"
-                       "0.006,0.0063,0.001,0.008\n")
+                       "0.0075,0.0165,0.001,0.008\n")
     out = tmp_path / "tune"
-    args = ["calibration/tune_wall_friction.py", "--targets", str(targets), "--preset", "tiny", "--initial", "0.2",
-            "--max-iterations", "2", "--max-step", "0.6", "--tolerance", "0.02", "--out", str(out)]
+    args = ["calibration/tune_wall_friction.py", "--targets", str(targets), "--preset", "tiny", "--initial", "0.0",
+            "--bounds", "0.0,1.5", "--prior-slope", "-0.25", "--max-step", "1.0", "--max-iterations", "2",
+            "--tolerance", "0.01", "--out", str(out),
+            "--set", "tube_length=0.003", "--set", "funnel_diameter=0.022", "--set", "wall_segments=1",
+            "--set", "discharge_time_max=0.2", "--set", "min_discharge_time=0.08", "--set", "snapshot_interval=0.0"]
     env = dict(os.environ, OMP_NUM_THREADS="1")
     proc = subprocess.run([PY, *args], cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     s = load_json(out / "tuning.json")
     hist = s["history"]
     assert len(hist) >= 2
-    assert hist[1]["friction_pw"] > hist[0]["friction_pw"]          # less flow wanted: more wall friction
-    assert hist[0]["misfit"] > 0
+    assert hist[0]["misfit"] > 0                                      # too much flow at friction_pw = 0 ...
+    assert hist[1]["friction_pw"] > hist[0]["friction_pw"]          # ... so more wall friction
     assert abs(hist[1]["misfit"]) < abs(hist[0]["misfit"])
     assert s["friction_pw"] is not None and s["friction_pw_ci95"] > 0
     with h5py.File(out / "tuning.h5", "r") as f:
         assert f["tuning_history/iteration"].shape[0] == len(hist)
         assert np.allclose(f["tuning_history/misfit"][:], [h["misfit"] for h in hist])
         assert f["tuning_runs/orifice_diameter"].shape[0] == len(hist)
+        assert np.all(f["tuning_runs/mass_flow_rate"][:] > 0)
     assert (out / "tuning_history.png").stat().st_size > 1000
     mat = load_json(out / "material.json")
     assert mat["parameters"]["friction_pw"] == s["friction_pw"]

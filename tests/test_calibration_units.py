@@ -367,3 +367,15 @@ def test_root_interval_has_close_to_nominal_coverage_over_noise_realisations():
     errs = np.array(errs)
     assert cover / 60 >= 0.85
     assert abs(errs.mean()) < 0.03 and np.sqrt((errs ** 2).mean()) < 0.08
+
+
+def test_regression_secant_stops_when_the_response_is_flat():
+    """A misfit that does not depend on x (noise only): stop as 'insensitive' after two points
+    instead of walking to a bound; a responsive misfit is not declared insensitive."""
+    flat = regression_secant(lambda x: MisfitPoint(x, -0.3 + deterministic_noise(x, 3, 0.02), 0.05, True), 0.5,
+                             -0.64, (0.02, 1.5), 0.02, 6, max_step=0.45, log=lambda s: None)
+    assert flat["status"] == "insensitive" and len(flat["history"]) == 2
+    assert abs(flat["slope"]) <= flat["slope_ci95"]
+    steep = regression_secant(lambda x: MisfitPoint(x, -0.64 * (x - 0.2), 0.05, True), 0.5, -0.64, (0.02, 1.5),
+                              0.02, 6, max_step=0.45, log=lambda s: None)
+    assert steep["status"] == "converged"

@@ -79,8 +79,8 @@ SPECS: List[Spec] = [
     _s("restitution_pw", 0.5, "1", "particle-wall normal restitution coefficient", lo=0, hi=1, open_lo=True, fill=True),
     _s("tangential_restitution_pp", 0.8, "1", "particle-particle tangential restitution coefficient", lo=0, hi=1, open_lo=True, fill=True),
     _s("tangential_restitution_pw", 0.5, "1", "particle-wall tangential restitution coefficient", lo=0, hi=1, open_lo=True, fill=True),
-    _s("rolling_friction_pp", 0.001, "1", "particle-particle rolling friction coefficient (YADE: one value for all pairs)", lo=0, hi=1, fill=True),
-    _s("rolling_friction_pw", 0.001, "1", "particle-wall rolling friction coefficient (must equal rolling_friction_pp in YADE)", lo=0, hi=1, fill=True),
+    _s("rolling_friction_pp", 0.0, "1", "particle-particle rolling friction coefficient (YADE: one value for all pairs)", lo=0, hi=1, fill=True),
+    _s("rolling_friction_pw", 0.0, "1", "particle-wall rolling friction coefficient (must equal rolling_friction_pp in YADE)", lo=0, hi=1, fill=True),
     _s("rolling_stiffness_factor", 2.25, "1", "k_r = factor * mu_r^2 * R^2 * k_n,ref (Ai et al. 2011)", lo=0, fill=True),
     _s("contact_law", "hertz_mindlin", "-", "contact law: Hertz-Mindlin, or linear visco-elastic at matched stiffness (cost study)", kind="str", choices=("hertz_mindlin", "linear"), fill=True),
     # --- numerics ---
@@ -125,8 +125,8 @@ THESIS_MATERIAL = dict(
 )
 
 PRESETS: Dict[str, Dict[str, Any]] = {
-    # Scaled-down case: d = 1 mm (D/d = 10), E softened to 1e7 Pa (see README for why this
-    # keeps the flow rate), a 3 D long tube, 4 orifices. Runs in minutes on 2 cores.
+    # Scaled-down case: d = 1 mm (D/d = 10), E softened to 2e6 Pa, no rolling friction (the
+    # study in docs/study.csv shows neither moves the answer), a 3 D long tube, 4 orifices.
     "quick": dict(),
     # Table 4.1 + the thesis' short 7.747 mm tube (section 4.2.3). Far too big to run here.
     "thesis": dict(
@@ -141,6 +141,7 @@ PRESETS: Dict[str, Dict[str, Any]] = {
         tube_diameter=0.008, tube_length=0.024, funnel_diameter=0.014, funnel_wall_angle=60.0,
         particle_diameter=0.001, orifice_diameters=[0.005], wall_segments=6, discharge_time_max=0.45,
         target_ci95_fraction=0.0, funnel_low_fraction=0.0, snapshot_interval=0.1, checkpoint_interval=0.0,
+        rolling_friction_pp=0.001, rolling_friction_pw=0.001,   # the reference as first run (Table 4.1)
     ),
     # A few hundred particles: for tests (seconds per run).
     "tiny": dict(

@@ -72,7 +72,8 @@ def cases() -> List[Dict[str, object]]:
     add("contact_law", "linear", contact_law="linear")
     for v in (0.03, 0.3):
         add("verlet_distance_fraction", v, verlet_distance_fraction=v)
-    add("threads", 2, threads=2)
+    # the thread count is measured by the benchmark (./run_all.sh bench): a 2-thread job next to
+    # other jobs on a 2-core machine only measures contention
     for k, c in enumerate(out):
         c["name"] = f"c{k:02d}_{c['factor']}_{c['value']}"
     return out
@@ -104,11 +105,6 @@ def run_batch(table: str, out_dir: str, jobs: int) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-def _harmonic(v: np.ndarray) -> float:
-    v = np.abs(v[np.abs(v) > 1e-9])
-    return float(len(v) / np.sum(1.0 / v)) if len(v) >= 5 else float("nan")
-
-
 def measure(run_dir: str) -> Dict[str, float]:
     """Accuracy metrics of one discharge run folder (plain h5py; the postproc report does more)."""
     import h5py
@@ -139,12 +135,21 @@ def measure(run_dir: str) -> Dict[str, float]:
         if selw.any():
             sig = f["wall_samples/normal_force"][selw][:, inner] / g["wall_segment_area"][:][inner]
             m["wall_normal_stress"] = float(sig.mean())
+        # ring velocities from the *net* number of crossings: v = N_net V_p / (A_ring T phi).
+        # (Harmonic means of single crossing velocities are dominated by the slowest crossings
+        # and too noisy for a case-to-case comparison.)
         pc = f["plane_crossings"]
-        tp, r, vz = pc["time"][:], pc["r"][:], pc["vz"][:]
-        down = (pc["direction"][:] < 0) & (tp >= t0) & (tp <= t1) & (pc["plane"][:] == 0)
+        tp, r, direction = pc["time"][:], pc["r"][:], pc["direction"][:]
+        sel = (tp >= t0) & (tp <= t1) & (pc["plane"][:] == 0)
         R = 0.5 * D
-        m["centre_velocity"] = _harmonic(vz[down & (r < 0.3 * R)])
-        m["slip_velocity"] = _harmonic(vz[down & (r > R - d)])
+        vp = math.pi * d ** 3 / 6.0
+        phi = m.get("packing_fraction", 0.55)
+
+        def flux_velocity(mask, area):
+            n_net = float(-direction[sel & mask].sum())          # downward crossings count +1
+            return n_net * vp / (area * (t1 - t0) * phi)
+        m["centre_velocity"] = flux_velocity(r < 0.5 * R, math.pi * (0.5 * R) ** 2)
+        m["slip_velocity"] = flux_velocity(r > R - d, math.pi * (R ** 2 - (R - d) ** 2))
     return m
 
 
@@ -265,36 +270,40 @@ def write_outputs(result: Dict[str, object], out_dir: str, docs: Optional[str]) 
 
 
 def pareto(rows: List[Dict[str, object]], path: str) -> None:
+    """Error vs cost, one marker per factor; failed cases listed beside the chart with their status."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    factors = sorted({r["factor"] for r in rows})
+    factors = sorted({r["factor"] for r in rows if r.get("status") == "ok"})
     markers = "osD^v<>ph*XP"
-    fig, ax = plt.subplots(figsize=(8, 5.5))
-    ymax = 0.0
+    fig, (ax, side) = plt.subplots(1, 2, figsize=(12, 5.5), gridspec_kw=dict(width_ratios=[2.4, 1.6]))
     for k, fac in enumerate(factors):
         ok = [r for r in rows if r["factor"] == fac and r.get("status") == "ok" and r.get("cpu_seconds_to_3pct")]
-        if ok:
-            x = [r["cpu_seconds_to_3pct"] for r in ok]
-            y = [100 * abs(r.get("error_mass_flow_rate", 0.0)) for r in ok]
-            ymax = max(ymax, max(y))
-            ax.scatter(x, y, marker=markers[k % len(markers)], label=fac, s=40)
-            for r, xi, yi in zip(ok, x, y):
-                ax.annotate(str(r["value"]), (xi, yi), fontsize=6, xytext=(3, 3), textcoords="offset points")
-    failed = [r for r in rows if r.get("status") not in ("ok", "cost_only")]
-    if failed:
-        top = max(ymax * 1.15, 10.0)
-        xs = [max(1.0, (r.get("cpu_seconds_per_simulated_second") or 1.0)) for r in failed]
-        ax.scatter(xs, [top] * len(failed), marker="x", c="red", s=60, label="failed (status from guards)")
-        for r, xi in zip(failed, xs):
-            ax.annotate(f"{r['factor']}={r['value']}: {r.get('status')}", (xi, top), fontsize=6, rotation=30,
-                        xytext=(2, 4), textcoords="offset points", color="red")
-    ax.axhline(3.0, color="grey", ls="--", lw=0.8)
+        if not ok:
+            continue
+        x = [r["cpu_seconds_to_3pct"] for r in ok]
+        y = [100 * abs(r.get("error_mass_flow_rate", 0.0)) for r in ok]
+        ax.scatter(x, y, marker=markers[k % len(markers)], label=fac, s=45)
+        for r, xi, yi in zip(ok, x, y):
+            ax.annotate(f"{r['value']:g}" if isinstance(r["value"], (int, float)) else str(r["value"]), (xi, yi),
+                        fontsize=7, xytext=(3, 3), textcoords="offset points")
+    ax.axhline(3.0, color="grey", ls="--", lw=0.8, label="3 %")
     ax.set_xscale("log")
     ax.set_xlabel("CPU seconds to a ±3 % flow-rate interval (one core)")
-    ax.set_ylabel("|flow-rate error| vs reference (%)")
-    ax.set_title("tubeflow speed vs accuracy (one factor at a time from the study reference)")
-    ax.legend(fontsize=7, loc="upper left", ncol=2)
+    ax.set_ylabel("|flow-rate error| vs the 3-seed reference (%)")
+    ax.set_title("speed vs accuracy, one factor at a time")
+    ax.legend(fontsize=7, loc="upper right", ncol=2)
+    side.axis("off")
+    failed = [r for r in rows if r.get("status") not in ("ok", "cost_only")]
+    lines = ["failed runs (status from the guards):"] + \
+        [f"  x {r['factor']} = {r['value']:g}: {r.get('status')}" if isinstance(r["value"], (int, float))
+         else f"  x {r['factor']} = {r['value']}: {r.get('status')}" for r in failed]
+    costly = [r for r in rows if r.get("status") == "cost_only"]
+    if costly:
+        lines += ["", "cost only (dry run, CPU s per simulated s):"] + \
+            [f"  E = {r['value']:.3g} Pa: {r['cpu_seconds_per_simulated_second']:.3g}" for r in costly]
+    side.text(0.0, 1.0, "\n".join(lines), va="top", ha="left", fontsize=7.5, color="darkred", family="monospace",
+              transform=side.transAxes)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
