@@ -7,7 +7,11 @@
 #   ./run_all.sh bench      the performance benchmark (runs/bench/bench.json)
 #   ./run_all.sh check      only check (and, as root, install) the dependencies
 #
-# Environment: JOBS (parallel jobs, default 2), OUT (output folder, default runs/<preset>).
+#   ./run_all.sh calibrate  angle of repose -> p-p friction, p-w friction tuning, sensitivity;
+#                           writes runs/calibration/material.json, which later sweeps then use
+#
+# Environment: JOBS (parallel jobs, default 2), OUT (output folder, default runs/<preset>),
+# MATERIAL (material file for the sweep; default runs/calibration/material.json if present).
 set -euo pipefail
 cd "$(dirname "$0")"
 ROOT=$(pwd)
@@ -43,35 +47,41 @@ check_deps() {
 
 # A yade-batch table with one line per orifice, all discharging the one filled state.
 write_table() {
-    local preset=$1 out=$2 table=$3
+    local preset=$1 out=$2 table=$3 material=$4
     local diameters
     diameters=$("$PY" -c "import sys; sys.path.insert(0, '$ROOT'); from tubeflow import params; print(' '.join(repr(x) for x in params.resolve('$preset')['orifice_diameters']))")
     {
-        echo "description preset out stage orifice_diameters"
+        echo "description preset out stage material orifice_diameters"
         for d in $diameters; do
-            echo "orifice_$d '$preset' '$out' 'discharge' [$d]"
+            echo "orifice_$d '$preset' '$out' 'discharge' '$material' [$d]"
         done
     } > "$table"
 }
 
 sweep() {
     local preset=$1 out=$2
+    local material=${MATERIAL:-}
+    if [ -z "$material" ] && [ -f runs/calibration/material.json ]; then
+        material=$ROOT/runs/calibration/material.json
+    fi
+    local matargs=()
+    [ -n "$material" ] && { matargs=(--material "$material"); log "material file: $material"; }
     mkdir -p "$out"
     out=$(cd "$out" && pwd)
     local t0=$SECONDS
     log "preset $preset -> $out"
     # 1. fill once (reused if a filled state with the same parameters is there)
-    if "$PY" -m tubeflow.cli fill-matches "$out/fill" "$preset"; then
+    if "$PY" -m tubeflow.cli fill-matches "$out/fill" "$preset" "$material"; then
         log "filled state with the same parameters found in $out/fill: reusing it"
     else
         [ -d "$out/fill" ] && log "$out/fill was made with other parameters: filling again"
-        yade -n -x yade_scripts/tube_discharge.py --preset "$preset" --stage fill --overwrite --out "$out" 2>&1 \
+        yade -n -x yade_scripts/tube_discharge.py --preset "$preset" "${matargs[@]}" --stage fill --overwrite --out "$out" 2>&1 \
             | tee "$out/fill.log" | grep '^\[tubeflow\]' || true
         [ "${PIPESTATUS[0]}" = "0" ] || { echo "fill failed: see $out/fill.log" >&2; exit 3; }
     fi
     # 2. every orifice from the filled state, JOBS at a time, through yade-batch
     rm -rf "$out"/orifice_*
-    write_table "$preset" "$out" "$out/orifices.table"
+    write_table "$preset" "$out" "$out/orifices.table" "$material"
     (cd "$out" && yade-batch --job-threads=1 -j "$JOBS" --nice 0 --log "$out/@.log" --plot-update=0 \
         "$out/orifices.table" "$ROOT/yade_scripts/tube_discharge.py" > "$out/batch.log" 2>&1) || true
     # yade-batch exits 0 even when jobs fail: check every job's own summary
@@ -85,6 +95,9 @@ sweep() {
 
 mode=${1:-quick}
 case "$mode" in
+    calibrate)
+        # both calibrations at the reduced scale (<= 30 min here); docs/calibration.md: full scale
+        check_deps; calibration/run_calibration.sh "${OUT:-runs/calibration}" ;;
     study)
         # speed against accuracy: one factor at a time, 2 parallel yade-batch jobs; -> docs/study.*
         check_deps; "$PY" -m tubeflow.study --out "${OUT:-runs/study}" --jobs "$JOBS" --docs docs ;;
@@ -98,5 +111,5 @@ case "$mode" in
     sweep)
         check_deps; preset=${2:?usage: ./run_all.sh sweep PRESET [OUT]}; sweep "$preset" "${3:-runs/$preset}" ;;
     *)
-        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], study, bench, check" >&2; exit 2 ;;
+        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], calibrate, study, bench, check" >&2; exit 2 ;;
 esac

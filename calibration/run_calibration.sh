@@ -25,7 +25,7 @@
 #   TUNE_MAX_IT (3)  TUNE_TOL (0.05)  TUNE_MAX_STEP (0.45)
 #   TUNE_SETS ("discharge_time_max=0.25 min_discharge_time=0.12 snapshot_interval=0.0 checkpoint_interval=0.0")
 #   SENS_PRESET (tiny)  SENS_PW (0.1,0.5,0.9)  SENS_PP (0.3,0.55,0.8)  SENS_ORIFICES (0.004,0.005)
-#   SENS_SETS ("snapshot_interval=0.0")  SKIP_SENSITIVITY (0)
+#   SENS_SETS ("snapshot_interval=0.0 settle_time_max=1.0")  SKIP_SENSITIVITY (0)
 # Exit status: 0 done, 2 bad input, 3 a calibration step did not produce a value, 1 error.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -50,7 +50,7 @@ SENS_PRESET=${SENS_PRESET:-tiny}
 SENS_PW=${SENS_PW:-0.1,0.5,0.9}
 SENS_PP=${SENS_PP:-0.3,0.55,0.8}
 SENS_ORIFICES=${SENS_ORIFICES:-0.004,0.005}
-SENS_SETS=${SENS_SETS:-snapshot_interval=0.0}
+SENS_SETS=${SENS_SETS:-snapshot_interval=0.0 settle_time_max=1.0}
 SKIP_SENSITIVITY=${SKIP_SENSITIVITY:-0}
 
 log() { echo "[calibration] $*"; }

@@ -142,19 +142,20 @@ def check_sweep(out_dir: str, preset: str) -> int:
     return bad
 
 
-def fill_matches(fill_dir: str, preset: str) -> bool:
-    """True if ``fill_dir`` holds a filled state made with ``preset``'s fill parameters."""
+def fill_matches(fill_dir: str, preset: str, material: str = "") -> bool:
+    """True if ``fill_dir`` holds a filled state made with ``preset``'s (and ``material``'s)
+    fill parameters."""
     path = os.path.join(fill_dir, "fill_meta.json")
     if not os.path.exists(path):
         return False
     with open(path) as fh:
-        return json.load(fh).get("fill_hash") == P.fill_hash(P.resolve(preset))
+        return json.load(fh).get("fill_hash") == P.fill_hash(P.resolve(preset, material_file=material or None))
 
 
 if __name__ == "__main__":  # python3 -m tubeflow.cli check-sweep OUT PRESET | fill-matches FILL_DIR PRESET
     if len(sys.argv) == 4 and sys.argv[1] == "check-sweep":
         sys.exit(1 if check_sweep(sys.argv[2], sys.argv[3]) else 0)
-    if len(sys.argv) == 4 and sys.argv[1] == "fill-matches":
-        sys.exit(0 if fill_matches(sys.argv[2], sys.argv[3]) else 1)
+    if len(sys.argv) in (4, 5) and sys.argv[1] == "fill-matches":
+        sys.exit(0 if fill_matches(*sys.argv[2:]) else 1)
     print("usage: python3 -m tubeflow.cli check-sweep OUT PRESET | fill-matches FILL_DIR PRESET", file=sys.stderr)
     sys.exit(2)
