@@ -17,8 +17,11 @@ Writes DIR/calibration.json, DIR/calibration.h5 (tables calibration_runs and
 calibration_estimates), DIR/angle_vs_friction.png and the material file (default
 DIR/material.json: the input material with the calibrated friction_pp) for
 ``tube_discharge.py --material``.
-Exit status: 0 an estimate with an interval, 2 bad input (nothing written), 3 the target
-was not bracketed or no heap settled (material file still written, flagged), 1 error.
+Exit status: 0 an estimate with an interval, or 'plateau' (the target is never reached but
+lies within noise of the largest seed-mean angle: friction_pp is not identifiable from it and
+the starting value is kept, flagged 'identified': false); 2 bad input (nothing written); 3 the
+target lies clearly outside the reachable range or no heap settled (material file still
+written, flagged); 1 error.
 """
 from __future__ import annotations
 
@@ -162,7 +165,11 @@ def plot(path: str, res: dict, target: float, title: str) -> None:
 
 
 def write_outputs(a, out, base, res, cost, wall, log) -> int:
-    ok_status = res["status"] in ("converged", "budget") and math.isfinite(res["root"])
+    ok_status = (res["status"] in ("converged", "budget") and math.isfinite(res["root"])) or res["status"] == "plateau"
+    identified = res["status"] in ("converged", "budget") and math.isfinite(res["root"])
+    if res["status"] == "plateau":
+        # not identifiable: the starting (input material / preset) value is kept, flagged
+        res = dict(res, root=base["friction_pp"], ci95=float("inf"), lo=float("nan"), hi=float("nan"))
     mu = round(res["root"], 3) if math.isfinite(res["root"]) else None
     # JSON has no infinity: an unbounded interval (side) is None
     fin = lambda v: v if (v is not None and math.isfinite(v)) else None  # noqa: E731
@@ -182,8 +189,11 @@ def write_outputs(a, out, base, res, cost, wall, log) -> int:
                 residual_sd=C.finite_or_nan(r["residual_sd"]),
                 status=r.get("status", "not_bracketed" if not r["bracketed"] else "searching"))
            for r in res["rounds"]]
+    last = res["rounds"][-1]
     summary = dict(target_angle_deg=a.target_angle, friction_pp=mu, friction_pp_ci95=ci,
-                   friction_pp_interval=[lo, hi], status=res["status"], preset=a.preset,
+                   friction_pp_interval=[lo, hi], status=res["status"], identified=identified,
+                   target_near_max=bool(last.get("target_near_max")), max_mean_angle_deg=last.get("max_mean"),
+                   friction_at_max_mean=last.get("x_at_max_mean"), preset=a.preset,
                    material_in=a.material, overrides=P.parse_assignments(a.sets), seeds_per_point=a.seeds,
                    n_runs=len(res["evaluations"]), n_settled=sum(1 for e in res["evaluations"] if e["ok"]),
                    runs_this_call=cost["ran"], reused_this_call=cost["reused"],
@@ -206,7 +216,11 @@ def write_outputs(a, out, base, res, cost, wall, log) -> int:
     if mu is not None:
         mat_p["friction_pp"] = mu
     calib = dict(friction_pp=dict(value=mat_p["friction_pp"], ci95=ci, interval=[lo, hi],
-                                  status=res["status"], target_angle_deg=a.target_angle,
+                                  status=res["status"], identified=identified, target_angle_deg=a.target_angle,
+                                  how=("not identifiable: the angle levels off within noise of the target "
+                                       f"(largest seed mean {last.get('max_mean', float('nan')):.2f} deg at friction_pp "
+                                       f"= {last.get('x_at_max_mean', float('nan')):.3f}); the starting value is kept"
+                                       if res["status"] == "plateau" else "root of the local fit"),
                                   method="angle of repose, calibration/calibrate_friction.py",
                                   n_heaps=len(res["evaluations"]), record=os.path.abspath(out)))
     prev = C.read_json(a.material) if a.material else None
@@ -218,8 +232,9 @@ def write_outputs(a, out, base, res, cost, wall, log) -> int:
     path = a.material_out or os.path.join(out, "material.json")
     C.material_file(path, mat_p, HP.MATERIAL_NAMES, calib, valid_for)
     log(f"[calibrate] {res['status']}: friction_pp = "
-        + (f"{mu:.3f} (95 % interval {_txt(lo)} - {_txt(hi)}, half-width {_txt(ci)})" if mu is not None
-           else "-") + f" from {summary['n_settled']} settled heaps; material file {path}")
+        + (f"{mu:.3f} (95 % interval {_txt(lo)} - {_txt(hi)}, half-width {_txt(ci)})" if mu is not None else "-")
+        + (" NOT IDENTIFIED (the starting value; the angle levels off at the target)" if res["status"] == "plateau"
+           else "") + f" from {summary['n_settled']} settled heaps; material file {path}")
     return cli.EXIT_OK if ok_status else cli.EXIT_UNSTABLE
 
 

@@ -29,8 +29,10 @@ def aor_section(c: dict) -> list:
     lines = ["## Particle-particle friction from the angle of repose", "",
              f"- target angle {c['target_angle_deg']:g} deg, heap preset `{c['preset']}`, {c['seeds_per_point']} seeds "
              f"per friction value, {c['n_settled']} of {c['n_runs']} heaps settled",
-             f"- **friction_pp = {_f(c['friction_pp'])} +- {_f(c['friction_pp_ci95'])}** (95 % interval "
-             f"{_f(c['friction_pp_interval'][0])} - {_f(c['friction_pp_interval'][1])}), status `{c['status']}`",
+             f"- **friction_pp = {_f(c['friction_pp'])}** (95 % interval {_f(c['friction_pp_interval'][0])} - "
+             f"{_f(c['friction_pp_interval'][1])}; '-' = unbounded), status `{c['status']}`"
+             + ("" if c.get("identified", True) else " — **not identified**: the angle levels off within noise of "
+                "the target, the starting value is kept"),
              "", "| friction_pp | heaps | angle, mean (deg) | sd over seeds | centre-of-mass angle (deg) |",
              "|---|---|---|---|---|"]
     by = defaultdict(list)
@@ -57,7 +59,9 @@ def tuning_section(t: dict) -> list:
              f"- discharge preset `{t['preset']}`, targets `{os.path.basename(t['targets']['path'])}` "
              f"({len(t['targets']['rows'])} orifices), overrides {t['overrides']}",
              f"- **friction_pw = {_f(t['friction_pw'])} +- {_f(t['friction_pw_ci95'])}**, status `{t['status']}` "
-             f"after {t['iterations']} iterations ({t['how']})", "",
+             f"after {t['iterations']} iterations ({t['how']})",
+             f"- slope of the misfit: {_f(t.get('regression_slope'), '+.3f')} +- {_f(t.get('regression_slope_ci95'))} "
+             f"per unit friction_pw (prior from the thesis {t['prior_slope']:+.3f})", "",
              "| iteration | friction_pw | misfit | 95 % | cost | wall s |", "|---|---|---|---|---|---|"]
     for h in t["history"]:
         lines.append(f"| {h['iteration']} | {h['friction_pw']:.3f} | {_f(h['misfit'], '+.4f')} | "

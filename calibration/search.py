@@ -11,7 +11,9 @@ to rerun.
     1. evaluate the initial points with ``seeds_per_level`` seeds each;
     2. seed-average per point and find the first pair of neighbouring points whose means
        enclose the target (or pool the means into a monotone sequence first,
-       ``bracket="isotonic"``); if none, evaluate the bound on the target's side, once;
+       ``bracket="isotonic"``); if none, evaluate the bound on the target's side, once, and
+       if it is still not reached stop: ``plateau`` if the target is within noise of the
+       largest mean, else ``not_bracketed``;
     3. locate the root by linear interpolation between that pair, then fit a straight line
        y = a + b t(x) (t = ln x or x) to every evaluation within ``window`` of it in t
        and always the bracketing pair; at least two points and three evaluations); the root of
@@ -174,6 +176,19 @@ def fieller_interval(a: float, b: float, cov: np.ndarray, dof: int, target: floa
     return (-B - r) / (2 * A), (-B + r) / (2 * A)
 
 
+def pooled_sd(evals: Sequence[Evaluation]) -> Dict[str, float]:
+    """Seed-to-seed standard deviation pooled over the points with two or more evaluations."""
+    by: Dict[float, List[float]] = {}
+    for e in evals:
+        by.setdefault(e.x, []).append(e.y)
+    ss, dof = 0.0, 0
+    for ys in by.values():
+        if len(ys) > 1:
+            ss += float(np.sum((np.asarray(ys) - np.mean(ys)) ** 2))
+            dof += len(ys) - 1
+    return dict(sd=math.sqrt(ss / dof) if dof else float("nan"), dof=max(dof, 1))
+
+
 # ------------------------------------------------------------------------------ search 1
 def estimate_root(evals: Sequence[Evaluation], target: float, increasing: bool = True,
                   transform: str = "log", window: float = 0.7, min_levels: int = 2,
@@ -216,6 +231,14 @@ def estimate_root(evals: Sequence[Evaluation], target: float, increasing: bool =
         towards_hi = (found is None) == increasing
         out["side"] = "hi" if towards_hi else "lo"
         out["root"] = levels[-1] if towards_hi else levels[0]
+        if found is None:
+            # is the target still within noise of the largest mean (a plateau at the target)?
+            # (no mean reaches the target, in either direction: compare with the largest mean)
+            sd = pooled_sd(ok)
+            i_max = int(np.argmax(means))
+            if math.isfinite(sd["sd"]):
+                gap = target - means[i_max]
+                out["target_near_max"] = bool(gap <= t975(sd["dof"]) * sd["sd"] / math.sqrt(counts[i_max]))
         return out
     k0, k1 = sorted((prev, found))
     out["bracketed"] = True
@@ -283,7 +306,10 @@ def local_root_search(evaluate: Callable[[float, int], Evaluation], target: floa
     """Find x with E[f(x)] = target (module docstring). ``evaluate(x, seed)`` -> Evaluation.
 
     Returns dict(status, root, ci95, lo, hi, evaluations (list of dicts), rounds (estimates)).
-    status: converged | budget | not_bracketed.
+    status: converged | budget | not_bracketed | plateau. ``plateau``: the target was never
+    reached up to the bound, but it lies within noise of the largest seed mean (pooled
+    seed-to-seed scatter, Student-t): the response levels off at the target and x cannot be
+    identified from it. ``not_bracketed``: the target lies clearly outside the reachable range.
     """
     lo_b, hi_b = bounds
     evals: List[Evaluation] = []
@@ -313,7 +339,9 @@ def local_root_search(evaluate: Callable[[float, int], Evaluation], target: floa
         if not est["bracketed"]:
             bound = hi_b if est["side"] == "hi" else lo_b
             if bound in tried_bounds or round(bound, decimals) in {e.x for e in evals if e.ok}:
-                status = "not_bracketed"
+                # never reached; within noise of the largest mean -> a plateau at the target
+                status = "plateau" if est.get("target_near_max") else "not_bracketed"
+                log(f"[search] target {target} not reached up to the bound: {status}")
                 break
             tried_bounds.add(bound)
             log(f"[search] target {target} not bracketed by the points so far: evaluating the bound {bound}")

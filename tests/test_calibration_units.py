@@ -336,7 +336,7 @@ def test_first_crossing_bracket_finds_the_rise_of_a_plateauing_response():
     assert abs(res["root"] - truth) < max(0.05, 2 * res["ci95"])
     iso = local_root_search(f, 26.0, (0.05, 4.0), [0.25, 0.5, 1.0, 2.0], max_evaluations=14, bracket="isotonic",
                             log=lambda s: None)
-    assert iso["status"] == "not_bracketed"
+    assert iso["status"] == "plateau"           # pooling hides the crossing: no root, but no wrong one
 
 
 def test_search_handles_a_decreasing_response():
@@ -379,3 +379,14 @@ def test_regression_secant_stops_when_the_response_is_flat():
     steep = regression_secant(lambda x: MisfitPoint(x, -0.64 * (x - 0.2), 0.05, True), 0.5, -0.64, (0.02, 1.5),
                               0.02, 6, max_step=0.45, log=lambda s: None)
     assert steep["status"] == "converged"
+
+
+def test_a_target_on_the_plateau_is_reported_as_not_identifiable():
+    """Rises to ~26 and stays there with 2-degree seed noise; a target of 26 is never reached on
+    average: 'plateau' (not a wrong root); a target of 35 is clearly out of reach: 'not_bracketed'."""
+    def f(x, seed):
+        return Evaluation(x, seed, 25.8 - 4.0 * math.exp(-x / 0.2) + deterministic_noise(x, seed + 40, 2.0), True)
+    res = local_root_search(f, 27.0, (0.05, 2.0), [0.25, 0.5, 1.0], max_evaluations=12, log=lambda s: None)
+    assert res["status"] == "plateau", [round(m, 2) for m in res["rounds"][-1]["means"]]
+    far = local_root_search(f, 35.0, (0.05, 2.0), [0.25, 0.5, 1.0], max_evaluations=12, log=lambda s: None)
+    assert far["status"] == "not_bracketed"

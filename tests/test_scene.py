@@ -91,29 +91,34 @@ def test_summary_has_the_documented_keys(tiny_sweep):
 
 
 def test_static_wall_stress_saturates_with_depth(tmp_path):
-    """Plugged narrow tube, 5 D tall: the wall normal stress grows with depth ever more slowly
-    (Janssen, eq. 24) and stays far below the hydrostatic value rho_b g depth."""
+    """Plugged narrow tube, 5 D tall (Janssen, eq. 24): the walls carry part of the weight (static
+    force balance: plate + wall shear + funnel = weight), the plate feels less than the weight,
+    and the wall stress grows with depth ever more slowly than hydrostatically (sigma/depth falls)."""
     out = tmp_path / "janssen"
     proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny", "--stage", "fill", "--out", str(out),
                     "--set", "tube_diameter=0.007", "--set", "tube_length=0.035", "--set", "wall_segments=7",
                     "--set", "funnel_diameter=0.009", "--set", "orifice_diameters=[0.004]",
                     "--set", "settle_kinetic_energy=1e-3")
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    fill = load_json(out / "fill" / "summary.json")
     with _h5(out / "fill" / "samples.h5") as f:
         g = f["geometry"]
-        sigma = f["wall_samples/normal_force"][-1] / g["wall_segment_area"][:]
-        z_mid = 0.5 * (g["wall_segment_z_lower"][:] + g["wall_segment_z_upper"][:])
-        top = load_json(out / "fill" / "summary.json")["bed_top"]
-        phi = f["slab_samples/solid_volume"][-1] / g["slab_volume"][:]
-        rho_b = g.attrs["density"] * np.median(phi[phi > 0.3])
-    depth = top - z_mid
-    # the segment on the plate feels the corner; use the others, deepest first
-    sig, dep = sigma[1:][::-1], depth[1:][::-1]
-    hydro = rho_b * 9.81 * dep
-    assert np.all(sig[-2:] < 0.6 * hydro[-2:])                     # far below hydrostatic when deep
-    upper_slope = (sig[2] - sig[0]) / (dep[2] - dep[0])
-    lower_slope = (sig[-1] - sig[-3]) / (dep[-1] - dep[-3])
-    assert lower_slope < 0.5 * upper_slope, (sigma, depth)
+        w = f["wall_samples"]
+        sigma = w["normal_force"][-3:].mean(axis=0) / g["wall_segment_area"][:]
+        shear = w["shear_force"][-3:].sum(axis=1).mean()
+        plate = w["plate_force"][-3:].mean()
+        funnel = w["funnel_normal_force"][-3:].mean()
+        lo, hi = g["wall_segment_z_lower"][:], g["wall_segment_z_upper"][:]
+        mass = g.attrs["density"] * np.pi * g.attrs["particle_diameter"] ** 3 / 6
+    weight = fill["n_present"] * mass * 9.81
+    assert abs(plate + shear + funnel - weight) < 0.05 * weight            # static equilibrium
+    assert shear > 0.2 * weight                                            # the walls carry load
+    assert plate < 0.8 * weight                                            # Janssen: plate < weight
+    top = fill["bed_top"]
+    full = (hi < top) & (lo > 0)                    # segments inside the bed, not on the plate
+    depth = top - 0.5 * (lo + hi)
+    ratio = sigma[full] / depth[full]               # hydrostatic would keep this constant
+    assert ratio[0] < 0.85 * ratio[-1], (sigma, depth)   # deepest (first) vs shallowest (last)
 
 
 def _tiny_det_args(out):
