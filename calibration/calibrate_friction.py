@@ -149,8 +149,10 @@ def plot(path: str, res: dict, target: float, title: str) -> None:
     for e in bad:
         ax.axvline(e["x"], color="0.8", lw=0.8)
     ax.axhline(target, color="k", lw=0.8, ls=":", label=f"target {target:g} deg")
-    if math.isfinite(res["root"]):
-        ax.axvline(res["root"], color="C3", lw=1)
+    if res["status"] == "plateau":
+        ax.axvline(res["root"], color="0.4", lw=1, ls="--", label="starting value kept (not identified)")
+    elif math.isfinite(res["root"]):
+        ax.axvline(res["root"], color="C3", lw=1, label="estimate")
         lo = res["lo"] if math.isfinite(res["lo"]) else ax.get_xlim()[0]
         hi = res["hi"] if math.isfinite(res["hi"]) else ax.get_xlim()[1]
         ax.axvspan(lo, hi, color="C3", alpha=0.12, label="friction 95 % interval")
@@ -209,7 +211,9 @@ def write_outputs(a, out, base, res, cost, wall, log) -> int:
                          result_json=json.dumps({k: v for k, v in summary.items() if k != "search"})))
     plot(os.path.join(out, "angle_vs_friction.png"), res, a.target_angle,
          f"angle of repose vs friction_pp ({a.preset} heaps, {a.seeds} seeds per point, {len(res['evaluations'])} heaps)\n"
-         + (f"friction_pp = {mu:.3f}, 95 % interval {_txt(lo)} - {_txt(hi)} ({res['status']})" if mu is not None
+         + ("the target is never reached but lies within noise of the largest mean: friction_pp not identified "
+            "(plateau)" if res["status"] == "plateau" else
+            f"friction_pp = {mu:.3f}, 95 % interval {_txt(lo)} - {_txt(hi)} ({res['status']})" if mu is not None
             else res["status"]))
     # the material file: the input material with friction_pp replaced (the bound if not bracketed)
     mat_p = dict(base)

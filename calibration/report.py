@@ -24,13 +24,18 @@ def _f(v, fmt=".3f"):
     return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
 
 
+def _interval(lo, hi) -> str:
+    txt = lambda v: "unbounded" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.3f}"  # noqa: E731
+    return f"[{txt(lo)}, {txt(hi)}]"
+
+
 def aor_section(c: dict) -> list:
     s = c["search"]
     lines = ["## Particle-particle friction from the angle of repose", "",
              f"- target angle {c['target_angle_deg']:g} deg, heap preset `{c['preset']}`, {c['seeds_per_point']} seeds "
              f"per friction value, {c['n_settled']} of {c['n_runs']} heaps settled",
-             f"- **friction_pp = {_f(c['friction_pp'])}** (95 % interval {_f(c['friction_pp_interval'][0])} - "
-             f"{_f(c['friction_pp_interval'][1])}; '-' = unbounded), status `{c['status']}`"
+             f"- **friction_pp = {_f(c['friction_pp'])}**, 95 % interval "
+             f"{_interval(*c['friction_pp_interval'])}, status `{c['status']}`"
              + ("" if c.get("identified", True) else " — **not identified**: the angle levels off within noise of "
                 "the target, the starting value is kept"),
              "", "| friction_pp | heaps | angle, mean (deg) | sd over seeds | centre-of-mass angle (deg) |",
@@ -47,10 +52,12 @@ def aor_section(c: dict) -> list:
     last = s["rounds"][-1]
     if math.isfinite(last.get("max_mean", float("nan"))):
         lines += ["", f"Largest seed-mean angle: {last['max_mean']:.2f} deg at friction_pp = {last['x_at_max_mean']:.3f}."
-                  + (" The target lies within noise of it (`target_near_max`): the angle of these spheres (almost no "
-                     "rolling resistance) levels off near the target, so frictions above the root give hardly "
-                     "distinguishable heaps; the interval is that of the rising part." if last.get("target_near_max")
-                     else "")]
+                  + ((" The target lies within noise of it (`target_near_max`): the angle of these spheres levels "
+                      "off near the target, so frictions above the root give hardly distinguishable heaps; the "
+                      "interval is that of the rising part.") if last.get("target_near_max") and c["status"] != "plateau"
+                     else (" The target is never reached on average but lies within the seed-to-seed noise of this "
+                           "maximum: the angle levels off at the target and cannot identify friction_pp."
+                           if c["status"] == "plateau" else ""))]
     return lines + [""]
 
 
@@ -58,8 +65,9 @@ def tuning_section(t: dict) -> list:
     lines = ["## Particle-wall friction from the flow rates", "",
              f"- discharge preset `{t['preset']}`, targets `{os.path.basename(t['targets']['path'])}` "
              f"({len(t['targets']['rows'])} orifices), overrides {t['overrides']}",
-             f"- **friction_pw = {_f(t['friction_pw'])} +- {_f(t['friction_pw_ci95'])}**, status `{t['status']}` "
-             f"after {t['iterations']} iterations ({t['how']})",
+             f"- **friction_pw = {_f(t['friction_pw'])}"
+             + (f" +- {_f(t['friction_pw_ci95'])}**" if t.get("friction_pw_ci95") is not None else "** (not identified)")
+             + f", status `{t['status']}` after {t['iterations']} iterations ({t['how']})",
              f"- slope of the misfit: {_f(t.get('regression_slope'), '+.3f')} +- {_f(t.get('regression_slope_ci95'))} "
              f"per unit friction_pw (prior from the thesis {t['prior_slope']:+.3f})", "",
              "| iteration | friction_pw | misfit | 95 % | cost | wall s |", "|---|---|---|---|---|---|"]

@@ -20,17 +20,23 @@
 # Knobs (environment variables; the defaults are the reduced scale, docs/calibration.md gives
 # the full-scale settings):
 #   TARGET_ANGLE (26)  AOR_PRESET (quick)  AOR_SEEDS (2)  AOR_MAX_RUNS (10)  AOR_TOL (0.05)
-#   AOR_INITIAL (0.25,0.5,1.0)
+#   AOR_INITIAL (0.25,0.5,1.0)  AOR_SETS ("": heap overrides, e.g. "container_radius=0.016")
 #   TUNE_PRESET (quick)  TUNE_TARGETS (calibration/targets_data/quick_beverloo.csv)
 #   TUNE_MAX_IT (3)  TUNE_TOL (0.05)  TUNE_MAX_STEP (0.45)
 #   TUNE_SETS ("discharge_time_max=0.25 min_discharge_time=0.12 snapshot_interval=0.0 checkpoint_interval=0.0")
 #   SENS_PRESET (tiny)  SENS_PW (0.1,0.5,0.9)  SENS_PP (0.3,0.55,0.8)  SENS_ORIFICES (0.004,0.005)
-#   SENS_SETS ("snapshot_interval=0.0 settle_time_max=1.0")  SKIP_SENSITIVITY (0)
+#   SENS_SETS ("snapshot_interval=0.0 settle_time_max=1.0 settle_kinetic_energy=0.002")  SKIP_SENSITIVITY (0)
+#     (tiny fills keep a few rattlers moving at low friction: the kinetic-energy ratio stalls at
+#     3e-4 - 1e-3, so the sensitivity fills accept 2e-3)
 # Exit status: 0 done, 2 bad input, 3 a calibration step did not produce a value, 1 error.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=/usr/bin/python3
-OUT=${1:?usage: calibration/run_calibration.sh OUT_DIR}
+if [ $# -ne 1 ]; then
+    echo "usage: calibration/run_calibration.sh OUT_DIR" >&2
+    exit 2
+fi
+OUT=$1
 mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
 
@@ -40,6 +46,7 @@ AOR_SEEDS=${AOR_SEEDS:-2}
 AOR_MAX_RUNS=${AOR_MAX_RUNS:-10}
 AOR_TOL=${AOR_TOL:-0.05}
 AOR_INITIAL=${AOR_INITIAL:-0.25,0.5,1.0}
+AOR_SETS=${AOR_SETS:-}
 TUNE_PRESET=${TUNE_PRESET:-quick}
 TUNE_TARGETS=${TUNE_TARGETS:-calibration/targets_data/quick_beverloo.csv}
 TUNE_MAX_IT=${TUNE_MAX_IT:-3}
@@ -50,7 +57,7 @@ SENS_PRESET=${SENS_PRESET:-tiny}
 SENS_PW=${SENS_PW:-0.1,0.5,0.9}
 SENS_PP=${SENS_PP:-0.3,0.55,0.8}
 SENS_ORIFICES=${SENS_ORIFICES:-0.004,0.005}
-SENS_SETS=${SENS_SETS:-snapshot_interval=0.0 settle_time_max=1.0}
+SENS_SETS=${SENS_SETS:-snapshot_interval=0.0 settle_time_max=1.0 settle_kinetic_energy=0.002}
 SKIP_SENSITIVITY=${SKIP_SENSITIVITY:-0}
 
 log() { echo "[calibration] $*"; }
@@ -59,7 +66,8 @@ t0=$SECONDS
 
 log "1/4 angle of repose -> friction_pp (target $TARGET_ANGLE deg, $AOR_PRESET heaps) -> $OUT/aor"
 rc=0
-"$PY" calibration/calibrate_friction.py --target-angle "$TARGET_ANGLE" --preset "$AOR_PRESET" \
+# shellcheck disable=SC2046
+"$PY" calibration/calibrate_friction.py --target-angle "$TARGET_ANGLE" --preset "$AOR_PRESET" $(sets "$AOR_SETS") \
     --seeds "$AOR_SEEDS" --max-runs "$AOR_MAX_RUNS" --tolerance "$AOR_TOL" --initial "$AOR_INITIAL" \
     --out "$OUT/aor" --material-out "$OUT/aor/material.json" || rc=$?
 if [ "$rc" != 0 ]; then
