@@ -243,15 +243,7 @@ def write_outputs(a, out, base, res, cost, wall, log) -> int:
 
 
 def main(argv=None) -> int:
-    a = build_parser().parse_args(argv)
-    try:
-        v = validate(a)
-    except P.ParameterError as exc:
-        cli.fail(str(exc), cli.EXIT_BAD_INPUT)
-    out = os.path.abspath(a.out)
-    os.makedirs(out, exist_ok=True)
-    log = lambda s: print(s, flush=True)  # noqa: E731
-    t0 = time.time()
+    a, v, out, log, t0 = C.start_driver(build_parser, validate, argv)
     evaluate, cost = make_evaluator(a, v["overrides"], v["base"], out, log)
     res = local_root_search(evaluate, a.target_angle, v["bounds"], C.csv_floats(a.initial, "--initial"),
                             seeds_per_level=a.seeds, max_evaluations=a.max_runs, x_tol=a.tolerance,

@@ -183,3 +183,18 @@ def uniq(values: Iterable[float]) -> List[float]:
         if v not in out:
             out.append(v)
     return out
+
+
+def start_driver(build_parser, validate, argv=None):
+    """Shared start of every calibration driver: parse, validate (bad input -> exit 2, nothing
+    written), create the output folder. Returns (args, validated, out_dir, log, t0)."""
+    from tubeflow import cli
+    from tubeflow import params as P
+    a = build_parser().parse_args(argv)
+    try:
+        v = validate(a)
+    except P.ParameterError as exc:
+        cli.fail(str(exc), cli.EXIT_BAD_INPUT)
+    out = os.path.abspath(a.out)
+    os.makedirs(out, exist_ok=True)
+    return a, v, out, (lambda s: print(s, flush=True)), time.time()

@@ -146,15 +146,7 @@ def plot(path: str, sweep: str, pts: list, th: dict, title: str) -> None:
 
 
 def main(argv=None) -> int:
-    a = build_parser().parse_args(argv)
-    try:
-        v = validate(a)
-    except P.ParameterError as exc:
-        cli.fail(str(exc), cli.EXIT_BAD_INPUT)
-    out = os.path.abspath(a.out)
-    os.makedirs(out, exist_ok=True)
-    log = lambda s: print(s, flush=True)  # noqa: E731
-    t0 = time.time()
+    a, v, out, log, t0 = C.start_driver(build_parser, validate, argv)
     group = os.path.join(out, "runs", "h" + C.params_hash(v["base"], ("friction_pp", "friction_pw",
                                                                        "orifice_diameters")))
     done, run_rows, fits, bad, cost = {}, [], [], 0, 0.0

@@ -264,15 +264,7 @@ def write_outputs(a, v, out, res, cost, wall, log) -> int:
 
 
 def main(argv=None) -> int:
-    a = build_parser().parse_args(argv)
-    try:
-        v = validate(a)
-    except P.ParameterError as exc:
-        cli.fail(str(exc), cli.EXIT_BAD_INPUT)
-    out = os.path.abspath(a.out)
-    os.makedirs(out, exist_ok=True)
-    log = lambda s: print(s, flush=True)  # noqa: E731
-    t0 = time.time()
+    a, v, out, log, t0 = C.start_driver(build_parser, validate, argv)
     evaluate, cost = make_evaluator(a, v, out, log)
     res = regression_secant(evaluate, v["x0"], a.prior_slope, v["bounds"], a.tolerance, a.max_iterations,
                             a.max_step, decimals=3, log=log)
