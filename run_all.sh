@@ -103,7 +103,10 @@ case "$mode" in
         check_deps; "$PY" -m tubeflow.study --out "${OUT:-runs/study}" --jobs "$JOBS" --docs docs ;;
     bench)
         # particle-steps/s on 1 and 2 threads, per-engine shares, sampling overhead -> bench.json
-        check_deps; "$PY" -m tubeflow.bench --preset quick --out "${OUT:-runs/bench}" ;;
+        check_deps
+        filled=()
+        "$PY" -m tubeflow.cli fill-matches runs/quick/fill quick && filled=(--filled "$ROOT/runs/quick/fill")
+        "$PY" -m tubeflow.bench --preset quick --out "${OUT:-runs/bench}" "${filled[@]}" ;;
     check)
         check_deps; log "all dependencies present" ;;
     quick)
