@@ -23,16 +23,8 @@ from calibration import heap_params as HP  # noqa: E402
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="angle_of_repose.py", description=__doc__.splitlines()[0])
-    ap.add_argument("--preset", default="quick", help=f"heap preset: {', '.join(HP.HEAP_PRESETS)} (default quick)")
-    ap.add_argument("--material", default=None, help="material file (JSON with a 'parameters' object)")
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a parameter (SI units); repeatable")
-    ap.add_argument("--out", default=None, help="output folder")
-    ap.add_argument("--overwrite", action="store_true", help="replace an earlier result in --out")
-    ap.add_argument("--dry-run", action="store_true", help="print the particle count and the time step")
-    ap.add_argument("--list-params", action="store_true", help="print the parameter table and exit")
-    return ap
+    return cli.build_parser("angle_of_repose.py", __doc__.splitlines()[0], presets=HP.HEAP_PRESETS,
+                            default_preset="quick")
 
 
 def dry_run(p) -> dict:

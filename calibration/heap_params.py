@@ -133,11 +133,7 @@ def validate_heap(p: Dict[str, Any]) -> None:
     if 0 < p["surface_bin_width"] < 0.5 * d:
         raise ParameterError(f"parameter 'surface_bin_width': value {p['surface_bin_width']!r} m is below half a "
                              f"particle diameter (allowed: 0 or [{0.5 * d!r}, +inf) m)")
-    if p["rolling_friction_pp"] != p["rolling_friction_pw"]:
-        raise ParameterError(
-            "parameters 'rolling_friction_pp'/'rolling_friction_pw': values "
-            f"{p['rolling_friction_pp']!r} and {p['rolling_friction_pw']!r} differ, but YADE's Hertz-Mindlin "
-            "rolling resistance takes one value for all pairs; allowed: equal values in [0, 1]")
+    P.check_rolling_friction(p)
     if p["base"] == "hex" and p["base_jitter"] >= 0.5 * (p["base_spacing"] - 1.0):
         raise ParameterError(f"parameter 'base_jitter': value {p['base_jitter']!r} must be below half the base "
                              f"layer's gap, (base_spacing - 1) / 2 = {0.5 * (p['base_spacing'] - 1.0):.4g}")

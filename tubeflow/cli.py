@@ -26,15 +26,19 @@ EXIT_BAD_INPUT = 2
 EXIT_UNSTABLE = 3
 
 
-def build_parser(prog: str, description: str, stages: Tuple[str, ...] = ()) -> argparse.ArgumentParser:
+def build_parser(prog: str, description: str, stages: Tuple[str, ...] = (), presets=None,
+                 default_preset: Optional[str] = None) -> argparse.ArgumentParser:
+    """The options every scene shares (the heap scene passes its own ``presets``)."""
     ap = argparse.ArgumentParser(prog=prog, description=description)
-    ap.add_argument("--preset", default=None, help=f"parameter preset: {', '.join(P.PRESETS)} (default quick)")
+    ap.add_argument("--preset", default=default_preset,
+                    help=f"parameter preset: {', '.join(presets or P.PRESETS)} (default quick)")
     ap.add_argument("--material", default=None, help="calibrated material file (JSON, from calibration/)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="override a parameter (SI units); repeatable")
     ap.add_argument("--out", default=None, help="output folder")
     ap.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
-    ap.add_argument("--dry-run", action="store_true", help="print particle count, dt, steps and a CPU estimate")
+    ap.add_argument("--dry-run", action="store_true",
+                    help="print the particle count and the time step (tube scene: also steps and a CPU estimate)")
     ap.add_argument("--list-params", action="store_true", help="print the parameter table and exit")
     if stages:
         ap.add_argument("--stage", default=stages[0], choices=stages, help="which stage(s) to run")

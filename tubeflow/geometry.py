@@ -28,6 +28,15 @@ def area_preserving_radius(radius: float, n: int) -> float:
     return radius / math.sqrt(n * math.sin(2.0 * math.pi / n) / (2.0 * math.pi))
 
 
+MIN_HOLE_SEGMENTS = 24
+
+
+def orifice_hole(orifice_diameter: float, facets_per_circle: int):
+    """(number of hole vertices, their radius) of the orifice polygon (area-preserving)."""
+    n_hole = max(facets_per_circle, MIN_HOLE_SEGMENTS)
+    return n_hole, area_preserving_radius(0.5 * orifice_diameter, n_hole)
+
+
 def _add(facets) -> List[int]:
     return list(O.bodies.append(facets))
 
@@ -62,10 +71,9 @@ def open_orifice(walls: Dict[str, object], domain: Domain, orifice_diameter: flo
     for i in walls["plug"]:
         O.bodies.erase(i)
     walls["plug"] = []
-    n_hole = max(n, 24)
-    # the plate's outer edge matches the tube polygon only if both use n vertices; a plate with
-    # more hole vertices than tube vertices is built as two rings sharing the tube's vertices.
-    r_in = area_preserving_radius(0.5 * orifice_diameter, n_hole)
+    # the plate's outer edge matches the tube polygon only if both use n vertices; with more
+    # hole vertices than tube vertices the plate reaches slightly beyond the tube wall instead.
+    n_hole, r_in = orifice_hole(orifice_diameter, n)
     if n_hole == n:
         ids = _add(geom.facetPolygon(Vector3(0, 0, 0), domain.tube_radius, segmentsNumber=n,
                                      angleRange=(0, 2 * math.pi), radiusInner=r_in,

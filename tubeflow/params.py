@@ -310,12 +310,7 @@ def validate_cross(p: Dict[str, Any]) -> None:
         if h >= p["tube_length"]:
             raise ParameterError(f"parameter 'measuring_plane_heights': value {h!r} m is not inside the "
                                  f"tube (allowed range (0, {p['tube_length']!r}) m)")
-    if p["rolling_friction_pp"] != p["rolling_friction_pw"]:
-        raise ParameterError(
-            "parameters 'rolling_friction_pp'/'rolling_friction_pw': values "
-            f"{p['rolling_friction_pp']!r} and {p['rolling_friction_pw']!r} differ, but YADE's "
-            "Hertz-Mindlin rolling resistance (Ip2 eta/krot) takes one value for all pairs; "
-            "allowed: equal values in [0, 1]")
+    check_rolling_friction(p)
     if p["lattice_jitter"] >= 0.5 * (p["lattice_spacing_factor"] - 1.0):
         raise ParameterError(f"parameter 'lattice_jitter': value {p['lattice_jitter']!r} must be below half the "
                              f"lattice gap, (lattice_spacing_factor - 1) / 2 = "
@@ -323,6 +318,16 @@ def validate_cross(p: Dict[str, Any]) -> None:
     if 0 < p["slab_height"] < d:
         raise ParameterError(f"parameter 'slab_height': value {p['slab_height']!r} m is below one particle "
                              f"diameter (allowed: 0 or [{d!r}, tube_length] m)")
+
+
+def check_rolling_friction(p: Dict[str, Any]) -> None:
+    """YADE's Hertz-Mindlin rolling resistance (Ip2 eta/krot) takes one value for all pairs."""
+    if p["rolling_friction_pp"] != p["rolling_friction_pw"]:
+        raise ParameterError(
+            "parameters 'rolling_friction_pp'/'rolling_friction_pw': values "
+            f"{p['rolling_friction_pp']!r} and {p['rolling_friction_pw']!r} differ, but YADE's "
+            "Hertz-Mindlin rolling resistance (Ip2 eta/krot) takes one value for all pairs; "
+            "allowed: equal values in [0, 1]")
 
 
 def derived(p: Dict[str, Any]) -> Dict[str, Any]:
@@ -370,11 +375,8 @@ README_END = "<!-- params:end -->"
 
 def update_readme(path: str) -> None:
     """Replace the generated parameter table in the README."""
-    text = open(path).read()
-    head, rest = text.split(README_BEGIN, 1)
-    _, tail = rest.split(README_END, 1)
-    with open(path, "w") as fh:
-        fh.write(head + README_BEGIN + "\n" + describe_markdown() + "\n" + README_END + tail)
+    from .runfiles import replace_generated_section
+    replace_generated_section(path, README_BEGIN, README_END, describe_markdown())
 
 
 if __name__ == "__main__":  # python3 -m tubeflow.params [--update README.md]

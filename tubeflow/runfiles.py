@@ -29,3 +29,12 @@ def write_json(path: str, data: Dict) -> None:
     with open(tmp, "w") as fh:
         json.dump(data, fh, indent=2, sort_keys=True, default=_json_default)
     os.replace(tmp, path)
+
+
+def replace_generated_section(path: str, begin: str, end: str, text: str) -> None:
+    """Replace what lies between the marker lines ``begin`` and ``end`` of a document."""
+    with open(path) as fh:
+        head, rest = fh.read().split(begin, 1)
+    _, tail = rest.split(end, 1)
+    with open(path, "w") as fh:
+        fh.write(head + begin + "\n" + text + "\n" + end + tail)

@@ -58,11 +58,8 @@ class WallSampler:
                         best[sid] = (delta, k)
         count = np.zeros(n_seg, dtype=np.int32)
         area = np.zeros(n_seg)
-        radius_of = {}
         for sid, (delta, k) in best.items():
-            r = radius_of.get(sid)
-            if r is None:
-                r = O.bodies[sid].shape.radius
+            r = O.bodies[sid].shape.radius
             count[k] += 1
             area[k] += math.pi * r * max(delta, 0.0)
         plate = 0.0

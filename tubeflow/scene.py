@@ -100,9 +100,6 @@ class TubeScene:
         return list(O.bodies.append([sphere(tuple(pt), self.radius, material=self.mat_p, color=PARTICLE_COLOR)
                                      for pt in points]))
 
-    def _sphere_positions(self) -> np.ndarray:
-        return np.array([tuple(b.state.pos) for b in O.bodies if b.dynamic]).reshape(-1, 3)
-
     # ------------------------------------------------------------------ output helpers
     def _provenance(self, stage: str, extra: Dict) -> Dict:
         prov = provenance.basic()
@@ -153,12 +150,10 @@ class TubeScene:
         res = self.tracker.check(self.d["measuring_plane_heights"], self.d["drop_depth"])
         w = self.writer
         m = self.d["particle_mass"]
-        r_hole = 0.5 * self.orifice_diameter
         for (tc, bid, x, y, vx, vy, vz, rad) in res["orifice"]:
-            if math.hypot(x, y) > geometry.area_preserving_radius(r_hole, max(self.p["facets_per_circle"], 24)) \
-                    + self.p["leak_tolerance"] * rad:
+            if math.hypot(x, y) > self.hole_radius + self.p["leak_tolerance"] * rad:
                 self._abort("leak", f"particle {bid} crossed the plate at r = {math.hypot(x, y):.4g} m, "
-                                    f"outside the orifice (radius {r_hole:.4g} m)")
+                                    f"outside the orifice (radius {0.5 * self.orifice_diameter:.4g} m)")
             self.crossing_times.append(tc - self.t0)
             if w is not None:
                 w.add_row("orifice_crossings", step=O.iter, time=tc - self.t0, id=bid, x=x, y=y, z=0.0,
@@ -207,8 +202,8 @@ class TubeScene:
                                             f"particle-wall {ov_pw:.3g} d)")
         elif n_out:
             self._abort("leak", f"{n_out} particle centre(s) beyond the walls")
-        elif sampling.count_spheres() != self.tracker.n_present:
-            self._abort("conservation_violated", f"YADE holds {sampling.count_spheres()} spheres, the tracker "
+        elif (n_yade := sampling.count_spheres()) != self.tracker.n_present:
+            self._abort("conservation_violated", f"YADE holds {n_yade} spheres, the tracker "
                                                  f"{self.tracker.n_present}")
 
     def _cb_snapshot(self) -> None:
@@ -285,7 +280,7 @@ class TubeScene:
         # insertion rounds: insert at every free lattice point, let the lattice collapse
         # (kinetic energy 100x above the settle criterion), top up; then settle once, fully.
         for rnd in range(self.p["fill_rounds"]):
-            existing = self._sphere_positions() if rnd else None
+            existing = self.tracker.read_full()[0] if rnd else None
             pts = lattice_points(self.domain, self.p["particle_diameter"], self.d["fill_top"],
                                  self.p["lattice_spacing_factor"], self.p["lattice_jitter"],
                                  self.p["facets_per_circle"], self.p["funnel_wall_angle"], rng, existing)
@@ -391,6 +386,7 @@ class TubeScene:
         self.load_filled(fill_dir)
         self.status, self.stop_reason, self.message = "running", "", ""
         self.orifice_diameter = orifice_diameter
+        self.hole_radius = geometry.orifice_hole(orifice_diameter, self.p["facets_per_circle"])[1]
         geometry.open_orifice(self.walls, self.domain, orifice_diameter, self.p["facets_per_circle"], self.mat_w)
         self.t0 = O.time
         self.iter0 = O.iter
@@ -431,6 +427,7 @@ class TubeScene:
         self.n_inserted = meta["n_inserted"]
         self.status, self.stop_reason, self.message = "running", "", ""
         self.orifice_diameter = ck["orifice_diameter"]
+        self.hole_radius = geometry.orifice_hole(self.orifice_diameter, self.p["facets_per_circle"])[1]
         self.t0, self.iter0 = ck["t0"], ck["iter0"]
         self.tracker = ParticleTracker.from_state_dict(ck["tracker"])
         self.last_z = self.tracker.z_prev
