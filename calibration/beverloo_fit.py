@@ -5,7 +5,7 @@
 The model function and the joint (C, k) fit are :mod:`postproc.beverloo`'s
 (``beverloo_mass_flow_rate``, ``fit_beverloo``). The fit with k *held* (the thesis: "k stays
 1.5") is this module's :func:`fit_C_k_held`: one linear parameter, weighted least squares
-with weights 1/sigma_i^2 (sigma_i = ci95_i / 1.96 of each run's flow rate).
+with weights 1/sigma_i^2 (sigma_i = ci95_i / t_{0.975, 9} of each run's flow rate).
 """
 from __future__ import annotations
 
@@ -21,6 +21,8 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from postproc.beverloo import beverloo_mass_flow_rate, fit_beverloo  # noqa: E402,F401
+from tubeflow.flowrate import CI_DOF  # noqa: E402
+from tubeflow.stats import sigma_from_ci95, t975  # noqa: E402
 
 G = 9.81
 THESIS_C, THESIS_K, THESIS_PHI = 0.75, 1.5, 0.6
@@ -32,7 +34,7 @@ def fit_C_k_held(orifice_diameter: Sequence[float], mass_flow_rate: Sequence[flo
     """C of eq. 1 with k held, by weighted least squares (W_i = C B_i, B_i = rho_b sqrt(g) (D_o,i - k d)^2.5).
 
     C = sum(w B W) / sum(w B^2), w = 1/sigma^2. The 95 % half-width is
-    1.96 sqrt(max(1, chi2_reduced) / sum(w B^2)): the runs' own intervals, widened when the
+    z_{0.975} sqrt(max(1, chi2_reduced) / sum(w B^2)): the runs' own intervals, widened when the
     points scatter about the curve more than those intervals say (chi2_reduced on n - 1 dof;
     with one orifice the runs' interval alone). Orifices with D_o <= k d are skipped.
     """
@@ -44,7 +46,7 @@ def fit_C_k_held(orifice_diameter: Sequence[float], mass_flow_rate: Sequence[flo
     if not good.any():
         raise ValueError("no orifice with a flow rate above k d: C cannot be fitted")
     B, W, ci = B[good], W[good], ci[good]
-    sig = ci / 1.96
+    sig = sigma_from_ci95(ci, CI_DOF)
     ok = np.isfinite(sig) & (sig > 0)
     sig[~ok] = np.median(sig[ok]) if ok.any() else 0.05 * W[~ok] + 1e-30
     w = 1.0 / sig ** 2
@@ -53,4 +55,4 @@ def fit_C_k_held(orifice_diameter: Sequence[float], mass_flow_rate: Sequence[flo
     n = int(B.size)
     chi2r = float(np.sum(w * (W - C * B) ** 2) / (n - 1)) if n > 1 else float("nan")
     scale = max(1.0, chi2r) if math.isfinite(chi2r) else 1.0
-    return dict(C=C, C_ci95=1.96 * math.sqrt(scale / sbb), k=k, chi2_reduced=chi2r, n_points=n)
+    return dict(C=C, C_ci95=t975(None) * math.sqrt(scale / sbb), k=k, chi2_reduced=chi2r, n_points=n)

@@ -51,12 +51,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 
-def t975(dof: int) -> float:
-    try:
-        from scipy.stats import t as student_t
-        return float(student_t.ppf(0.975, max(1, dof)))
-    except ImportError:  # pragma: no cover
-        return {1: 12.71, 2: 4.30, 3: 3.18, 4: 2.78, 5: 2.57, 6: 2.45, 7: 2.36, 8: 2.31}.get(dof, 2.2)
+from tubeflow.stats import Z975, sigma_from_ci95, t975  # noqa: E402,F401  (the one statistics module)
 
 
 @dataclass
@@ -397,7 +392,7 @@ def regression_estimate(points: Sequence[MisfitPoint]) -> Dict:
         return out
     x = np.array([p.x for p in ok])
     y = np.array([p.misfit for p in ok])
-    sig = np.array([p.ci95 / 1.96 if (math.isfinite(p.ci95) and p.ci95 > 0) else np.nan for p in ok])
+    sig = np.array([sigma_from_ci95(p.ci95) if (math.isfinite(p.ci95) and p.ci95 > 0) else np.nan for p in ok])
     if np.isfinite(sig).any():
         sig[~np.isfinite(sig)] = np.nanmedian(sig)
     else:
@@ -410,8 +405,8 @@ def regression_estimate(points: Sequence[MisfitPoint]) -> Dict:
         cov = np.linalg.inv(A.T @ (A * w[:, None]))
         ts, _ = line_root(a, b, cov, 1, 0.0)
         g = np.array([-1.0 / b, -ts / b]) if b else np.array([np.nan, np.nan])
-        h = 1.96 * math.sqrt(max(float(g @ cov @ g), 0.0)) if b else float("inf")
-        slope_h = 1.96 * math.sqrt(max(cov[1, 1], 0.0))
+        h = Z975 * math.sqrt(max(float(g @ cov @ g), 0.0)) if b else float("inf")
+        slope_h = Z975 * math.sqrt(max(cov[1, 1], 0.0))
     else:
         # The points' intervals are a lower bound on the noise: if the scatter about the line is
         # consistent with them (reduced chi^2 <= 1) they are the noise (normal quantile); if it
@@ -419,7 +414,7 @@ def regression_estimate(points: Sequence[MisfitPoint]) -> Dict:
         chi2r = float(np.sum(w * (y - a - b * x) ** 2) / dof)
         A = np.column_stack([np.ones_like(x), x])
         cov = np.linalg.inv(A.T @ (A * w[:, None]))
-        q = 1.96
+        q = Z975
         if chi2r > 1.0:
             cov, q = cov * chi2r, t975(dof)
         ts = -a / b if b else float("nan")

@@ -35,6 +35,7 @@ import numpy as np  # noqa: E402
 from calibration import common as C  # noqa: E402
 from calibration.beverloo_fit import fit_beverloo, fit_C_k_held  # noqa: E402
 from calibration.search import weighted_line, t975  # noqa: E402
+from tubeflow.stats import sigma_from_ci95  # noqa: E402
 from tubeflow import cli, params as P  # noqa: E402
 from tubeflow.runfiles import orifice_run_name  # noqa: E402
 
@@ -118,7 +119,7 @@ def trend(xs, Cs, cis) -> dict:
     good = np.isfinite(Cs)
     if good.sum() < 2:
         return dict(slope=float("nan"), slope_ci95=float("nan"))
-    sig = np.where(np.isfinite(cis[good]) & (cis[good] > 0), cis[good] / 1.96, np.nanmedian(cis[good]) / 1.96)
+    sig = np.where(np.isfinite(cis[good]) & (cis[good] > 0), sigma_from_ci95(cis[good]), sigma_from_ci95(np.nanmedian(cis[good])))
     a, b, cov, dof, _ = weighted_line(xs[good], Cs[good], 1.0 / sig ** 2)
     h = t975(dof) * math.sqrt(cov[1, 1]) if dof > 0 and np.all(np.isfinite(cov)) else float("nan")
     return dict(slope=b, slope_ci95=h, intercept=a)

@@ -33,12 +33,7 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 
-def t975(dof: int) -> float:
-    try:
-        from scipy.stats import t as student_t
-        return float(student_t.ppf(0.975, dof))
-    except ImportError:  # pragma: no cover
-        return 1.96 if dof > 30 else {1: 12.71, 2: 4.30, 3: 3.18, 4: 2.78, 5: 2.57}.get(dof, 2.2)
+from tubeflow.stats import t975  # noqa: E402,F401  (the one statistics module)
 
 
 def com_angle_deg(pos: np.ndarray, axis_xy: Optional[Sequence[float]] = None) -> float:

@@ -35,6 +35,8 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from calibration import common as C  # noqa: E402
+from tubeflow.flowrate import CI_DOF  # noqa: E402
+from tubeflow.stats import Z975, sigma_from_ci95  # noqa: E402
 from calibration import heap_params as HP  # noqa: E402
 from calibration.search import MisfitPoint, regression_secant  # noqa: E402
 from calibration.targets import check_against_scene, read_targets  # noqa: E402
@@ -105,12 +107,12 @@ def misfit_of(runs: dict, targets: list) -> dict:
         r = (W - T) / T
         res.append(r)
         if math.isfinite(W):
-            var += (ci / 1.96 / T) ** 2 + (Tci / 1.96 * W / T ** 2) ** 2
+            var += (sigma_from_ci95(ci, CI_DOF) / T) ** 2 + (sigma_from_ci95(Tci) * W / T ** 2) ** 2
         rows.append(dict(orifice_diameter=do, mass_flow_rate=W, mass_flow_rate_ci95=ci if ci is not None else
                          float("nan"), target_mass_flow_rate=T, target_ci95=Tci, relative_residual=r, status=status))
     n = len(res)
     m = sum(res) / n
-    return dict(misfit=m, ci95=1.96 * math.sqrt(var) / n, cost=sum(r * r for r in res) / n, rows=rows,
+    return dict(misfit=m, ci95=Z975 * math.sqrt(var) / n, cost=sum(r * r for r in res) / n, rows=rows,
                 failed=failed)
 
 

@@ -5,7 +5,7 @@ Eq. 1:  W = C rho_b sqrt(g) (D_o - k d_p)^(5/2)
 
 W mass flow rate (kg/s), D_o orifice diameter, d_p particle diameter, rho_b = phi rho_p the
 bulk density (eq. 26 without the gas term), g = |gravity|. C and k are fitted jointly by
-weighted nonlinear least squares (weights 1/sigma_i², sigma_i = ci95_i / 1.96 from each
+weighted nonlinear least squares (weights 1/sigma_i², sigma_i = ci95_i / t_{0.975, 9} from each
 run's batch-means interval); the 95 % intervals come from the covariance scaled by the
 reduced chi-square, with Student-t on n - 2 degrees of freedom.
 
@@ -24,7 +24,8 @@ from typing import Dict, List, Sequence
 
 import numpy as np
 
-from .stats import clean_sigma, fit_curve
+from tubeflow.flowrate import CI_DOF
+from tubeflow.stats import clean_sigma, fit_curve, sigma_from_ci95
 
 
 def beverloo_mass_flow_rate(orifice_diameter, C: float, k: float, bulk_density, particle_diameter,
@@ -53,7 +54,7 @@ def fit_beverloo(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle
     if n < 3:
         raise ValueError(f"Beverloo fit needs at least 3 orifice sizes, got {n}")
     k_max = 0.999 * float(np.min(Do / d))
-    sigma = clean_sigma(ci / 1.96, n)
+    sigma = clean_sigma(sigma_from_ci95(ci, CI_DOF), n)
 
     def model(idx, C, k):
         i = idx.astype(int)
@@ -107,7 +108,7 @@ def detect_unchoking(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, part
     W, ci, d, rho = _as_arrays(n, mass_flow_rate, mass_flow_rate_ci95, particle_diameter, bulk_density)
     phi = _as_arrays(n, np.nan if packing_fraction is None else packing_fraction)[0]
     grp = np.zeros(n) if group is None else np.asarray(group, dtype=float)
-    sigma = clean_sigma(ci / 1.96, n)
+    sigma = clean_sigma(sigma_from_ci95(ci, CI_DOF), n)
     sigma = np.full(n, np.nan) if sigma is None else sigma
     dense = float(np.nanmedian(phi)) if np.isfinite(phi).any() else float("nan")
     included = np.ones(n, dtype=bool)
@@ -202,4 +203,4 @@ def beverloo_analysis(points: Sequence[Dict[str, float]], g: float = 9.81,
                 excluded=unch["excluded"], chi2_reduced=fit["chi2_reduced"], dof=fit["dof"], r2=fit["r2"],
                 cov=fit["cov"], n_points=fit["n_points"], bulk_density=float(np.mean(rho_b[inc])),
                 packing_fraction=phi_used, packing_fraction_source=source, g=g,
-                weights="1/sigma^2, sigma = mass_flow_rate_ci95 / 1.96", points=pts)
+                weights="1/sigma^2, sigma = mass_flow_rate_ci95 / t_{0.975, 9} (10 batch means)", points=pts)

@@ -25,7 +25,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from .stats import time_average
+from tubeflow.stats import time_average
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(24)
 

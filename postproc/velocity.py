@@ -23,7 +23,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from .stats import batch_indices, fit_curve, propagate, t975
+from tubeflow.stats import batch_indices, fit_curve, propagate, t975
 
 
 def ring_edges(tube_radius: float, particle_diameter: float, core_width: float = 0.5,

@@ -26,7 +26,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from .stats import fit_curve, time_average
+from tubeflow.stats import fit_curve, time_average
 
 
 def janssen_wall_stress(depth, mu_eff: float, saturation_length: float, bulk_density: float, g: float,

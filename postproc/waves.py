@@ -21,7 +21,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from .stats import linear_fit, t975
+from tubeflow.stats import linear_fit, t975
 
 
 def slab_fields(samples, window: Optional[Sequence[float]] = None) -> Dict[str, np.ndarray]:

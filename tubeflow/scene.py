@@ -487,7 +487,7 @@ class TubeScene:
         return self._finish_discharge(run_dir, wall_t0, cpu_t0)
 
     def _flow_rate(self, t_end: float) -> Optional[Dict]:
-        from postproc.flowrate import steady_flow_rate
+        from .flowrate import steady_flow_rate
         try:
             return steady_flow_rate(self.crossing_times, self.d["particle_mass"], t_start=0.0, t_end=t_end)
         except ValueError:

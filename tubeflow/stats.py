@@ -1,14 +1,15 @@
-"""Shared statistics: Student-t quantiles, least-squares fits with 95 % intervals, R²,
-uncertainty propagation, batch standard errors.
+"""The one statistics module: what "95 %" means everywhere (core layer, no YADE).
 
-Every fitting module of :mod:`postproc` goes through :func:`fit_curve` so that "the 95 %
-interval of a fitted parameter" means one thing everywhere: the half-width
+Student-t quantiles, least-squares fits with 95 % intervals, R², uncertainty propagation,
+batch means. The scenes (stopping rule, summaries), :mod:`postproc` (every fit and average),
+the study and the calibration all take their intervals from here, so "the 95 % interval"
+means one thing: a two-sided 95 % interval whose half-width is t_{0.975, dof} times the
+standard error, with dof the degrees of freedom of that standard error (batches - 1 for batch
+means, n - p for a fit). A half-width is turned back into a standard error only through
+:func:`sigma_from_ci95` with the same dof. Fits go through :func:`fit_curve`: the half-width
 t_{0.975, n-p} * sqrt(C_jj) from the parameter covariance C of the (weighted) nonlinear
 least-squares fit, scaled by the reduced chi-square (``absolute_sigma=False``) unless the
 caller says the weights are absolute.
-
-scipy is imported lazily so that :mod:`postproc.flowrate` (which the YADE scene imports)
-keeps working in an interpreter without scipy.
 """
 from __future__ import annotations
 
@@ -18,22 +19,24 @@ from typing import Callable, Dict, Optional, Sequence
 
 import numpy as np
 
-_T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
-         9: 2.262, 10: 2.228, 12: 2.179, 15: 2.131, 20: 2.086, 30: 2.042, 60: 2.000, 120: 1.980}
+#: two-sided 95 % quantile of the standard normal (for dof -> infinity only)
+Z975 = 1.959963984540054
 
 
-def t975(dof: int) -> float:
-    """Two-sided 95 % Student-t quantile t_{0.975, dof} (table fallback without scipy)."""
+def t975(dof) -> float:
+    """Two-sided 95 % Student-t quantile t_{0.975, dof}; ``dof=None`` or inf gives the normal's."""
+    if dof is None or dof == math.inf:
+        return Z975
     if dof < 1:
         raise ValueError(f"t975: degrees of freedom {dof} must be >= 1")
-    try:
-        from scipy.stats import t as student_t
-        return float(student_t.ppf(0.975, dof))
-    except ImportError:  # pragma: no cover - scipy is a dependency of postproc
-        for k in sorted(_T975):
-            if dof <= k:
-                return _T975[k]
-        return 1.96
+    from scipy.stats import t as student_t
+    return float(student_t.ppf(0.975, dof))
+
+
+def sigma_from_ci95(ci95, dof=None):
+    """Standard error behind a 95 % half-width made with ``dof`` degrees of freedom
+    (the inverse of half-width = t_{0.975, dof} * sigma); works on arrays."""
+    return np.asarray(ci95, dtype=float) / t975(dof) if np.ndim(ci95) else float(ci95) / t975(dof)
 
 
 def r_squared(y: Sequence[float], y_fit: Sequence[float]) -> float:
