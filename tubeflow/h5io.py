@@ -33,17 +33,19 @@ class SampleWriter:
     ----------
     path : output file (``samples.h5``)
     stage : ``"fill"`` or ``"discharge"`` (or a calibration stage name)
-    n_segments, n_slabs : second-axis lengths of the per-segment / per-slab columns
+    n_segments, n_slabs, n_rings : second-axis lengths of the per-segment / per-slab / per-ring columns
     tables : the table names to create (default: all of :data:`schema.TABLES`)
     """
 
     def __init__(self, path: str, stage: str, n_segments: int, n_slabs: int,
                  geometry: Dict[str, object], geometry_arrays: Dict[str, np.ndarray],
                  provenance: Dict[str, object], tables: Optional[Iterable[str]] = None,
-                 _resume_file: Optional[h5py.File] = None):
+                 _resume_file: Optional[h5py.File] = None, n_rings: int = 0):
         self.path = path
-        self.n_segments, self.n_slabs = int(n_segments), int(n_slabs)
+        self.n_segments, self.n_slabs, self.n_rings = int(n_segments), int(n_slabs), int(n_rings)
         self.tables = list(tables or schema.SCENE_TABLES)
+        if not self.n_rings:          # no radial rings configured: no (zero-width) ring table
+            self.tables = [t for t in self.tables if t != "ring_samples"]
         self._buffers: Dict[str, Dict[str, list]] = {t: {c: [] for c in schema.TABLES[t]["columns"]}
                                                      for t in self.tables}
         if _resume_file is not None:
@@ -89,6 +91,8 @@ class SampleWriter:
             return self.n_segments
         if (table, column) in schema.PER_SLAB:
             return self.n_slabs
+        if (table, column) in schema.PER_RING:
+            return self.n_rings
         return None
 
     @classmethod
@@ -107,6 +111,7 @@ class SampleWriter:
         tables = [t for t in schema.TABLES if t in f]
         nseg = f["wall_samples/normal_force"].shape[1] if "wall_samples" in f else 0
         nslab = f["slab_samples/count"].shape[1] if "slab_samples" in f else 0
+        nring = f["ring_samples/count"].shape[1] if "ring_samples" in f else 0
         for t in tables:
             n = int(table_lengths.get(t, 0))
             for c in schema.TABLES[t]["columns"]:
@@ -119,7 +124,7 @@ class SampleWriter:
         f.flush()
         f.swmr_mode = True
         return cls(path, stage=str(f.attrs["stage"]), n_segments=nseg, n_slabs=nslab, geometry={},
-                   geometry_arrays={}, provenance={}, tables=tables, _resume_file=f)
+                   geometry_arrays={}, provenance={}, tables=tables, _resume_file=f, n_rings=nring)
 
     # -- appending --------------------------------------------------------------------------
     def add_row(self, table: str, **values) -> None:

@@ -11,7 +11,12 @@ killed run leaves equal-length columns up to its last flush.
 """
 from __future__ import annotations
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+# version history
+#   1  first layout
+#   2  adds /ring_samples (coarse-grained radial profiles from the particles, every sample),
+#      /reinsertions (recirculating feed), /geometry ring_* datasets and ring_zone_* attributes;
+#      version-1 files stay readable (they simply lack these tables)
 FILE_KIND = "tubeflow.samples"
 
 # column: (dtype, unit, meaning). "per_segment" / "per_slab" / "per_wall" mark 2-D columns
@@ -73,6 +78,36 @@ TABLES = {
             "count": ("int32", "1", "per_slab: particle centres in the slab"),
             "solid_volume": ("float64", "m^3", "per_slab: particle volume inside the slab"),
             "downward_volume_flow_rate": ("float64", "m^3/s", "per_slab: sum(V_i,slab * (-vz_i)) / slab height"),
+        },
+    },
+    "ring_samples": {
+        "doc": "coarse-grained radial profiles inside the axial measuring zone (see /geometry ring_* and "
+               "ring_zone_*), from every particle at every sample: per radial ring the exact solid volume "
+               "of the spheres inside the ring-zone annulus and its axial momentum density; the ring's "
+               "packing fraction is solid_volume / ring_volume, its volume-weighted axial velocity "
+               "axial_volume_velocity / solid_volume",
+        "columns": {
+            "step": ("int64", "1", ""),
+            "time": ("float64", "s", ""),
+            "count": ("int32", "1", "per_ring: particle centres in the ring inside the zone"),
+            "solid_volume": ("float64", "m^3", "per_ring: sum over particles of V_i,ring (exact sphere-annulus-zone volume)"),
+            "axial_volume_velocity": ("float64", "m^4/s", "per_ring: sum over particles of V_i,ring * vz_i"),
+        },
+    },
+    "reinsertions": {
+        "doc": "recirculating feed: every particle removed below the orifice and put back at the top of the "
+               "reservoir (same body id, new position and velocity)",
+        "columns": {
+            "step": ("int64", "1", ""),
+            "time": ("float64", "s", "since the orifice opened"),
+            "id": ("int64", "1", "YADE body id (kept)"),
+            "x": ("float64", "m", "new position (tube frame)"),
+            "y": ("float64", "m", ""),
+            "z": ("float64", "m", ""),
+            "vx": ("float64", "m/s", "new velocity"),
+            "vy": ("float64", "m/s", ""),
+            "vz": ("float64", "m/s", ""),
+            "clearance": ("float64", "m", "smallest gap to any other particle or wall at insertion (> 0)"),
         },
     },
     "system_samples": {
@@ -257,23 +292,27 @@ TABLES = {
 }
 
 #: the tables of a discharge/fill sample file (the calibration scenes add their own below)
-SCENE_TABLES = ("orifice_crossings", "plane_crossings", "wall_samples", "slab_samples", "system_samples",
-                "snapshot_index", "snapshots", "checkpoints")
+SCENE_TABLES = ("orifice_crossings", "plane_crossings", "wall_samples", "slab_samples", "ring_samples",
+                "reinsertions", "system_samples", "snapshot_index", "snapshots", "checkpoints")
 
 PER_SEGMENT = {("wall_samples", c) for c in ("normal_force", "shear_force", "contact_count", "contact_area")}
 PER_SLAB = {("slab_samples", c) for c in ("count", "solid_volume", "downward_volume_flow_rate")}
+PER_RING = {("ring_samples", c) for c in ("count", "solid_volume", "axial_volume_velocity")}
 
 # static datasets in /geometry (1-D arrays) and the scalar attributes of /geometry
 GEOMETRY_DATASETS = {
     "wall_segment_z_lower": "m", "wall_segment_z_upper": "m", "wall_segment_area": "m^2",
     "slab_z_lower": "m", "slab_z_upper": "m", "slab_volume": "m^3",
     "measuring_plane_heights": "m",
+    "ring_r_inner": "m", "ring_r_outer": "m", "ring_volume": "m^3",
 }
 GEOMETRY_ATTRS = {
     "tube_diameter": "m", "tube_length": "m", "orifice_diameter": "m (NaN while plugged)",
     "funnel_diameter": "m", "funnel_height": "m", "funnel_wall_angle": "deg",
     "tube_inclination": "deg", "particle_diameter": "m", "density": "kg/m^3",
     "gravity_x": "m/s^2", "gravity_y": "m/s^2", "gravity_z": "m/s^2",
+    "ring_zone_z_lower": "m (axial measuring zone of /ring_samples)", "ring_zone_z_upper": "m",
+    "feed": "- (batch | recirculate)",
 }
 # attributes of /provenance
 PROVENANCE_ATTRS = (
@@ -298,8 +337,10 @@ def tables_markdown() -> str:
         lines.append(f"### `/{t}`\n\n{spec['doc']}.\n")
         lines.append("| column | dtype | unit | shape | meaning |\n|---|---|---|---|---|")
         for c, (dt, unit, doc) in spec["columns"].items():
-            shape = "(n, n_segments)" if (t, c) in PER_SEGMENT else "(n, n_slabs)" if (t, c) in PER_SLAB else "(n,)"
-            lines.append(f"| `{c}` | {dt} | {unit} | {shape} | {doc.replace('per_segment: ', '').replace('per_slab: ', '')} |")
+            shape = "(n, n_segments)" if (t, c) in PER_SEGMENT else "(n, n_slabs)" if (t, c) in PER_SLAB else \
+                "(n, n_rings)" if (t, c) in PER_RING else "(n,)"
+            text = doc.replace('per_segment: ', '').replace('per_slab: ', '').replace('per_ring: ', '')
+            lines.append(f"| `{c}` | {dt} | {unit} | {shape} | {text} |")
         lines.append("")
     return "\n".join(lines)
 
