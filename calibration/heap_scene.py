@@ -28,77 +28,57 @@ fires.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
-import time
 from typing import Dict, List, Optional
 
 import numpy as np
 from yade import O, geom, utils
 from yade.minieigenHP import Vector3
-from yade.wrapper import (Bo1_Facet_Aabb, Bo1_Sphere_Aabb, ForceResetter, InsertionSortCollider,
-                          NewtonIntegrator, PyRunner, TranslationEngine)
+from yade.wrapper import TranslationEngine
 
-from tubeflow import contacts, h5io, provenance
-from tubeflow.runfiles import write_json
-from tubeflow.timestep import choose_time_step, free_fall_velocity
+from tubeflow.scenecore import GRAVITY, SceneCore, Timer
+from tubeflow.tracking import ParticleSet
 
 from . import heap_params as HP
 from .heap_geometry import count_outside_container, heap_lattice_points, random_base_points, rough_base_points
 from .slope import measure_angle
 
-GRAVITY = 9.81
 HEAP_TABLES = ["heap_samples", "snapshot_index", "snapshots", "heap_surface", "heap_sectors"]
-GUARD_STATUSES = ("unstable_energy", "unstable_overlap", "leak", "escaped")
 # collider masks: bodies interact only if their masks share a bit, so the fixed base layer
 # never touches the fixed plate or container (YADE would create those inert interactions)
 MASK_PARTICLE, MASK_PLATE, MASK_BASE, MASK_CONTAINER = 7, 1, 2, 4
 
 
-class HeapScene:
-    """One heap: :meth:`run` does fill, settle, lift, rest and measure and returns the summary."""
+class HeapScene(SceneCore):
+    """One heap: :meth:`run` does fill, settle, lift, rest and measure and returns the summary.
+    Built on :class:`tubeflow.scenecore.SceneCore` (engines, callbacks, guards, writer, summary)."""
+
+    log_tag = "aor"
 
     def __init__(self, p: Dict, out_dir: str, log=print):
-        self.p = p
         self.d = HP.derived_heap(p)
-        self.out = out_dir
-        self.log = log
-        self.radius = 0.5 * p["particle_diameter"]
-        velocity = p["impact_velocity"] or free_fall_velocity(max(self.d["fill_height"], p["particle_diameter"]),
-                                                              GRAVITY)
-        self.dtinfo = choose_time_step(self.radius, p["young_modulus"], p["poisson_ratio"], p["density"],
-                                       velocity, p["dt_safety"])
-        self.dt = self.dtinfo["dt"]
-        self.status = "running"
-        self.message = ""
-        self.stage = ""
-        self.stop_reason = ""
-        self.writer: Optional[h5io.SampleWriter] = None
+        super().__init__(p, out_dir, max(self.d["fill_height"], p["particle_diameter"]), specs=HP.HEAP_SPECS, log=log)
+        self.particles = ParticleSet([])
+        self.n_inserted = 0
         self.n_escaped = 0
         self.ke_ratio = float("inf")
-        self.max_overlap_seen = 0.0
-        self.snapshot_rows = 0
-        self.stage_times: Dict[str, float] = {}
         self.wall_lift = 0.0
+        self.last_top = float("inf")
+        self.quiet_since: Optional[float] = None
         self.container: List[int] = []
+        self.base_ids: List[int] = []
 
-    # ------------------------------------------------------------------ helpers
-    def steps(self, seconds: float) -> int:
-        return max(1, int(round(seconds / self.dt)))
-
+    # ------------------------------------------------------------------ geometry
     def _build(self) -> None:
-        O.reset()
-        O.dt = self.dt
-        self.mat_p, self.mat_w = contacts.add_materials(self.p, self.d["wall_young_modulus"])
+        """Base plate (one triangle whose inscribed circle is the plate), rough base, container."""
+        self.new_world(self.d["wall_young_modulus"])
         kw = dict(material=self.mat_w, fixed=True, color=(0.6, 0.6, 0.7))
-        # base plate: one triangle whose inscribed circle has the plate radius
         rp = self.d["plate_radius"]
         verts = [Vector3(2 * rp * math.cos(a), 2 * rp * math.sin(a), 0.0)
                  for a in (math.pi / 2, math.pi / 2 + 2 * math.pi / 3, math.pi / 2 + 4 * math.pi / 3)]
         self.plate = O.bodies.append(utils.facet(verts, wire=False, mask=MASK_PLATE, **kw))
         p, n = self.p, self.p["facets_per_circle"]
-        self.base_ids: List[int] = []
         if p["base"] != "smooth":
             base_rng = np.random.RandomState(p["seed"] + 7919)
             if p["base"] == "random":
@@ -121,44 +101,13 @@ class HeapScene:
                                         segmentsNumber=n, wallMask=4, wire=True, mask=MASK_CONTAINER, **kw)
         self.container = list(O.bodies.append(facets))
 
-    def _engines(self, damping: float, extra: Optional[list] = None) -> None:
-        O.engines = [
-            ForceResetter(),
-            InsertionSortCollider([Bo1_Sphere_Aabb(), Bo1_Facet_Aabb()],
-                                  verletDist=self.p["verlet_distance_fraction"] * self.radius, label="collider"),
-            contacts.interaction_loop(self.p, self.mat_p, self.mat_w),
-            NewtonIntegrator(gravity=(0, 0, -GRAVITY), damping=damping, label="newton"),
-        ] + (extra or []) + [
-            PyRunner(command="aor_check()", iterPeriod=self.steps(self.p["check_interval"]), label="check"),
-        ]
-        import __main__
-        __main__.aor_check = self._cb_check
-
     def _refresh(self) -> None:
-        self.ids = [b.id for b in O.bodies if b.dynamic]
-        self.states = [O.bodies[i].state for i in self.ids]
+        self.particles = ParticleSet.dynamic()
 
     def positions(self) -> np.ndarray:
-        pos = np.empty((len(self.states), 3))
-        for k, s in enumerate(self.states):
-            q = s.pos
-            pos[k, 0], pos[k, 1], pos[k, 2] = q[0], q[1], q[2]
-        return pos
-
-    def _velocities(self) -> np.ndarray:
-        vel = np.empty((len(self.states), 3))
-        for k, s in enumerate(self.states):
-            v = s.vel
-            vel[k, 0], vel[k, 1], vel[k, 2] = v[0], v[1], v[2]
-        return vel
+        return self.particles.read_full()[0]
 
     # ------------------------------------------------------------------ callback and guards
-    def _abort(self, status: str, message: str) -> None:
-        if self.status == "running":
-            self.status, self.message = status, message
-            self.log(f"[aor] ABORT {status}: {message}")
-        O.pause()
-
     def _max_overlap_pw(self) -> float:
         m = 0.0
         for fid in [self.plate] + self.container:
@@ -177,26 +126,24 @@ class HeapScene:
         through = (~off) & (pos[:, 2] < -d)
         flung = pos[:, 2] > 10 * self.d["fill_height"] + 10 * d
         if through.any():
-            self._abort("leak", f"{int(through.sum())} particle(s) fell through the base plate")
+            self.abort("leak", f"{int(through.sum())} particle(s) fell through the base plate")
         elif flung.any():
-            self._abort("escaped", f"{int(flung.sum())} particle(s) flung above {10 * self.d['fill_height'] + 10 * d:.3g} m")
+            self.abort("escaped", f"{int(flung.sum())} particle(s) flung above {10 * self.d['fill_height'] + 10 * d:.3g} m")
         if off.any():
-            for k in np.nonzero(off)[0]:
-                O.bodies.erase(self.ids[int(k)])
+            self.particles.erase(np.nonzero(off)[0])
             self.n_escaped += int(off.sum())
-            self._refresh()
             pos = pos[~off]
             if self.n_escaped > self.p["max_escaped_fraction"] * self.n_inserted:
-                self._abort("escaped", f"{self.n_escaped} of {self.n_inserted} particles rolled off the plate "
-                                       f"(max_escaped_fraction={self.p['max_escaped_fraction']}): the heap spread "
-                                       f"over the whole plate; use a larger plate_radius")
+                self.abort("escaped", f"{self.n_escaped} of {self.n_inserted} particles rolled off the plate "
+                                      f"(max_escaped_fraction={self.p['max_escaped_fraction']}): the heap spread "
+                                      f"over the whole plate; use a larger plate_radius")
         return pos
 
     def _rest_ratio(self) -> float:
         """Translational kinetic energy per particle / (m g d), without the fastest
         rest_ignore_fraction of the particles (a straggler rolling off over the base at the toe
         would otherwise keep a heap that has stopped from ever being 'at rest')."""
-        vel = self._velocities()
+        vel = self.particles.read_full()[1]
         if not len(vel):
             return 0.0
         v2 = np.sort(np.einsum("ij,ij->i", vel, vel))
@@ -204,38 +151,28 @@ class HeapScene:
         return 0.5 * float(v2[:keep].mean()) / (GRAVITY * self.p["particle_diameter"]) if keep > 0 else 0.0
 
     def _cb_check(self) -> None:
-        pos = self.positions()
-        pos = self._remove_escaped(pos)
-        n = max(1, len(self.ids))
-        ke = float(utils.kineticEnergy())
+        pos = self._remove_escaped(self.positions())
+        n = self.particles.n_present
+        ke = self.read_kinetic_energy()
         # fill/settle: the total kinetic energy (the discharge scene's criterion); rest: trimmed
-        self.ke_ratio = self._rest_ratio() if self.stage == "rest" else \
-            ke / (n * self.d["particle_mass"] * GRAVITY * self.p["particle_diameter"])
-        ov_pp = 0.5 * float(utils.maxOverlapRatio())
+        self.ke_ratio = self._rest_ratio() if self.stage == "rest" else self.kinetic_energy_ratio(ke, n)
+        ov_pp = self.read_overlaps_pp()
         ov_pw = self._max_overlap_pw()
-        self.max_overlap_seen = max(self.max_overlap_seen, ov_pp, ov_pw)
         top = float(pos[:, 2].max()) if len(pos) else 0.0
         if self.writer is not None:
-            self.writer.add_row("heap_samples", step=O.iter, time=O.time, stage=self.stage, n_present=len(self.ids),
+            self.writer.add_row("heap_samples", step=O.iter, time=O.time, stage=self.stage, n_present=n,
                                 n_escaped=self.n_escaped, kinetic_energy=ke, kinetic_energy_ratio=self.ke_ratio,
                                 max_overlap_pp=ov_pp, max_overlap_pw=ov_pw,
                                 wall_lift=self.wall_lift if self.container else float("nan"), heap_top=top)
             if self.writer.pending("heap_samples") >= 20:
                 self.writer.flush()
-        limit = self.p["energy_blowup_factor"] * self.n_inserted * self.d["particle_mass"] * GRAVITY * \
+        limit = self.p["energy_blowup_factor"] * self.n_inserted * self.particle_mass * GRAVITY * \
             self.d["fill_height"] * (10.0 if self.stage == "fill" else 1.0)
-        if not math.isfinite(ke) or ke > limit:
-            return self._abort("unstable_energy", f"kinetic energy {ke:.4g} J exceeds {limit:.4g} J "
-                                                  f"(energy_blowup_factor * N m g H)")
-        if max(ov_pp, ov_pw) > self.p["max_overlap_fraction"]:
-            return self._abort("unstable_overlap", f"overlap {max(ov_pp, ov_pw):.4g} d exceeds max_overlap_fraction="
-                                                   f"{self.p['max_overlap_fraction']}")
+        n_out = 0
         if self.stage in ("fill", "settle") and len(pos):
             n_out = count_outside_container(pos, self.p["container"], self.p["container_radius"],
                                             self.p["cone_wall_angle"], self.radius, self.p["leak_tolerance"])
-            if n_out:
-                return self._abort("leak", f"{n_out} particle centre(s) beyond the container wall")
-        if self.status == "running":
+        if self.check_guards(ke, limit, ov_pp, ov_pw, n_out, leak_what="the container wall"):
             getattr(self, "_rule_" + self.stage)(top)
 
     # ------------------------------------------------------------------ stage rules
@@ -254,13 +191,7 @@ class HeapScene:
             O.pause()
 
     def _rule_settle(self, top: float) -> None:
-        t = O.time - self.stage_t0
-        if t >= 0.02 and self.ke_ratio < self.p["settle_kinetic_energy"]:
-            self.stop_reason = "settled"
-            O.pause()
-        elif t >= self.p["settle_time_max"]:
-            self.stop_reason = "settle_time_max"
-            O.pause()
+        self.settle_rule(self.ke_ratio, self.p["settle_kinetic_energy"])
 
     def _rule_lift(self, top: float) -> None:
         self.wall_lift = self.p["lift_speed"] * (O.time - self.stage_t0)
@@ -287,12 +218,9 @@ class HeapScene:
 
     # ------------------------------------------------------------------ stages
     def _run_stage(self, stage: str, damping: float, extra: Optional[list] = None) -> None:
-        self.stage = stage
-        self.stop_reason = ""
-        self.stage_t0 = O.time
-        self._engines(damping, extra)
-        O.run(10 ** 9, True)
-        self.stage_times[stage] = self.stage_times.get(stage, 0.0) + O.time - self.stage_t0
+        """One stage: the shared engine list + the ``check`` callback (and ``extra`` engines)."""
+        self.run_stage(stage, damping, [self.runner("check", self._cb_check, self.steps(self.p["check_interval"]))],
+                       extra or ())
         if self.writer is not None:
             self.writer.flush()
 
@@ -312,12 +240,12 @@ class HeapScene:
             O.bodies.append([utils.sphere(tuple(pt), self.radius, material=self.mat_p, color=(0.85, 0.7, 0.3),
                                           mask=MASK_PARTICLE) for pt in pts])
             self._refresh()
-            self.n_inserted = len(self.ids) + self.n_escaped
+            self.n_inserted = self.particles.n_present + self.n_escaped
             if rnd == 0:
                 self._open_writer()
             self.last_top = float("inf")
             self._run_stage("fill", p["settle_damping"])
-            self.log(f"[aor] fill round {rnd + 1}: inserted {len(pts)} (total {self.n_inserted}), {self.stop_reason} "
+            self.say(f"fill round {rnd + 1}: inserted {len(pts)} (total {self.n_inserted}), {self.stop_reason} "
                      f"after {O.time - self.stage_t0:.3f} s")
             if self.status != "running":
                 return
@@ -331,8 +259,8 @@ class HeapScene:
                             f"settle_kinetic_energy={self.p['settle_kinetic_energy']} after "
                             f"settle_time_max={self.p['settle_time_max']} s")
         self._snapshot()
-        self.log(f"[aor] settle: {self.stop_reason} after {self.stage_times['settle']:.3f} s, "
-                 f"{len(self.ids)} particles, kinetic energy ratio {self.ke_ratio:.2e}")
+        self.say(f"settle: {self.stop_reason} after {self.stage_times['settle']:.3f} s, "
+                 f"{self.particles.n_present} particles, kinetic energy ratio {self.ke_ratio:.2e}")
 
     def lift(self) -> None:
         """Remove the container at once, or lift it at lift_speed until it clears the heap."""
@@ -341,7 +269,7 @@ class HeapScene:
             mover = TranslationEngine(ids=self.container, translationAxis=(0, 0, 1), velocity=self.p["lift_speed"],
                                       label="lift")
             self._run_stage("lift", self.p["heap_damping"], [mover])
-            self.log(f"[aor] lift: {self.stop_reason} after {self.stage_times['lift']:.3f} s "
+            self.say(f"lift: {self.stop_reason} after {self.stage_times['lift']:.3f} s "
                      f"(lifted {self.wall_lift * 1e3:.2f} mm)")
             if self.status == "running" and self.stop_reason != "cleared":
                 self.status, self.message = "not_settled", "the lifted container did not clear the heap"
@@ -352,7 +280,7 @@ class HeapScene:
     def rest(self) -> None:
         self.quiet_since = None
         self._run_stage("rest", self.p["heap_damping"])
-        self.log(f"[aor] rest: {self.stop_reason} after {self.stage_times['rest']:.3f} s, "
+        self.say(f"rest: {self.stop_reason} after {self.stage_times['rest']:.3f} s, "
                  f"kinetic energy ratio {self.ke_ratio:.2e}, {self.n_escaped} escaped")
         if self.status == "running" and self.stop_reason != "at_rest":
             self.status = "not_settled"
@@ -371,7 +299,7 @@ class HeapScene:
                           min_points_per_sector=p["min_points_per_sector"], axis_xy=None)
         if self.writer is not None:
             s = m["surface"]
-            ids = np.asarray(self.ids, dtype=np.int64)[s["index"]]
+            ids = self.particles.ids[s["index"]]
             self.writer.add_rows("heap_surface", id=ids, sector=s["sector"], azimuth=s["azimuth"], r=s["r"], z=s["z"],
                                  used=s["used"].astype(np.int8))
             for row in m["sectors"]:
@@ -380,35 +308,22 @@ class HeapScene:
         return m
 
     def _snapshot(self) -> None:
-        if self.writer is None:
-            return
-        pos, vel = self.positions(), self._velocities()
-        n = len(pos)
-        self.writer.add_rows("snapshots", id=self.ids, x=pos[:, 0], y=pos[:, 1], z=pos[:, 2], vx=vel[:, 0],
-                             vy=vel[:, 1], vz=vel[:, 2], radius=np.full(n, self.radius))
-        self.writer.add_row("snapshot_index", step=O.iter, time=O.time, start=self.snapshot_rows, count=n)
-        self.snapshot_rows += n
-        self.writer.flush()
+        self.write_snapshot(self.particles, O.time)
 
     # ------------------------------------------------------------------ output
     def _open_writer(self) -> None:
         p, d = self.p, self.d
-        prov = provenance.basic()
-        prov.update(parameters_json=json.dumps(p, sort_keys=True), seed=p["seed"], stage="heap",
-                    fill_hash=HP.run_hash(p), threads=int(O.numThreads), n_inserted=self.n_inserted)
-        for k in ("dt", "dt_rayleigh", "dt_hertz", "dt_travel", "dt_safety", "dt_limiting"):
-            prov[k] = self.dtinfo[k]
         geometry = dict(container=p["container"], container_radius=p["container_radius"],
                         container_height=d["container_height"], cone_wall_angle=p["cone_wall_angle"],
                         fill_height=d["fill_height"], plate_radius=d["plate_radius"], lift_speed=p["lift_speed"],
                         particle_diameter=p["particle_diameter"], density=p["density"],
                         gravity_x=0.0, gravity_y=0.0, gravity_z=-GRAVITY)
-        self.writer = h5io.SampleWriter(os.path.join(self.out, "samples.h5"), stage="heap", n_segments=0, n_slabs=0,
-                                        geometry=geometry, geometry_arrays={}, provenance=prov, tables=HEAP_TABLES)
+        self.open_writer(os.path.join(self.out, "samples.h5"), "heap", geometry, {}, HP.run_hash(p.as_dict()),
+                         dict(n_inserted=self.n_inserted), tables=HEAP_TABLES)
 
     def run(self) -> Dict:
         os.makedirs(self.out, exist_ok=True)
-        wall_t0 = time.time()
+        timer = Timer()
         m: Dict = {}
         self.fill()
         if self.status == "running":
@@ -417,7 +332,7 @@ class HeapScene:
             self.lift()
         if self.status == "running":
             self.rest()
-        if self.status == "running" or (self.status == "not_settled" and len(getattr(self, "ids", []))):
+        if self.status == "running" or (self.status == "not_settled" and self.particles.n_present):
             try:
                 m = self.measure()
             except ValueError as exc:
@@ -431,10 +346,10 @@ class HeapScene:
                                 f"= {self.p['cone_wall_angle'] - 2:.1f} deg): use a steeper cone")
             else:
                 self.status = "settled"
-        return self._finish(m, wall_t0)
+        return self._finish(m, timer)
 
-    def _finish(self, m: Dict, wall_t0: float) -> Dict:
-        wall = time.time() - wall_t0
+    def _finish(self, m: Dict, timer: Timer) -> Dict:
+        wall = timer.wall
         valid = self.status == "settled"
         keys = ("angle_deg", "angle_ci95_deg", "angle_spread_deg", "angle_pooled_deg", "angle_com_deg")
         res = {k: (float(m[k]) if valid and k in m else None) for k in keys}
@@ -448,18 +363,17 @@ class HeapScene:
             n_sectors_fitted=m.get("n_sectors_fitted"), heap_height=m.get("heap_height"),
             fit_window=m.get("window"), radial_window=m.get("radial_window"),
             sector_angles_deg=[s["angle_deg"] for s in m.get("sectors", [])] or None,
-            n_inserted=getattr(self, "n_inserted", 0), n_particles=len(getattr(self, "ids", [])),
+            n_inserted=self.n_inserted, n_particles=self.particles.n_present,
             n_escaped=self.n_escaped, t_simulated=O.time, stage_times=self.stage_times, steps=O.iter, dt=self.dt,
             dt_limiting=self.dtinfo["dt_limiting"], kinetic_energy_ratio=self.ke_ratio,
             max_overlap_fraction=self.max_overlap_seen, wall_seconds=wall,
-            particle_steps_per_second=len(getattr(self, "ids", [])) * O.iter / max(wall, 1e-9),
-            run_hash=HP.run_hash(self.p), parameters=self.p)
-        if self.writer is not None:
-            self.writer.close(dict(status=self.status, stop_reason=self.stop_reason, wall_seconds=wall))
-        write_json(os.path.join(self.out, "summary.json"), summary)
+            particle_steps_per_second=self.particles.n_present * O.iter / max(wall, 1e-9),
+            run_hash=HP.run_hash(self.p.as_dict()), parameters=self.p.as_dict())
+        self.finish(os.path.join(self.out, "summary.json"), summary,
+                    dict(status=self.status, stop_reason=self.stop_reason, wall_seconds=wall))
         ang = f"{res['angle_deg']:.2f} +- {res['angle_ci95_deg']:.2f} deg (COM {res['angle_com_deg']:.2f})" \
             if valid else "-"
-        self.log(f"[aor] {self.status}: friction_pp = {self.p['friction_pp']}, angle {ang}, "
+        self.say(f"{self.status}: friction_pp = {self.p['friction_pp']}, angle {ang}, "
                  f"{summary['n_particles']} particles, t = {O.time:.3f} s, {O.iter} steps, {wall:.1f} s wall")
         return summary
 

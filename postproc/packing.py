@@ -8,15 +8,8 @@ that lies inside each cylindrical shell r_1 <= r < r_2 (axially the spheres are 
 centre in a window [z_lo, z_hi], whose edge effects cancel on average). What remains near
 the wall is the real layering of the particles.
 
-Sphere (radius a, centre at distance s from the axis) ∩ cylinder of radius rho:
-
-    V(s, a, rho) = ∫_{-a}^{a} L(sqrt(a² - h²), s, rho) dh
-
-with L(c, s, rho) the area of the lens between a disc of radius c centred at distance s and
-the disc of radius rho at the origin. The integrand is smooth except where the slice circle
-becomes tangent to the cylinder, h = sqrt(a² - (rho ∓ s)²); the integral is split there and
-each piece done, after a smoothstep change of variable, by 24-point Gauss–Legendre quadrature
-(relative error below 1e-12: exact to rounding for practical purposes). A shell's volume is V(rho_2) - V(rho_1).
+The exact sphere ∩ cylinder volumes (and their quadrature) live in :mod:`tubeflow.coarse`,
+shared with the scene's per-sample ring table.
 """
 from __future__ import annotations
 
@@ -25,67 +18,9 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
+from tubeflow.coarse import (lens_area, ring_volumes, sphere_annulus_volumes,  # noqa: F401
+                             sphere_cylinder_volume)
 from tubeflow.stats import time_average
-
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(24)
-
-
-def lens_area(c, s, rho):
-    """Area of the intersection of a disc of radius c centred at distance s from the origin
-    with the disc of radius rho centred at the origin (arrays broadcast)."""
-    c, s, rho = np.broadcast_arrays(np.asarray(c, float), np.asarray(s, float), np.asarray(rho, float))
-    out = np.zeros(c.shape)
-    full = s <= np.abs(rho - c)
-    out[full] = np.pi * np.minimum(c[full], rho[full]) ** 2
-    part = (~full) & (s < c + rho) & (c > 0) & (rho > 0)
-    if part.any():
-        cc, ss, rr = c[part], s[part], rho[part]
-        a1 = np.arccos(np.clip((ss * ss + cc * cc - rr * rr) / (2 * ss * cc), -1, 1))
-        a2 = np.arccos(np.clip((ss * ss + rr * rr - cc * cc) / (2 * ss * rr), -1, 1))
-        k = (-ss + cc + rr) * (ss + cc - rr) * (ss - cc + rr) * (ss + cc + rr)
-        out[part] = cc * cc * a1 + rr * rr * a2 - 0.5 * np.sqrt(np.clip(k, 0, None))
-    return out
-
-
-def sphere_cylinder_volume(centre_distance, sphere_radius, cylinder_radius):
-    """Exact volume (m³) of a sphere inside the infinite cylinder r < ``cylinder_radius``
-    coaxial with the tube; the sphere's centre lies ``centre_distance`` from the axis
-    (arrays broadcast). See the module docstring for the quadrature."""
-    s, a, rho = np.broadcast_arrays(np.abs(np.asarray(centre_distance, float)),
-                                    np.asarray(sphere_radius, float), np.asarray(cylinder_radius, float))
-    out = np.zeros(s.shape)
-    full = rho >= s + a
-    out[full] = 4.0 / 3.0 * np.pi * a[full] ** 3
-    part = (~full) & (rho > s - a) & (rho > 0)
-    if not part.any():
-        return out
-    ss, aa, rr = s[part], a[part], rho[part]
-    # breakpoints in h in [0, a]: tangency with |rho - s| (always here) and with rho + s (if < a)
-    h1 = np.sqrt(np.clip(aa ** 2 - (rr - ss) ** 2, 0, None))
-    h2 = np.where(rr + ss < aa, np.sqrt(np.clip(aa ** 2 - (rr + ss) ** 2, 0, None)), 0.0)
-    total = np.zeros(ss.shape)
-    # smoothstep map h = lo + (hi - lo)(3u² - 2u³) on each piece: the (h - h_k)^(3/2) tangency
-    # behaviour at the piece ends becomes analytic in u, so Gauss-Legendre converges fast
-    u = 0.5 * (_GL_X + 1.0)
-    hmap, dh = 3 * u ** 2 - 2 * u ** 3, 6 * u * (1 - u)
-    for lo, hi in ((np.zeros_like(h2), h2), (h2, h1), (h1, aa)):
-        span = hi - lo
-        h = lo[:, None] + span[:, None] * hmap[None, :]
-        c = np.sqrt(np.clip(aa[:, None] ** 2 - h ** 2, 0, None))
-        total += 0.5 * span * np.sum((_GL_W * dh)[None, :] * lens_area(c, ss[:, None], rr[:, None]), axis=1)
-    out[part] = 2.0 * total  # symmetric in h
-    return out
-
-
-def sphere_annulus_volumes(centre_distance, sphere_radius, edges) -> np.ndarray:
-    """(n_spheres, n_rings) exact volumes of each sphere inside each shell
-    edges[j] <= r < edges[j+1] (m³)."""
-    s = np.asarray(centre_distance, float).ravel()
-    a = np.broadcast_to(np.asarray(sphere_radius, float), s.shape).ravel()
-    e = np.asarray(edges, float)
-    V = sphere_cylinder_volume(s[:, None], a[:, None], e[None, :])
-    return np.diff(V, axis=1)
-
 
 def centroid_annulus_volumes(centre_distance, sphere_radius, edges) -> np.ndarray:
     """The thesis' centroid method: each sphere's whole volume goes to the ring holding its
@@ -98,11 +33,6 @@ def centroid_annulus_volumes(centre_distance, sphere_radius, edges) -> np.ndarra
     ok = (ring >= 0) & (ring < e.size - 1)
     out[np.where(ok)[0], ring[ok]] = 4.0 / 3.0 * np.pi * a[ok] ** 3
     return out
-
-
-def ring_volumes(edges, height: float) -> np.ndarray:
-    e = np.asarray(edges, float)
-    return np.pi * (e[1:] ** 2 - e[:-1] ** 2) * height
 
 
 def packing_fraction_profile(frames: Sequence[Dict[str, np.ndarray]], edges, z_range: Sequence[float],

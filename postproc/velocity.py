@@ -23,24 +23,8 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
+from tubeflow.coarse import ring_edges  # noqa: F401  (one definition of the rings)
 from tubeflow.stats import batch_indices, fit_curve, propagate, t975
-
-
-def ring_edges(tube_radius: float, particle_diameter: float, core_width: float = 0.5,
-               wall_width: float = 0.25, wall_zone: float = 2.0) -> np.ndarray:
-    """Ring edges (m) from the axis to the wall: rings ``core_width`` particle diameters wide
-    in the core and ``wall_width`` wide within ``wall_zone`` diameters of the wall (the
-    thesis' "annular rings, thinner near the wall"). The edges end at the tube radius."""
-    for name, v in (("core_width", core_width), ("wall_width", wall_width), ("wall_zone", wall_zone)):
-        if not v > 0:
-            raise ValueError(f"ring_edges: {name} = {v!r} must be > 0 (in particle diameters)")
-    d = particle_diameter
-    r_zone = max(tube_radius - wall_zone * d, 0.0)
-    n_core = max(1, int(round(r_zone / (core_width * d)))) if r_zone > 0 else 0
-    n_wall = max(1, int(round((tube_radius - r_zone) / (wall_width * d))))
-    core = np.linspace(0.0, r_zone, n_core + 1) if n_core else np.array([0.0])
-    wall = np.linspace(r_zone, tube_radius, n_wall + 1)
-    return np.unique(np.concatenate([core, wall]))
 
 
 def ring_velocity_profile(r, vz, time, edges, window: Optional[Sequence[float]] = None,

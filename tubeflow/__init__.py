@@ -1,7 +1,11 @@
 """tubeflow: YADE scenes for gravity-driven dense granular flow in vertical tubes.
 
-The modules of this package that do not import YADE (params, timestep, schema, h5io,
-provenance, packing, sampling_math) can be used from plain Python; the others (materials,
-geometry, scene) only inside YADE's interpreter.
+Layers (checked by tests/test_architecture.py):
+
+* core, plain Python (no YADE): params, schema, h5io, provenance, runfiles, timestep, domain,
+  packing, coarse, stats, flowrate, cli — imported by the scenes and by :mod:`postproc`;
+* scene layer, inside YADE's interpreter: scenecore (the skeleton every scene shares),
+  contacts, geometry, tracking, sampling, feed, scene (the tube discharge stages);
+* drivers: study, bench (run scenes as subprocesses, analyse through :mod:`postproc`).
 """
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -54,7 +54,7 @@ def table_overrides() -> Optional[Dict[str, object]]:
     if not line:
         return None
     from yade import utils  # inside YADE only
-    import yade.params  # noqa: F401
+    import yade.params  # noqa: F401  inside YADE only
     table_file, line_no = line.split(":")[0], int(line.split(":")[1])
     columns = utils.TableParamReader(table_file).paramDict()[line_no]
     explicit = {k for k in columns if k != "description" and not k.startswith("!")}

@@ -1,8 +1,11 @@
-"""Pure-geometry description of the funnel + tube + orifice domain (no YADE).
+"""Pure geometry of a tube domain: tube, optional straight head, optional funnel (no YADE).
 
-Tube frame: z is the tube axis, the orifice plate is at z = 0, the tube spans
-0 <= z <= L, the conical funnel spans L <= z <= L + H_f with its radius growing from R_t to
-R_f. Used by the scene (facets, leak checks, sampling bins) and by the tests.
+Tube frame: z is the tube axis, the orifice plate is at z = 0, the measuring tube spans
+0 <= z <= L (its wall is cut into the sampling segments), a straight reservoir head of the
+tube's radius may continue it up to L + H_h, and a conical funnel may span
+L + H_h <= z <= L + H_h + H_f with its radius growing from R_t to R_f. The batch scene uses
+tube + funnel (H_h = 0), the recirculating short tube tube + head (H_f = 0). Used by the
+scene (facets, leak checks, sampling bins, volumes, areas) and by the tests.
 """
 from __future__ import annotations
 
@@ -21,22 +24,31 @@ class Domain:
     funnel_height: float
     wall_segments: int
     slab_height: float
+    head_height: float = 0.0
 
     @classmethod
     def from_params(cls, p: Dict, d: Dict) -> "Domain":
         return cls(tube_radius=d["tube_radius"], tube_length=p["tube_length"],
                    funnel_radius=d["funnel_radius"], funnel_height=d["funnel_height"],
-                   wall_segments=p["wall_segments"], slab_height=d["slab_height"])
+                   wall_segments=p["wall_segments"], slab_height=d["slab_height"],
+                   head_height=d.get("head_height", 0.0))
 
     @property
     def top(self) -> float:
-        return self.tube_length + self.funnel_height
+        return self.tube_length + self.head_height + self.funnel_height
+
+    @property
+    def straight_top(self) -> float:
+        """Top of the straight part (tube + head), where the funnel (if any) begins."""
+        return self.tube_length + self.head_height
 
     def wall_radius(self, z):
-        """Inner wall radius at height z (m); the funnel radius above the tube."""
+        """Inner wall radius at height z (m); the funnel radius above the straight part."""
         z = np.asarray(z, dtype=float)
-        cone = self.tube_radius + (z - self.tube_length) * (self.funnel_radius - self.tube_radius) / self.funnel_height
-        return np.where(z <= self.tube_length, self.tube_radius, np.minimum(cone, self.funnel_radius))
+        if self.funnel_height <= 0:
+            return np.full(z.shape, self.tube_radius)
+        cone = self.tube_radius + (z - self.straight_top) * (self.funnel_radius - self.tube_radius) / self.funnel_height
+        return np.where(z <= self.straight_top, self.tube_radius, np.minimum(cone, self.funnel_radius))
 
     def segment_edges(self) -> Tuple[np.ndarray, np.ndarray]:
         """Axial tube-wall segments (bottom first): lower and upper z (m)."""
@@ -61,7 +73,7 @@ class Domain:
 
     def _container_volume(self, a: float, b: float) -> float:
         vol = 0.0
-        lt = self.tube_length
+        lt = self.straight_top
         if a < lt:
             vol += math.pi * self.tube_radius ** 2 * (min(b, lt) - a)
         if b > lt:

@@ -1,9 +1,11 @@
-"""Lattice insertion points (thesis Fig. 4.2): pure numpy, no YADE.
+"""Insertion points: the fill's lattice (thesis Fig. 4.2) and the recirculating feed's free
+positions on a layer. Pure numpy, no YADE.
 
 A simple-cubic lattice of spacing ``lattice_spacing_factor * d`` with a seeded random jitter
 fills the funnel + tube up to ``z_top``; points that would touch a wall are dropped, and in
 top-up rounds so are points that would overlap a particle already present ("a particle at
-every lattice point where free space is available").
+every lattice point where free space is available"). :func:`free_layer_positions` finds free
+random points on one layer for re-inserted particles.
 """
 from __future__ import annotations
 
@@ -22,10 +24,12 @@ def wall_clearance_radius(domain: Domain, z: np.ndarray, radius: float, n_facets
     shrink = math.cos(math.pi / n_facets)
     r_need = radius * (1.0 + gap)
     tube = domain.tube_radius * shrink - r_need
+    if domain.funnel_height <= 0:          # straight tube (+ head) only
+        return np.full(np.shape(z), tube)
     sin_a = math.sin(math.radians(funnel_wall_angle_deg))
     cone = domain.wall_radius(z) * shrink - r_need / sin_a
     # a sphere whose lower part reaches into the tube must also clear the tube wall
-    lim = np.where(z - r_need < domain.tube_length, np.minimum(tube, cone), cone)
+    lim = np.where(z - r_need < domain.straight_top, np.minimum(tube, cone), cone)
     return lim
 
 
@@ -55,3 +59,40 @@ def lattice_points(domain: Domain, particle_diameter: float, z_top: float, spaci
         pts = pts[dist >= d * (1.0 + gap)]
     # lattice points are jittered by < s - d, so they never overlap each other
     return pts
+
+
+def free_layer_positions(n_wanted: int, z_layer: float, radius: float, r_wall: float, neighbours: np.ndarray,
+                         neighbour_radii: np.ndarray, gap: float, rng: np.random.RandomState,
+                         tries_per_particle: int = 40):
+    """Up to ``n_wanted`` free sphere centres on the layer z = ``z_layer`` (recirculating feed).
+
+    Candidates are uniform random points of the disc r <= ``r_wall`` (the largest centre distance
+    that clears the wall polygon); a candidate is accepted if its surface keeps at least ``gap``
+    to every sphere in ``neighbours`` (centres (n, 3), radii) and to every centre accepted
+    before it. Returns (positions (k, 3), clearances (k,)) with k <= n_wanted, the clearance
+    being the smallest surface gap to any sphere (or the wall margin if no sphere is near).
+    """
+    out, gaps = [], []
+    if n_wanted <= 0 or r_wall <= 0:
+        return np.zeros((0, 3)), np.zeros(0)
+    others = np.asarray(neighbours, float).reshape(-1, 3)
+    other_r = np.asarray(neighbour_radii, float).reshape(-1)
+    for _ in range(tries_per_particle * n_wanted):
+        if len(out) >= n_wanted:
+            break
+        rr = r_wall * math.sqrt(rng.uniform())
+        phi = rng.uniform(0.0, 2.0 * math.pi)
+        c = np.array([rr * math.cos(phi), rr * math.sin(phi), z_layer])
+        cand = others if not out else np.vstack([others, np.array(out)])
+        cand_r = other_r if not out else np.concatenate([other_r, np.full(len(out), radius)])
+        if len(cand):
+            surface_gap = np.linalg.norm(cand - c, axis=1) - cand_r - radius
+            g = float(surface_gap.min())
+            if g < gap:
+                continue
+        else:
+            g = float("inf")
+        g = min(g, gap + (r_wall - rr))        # the wall: r_wall already keeps ``gap`` to it
+        out.append(c)
+        gaps.append(g)
+    return np.array(out).reshape(-1, 3), np.array(gaps)

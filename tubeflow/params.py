@@ -66,6 +66,8 @@ SPECS: List[Spec] = [
     _s("wall_segments", 10, "1", "number of axial tube-wall segments (force/contact sampling bands)", kind="int", lo=1, hi=1000, fill=True),
     _s("slab_height", 0.0, "m", "height of the axial sampling slabs; 0 = two particle diameters", lo=0),
     _s("measuring_plane_heights", [], "m", "heights of the velocity measuring planes above the orifice; empty = [tube_length/2]", kind="floatlist"),
+    _s("reservoir", "funnel", "-", "what feeds the tube: 'funnel' (the thesis' conical batch funnel) or 'tube' (the tube continues straight up by reservoir_height: a short head, for the recirculating feed)", kind="str", choices=("funnel", "tube"), fill=True),
+    _s("reservoir_height", 0.0, "m", "height of the straight reservoir above the tube (reservoir='tube'); 0 = one tube diameter", lo=0, fill=True),
     _s("drop_depth", 0.0, "m", "particles this far below the plate are counted as discharged and removed; 0 = 3 particle diameters", lo=0),
     # --- particles and contacts (Table 4.1 names) ---
     _s("particle_diameter", 0.001, "m", "particle diameter (monodisperse)", lo=0, open_lo=True, fill=True),
@@ -94,6 +96,10 @@ SPECS: List[Spec] = [
     _s("settle_damping", 0.5, "1", "Newton numerical damping during fill/settle only (0 during discharge)", lo=0, hi=0.9, fill=True),
     _s("settle_kinetic_energy", 1e-4, "1", "settled when kinetic energy per particle < this * m g d", lo=0, open_lo=True, fill=True),
     _s("settle_time_max", 1.0, "s", "longest settle per insertion round", lo=0, open_lo=True, fill=True),
+    # --- feed during the discharge ---
+    _s("feed", "batch", "-", "'batch': the reservoir empties (the thesis); 'recirculate': every particle removed below the orifice is put back at a free position at the top of the reservoir (constant inventory and free surface)", kind="str", choices=("batch", "recirculate")),
+    _s("reinsertion_velocity", 0.0, "m/s", "downward speed given to a re-inserted particle (feed='recirculate')", lo=0, hi=10),
+    _s("reinsertion_clearance", 0.05, "1", "smallest gap to any particle or wall at re-insertion, in particle diameters", lo=0, hi=2, open_lo=True),
     # --- stopping rule of each discharge (whichever comes first) ---
     _s("discharge_time_max", 0.6, "s", "longest simulated discharge time", lo=0, open_lo=True),
     _s("funnel_low_fraction", 0.1, "1", "stop when particles above the tube fall below this fraction of those there at opening", lo=0, hi=1),
@@ -107,6 +113,8 @@ SPECS: List[Spec] = [
     _s("sample_interval", 0.005, "s", "interval of wall/slab/system samples", lo=0, open_lo=True),
     _s("snapshot_interval", 0.05, "s", "interval of full particle snapshots (positions, velocities); 0 = off", lo=0),
     _s("crossing_travel_fraction", 0.5, "1", "crossing checks every n steps with n*dt*v_impact <= this * d", lo=0, hi=5, open_lo=True),
+    _s("profile_zone_lower_fraction", 1.0 / 3.0, "1", "axial measuring zone of the radial profiles (/ring_samples): lower edge as a fraction of tube_length", lo=0, hi=1),
+    _s("profile_zone_upper_fraction", 2.0 / 3.0, "1", "upper edge of the profile measuring zone as a fraction of tube_length", lo=0, hi=1, open_lo=True),
     _s("checkpoint_interval", 0.25, "s", "interval of restart checkpoints during discharge; 0 = off", lo=0),
     # --- guards ---
     _s("max_overlap_fraction", 0.05, "1", "abort when an overlap exceeds this fraction of d", lo=0, hi=1, open_lo=True),
@@ -315,6 +323,15 @@ def validate_cross(p: Dict[str, Any]) -> None:
         raise ParameterError(f"parameter 'lattice_jitter': value {p['lattice_jitter']!r} must be below half the "
                              f"lattice gap, (lattice_spacing_factor - 1) / 2 = "
                              f"{0.5 * (p['lattice_spacing_factor'] - 1.0):.4g} (else inserted particles overlap)")
+    if p["profile_zone_upper_fraction"] <= p["profile_zone_lower_fraction"]:
+        raise ParameterError(f"parameter 'profile_zone_upper_fraction': value {p['profile_zone_upper_fraction']!r} must "
+                             f"exceed profile_zone_lower_fraction={p['profile_zone_lower_fraction']!r} (allowed range "
+                             f"({p['profile_zone_lower_fraction']!r}, 1])")
+    if p["feed"] == "recirculate" and p["reservoir"] == "funnel" and \
+            (1.0 - p["funnel_fill_fraction"]) * derived(p)["funnel_height"] < 2.0 * d:
+        raise ParameterError(f"parameter 'funnel_fill_fraction': value {p['funnel_fill_fraction']!r} leaves less than two "
+                             f"particle diameters above the bed for re-insertion (feed='recirculate'); allowed range "
+                             f"(0, {1.0 - 2.0 * d / derived(p)['funnel_height']:.3g}]")
     if 0 < p["slab_height"] < d:
         raise ParameterError(f"parameter 'slab_height': value {p['slab_height']!r} m is below one particle "
                              f"diameter (allowed: 0 or [{d!r}, tube_length] m)")
@@ -334,17 +351,28 @@ def derived(p: Dict[str, Any]) -> Dict[str, Any]:
     """Quantities that follow from the parameters (heights, defaults that depend on d)."""
     d = p["particle_diameter"]
     rt, rf = p["tube_diameter"] / 2, p["funnel_diameter"] / 2
-    funnel_height = (rf - rt) * math.tan(math.radians(p["funnel_wall_angle"]))
+    if p.get("reservoir", "funnel") == "tube":
+        # a straight head above the tube, filled to its top, with room above it to re-insert
+        head = p["reservoir_height"] or p["tube_diameter"]
+        rf, funnel_height = rt, 0.0
+        fill_top, domain_top = p["tube_length"] + head, p["tube_length"] + head + 3 * d
+        head += 3 * d
+    else:
+        head = 0.0
+        funnel_height = (rf - rt) * math.tan(math.radians(p["funnel_wall_angle"]))
+        fill_top = p["tube_length"] + p["funnel_fill_fraction"] * funnel_height
+        domain_top = p["tube_length"] + funnel_height
     out = dict(
         tube_radius=rt,
         funnel_radius=rf,
         funnel_height=funnel_height,
-        fill_top=p["tube_length"] + p["funnel_fill_fraction"] * funnel_height,
-        domain_top=p["tube_length"] + funnel_height,
+        head_height=head,
+        fill_top=fill_top,
+        domain_top=domain_top,
         slab_height=p["slab_height"] if p["slab_height"] > 0 else 2 * d,
         # fastest particles: the collapsing insertion lattice (a fall of ~35 % of the bed height)
         # or a particle leaving the largest orifice and falling to the removal depth
-        characteristic_fall_height=max(0.35 * (p["tube_length"] + p["funnel_fill_fraction"] * funnel_height),
+        characteristic_fall_height=max(0.35 * fill_top,
                                        (p["drop_depth"] if p["drop_depth"] > 0 else 3 * d)
                                        + max(p["orifice_diameters"])),
         drop_depth=p["drop_depth"] if p["drop_depth"] > 0 else 3 * d,
@@ -353,6 +381,53 @@ def derived(p: Dict[str, Any]) -> Dict[str, Any]:
         wall_young_modulus=p["wall_young_modulus"] or p["young_modulus"],
     )
     return out
+
+
+_TYPED_CLASSES: Dict[tuple, type] = {}
+
+
+def typed(p: Dict[str, Any], specs: Optional[List[Spec]] = None):
+    """A frozen, typed view of a resolved parameter set (``p.tube_diameter`` or
+    ``p["tube_diameter"]``): an unknown or misspelt name raises :class:`ParameterError` at the
+    first access, and nothing can be changed during a run. ``as_dict()`` gives the plain dict
+    (for JSON and summaries). Built from the one table, :data:`SPECS` (or ``specs``)."""
+    specs = SPECS if specs is None else specs
+    names = tuple(s.name for s in specs)
+    cls = _TYPED_CLASSES.get(names)
+    if cls is None:
+        import dataclasses
+        types = {"float": float, "int": int, "bool": bool, "str": str, "floatlist": tuple}
+        cls = dataclasses.make_dataclass(
+            "Parameters", [(s.name, types.get(s.kind, object)) for s in specs], frozen=True,
+            namespace=dict(__getitem__=_typed_getitem, get=_typed_get, as_dict=_typed_as_dict,
+                           keys=lambda self: list(names), __contains__=lambda self, k: k in names,
+                           __getattr__=_typed_getattr))
+        _TYPED_CLASSES[names] = cls
+    missing = [n for n in names if n not in p]
+    extra = [n for n in p if n not in names]
+    if missing or extra:
+        raise ParameterError(f"parameter set does not match the table: missing {missing}, unknown {extra}")
+    return cls(**{n: (tuple(p[n]) if isinstance(p[n], list) else p[n]) for n in names})
+
+
+def _typed_getattr(self, name):
+    if name.startswith("__"):
+        raise AttributeError(name)
+    raise ParameterError(f"unknown parameter {name!r} (not in the parameter table)")
+
+
+def _typed_getitem(self, name):
+    if name not in self.keys():
+        raise ParameterError(f"unknown parameter {name!r} (not in the parameter table)")
+    return getattr(self, name)
+
+
+def _typed_get(self, name, default=None):
+    return getattr(self, name) if name in self.keys() else default
+
+
+def _typed_as_dict(self):
+    return {n: (list(v) if isinstance(v, tuple) else v) for n, v in ((n, getattr(self, n)) for n in self.keys())}
 
 
 def fill_hash(p: Dict[str, Any]) -> str:

@@ -27,7 +27,7 @@ def git_commit(repo: str = REPO_ROOT) -> str:
 
 def yade_version() -> str:
     try:
-        import yade.config  # type: ignore
+        import yade.config  # inside YADE only (guarded)
         return str(yade.config.version)
     except Exception:  # noqa: BLE001 - not inside YADE
         return "not-yade"

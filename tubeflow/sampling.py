@@ -16,7 +16,7 @@ from typing import Dict, List
 import numpy as np
 from yade import O, utils
 
-from .domain import Domain, sphere_slab_volumes
+from .domain import sphere_slab_volumes
 
 
 class WallSampler:
@@ -91,17 +91,6 @@ def slab_sample(z: np.ndarray, vz: np.ndarray, radii: np.ndarray, edges: np.ndar
     count, _ = np.histogram(z, bins=edges)
     return dict(count=count.astype(np.int32), solid_volume=vols.sum(axis=0),
                 downward_volume_flow_rate=(vols * (-vz)[:, None]).sum(axis=0) / heights)
-
-
-def count_outside(pos: np.ndarray, radii: np.ndarray, domain: Domain, tolerance: float,
-                  margin_top: float) -> int:
-    """Particle centres beyond a wall by more than ``tolerance * r`` (or far above the funnel)."""
-    r = np.hypot(pos[:, 0], pos[:, 1])
-    z = pos[:, 2]
-    inside_z = (z >= 0.0) & (z <= domain.top)
-    beyond = inside_z & (r > domain.wall_radius(np.clip(z, 0.0, domain.top)) + tolerance * radii)
-    above = z > domain.top + margin_top
-    return int(np.count_nonzero(beyond | above))
 
 
 def count_spheres() -> int:

@@ -106,8 +106,12 @@ def run_batch(table: str, out_dir: str, jobs: int) -> None:
 
 # ---------------------------------------------------------------------------------------------
 def measure(run_dir: str) -> Dict[str, float]:
-    """Accuracy metrics of one discharge run folder (plain h5py; the postproc report does more)."""
-    import h5py
+    """Accuracy metrics of one discharge run folder, computed by :mod:`postproc` (the same
+    functions, window and estimators the report uses): flow rate, tube packing fraction, the
+    Gaussian profile's centre and slip velocities, the saturated wall normal stress, each with
+    its 95 % interval, plus the run's cost from its summary."""
+    from postproc.io import load_run
+    from postproc.report import Options, analyse_run
     s = json.load(open(os.path.join(run_dir, "summary.json")))
     m: Dict[str, float] = dict(mass_flow_rate=s.get("mass_flow_rate"), mass_flow_rate_ci95=s.get("mass_flow_rate_ci95"),
                                max_overlap_fraction=s.get("max_overlap_fraction"),
@@ -117,39 +121,14 @@ def measure(run_dir: str) -> Dict[str, float]:
                                t_simulated=s.get("t_simulated"), message=s.get("message", ""))
     if s["status"] != "ok" or not s.get("steady_window"):
         return m
-    t0, t1 = s["steady_window"]
-    with h5py.File(os.path.join(run_dir, "samples.h5"), "r") as f:
-        g = f["geometry"]
-        L, D, d = g.attrs["tube_length"], g.attrs["tube_diameter"], g.attrs["particle_diameter"]
-        ts = f["slab_samples/time"][:]
-        sel = (ts >= t0) & (ts <= t1)
-        zlo, zhi = g["slab_z_lower"][:], g["slab_z_upper"][:]
-        mid = (zlo >= 0.25 * L) & (zhi <= 0.75 * L)
-        if sel.any() and mid.any():
-            phi = f["slab_samples/solid_volume"][sel][:, mid].sum(axis=1) / g["slab_volume"][:][mid].sum()
-            m["packing_fraction"] = float(phi.mean())
-        tw = f["wall_samples/time"][:]
-        selw = (tw >= t0) & (tw <= t1)
-        nseg = g["wall_segment_area"].shape[0]
-        inner = slice(1, max(2, nseg - 1))
-        if selw.any():
-            sig = f["wall_samples/normal_force"][selw][:, inner] / g["wall_segment_area"][:][inner]
-            m["wall_normal_stress"] = float(sig.mean())
-        # ring velocities from the *net* number of crossings: v = N_net V_p / (A_ring T phi).
-        # (Harmonic means of single crossing velocities are dominated by the slowest crossings
-        # and too noisy for a case-to-case comparison.)
-        pc = f["plane_crossings"]
-        tp, r, direction = pc["time"][:], pc["r"][:], pc["direction"][:]
-        sel = (tp >= t0) & (tp <= t1) & (pc["plane"][:] == 0)
-        R = 0.5 * D
-        vp = math.pi * d ** 3 / 6.0
-        phi = m.get("packing_fraction", 0.55)
-
-        def flux_velocity(mask, area):
-            n_net = float(-direction[sel & mask].sum())          # downward crossings count +1
-            return n_net * vp / (area * (t1 - t0) * phi)
-        m["centre_velocity"] = flux_velocity(r < 0.5 * R, math.pi * (0.5 * R) ** 2)
-        m["slip_velocity"] = flux_velocity(r > R - d, math.pi * (R ** 2 - (R - d) ** 2))
+    rec = analyse_run(load_run(run_dir), {"flowrate", "tube_packing", "velocity", "walls"}, Options()).record
+    vel = rec.get("velocity") or {}
+    m.update(mass_flow_rate=rec.get("mass_flow_rate"), mass_flow_rate_ci95=rec.get("mass_flow_rate_ci95"),
+             packing_fraction=rec.get("packing_fraction"), packing_fraction_ci95=rec.get("packing_fraction_ci95"),
+             centre_velocity=vel.get("centre_velocity"), centre_velocity_ci95=vel.get("centre_velocity_ci95"),
+             slip_velocity=vel.get("slip_velocity"), slip_velocity_ci95=vel.get("slip_velocity_ci95"),
+             wall_normal_stress=rec.get("saturated_pressure"),
+             wall_normal_stress_ci95=rec.get("saturated_pressure_ci95"))
     return m
 
 
@@ -254,6 +233,7 @@ def write_outputs(result: Dict[str, object], out_dir: str, docs: Optional[str]) 
             "particle_steps_per_second", "cpu_seconds_per_simulated_second", "cpu_seconds_to_3pct",
             "fill_cpu_seconds", "mass_flow_rate", "mass_flow_rate_ci95", "packing_fraction", "centre_velocity",
             "slip_velocity", "wall_normal_stress", "max_overlap_fraction"] + \
+        [f"{k}_ci95" for k in METRICS if k != "mass_flow_rate"] + \
         [f"error_{k}" for k in METRICS] + ["max_relative_error", "flow_rate_within_3pct_or_noise", "message"]
     csv_path = os.path.join(out_dir, "study.csv")
     with open(csv_path, "w", newline="") as fh:

@@ -11,18 +11,23 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 from yade import O
+from yade.minieigenHP import Vector3
 
 
-class ParticleTracker:
-    """Alive spheres and the plane-crossing detector (orifice plane z = 0 + measuring planes)."""
+class ParticleSet:
+    """The alive spheres of a scene: ids, cached ``State`` objects and radii, read as arrays.
+
+    Every scene reads its particles through this class (the heap scene too), so the cost-aware
+    reading lives once."""
 
     def __init__(self, ids: List[int]):
         self.ids = np.asarray(sorted(ids), dtype=np.int64)
         self._refresh_states()
-        self.z_prev = self.read_z()
-        self.t_prev = O.time
-        self.crossed = set()      # ids that crossed z = 0 downward (recorded once)
-        self.n_removed = 0
+
+    @classmethod
+    def dynamic(cls) -> "ParticleSet":
+        """All dynamic bodies currently in the simulation."""
+        return cls([b.id for b in O.bodies if b.dynamic])
 
     # -- reading -------------------------------------------------------------------------------
     def _refresh_states(self) -> None:
@@ -52,9 +57,33 @@ class ParticleTracker:
     def n_present(self) -> int:
         return len(self.ids)
 
+    def erase(self, index: np.ndarray) -> np.ndarray:
+        """Erase the bodies at rows ``index`` from YADE and from the set; returns the keep mask."""
+        for k in index:
+            O.bodies.erase(int(self.ids[k]))
+        keep = np.ones(len(self.ids), dtype=bool)
+        keep[index] = False
+        self.ids = self.ids[keep]
+        self.states = [s for s, kk in zip(self.states, keep) if kk]
+        self.radii = self.radii[keep]
+        return keep
+
+
+class ParticleTracker(ParticleSet):
+    """Alive spheres and the plane-crossing detector (orifice plane z = 0 + measuring planes)."""
+
+    def __init__(self, ids: List[int]):
+        super().__init__(ids)
+        self.z_prev = self.read_z()
+        self.t_prev = O.time
+        self.crossed = set()      # ids that crossed z = 0 downward since their (re-)insertion
+        self.n_removed = 0
+        self.n_orifice_crossings = 0
+
     # -- crossings ----------------------------------------------------------------------------
-    def check(self, planes: List[float], drop_depth: float) -> Dict[str, object]:
-        """Detect crossings since the last check; remove particles below ``-drop_depth``.
+    def check(self, planes: List[float], drop_depth: float, remove: bool = True) -> Dict[str, object]:
+        """Detect crossings since the last check; remove particles below ``-drop_depth``
+        (``remove=False``: report their rows as ``below`` instead, for re-insertion).
 
         Returns a dict: ``orifice`` (rows for new downward crossings of z = 0, each a tuple
         (time, id, x, y, vx, vy, vz, radius)), ``planes`` (rows (time, plane, id, x, y, vx, vy,
@@ -63,7 +92,7 @@ class ParticleTracker:
         t_now = O.time
         z = self.read_z()
         zp = self.z_prev
-        out = dict(orifice=[], planes=[], removed=0, z=z)
+        out = dict(orifice=[], planes=[], removed=0, z=z, below=np.zeros(0, dtype=np.int64))
         # orifice plane z = 0, downward
         hits = np.nonzero((zp >= 0.0) & (z < 0.0))[0]
         plane_hits = [(k, np.nonzero((zp - h) * (z - h) < 0.0)[0]) for k, h in enumerate(planes)]
@@ -79,6 +108,7 @@ class ParticleTracker:
                 if bid in self.crossed:
                     continue
                 self.crossed.add(bid)
+                self.n_orifice_crossings += 1
                 f = zp[k] / (zp[k] - z[k])
                 j = row_of[int(k)]
                 # position at the crossing: interpolate from the previous check (x, y barely move)
@@ -95,26 +125,34 @@ class ParticleTracker:
                     out["planes"].append((tc, plane, int(self.ids[k]), pos[j, 0], pos[j, 1],
                                           vel[j, 0], vel[j, 1], vel[j, 2], direction, self.radii[k]))
         gone = np.nonzero(z < -drop_depth)[0]
-        if gone.size:
-            for k in gone:
-                O.bodies.erase(int(self.ids[k]))
-            keep = np.ones(len(self.ids), dtype=bool)
-            keep[gone] = False
-            self.ids = self.ids[keep]
-            self.states = [s for s, kk in zip(self.states, keep) if kk]
-            self.radii = self.radii[keep]
+        if gone.size and remove:
+            keep = self.erase(gone)
             z = z[keep]
             self.n_removed += int(gone.size)
             out["removed"] = int(gone.size)
             out["z"] = z
+        elif gone.size:
+            out["below"] = gone          # the caller re-inserts them (recirculating feed)
         self.z_prev = z
         self.t_prev = t_now
         return out
 
+    def relocate(self, rows: np.ndarray, positions: np.ndarray, velocity: Tuple[float, float, float]) -> None:
+        """Move the particles at ``rows`` to ``positions`` with ``velocity`` and no spin (a
+        re-insertion: the body, its id and its mass stay; its next orifice crossing counts)."""
+        for k, q in zip(rows, positions):
+            st = self.states[int(k)]
+            st.pos = Vector3(float(q[0]), float(q[1]), float(q[2]))
+            st.vel = Vector3(*velocity)
+            st.angVel = Vector3(0.0, 0.0, 0.0)
+            self.z_prev[int(k)] = float(q[2])
+            self.crossed.discard(int(self.ids[int(k)]))
+
     # -- checkpoint state ---------------------------------------------------------------------
     def state_dict(self) -> Dict[str, object]:
         return dict(ids=self.ids.tolist(), z_prev=self.z_prev.tolist(), t_prev=self.t_prev,
-                    crossed=sorted(self.crossed), n_removed=self.n_removed)
+                    crossed=sorted(self.crossed), n_removed=self.n_removed,
+                    n_orifice_crossings=self.n_orifice_crossings)
 
     @classmethod
     def from_state_dict(cls, st: Dict[str, object]) -> "ParticleTracker":
@@ -125,4 +163,5 @@ class ParticleTracker:
         obj.t_prev = float(st["t_prev"])
         obj.crossed = set(int(i) for i in st["crossed"])
         obj.n_removed = int(st["n_removed"])
+        obj.n_orifice_crossings = int(st.get("n_orifice_crossings", len(obj.crossed)))
         return obj
