@@ -100,3 +100,22 @@ def sphere_slab_volumes(center_z: np.ndarray, radius: np.ndarray, edges: np.ndar
     r = np.asarray(radius, dtype=float)[:, None]
     below = sphere_below_plane_volume(cz, r, np.asarray(edges, dtype=float)[None, :])
     return np.diff(below, axis=1)
+
+
+def free_surface_height(slab_lower: np.ndarray, slab_upper: np.ndarray, solid_volume: np.ndarray,
+                        slab_volume: np.ndarray, phi_reference: float, level: float = 0.5) -> float:
+    """Height (m) of the bed's free surface from one row of slab samples: the highest height at
+    which the slab packing fraction, interpolated linearly between slab mid-heights, falls
+    through ``level`` * ``phi_reference`` (dilute particles falling above the bed stay below
+    that level and do not count). NaN if no slab reaches the level."""
+    mid = 0.5 * (np.asarray(slab_lower, float) + np.asarray(slab_upper, float))
+    phi = np.asarray(solid_volume, float) / np.asarray(slab_volume, float)
+    thr = level * phi_reference
+    dense = np.nonzero(phi >= thr)[0]
+    if not dense.size:
+        return float("nan")
+    k = int(dense[-1])
+    if k + 1 >= phi.size:
+        return float(slab_upper[-1])
+    f = (phi[k] - thr) / (phi[k] - phi[k + 1]) if phi[k] != phi[k + 1] else 0.0
+    return float(mid[k] + f * (mid[k + 1] - mid[k]))

@@ -96,9 +96,11 @@ SPECS: List[Spec] = [
     _s("settle_damping", 0.5, "1", "Newton numerical damping during fill/settle only (0 during discharge)", lo=0, hi=0.9, fill=True),
     _s("settle_kinetic_energy", 1e-4, "1", "settled when kinetic energy per particle < this * m g d", lo=0, open_lo=True, fill=True),
     _s("settle_time_max", 1.0, "s", "longest settle per insertion round", lo=0, open_lo=True, fill=True),
+    _s("fill_collapse_time", 0.02, "s", "shortest time an intermediate insertion round waits for its lattice to collapse before the next top-up", lo=0, fill=True),
     # --- feed during the discharge ---
     _s("feed", "batch", "-", "'batch': the reservoir empties (the thesis); 'recirculate': every particle removed below the orifice is put back at a free position at the top of the reservoir (constant inventory and free surface)", kind="str", choices=("batch", "recirculate")),
     _s("reinsertion_velocity", 0.0, "m/s", "downward speed given to a re-inserted particle (feed='recirculate')", lo=0, hi=10),
+    _s("reuse_fill_material", False, "-", "feed='recirculate' only: discharge a filled state made with other friction, restitution, stiffness or rolling friction (the steady state forgets the fill); materials are reassigned and every contact is re-created at the opening", kind="bool"),
     _s("reinsertion_clearance", 0.05, "1", "smallest gap to any particle or wall at re-insertion, in particle diameters", lo=0, hi=2, open_lo=True),
     # --- stopping rule of each discharge (whichever comes first) ---
     _s("discharge_time_max", 0.6, "s", "longest simulated discharge time", lo=0, open_lo=True),
@@ -150,6 +152,16 @@ PRESETS: Dict[str, Dict[str, Any]] = {
         particle_diameter=0.001, orifice_diameters=[0.005], wall_segments=6, discharge_time_max=0.45,
         target_ci95_fraction=0.0, funnel_low_fraction=0.0, snapshot_interval=0.1, checkpoint_interval=0.0,
         rolling_friction_pp=0.001, rolling_friction_pw=0.001,   # the reference as first run (Table 4.1)
+    ),
+    # A recirculating short tube (no funnel): a straight head of one diameter keeps the tube
+    # full; particles leaving the orifice are put back on top. Small enough for a test.
+    "tiny_recirculating": dict(
+        tube_diameter=0.008, tube_length=0.012, reservoir="tube", reservoir_height=0.004, funnel_diameter=0.012,
+        particle_diameter=0.001, orifice_diameters=[0.005], wall_segments=3, facets_per_circle=16,
+        feed="recirculate", fill_rounds=4, fill_collapse_time=0.1, settle_time_max=0.4,
+        dt_safety=0.25, discharge_time_max=1.2,
+        target_ci95_fraction=0.0, sample_interval=0.01, snapshot_interval=0.0, checkpoint_interval=0.0,
+        young_modulus=5e6, clog_time=0.15, funnel_low_fraction=0.0,
     ),
     # A few hundred particles: for tests (seconds per run).
     "tiny": dict(
@@ -332,6 +344,9 @@ def validate_cross(p: Dict[str, Any]) -> None:
         raise ParameterError(f"parameter 'funnel_fill_fraction': value {p['funnel_fill_fraction']!r} leaves less than two "
                              f"particle diameters above the bed for re-insertion (feed='recirculate'); allowed range "
                              f"(0, {1.0 - 2.0 * d / derived(p)['funnel_height']:.3g}]")
+    if p["reuse_fill_material"] and p["feed"] != "recirculate":
+        raise ParameterError("parameter 'reuse_fill_material': value True needs feed='recirculate' (a batch "
+                             "discharge keeps the memory of its fill); allowed: False, or feed='recirculate'")
     if 0 < p["slab_height"] < d:
         raise ParameterError(f"parameter 'slab_height': value {p['slab_height']!r} m is below one particle "
                              f"diameter (allowed: 0 or [{d!r}, tube_length] m)")
@@ -428,6 +443,14 @@ def _typed_get(self, name, default=None):
 
 def _typed_as_dict(self):
     return {n: (list(v) if isinstance(v, tuple) else v) for n, v in ((n, getattr(self, n)) for n in self.keys())}
+
+
+#: fill parameters a recirculating discharge may change on a reused filled state
+#: (``reuse_fill_material``): material and contact properties, not the geometry, the particle
+#: size or density (the inventory's mass) or the contact law
+MATERIAL_REUSABLE = ("young_modulus", "wall_young_modulus", "poisson_ratio", "friction_pp", "friction_pw",
+                     "restitution_pp", "restitution_pw", "tangential_restitution_pp", "tangential_restitution_pw",
+                     "rolling_friction_pp", "rolling_friction_pw", "rolling_stiffness_factor", "dt_safety")
 
 
 def fill_hash(p: Dict[str, Any]) -> str:

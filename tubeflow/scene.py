@@ -74,6 +74,7 @@ class TubeScene(SceneCore):
         self.next_progress = 0.1
         self.checkpoint_due = False
         self.run_dir = out_dir
+        self.material_changed: List[str] = []
 
     # ------------------------------------------------------------------ periods (in steps)
     @property
@@ -183,7 +184,10 @@ class TubeScene(SceneCore):
     def _cb_settle_rule(self) -> None:
         ratio = self.kinetic_energy_ratio(self.read_kinetic_energy(), self.tracker.n_present)
         # intermediate rounds only wait for the lattice to collapse (100x looser), the last settles fully
-        self.settle_rule(ratio, self.p.settle_kinetic_energy * (1.0 if self.final_round else 100.0))
+        if self.final_round:
+            self.settle_rule(ratio, self.p.settle_kinetic_energy)
+        else:
+            self.settle_rule(ratio, 100.0 * self.p.settle_kinetic_energy, min_time=self.p.fill_collapse_time)
 
     def _cb_stop_rule(self) -> None:
         t = self._now()
@@ -311,20 +315,39 @@ class TubeScene(SceneCore):
                                     f"run the fill stage first")
         with open(meta_path) as fh:
             meta = json.load(fh)
+        self.material_changed = []
         if meta["fill_hash"] != self.fill_hash:
             changed = sorted(k for k, v in meta["parameters"].items()
                              if P.SPEC_BY_NAME.get(k) and P.SPEC_BY_NAME[k].fill and self.p.get(k) != v
                              and not (isinstance(self.p.get(k), tuple) and list(self.p.get(k)) == v))
             missing = sorted(s.name for s in P.SPECS if s.fill and s.name not in meta["parameters"])
-            raise P.ParameterError(f"the filled state in {fill_dir!r} was made with different fill parameters "
-                                   f"({', '.join(changed + missing)}); refill or use the same values")
+            reusable = self.p.reuse_fill_material and not missing and set(changed) <= set(P.MATERIAL_REUSABLE)
+            if not reusable:
+                hint = ("; with feed='recirculate', reuse_fill_material=True allows changing only "
+                        + ", ".join(P.MATERIAL_REUSABLE)) if self.p.feed == "recirculate" else ""
+                raise P.ParameterError(f"the filled state in {fill_dir!r} was made with different fill parameters "
+                                       f"({', '.join(changed + missing)}); refill or use the same values{hint}")
+            self.material_changed = changed
         O.reset()
         O.load(state)
         self.walls = meta["walls"]
         self.mat_p, self.mat_w = meta["materials"]
         self.n_inserted = meta["n_inserted"]
         O.dt = self.dt
+        if self.material_changed:
+            self._reassign_materials()
         return meta
+
+    def _reassign_materials(self) -> None:
+        """A reused filled state gets this run's material properties; every contact is dropped
+        (the collider re-creates them with the new contact physics at the next step)."""
+        p = self.p
+        for mid, young, mu in ((self.mat_p, p.young_modulus, p.friction_pp),
+                               (self.mat_w, self.d["wall_young_modulus"], p.friction_pw)):
+            mat = O.materials[mid]
+            mat.young, mat.poisson, mat.frictionAngle = young, p.poisson_ratio, math.atan(mu)
+        O.interactions.clear()
+        self.say(f"reusing the filled state with other material parameters: {', '.join(self.material_changed)}")
 
     def _start_run(self, orifice_diameter: float) -> str:
         run_dir = os.path.join(self.out, orifice_run_name(orifice_diameter))
@@ -453,7 +476,8 @@ class TubeScene(SceneCore):
             mass_flow_rate_ci95=est["mass_flow_rate_ci95"] if est else None,
             steady_window=est["steady_window"] if est else None,
             n_crossings_in_window=est["n_crossings_in_window"] if est else None,
-            feed=self.p.feed, fill_hash=self.fill_hash, parameters=self.p.as_dict())
+            feed=self.p.feed, fill_hash=self.fill_hash, parameters=self.p.as_dict(),
+            reused_fill_material_changes=self.material_changed or None)
         if self.feed is not None:
             summary.update(self.feed.summary())
         if self.p.engine_timing:

@@ -1,0 +1,96 @@
+"""Planted-answer tests of the core's new geometry helpers: the ring sample, the free surface,
+the re-insertion layer search, the straight-head domain and the typed parameters' table."""
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from tubeflow import coarse, params as P  # noqa: E402
+from tubeflow.domain import Domain, free_surface_height  # noqa: E402
+from tubeflow.packing import free_layer_positions, lattice_points  # noqa: E402
+
+
+def test_ring_sample_volumes_and_velocity_are_exact_for_planted_spheres():
+    R, d = 0.005, 0.001
+    edges = coarse.ring_edges(R, d)
+    rng = np.random.default_rng(3)
+    n = 400
+    r = R * np.sqrt(rng.uniform(0, 0.8, n))          # well inside the tube
+    a = rng.uniform(0, 2 * math.pi, n)
+    z = rng.uniform(0.0, 0.03, n)
+    pos = np.column_stack([r * np.cos(a), r * np.sin(a), z])
+    vel = np.zeros((n, 3))
+    vel[:, 2] = -0.1                                   # uniform plug flow
+    radii = np.full(n, 0.5 * d)
+    res = coarse.ring_sample(pos, vel, radii, edges, 0.01, 0.02)
+    inside = (z >= 0.01) & (z < 0.02)
+    v_sphere = 4 / 3 * math.pi * (0.5 * d) ** 3
+    assert res["count"].sum() == inside.sum()
+    assert res["solid_volume"].sum() == pytest.approx(inside.sum() * v_sphere, rel=1e-9)
+    with np.errstate(invalid="ignore"):
+        v = res["axial_volume_velocity"] / res["solid_volume"]
+    assert np.allclose(v[res["solid_volume"] > 0], -0.1)
+
+
+def test_free_surface_is_found_between_slabs_and_ignores_falling_particles():
+    edges = np.arange(0, 0.041, 0.002)
+    vol = np.full(edges.size - 1, 1.0)
+    mid = 0.5 * (edges[:-1] + edges[1:])
+    phi = np.where(mid < 0.025, 0.6, 0.0)
+    phi[(mid > 0.03) & (mid < 0.034)] = 0.05         # a few particles falling from the insertion layer
+    h = free_surface_height(edges[:-1], edges[1:], phi * vol, vol, 0.6)
+    assert 0.024 <= h <= 0.026
+    assert math.isnan(free_surface_height(edges[:-1], edges[1:], 0 * vol, vol, 0.6))
+
+
+def test_reinsertion_layer_positions_are_free_and_inside():
+    rng = np.random.RandomState(5)
+    r, gap, r_wall = 0.0005, 0.00005, 0.0044
+    # a crowded layer: existing spheres on a lattice with holes
+    xs = np.arange(-0.004, 0.0041, 0.0011)
+    X, Y = np.meshgrid(xs, xs)
+    keep = np.hypot(X, Y) < r_wall
+    nb = np.column_stack([X[keep], Y[keep], np.full(keep.sum(), 0.0202)])
+    nb = nb[rng.uniform(size=len(nb)) < 0.5]
+    pts, clear = free_layer_positions(12, 0.02, r, r_wall, nb, np.full(len(nb), r), gap, rng)
+    assert 0 < len(pts) <= 12
+    assert np.all(np.hypot(pts[:, 0], pts[:, 1]) <= r_wall + 1e-12)
+    allc = np.vstack([nb, pts])
+    for k, q in enumerate(pts):
+        dist = np.linalg.norm(allc - q, axis=1)
+        dist[len(nb) + k] = np.inf
+        assert dist.min() >= 2 * r + gap - 1e-12
+    assert np.all(clear >= gap - 1e-12)
+    # a full layer gives nothing rather than an overlap
+    full = np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, 0.02)])
+    pts, _ = free_layer_positions(5, 0.02, 0.0006, r_wall, full, np.full(X.size, 0.0006), gap, rng)
+    assert len(pts) == 0
+
+
+def test_straight_head_domain_has_tube_radius_everywhere_and_its_volume():
+    p = P.resolve("tiny_recirculating")
+    d = P.derived(p)
+    dom = Domain.from_params(p, d)
+    assert d["funnel_height"] == 0 and dom.top == pytest.approx(d["domain_top"])
+    assert np.allclose(dom.wall_radius(np.linspace(0, dom.top, 20)), 0.004)
+    assert dom.volume(dom.top) == pytest.approx(math.pi * 0.004 ** 2 * dom.top)
+    pts = lattice_points(dom, 0.001, d["fill_top"], 1.04, 0.01, 16, 60.0, np.random.RandomState(1))
+    assert len(pts) and np.all(np.hypot(pts[:, 0], pts[:, 1]) <= 0.004 * math.cos(math.pi / 16) - 0.0005)
+    assert pts[:, 2].max() <= d["fill_top"]
+
+
+@pytest.mark.parametrize("over, needle", [
+    (dict(feed="batch", reuse_fill_material=True), "reuse_fill_material"),
+    (dict(feed="recirculate", funnel_fill_fraction=0.95), "funnel_fill_fraction"),
+    (dict(profile_zone_lower_fraction=0.7, profile_zone_upper_fraction=0.6), "profile_zone_upper_fraction"),
+    (dict(feed="conveyor"), "feed"),
+    (dict(reservoir="silo"), "reservoir"),
+])
+def test_feed_parameters_are_checked(over, needle):
+    with pytest.raises(P.ParameterError, match=needle):
+        P.resolve("quick", over)
