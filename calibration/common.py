@@ -133,7 +133,26 @@ def discharge_point(out_dir: str, preset: str, material: Optional[str], override
             runs[do] = s
     fill = read_json(os.path.join(out_dir, "fill", "summary.json")) or {}
     cost = float(fill.get("wall_seconds", 0.0)) + sum(float(runs[do].get("wall_seconds") or 0.0) for do in orifices)
+    runs = {do: report_quantities(os.path.join(out_dir, orifice_run_name(do)), s) for do, s in runs.items()}
     return dict(runs=runs, wall_seconds=wall, reused=not missing, parameters=p, run_wall_seconds=cost)
+
+
+def report_quantities(run_dir: str, summary: Dict) -> Dict:
+    """The run's summary with its flow rate and packing fraction as :mod:`postproc`'s report
+    computes them from ``samples.h5`` (the same numbers the report shows; the summary's own
+    values are kept as ``scene_mass_flow_rate``/``_ci95``)."""
+    if summary.get("status") != "ok" or not os.path.exists(os.path.join(run_dir, "samples.h5")):
+        return summary
+    from postproc.io import load_run
+    from postproc.report import Options, analyse_run
+    rec = analyse_run(load_run(run_dir), {"flowrate", "tube_packing"}, Options()).record
+    if rec.get("mass_flow_rate") is None:
+        return summary
+    out = dict(summary, scene_mass_flow_rate=summary.get("mass_flow_rate"),
+               scene_mass_flow_rate_ci95=summary.get("mass_flow_rate_ci95"))
+    out.update(mass_flow_rate=rec["mass_flow_rate"], mass_flow_rate_ci95=rec["mass_flow_rate_ci95"],
+               packing_fraction=rec.get("packing_fraction"), flow_rate_source="postproc report")
+    return out
 
 
 # ------------------------------------------------------------------------------ record files
