@@ -5,6 +5,7 @@
 #   ./run_all.sh sweep PRESET [OUT]   the same for another preset (e.g. thesis: days of CPU)
 #   ./run_all.sh study      the speed/accuracy study (docs/study.csv, docs/study_pareto.png)
 #   ./run_all.sh bench      the performance benchmark (runs/bench/bench.json)
+#   ./run_all.sh reservoir  the head the recirculating feed needs (docs/reservoir_study.*)
 #   ./run_all.sh check      only check (and, as root, install) the dependencies
 #
 #   ./run_all.sh calibrate  angle of repose -> p-p friction, p-w friction tuning, sensitivity;
@@ -107,6 +108,9 @@ case "$mode" in
         filled=()
         "$PY" -m tubeflow.cli fill-matches runs/quick/fill quick && filled=(--filled "$ROOT/runs/quick/fill")
         "$PY" -m tubeflow.bench --preset quick --out "${OUT:-runs/bench}" "${filled[@]}" ;;
+    reservoir)
+        # how tall a head the recirculating feed needs (docs/reservoir_study.*)
+        check_deps; "$PY" -m tubeflow.reservoir_study --out "${OUT:-runs/reservoir}" --jobs "$JOBS" --docs docs ;;
     check)
         check_deps; log "all dependencies present" ;;
     quick)
@@ -114,5 +118,5 @@ case "$mode" in
     sweep)
         check_deps; preset=${2:?usage: ./run_all.sh sweep PRESET [OUT]}; sweep "$preset" "${3:-runs/$preset}" ;;
     *)
-        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], calibrate, study, bench, check" >&2; exit 2 ;;
+        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], calibrate, study, bench, reservoir, check" >&2; exit 2 ;;
 esac

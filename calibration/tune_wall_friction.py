@@ -51,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tune_wall_friction.py", description=__doc__.splitlines()[0])
     ap.add_argument("--targets", required=True, help="CSV of orifice_diameter, mass_flow_rate[, ...]")
     ap.add_argument("--out", required=True, help="tuning folder")
-    ap.add_argument("--preset", default="quick", help=f"discharge preset: {', '.join(P.PRESETS)}")
+    ap.add_argument("--preset", default="quick_batch", help=f"discharge preset: {', '.join(P.PRESETS)}")
     ap.add_argument("--material", default=None, help="material file (e.g. from calibrate_friction.py)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="discharge-scene override (not friction_pw or orifice_diameters)")

@@ -18,7 +18,7 @@ CORE = {"params", "schema", "h5io", "provenance", "runfiles", "timestep", "domai
 #: the YADE layer: scene skeleton, geometry objects, samplers, the scenes
 SCENE = {"contacts", "geometry", "tracking", "sampling", "scenecore", "scene", "feed"}
 #: drivers (plain Python, run scenes as subprocesses, analyse through postproc)
-DRIVERS = {"study", "bench", "campaign"}
+DRIVERS = {"study", "bench", "campaign", "reservoir_study", "scaling"}
 
 
 def _imports(path):

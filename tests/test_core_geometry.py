@@ -93,4 +93,4 @@ def test_straight_head_domain_has_tube_radius_everywhere_and_its_volume():
 ])
 def test_feed_parameters_are_checked(over, needle):
     with pytest.raises(P.ParameterError, match=needle):
-        P.resolve("quick", over)
+        P.resolve("quick_batch", over)

@@ -135,9 +135,23 @@ THESIS_MATERIAL = dict(
 )
 
 PRESETS: Dict[str, Dict[str, Any]] = {
-    # Scaled-down case: d = 1 mm (D/d = 10), E softened to 2e6 Pa, no rolling friction (the
-    # study in docs/study.csv shows neither moves the answer), a 3 D long tube, 4 orifices.
-    "quick": dict(),
+    # The precision presets (recirculating feed, stop on the interval target): the scaled-down
+    # system d = 1 mm, D = 10 mm (D/d = 10), E = 2 MPa, no rolling friction, a 2.5 D tube under a
+    # straight head (docs/reservoir_study.md: the head needed), orifices D_o/d = 4.5 .. 8.5.
+    "quick": dict(
+        tube_length=0.025, reservoir="tube", reservoir_height=0.005, feed="recirculate", fill_collapse_time=0.1,
+        orifice_diameters=[0.0045, 0.0055, 0.0065, 0.0075, 0.0085], target_ci95_fraction=0.05,
+        discharge_time_max=4.0, min_discharge_time=0.3, checkpoint_interval=0.5, snapshot_interval=0.1,
+    ),
+    "standard": dict(
+        tube_length=0.025, reservoir="tube", reservoir_height=0.005, feed="recirculate", fill_collapse_time=0.1,
+        orifice_diameters=[0.0045, 0.005, 0.0055, 0.006, 0.0065, 0.0075, 0.0085], target_ci95_fraction=0.03,
+        discharge_time_max=12.0, min_discharge_time=0.3, checkpoint_interval=0.5, snapshot_interval=0.2,
+    ),
+    # The first quick sweep (batch feed, the funnel empties): d = 1 mm (D/d = 10), E = 2 MPa, no
+    # rolling friction, a 3 D long tube under a 60-degree funnel, 4 orifices. These are the
+    # parameters' base values.
+    "quick_batch": dict(),
     # Table 4.1 + the thesis' short 7.747 mm tube (section 4.2.3). Far too big to run here.
     "thesis": dict(
         THESIS_MATERIAL,
@@ -461,7 +475,7 @@ def fill_hash(p: Dict[str, Any]) -> str:
 
 def describe_markdown() -> str:
     """The parameter table for the README (name, default, unit, range, meaning)."""
-    rows = ["| name | default (`quick`) | unit | allowed | meaning |", "|---|---|---|---|---|"]
+    rows = ["| name | default (base values = `quick_batch`) | unit | allowed | meaning |", "|---|---|---|---|---|"]
     for s in SPECS:
         rows.append(f"| `{s.name}` | `{s.default!r}` | {s.unit} | {s.range_text()} | {s.doc} |")
     return "\n".join(rows)
