@@ -112,6 +112,9 @@ SPECS: List[Spec] = [
     _s("max_overlap_fraction", 0.05, "1", "abort when an overlap exceeds this fraction of d", lo=0, hi=1, open_lo=True),
     _s("energy_blowup_factor", 5.0, "1", "abort when kinetic energy > factor * N m g H", lo=0, open_lo=True),
     _s("leak_tolerance", 0.5, "1", "a centre beyond the wall by more than this * particle radius is a leak", lo=0, hi=2, open_lo=True),
+    # --- input checks (issue 13) ---
+    _s("allow_small_orifice", False, "-", "allow orifices narrower than 3 particle diameters (they clog: a deliberate choice)", kind="bool"),
+    _s("angle_of_repose", 26.0, "deg", "angle of repose of the material; the funnel wall must be steeper (thesis: 26 deg)", lo=0, hi=90, open_lo=True, open_hi=True),
 ]
 
 SPEC_BY_NAME: Dict[str, Spec] = {s.name: s for s in SPECS}
@@ -318,6 +321,26 @@ def validate_cross(p: Dict[str, Any]) -> None:
     if 0 < p["slab_height"] < d:
         raise ParameterError(f"parameter 'slab_height': value {p['slab_height']!r} m is below one particle "
                              f"diameter (allowed: 0 or [{d!r}, tube_length] m)")
+    # --- input checks (issue 13) ---
+    if not p["allow_small_orifice"]:
+        for do in p["orifice_diameters"]:
+            if do < 3 * d:
+                raise ParameterError(f"parameter 'orifice_diameters': value {do!r} m is below 3 particle diameters "
+                                     f"(D_o/d = {do / d:.3g}; allowed range [{3 * d!r}, {D!r}) m; such orifices clog: "
+                                     f"set allow_small_orifice=True to run them anyway)")
+    if p["funnel_wall_angle"] <= p["angle_of_repose"]:
+        raise ParameterError(f"parameter 'funnel_wall_angle': value {p['funnel_wall_angle']!r} deg is not steeper than "
+                             f"angle_of_repose={p['angle_of_repose']!r} deg (allowed range ({p['angle_of_repose']!r}, 89] "
+                             f"deg; a flatter funnel does not empty)")
+    slab = p["slab_height"] if p["slab_height"] > 0 else 2 * d
+    if p["tube_length"] < 3 * slab:
+        raise ParameterError(f"parameter 'tube_length': value {p['tube_length']!r} m is too short for the sampling "
+                             f"zone: its middle third must hold one sampling slab of {slab!r} m (allowed range "
+                             f"[{3 * slab!r}, +inf) m)")
+    for h in p["measuring_plane_heights"]:
+        if not d <= h <= p["tube_length"] - d:
+            raise ParameterError(f"parameter 'measuring_plane_heights': value {h!r} m leaves no particle diameter to "
+                                 f"the plate or the funnel neck (allowed range [{d!r}, {p['tube_length'] - d!r}] m)")
 
 
 def check_rolling_friction(p: Dict[str, Any]) -> None:

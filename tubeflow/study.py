@@ -59,7 +59,9 @@ def cases() -> List[Dict[str, object]]:
     for ratio in (4.0, 6.0, 10.0):
         d = D / ratio
         # D and D_o stay fixed, so D_o/d scales with D/d ("the orifice scaled the same way")
-        add("tube_to_particle_ratio", ratio, particle_diameter=d, orifice_diameters=[do])
+        # D_o/d < 3 (ratio 4) is expected to clog: allowed explicitly (issue 13's input checks)
+        small = dict(allow_small_orifice=True) if do < 3 * d else {}
+        add("tube_to_particle_ratio", ratio, particle_diameter=d, orifice_diameters=[do], **small)
     for lrel in (1.0, 2.0, 5.0):
         add("tube_length_over_diameter", lrel, tube_length=lrel * D, wall_segments=max(2, int(round(3 * lrel))))
     for n in (12, 48):

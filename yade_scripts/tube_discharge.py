@@ -1,10 +1,12 @@
 """Funnel -> tube -> orifice discharge: fill once, discharge every orifice, sample to HDF5.
 
     yade -n -x yade_scripts/tube_discharge.py [--preset quick|thesis|study|tiny] [--material FILE]
-        [--set key=value ...] [--stage all|fill|discharge] [--filled DIR] --out DIR
+        [--set key=value ...] [--stage all|fill|discharge|resume] [--filled DIR] --out DIR
         [--overwrite] [--resume] [--dry-run] [--list-params]
 
-Also runs as a yade-batch table line (columns = parameter names + preset/out/stage/...).
+Also runs as a yade-batch table line (columns = parameter names + preset/out/stage/...);
+``--stage resume`` (or a table line's stage 'resume') is ``--resume``: yade-batch passes no
+command-line options, so a campaign resumes killed lines through the stage column.
 Exit status: 0 every run ok (or clogged: a physical outcome), 2 bad input (nothing written),
 3 a run was stopped by a guard (unstable energy/overlap, leak, conservation), 1 other error.
 """
@@ -19,7 +21,7 @@ from tubeflow import cli, params as P  # noqa: E402
 
 
 def main(argv):
-    ap = cli.build_parser("tube_discharge.py", __doc__.splitlines()[0], stages=("all", "fill", "discharge"))
+    ap = cli.build_parser("tube_discharge.py", __doc__.splitlines()[0], stages=("all", "fill", "discharge", "resume"))
     args = ap.parse_args(argv)
     if args.list_params:
         print(P.describe_markdown())
@@ -39,8 +41,11 @@ def main(argv):
         return cli.EXIT_OK
 
     stage = control["stage"] or "all"
+    if stage not in ("all", "fill", "discharge", "resume"):       # a table's stage bypasses argparse
+        cli.fail(f"run control 'stage': value {stage!r} is not allowed; allowed: 'all', 'fill', 'discharge', "
+                 f"'resume'", cli.EXIT_BAD_INPUT)
     fill_dir = control["filled"] or os.path.join(out, "fill")
-    if args.resume:
+    if args.resume or stage == "resume":
         worst = cli.EXIT_OK
         for do in p["orifice_diameters"]:
             run_dir = os.path.join(out, orifice_run_name(do))

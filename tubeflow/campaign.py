@@ -1,0 +1,598 @@
+"""Campaign driver: run one parameter table (fills first, then discharges via yade-batch), resumably.
+
+    /usr/bin/python3 -m tubeflow.campaign run TABLE [--jobs N] [--force] [--slurm] [--state DIR]
+                                              [--progress SECONDS]
+    /usr/bin/python3 -m tubeflow.campaign validate TABLE
+    /usr/bin/python3 -m tubeflow.campaign collect TABLE [--state DIR]
+    (./run_all.sh campaign TABLE [--jobs N] [--force] [--slurm] calls ``run``)
+
+Pure Python: YADE runs as ``yade``/``yade-batch`` subprocesses whose exit codes are checked,
+and every case is judged by its own ``summary.json`` (yade-batch exits 0 even when jobs fail).
+
+1. Every line is validated (:mod:`tubeflow.campaign_table`) before anything runs; one message
+   per bad line, exit 2, nothing written.
+2. Each distinct fill (``OUT/fill``, shared by the lines with that ``out``) runs once, unless a
+   filled state with the same fill hash is there.
+3. The discharge lines run through ``yade-batch --job-threads=1 -j N`` (``!THREADS`` per line).
+   Finished cases (``summary.json`` with the same parameters) are skipped (``--force`` redoes
+   them); killed cases resume from their checkpoint (stage ``'resume'``) or start again when
+   they have none. A progress line per running job every ``--progress`` seconds reads the
+   job's ``samples.h5`` while it is written (SWMR).
+4. A final status table (case, status, W +- 95 %, log) and ``STATE/campaign.json``; the exit
+   status is 1 if any case failed, 0 otherwise.
+
+``--slurm`` writes an array job instead (``STATE/slurm/job.sh``: one task per line, the task
+runs the line's fill itself under a file lock if it is missing; ``collect.sh``; ``submit.sh``).
+"""
+from __future__ import annotations
+
+import argparse
+import fcntl
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from typing import Dict, List, Optional, Tuple
+
+from . import params as P
+from .campaign_table import Case, CampaignTableError, read_campaign
+from .runfiles import write_json
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
+PY = "/usr/bin/python3" if os.path.exists("/usr/bin/python3") else sys.executable
+OK_STATUSES = ("ok", "clogged")
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def log(msg: str) -> None:
+    print(f"[campaign] {msg}", flush=True)
+
+
+def default_state_dir(table: str) -> str:
+    stem = os.path.splitext(os.path.basename(table))[0]
+    return os.path.abspath(os.path.join("runs", "campaigns", stem))
+
+
+# ------------------------------------------------------------------------------ case state
+def checkpoint_problem(run_dir: str) -> Optional[str]:
+    """None if the run folder holds a usable checkpoint pair, else why not.
+
+    The scene writes ``checkpoint.yade.gz`` (rename) and then ``checkpoint.json`` (rename): each
+    file is atomic, the pair is not. A kill between the two renames leaves a new state with the
+    old JSON; the state is then newer than the JSON that should describe it, which is checked
+    here (with a per-checkpoint state name, as proposed for the scene, the JSON names its state)."""
+    ck = os.path.join(run_dir, "checkpoint.json")
+    if not os.path.isfile(ck):
+        return "no checkpoint"
+    try:
+        with open(ck) as fh:
+            meta = json.load(fh)
+        state = os.path.join(run_dir, meta["state_file"])
+    except (OSError, ValueError, KeyError) as exc:
+        return f"unreadable checkpoint.json ({exc})"
+    if not os.path.isfile(state):
+        return f"checkpoint.json names {meta['state_file']}, which is missing"
+    if os.path.basename(state) == "checkpoint.yade.gz" and os.stat(state).st_mtime_ns > os.stat(ck).st_mtime_ns:
+        return "torn checkpoint pair (checkpoint.yade.gz is newer than checkpoint.json)"
+    if not os.path.isfile(os.path.join(run_dir, "samples.h5")):
+        return "checkpoint without samples.h5"
+    return None
+
+
+def read_summary(run_dir: str) -> Optional[dict]:
+    path = os.path.join(run_dir, "summary.json")
+    if not os.path.isfile(path):
+        return None
+    with open(path) as fh:
+        return json.load(fh)
+
+
+def fill_ready(case: Case) -> bool:
+    """A filled state with this case's fill hash is in ``OUT/fill``."""
+    meta = os.path.join(case.fill_dir, "fill_meta.json")
+    if not (os.path.isfile(meta) and os.path.isfile(os.path.join(case.fill_dir, "filled.yade.gz"))):
+        return False
+    with open(meta) as fh:
+        return json.load(fh).get("fill_hash") == case.fill_hash
+
+
+def case_plan(case: Case, force: bool = False) -> str:
+    """'done' (finished: skip), 'resume' (killed after a checkpoint) or 'fresh'."""
+    if read_summary(case.run_dir) is not None and not force:
+        return "done"
+    if force:
+        return "fresh"
+    return "resume" if checkpoint_problem(case.run_dir) is None else "fresh"
+
+
+def clear_case(case: Case, everything: bool) -> None:
+    """Before a fresh run: drop a stale checkpoint pair (or, for --force, the whole folder)."""
+    if everything and os.path.isdir(case.run_dir):
+        shutil.rmtree(case.run_dir)
+        return
+    for name in ("checkpoint.json", "checkpoint.yade.gz"):
+        path = os.path.join(case.run_dir, name)
+        if os.path.exists(path):
+            os.remove(path)
+
+
+# ------------------------------------------------------------------------------ batch tables
+def _cell(v) -> str:
+    text = repr(v).replace(" ", "")
+    if re.search(r"\s", text):                  # pragma: no cover - validation refuses blanks
+        raise ValueError(f"value {v!r} cannot be written to a yade-batch table")
+    return text
+
+
+def write_batch_table(path: str, rows: List[Tuple[Case, str, str]]) -> Dict[str, int]:
+    """A yade-batch table of (case, description, stage) rows; parameters every row does not set
+    carry the case's resolved value. Returns description -> line number."""
+    keys = sorted({k for c, _, _ in rows for k in c.explicit})
+    threads = any(c.threads != 1 for c, _, _ in rows)
+    cols = ["description"] + (["!THREADS"] if threads else []) + ["preset", "out", "stage", "material"] + keys
+    lines = {}
+    with open(path + ".tmp", "w") as fh:
+        fh.write("# generated by tubeflow.campaign; one line per job (paths absolute)\n")
+        fh.write(" ".join(cols) + "\n")
+        for i, (c, desc, stage) in enumerate(rows):
+            cells = [desc] + ([str(c.threads)] if threads else []) + [
+                _cell(c.preset), _cell(c.out), _cell(stage), _cell(c.material)]
+            cells += [_cell(c.params[k]) for k in keys]
+            fh.write(" ".join(cells) + "\n")
+            lines[desc] = i + 3
+    os.replace(path + ".tmp", path)
+    return lines
+
+
+# ------------------------------------------------------------------------------ progress
+class Progress:
+    """Progress of one running discharge from its samples.h5 (SWMR: readable while written)."""
+
+    def __init__(self, case: Case):
+        self.case = case
+        self.first: Optional[Tuple[float, float]] = None     # (wall, simulated) at first sight
+
+    def line(self) -> str:
+        c = self.case
+        path = os.path.join(c.run_dir, "samples.h5")
+        name = c.description
+        if not os.path.isfile(path):
+            return f"{name}: starting (no samples.h5 yet)"
+        try:
+            from postproc.io import SampleFile, SampleFileError
+            from .flowrate import steady_flow_rate
+            sf = SampleFile(path)
+            sysd = sf.read("system_samples", ["time", "n_discharged"])
+            cr = sf.read("orifice_crossings", ["time", "mass"])
+        except Exception as exc:  # noqa: BLE001 - a file being created or extended: report, retry later
+            return f"{name}: samples.h5 not readable yet ({type(exc).__name__})"
+        if sysd["time"].size == 0:
+            return f"{name}: opened, no sample yet"
+        t = float(sysd["time"][-1])
+        n_out = int(sysd["n_discharged"][-1])
+        now = time.time()
+        if self.first is None or t < self.first[1]:
+            self.first = (now, t)
+        p = c.params
+        rate_text, w, ci = "W = -", None, None
+        try:
+            est = steady_flow_rate(cr["time"], cr["mass"], t_start=0.0, t_end=t)
+            w, ci = est["mass_flow_rate"], est["mass_flow_rate_ci95"]
+            rate_text = f"W = {w * 1e3:.4g} +- {ci * 1e3:.2g} g/s"
+        except (ValueError, IndexError):
+            pass
+        t_end = p["discharge_time_max"]
+        if w and ci and p["target_ci95_fraction"] > 0 and t > 0:
+            # the interval shrinks like 1/sqrt(time): when would it reach the target?
+            t_ci = t * (ci / (p["target_ci95_fraction"] * w)) ** 2
+            t_end = min(t_end, max(t, p["min_discharge_time"], t_ci))
+        eta = "ETA -"
+        w0, s0 = self.first
+        if now - w0 > 1.0 and t > s0:
+            eta = f"ETA {max(0.0, (t_end - t) * (now - w0) / (t - s0)):.0f} s"
+        return (f"{name}: t = {t:.3f} / {p['discharge_time_max']:.3g} s, {n_out} discharged, {rate_text}, {eta}")
+
+
+# ------------------------------------------------------------------------------ yade-batch
+_STARTED = re.compile(r"^#(\d+) \((\S+?)(?:/\d+)?\) started on")
+_FINISHED = re.compile(r"^#(\d+) \((\S+?)(?:/\d+)?\) (done|FAILED)\s+\(exit status (\d+)\)")
+
+
+def run_batch(table: str, jobs: int, logs: str, batch_log: str, progress: Dict[str, Progress],
+              every: float) -> Dict[str, int]:
+    """Run a generated table through yade-batch; print progress of the running jobs every
+    ``every`` s. Returns description -> exit status of each finished job."""
+    cmd = ["yade-batch", "--job-threads=1", "-j", str(jobs), "--nice", "0", "--plot-update=0",
+           "--disable-pynotify", "--log", os.path.join(logs, "@.log"), table, SCENE]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env.pop("YADE_BATCH", None)
+    running: Dict[str, float] = {}
+    finished: Dict[str, int] = {}
+    lock = threading.Lock()
+    with open(batch_log, "a") as blog:
+        blog.write(f"\n$ {' '.join(cmd)}\n")
+        blog.flush()
+        proc = subprocess.Popen(cmd, cwd=os.path.dirname(table), stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, env=env)
+
+        def reader():
+            for line in proc.stdout:
+                blog.write(line)
+                blog.flush()
+                m = _STARTED.match(line)
+                if m:
+                    with lock:
+                        running[m.group(2)] = time.time()
+                    log(f"{m.group(2)}: started")
+                m = _FINISHED.match(line)
+                if m:
+                    with lock:
+                        running.pop(m.group(2), None)
+                        finished[m.group(2)] = int(m.group(4))
+                    log(f"{m.group(2)}: job ended ({'exit 0' if m.group(3) == 'done' else 'FAILED, exit ' + m.group(4)})")
+
+        th = threading.Thread(target=reader, daemon=True)
+        th.start()
+        next_tick = time.time() + every
+        while proc.poll() is None:
+            time.sleep(0.2)
+            if time.time() >= next_tick:
+                next_tick += every
+                with lock:
+                    names = sorted(running)
+                for n in names:
+                    if n in progress:
+                        log(progress[n].line())
+        th.join(timeout=10)
+    if proc.returncode != 0:
+        raise RuntimeError(f"yade-batch itself failed (exit {proc.returncode}); see {batch_log}")
+    return finished
+
+
+# ------------------------------------------------------------------------------ status
+def case_result(case: Case, log_path: str, note: str = "") -> Dict[str, object]:
+    s = read_summary(case.run_dir)
+    row = dict(case=case.description, line=case.lineno, run_dir=case.run_dir, log=log_path, note=note)
+    if s is None:
+        row.update(status="failed", detail=note or "no summary.json", ok=False)
+        return row
+    row.update(status=s["status"], ok=s["status"] in OK_STATUSES, mass_flow_rate=s.get("mass_flow_rate"),
+               mass_flow_rate_ci95=s.get("mass_flow_rate_ci95"), t_simulated=s.get("t_simulated"),
+               stop_reason=s.get("stop_reason"), detail=s.get("message", ""))
+    return row
+
+
+def print_status(rows: List[Dict[str, object]]) -> None:
+    w = max([4] + [len(r["case"]) for r in rows])
+    print(f"{'case':<{w}}  {'status':<22}  {'W +- 95% (g/s)':<20}  log", flush=True)
+    for r in rows:
+        rate = (f"{r['mass_flow_rate'] * 1e3:.4g} +- {r['mass_flow_rate_ci95'] * 1e3:.2g}"
+                if r.get("mass_flow_rate") is not None else "-")
+        status = r["status"] + (f" ({r['note']})" if r.get("note") else "")
+        print(f"{r['case']:<{w}}  {status:<22}  {rate:<20}  {r['log']}", flush=True)
+    bad = [r for r in rows if not r["ok"]]
+    for r in bad:
+        print(f"FAILED {r['case']} (table line {r['line']}): {r['status']}: {r.get('detail') or ''} -- log {r['log']}",
+              flush=True)
+
+
+def _lock_state(state: str):
+    os.makedirs(state, exist_ok=True)
+    fh = open(os.path.join(state, ".lock"), "w")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise SystemExit(f"[campaign] another campaign driver is running in {state}")
+    return fh
+
+
+def _rotate(path: str) -> None:
+    """Keep an earlier attempt's log as path.1, path.2, ..."""
+    if os.path.exists(path):
+        k = 1
+        while os.path.exists(f"{path}.{k}"):
+            k += 1
+        os.replace(path, f"{path}.{k}")
+
+
+# ------------------------------------------------------------------------------ run
+def run(table: str, jobs: int = 1, force: bool = False, state: Optional[str] = None,
+        every: float = 15.0) -> int:
+    t_start = time.time()
+    try:
+        cases = read_campaign(table)
+    except CampaignTableError as exc:
+        for m in exc.messages:
+            print(m, file=sys.stderr, flush=True)
+        print(f"[campaign] {len(exc.messages)} problem(s) in {table} ({exc.n_lines} lines); nothing was run",
+              file=sys.stderr, flush=True)
+        return EXIT_BAD_INPUT
+    state = os.path.abspath(state or default_state_dir(table))
+    lock = _lock_state(state)
+    logs = os.path.join(state, "logs")
+    os.makedirs(logs, exist_ok=True)
+    batch_log = os.path.join(state, "batch.log")
+    log(f"{len(cases)} case(s) from {table}; {len({c.out for c in cases})} fill(s); state in {state}")
+
+    # 1. fills
+    groups: Dict[str, Case] = {}
+    for c in cases:
+        groups.setdefault(c.out, c)
+    fill_rows = []
+    for out, c in groups.items():
+        if fill_ready(c):
+            log(f"fill {c.fill_dir}: present with the same fill parameters, reused")
+        else:
+            fill_rows.append((c, "fill." + c.description, "fill"))
+    fill_failed: Dict[str, str] = {}
+    if fill_rows:
+        for c, d, _ in fill_rows:
+            os.makedirs(c.out, exist_ok=True)
+            _rotate(os.path.join(logs, d + ".log"))
+        ft = os.path.join(state, "fills.table")
+        write_batch_table(ft, fill_rows)
+        log(f"running {len(fill_rows)} fill(s) with yade-batch -j {jobs}")
+        run_batch(ft, jobs, logs, batch_log, {}, every)
+        for c, d, _ in fill_rows:
+            if not fill_ready(c):
+                s = read_summary(c.fill_dir)
+                fill_failed[c.out] = (f"fill failed ({s['status']})" if s else "fill failed") + \
+                    f", see {os.path.join(logs, d + '.log')}"
+                log(f"FAILED {fill_failed[c.out]}")
+
+    # 2. discharges
+    plans = {c.description: case_plan(c, force) for c in cases}
+    rows, progress = [], {}
+    for c in cases:
+        if c.out in fill_failed or plans[c.description] == "done":
+            continue
+        if plans[c.description] == "fresh":
+            why = checkpoint_problem(c.run_dir)
+            if why not in ("no checkpoint", None) and not force:
+                log(f"{c.description}: {why}: starting again")
+            clear_case(c, everything=force)
+        else:
+            log(f"{c.description}: resuming from its checkpoint")
+        _rotate(os.path.join(logs, c.description + ".log"))
+        rows.append((c, c.description, "resume" if plans[c.description] == "resume" else "discharge"))
+        progress[c.description] = Progress(c)
+    n_skip = sum(1 for p in plans.values() if p == "done")
+    if n_skip:
+        log(f"{n_skip} finished case(s) skipped (--force redoes them)")
+    exits: Dict[str, int] = {}
+    if rows:
+        ct = os.path.join(state, "cases.table")
+        write_batch_table(ct, rows)
+        log(f"running {len(rows)} discharge(s) with yade-batch -j {jobs} (progress every {every:g} s)")
+        exits = run_batch(ct, jobs, logs, batch_log, progress, every)
+
+    # 3. status
+    results = []
+    for c in cases:
+        lp = os.path.join(logs, c.description + ".log")
+        if c.out in fill_failed:
+            results.append(case_result(c, lp, note=fill_failed[c.out]))
+        elif plans[c.description] == "done":
+            results.append(case_result(c, lp, note="done earlier"))
+        else:
+            note = "" if c.description not in exits or exits[c.description] == 0 else f"exit {exits[c.description]}"
+            if plans[c.description] == "resume":
+                note = ("resumed" + (", " + note if note else ""))
+            results.append(case_result(c, lp, note=note))
+    print_status(results)
+    n_bad = sum(1 for r in results if not r["ok"])
+    write_json(os.path.join(state, "campaign.json"), dict(
+        table=os.path.abspath(table), jobs=jobs, force=force, n_cases=len(cases), n_run=len(rows),
+        n_fills_run=len(fill_rows), n_failed=n_bad, wall_seconds=time.time() - t_start, cases=results))
+    log(f"{len(cases) - n_bad} of {len(cases)} case(s) ok; {len(rows)} run now, {n_skip} skipped; "
+        f"{time.time() - t_start:.0f} s; record {os.path.join(state, 'campaign.json')}")
+    lock.close()
+    return EXIT_FAILED if n_bad else EXIT_OK
+
+
+def collect(table: str, state: Optional[str] = None) -> int:
+    """Status table and campaign.json from the result files alone (after a SLURM array)."""
+    cases = read_campaign(table, check_existing=False)
+    state = os.path.abspath(state or default_state_dir(table))
+    os.makedirs(state, exist_ok=True)
+    results = [case_result(c, os.path.join(state, "logs", c.description + ".log")) for c in cases]
+    print_status(results)
+    n_bad = sum(1 for r in results if not r["ok"])
+    write_json(os.path.join(state, "campaign.json"), dict(table=os.path.abspath(table), n_cases=len(cases),
+                                                          n_failed=n_bad, cases=results))
+    return EXIT_FAILED if n_bad else EXIT_OK
+
+
+# ------------------------------------------------------------------------------ SLURM
+def cost_estimate(case: Case) -> Dict[str, float]:
+    """Rough particle count and CPU seconds of one line (fill + discharge) for --time/--mem."""
+    from .domain import Domain
+    from .timestep import choose_time_step, free_fall_velocity
+    p = case.params
+    d = P.derived(p)
+    dom = Domain.from_params(p, d)
+    n = 0.6 * dom.volume(d["fill_top"]) / (math.pi * p["particle_diameter"] ** 3 / 6)
+    dt = choose_time_step(0.5 * p["particle_diameter"], p["young_modulus"], p["poisson_ratio"], p["density"],
+                          p["impact_velocity"] or free_fall_velocity(d["characteristic_fall_height"]),
+                          p["dt_safety"])["dt"]
+    steps = (p["fill_rounds"] * 0.15 + p["discharge_time_max"]) / dt
+    return dict(particles=n, cpu_seconds=n * steps / 1.5e5 + 60.0)   # 1.5e5 particle-steps/s: slow node
+
+
+def write_slurm(table: str, state: Optional[str] = None, time_limit: Optional[str] = None,
+                mem: Optional[str] = None, partition: Optional[str] = None) -> Dict[str, str]:
+    cases = read_campaign(table)
+    state = os.path.abspath(state or default_state_dir(table))
+    sdir = os.path.join(state, "slurm")
+    logs = os.path.join(state, "logs")
+    os.makedirs(sdir, exist_ok=True)
+    os.makedirs(logs, exist_ok=True)
+    stable = os.path.join(sdir, "cases.table")
+    # the stage column is '' so that the command line (--stage fill / discharge, --resume) decides
+    lines = write_batch_table(stable, [(c, c.description, "") for c in cases])
+    est = [cost_estimate(c) for c in cases]
+    threads = max(c.threads for c in cases)
+    if time_limit is None:
+        sec = 3.0 * max(e["cpu_seconds"] for e in est) / threads
+        minutes = max(10, int(math.ceil(sec / 60.0)))
+        time_limit = f"{minutes // 1440}-{(minutes % 1440) // 60:02d}:{minutes % 60:02d}:00"
+    if mem is None:
+        mem = f"{max(1024, int(math.ceil(4e-3 * max(e['particles'] for e in est))) + 512)}M"
+    n = len(cases)
+    name = "tubeflow-" + os.path.splitext(os.path.basename(table))[0]
+    arr = lambda vals: "(-- " + " ".join(vals) + ")"   # noqa: E731 - index 0 unused: tasks are 1..n
+    part = f"#SBATCH --partition={partition}\n" if partition else ""
+    job = f"""#!/bin/bash
+# SLURM array job of campaign {os.path.abspath(table)} (written by tubeflow.campaign --slurm).
+# Task k (1..{n}) runs the k-th case line of the table: its fill first if missing (under a
+# file lock: one task per fill group fills, the others wait), then its discharge -- skipped
+# when finished, resumed from the checkpoint when an earlier attempt was killed.
+#SBATCH --job-name={name}
+#SBATCH --array=1-{n}
+#SBATCH --ntasks=1
+#SBATCH --cpus-per-task={threads}
+#SBATCH --mem={mem}
+#SBATCH --time={time_limit}
+{part}#SBATCH --output={logs}/slurm-%A_%a.out
+set -euo pipefail
+ROOT={ROOT}
+PY={PY}
+SCENE=$ROOT/yade_scripts/tube_discharge.py
+TABLE={stable}
+LINES={arr([str(lines[c.description]) for c in cases])}
+NAMES={arr([c.description for c in cases])}
+OUTS={arr([c.out for c in cases])}
+THREADS={arr([str(c.threads) for c in cases])}
+task=${{SLURM_ARRAY_TASK_ID:?run as a SLURM array task, or set SLURM_ARRAY_TASK_ID=1..{n}}}
+if [ "$task" -lt 1 ] || [ "$task" -gt {n} ]; then echo "task $task outside 1..{n}" >&2; exit 2; fi
+line=${{LINES[$task]}}
+out=${{OUTS[$task]}}
+log={logs}/${{NAMES[$task]}}.log
+export OMP_NUM_THREADS=${{THREADS[$task]}}
+export YADE_BATCH="$TABLE:$line"          # the scene reads exactly this table line
+cd "$ROOT"
+scene() {{ yade -n --threads="$OMP_NUM_THREADS" -x "$SCENE" "$@"; }}
+echo "[slurm] task $task = $TABLE:$line (${{NAMES[$task]}}) on $(hostname)"
+mkdir -p "$out"
+# 1. the fill of this line's 'out', once
+exec 9>"$out/.fill.lock"
+flock 9
+if ! "$PY" -m tubeflow.campaign fill-ready "$TABLE" "$line"; then
+    echo "[slurm] filling $out/fill"
+    scene --stage fill > "{logs}/fill.${{NAMES[$task]}}.log" 2>&1 || {{ echo "fill failed: see {logs}/fill.${{NAMES[$task]}}.log" >&2; exit 3; }}
+fi
+flock -u 9
+# 2. the discharge: done / resume / fresh
+plan=$("$PY" -m tubeflow.campaign case-plan "$TABLE" "$line")
+echo "[slurm] case ${{NAMES[$task]}}: $plan"
+case "$plan" in
+    done)   exit 0 ;;
+    resume) scene --resume >> "$log" 2>&1 ;;
+    fresh)  scene --stage discharge >> "$log" 2>&1 ;;
+    *)      echo "unexpected plan '$plan'" >&2; exit 1 ;;
+esac
+"""
+    collect_sh = f"""#!/bin/bash
+# After the array: status table of every case and {state}/campaign.json; exit 1 if any failed.
+#SBATCH --job-name={name}-collect
+#SBATCH --ntasks=1
+#SBATCH --cpus-per-task=1
+#SBATCH --mem=1G
+#SBATCH --time=00:10:00
+{part}#SBATCH --output={logs}/slurm-collect-%j.out
+set -euo pipefail
+cd {ROOT}
+{PY} -m tubeflow.campaign collect {stable} --state {state}
+"""
+    submit = f"""#!/bin/bash
+# Submit the array, then the collect step once every task has ended (whatever its result).
+set -euo pipefail
+jid=$(sbatch --parsable {sdir}/job.sh)
+sbatch --dependency=afterany:${{jid%%;*}} {sdir}/collect.sh
+echo "submitted array $jid and its collect step"
+"""
+    paths = {}
+    for fname, text in (("job.sh", job), ("collect.sh", collect_sh), ("submit.sh", submit)):
+        path = os.path.join(sdir, fname)
+        with open(path, "w") as fh:
+            fh.write(text)
+        os.chmod(path, 0o755)
+        paths[fname] = path
+    paths["table"] = stable
+    return paths
+
+
+def _case_at(table: str, line: int) -> Case:
+    for c in read_campaign(table, check_existing=False):
+        if c.lineno == line:
+            return c
+    raise SystemExit(f"[campaign] {table} has no case on line {line}")
+
+
+# ------------------------------------------------------------------------------ command line
+def main(argv: Optional[List[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="python3 -m tubeflow.campaign", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="validate, fill, discharge, report")
+    r.add_argument("table")
+    r.add_argument("--jobs", "-j", type=int, default=int(os.environ.get("JOBS", 1)),
+                   help="parallel yade-batch jobs (cores; default JOBS or 1)")
+    r.add_argument("--force", action="store_true", help="redo finished cases (the fill is reused when it matches)")
+    r.add_argument("--slurm", action="store_true", help="write a SLURM array job instead of running")
+    r.add_argument("--state", default=None, help="campaign folder for logs/tables/record (default runs/campaigns/STEM)")
+    r.add_argument("--progress", type=float, default=15.0, help="seconds between progress lines (default 15)")
+    r.add_argument("--slurm-time", default=None, help="--time per task (default: estimated)")
+    r.add_argument("--slurm-mem", default=None, help="--mem per task (default: estimated)")
+    r.add_argument("--slurm-partition", default=None)
+    v = sub.add_parser("validate", help="only validate the table")
+    v.add_argument("table")
+    c = sub.add_parser("collect", help="status table from the result files (after a SLURM array)")
+    c.add_argument("table")
+    c.add_argument("--state", default=None)
+    for name in ("fill-ready", "case-plan"):
+        s = sub.add_parser(name, help="(used by the SLURM job script)")
+        s.add_argument("table")
+        s.add_argument("line", type=int)
+    a = ap.parse_args(argv)
+    if a.cmd == "run":
+        if a.jobs < 1:
+            ap.error(f"--jobs {a.jobs}: allowed range [1, +inf)")
+        if a.slurm:
+            try:
+                paths = write_slurm(a.table, a.state, a.slurm_time, a.slurm_mem, a.slurm_partition)
+            except CampaignTableError as exc:
+                print("\n".join(exc.messages), file=sys.stderr)
+                return EXIT_BAD_INPUT
+            log(f"SLURM array job: {paths['job.sh']}\n[campaign] collect step: {paths['collect.sh']}\n"
+                f"[campaign] submit both: bash {paths['submit.sh']}   (one task by hand: "
+                f"SLURM_ARRAY_TASK_ID=1 bash {paths['job.sh']})")
+            return EXIT_OK
+        return run(a.table, a.jobs, a.force, a.state, a.progress)
+    if a.cmd == "validate":
+        try:
+            cases = read_campaign(a.table)
+        except CampaignTableError as exc:
+            print("\n".join(exc.messages), file=sys.stderr)
+            return EXIT_BAD_INPUT
+        log(f"{len(cases)} valid case(s) in {a.table}")
+        return EXIT_OK
+    if a.cmd == "collect":
+        return collect(a.table, a.state)
+    case = _case_at(a.table, a.line)
+    if a.cmd == "fill-ready":
+        return 0 if fill_ready(case) else 1
+    plan = case_plan(case)
+    if plan == "fresh":
+        clear_case(case, everything=False)
+    print(plan)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
