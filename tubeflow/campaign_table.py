@@ -143,7 +143,9 @@ def _show(v: Any) -> str:
 def _check_line(case: Case, header: List[str], fields: List[str], cwd: str) -> Optional[str]:
     """Fill ``case`` from its fields; return the first problem as one message, or None."""
     if len(fields) != len(header):
-        return (f"{len(fields)} values but the header has {len(header)} columns "
+        what = (f"no value for column(s) {', '.join(repr(h) for h in header[len(fields):])}"
+                if len(fields) < len(header) else f"extra value(s) {fields[len(header):]!r} beyond the last column")
+        return (f"{len(fields)} values but the header has {len(header)} columns: {what} "
                 f"(allowed: one value per column, blank-separated, no blanks inside a value)")
     for col, text in case.text.items():
         if text == "*":

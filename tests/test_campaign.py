@@ -1,0 +1,259 @@
+"""Campaign driver: every bad table line refused before anything runs (nothing touched); a real
+tiny campaign killed (process group, SIGKILL) at a random-ish moment and rerun ends complete,
+without gaps or duplicates, with the uninterrupted run's flow rates; a failed case does not stop
+the others; the SLURM array script runs exactly its task's line."""
+import json
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import ROOT, load_json, requires_yade
+
+from tubeflow import params as P
+from tubeflow.campaign_table import read_campaign
+
+DATA = os.path.join(ROOT, "tests", "data")
+PY = "/usr/bin/python3" if os.path.exists("/usr/bin/python3") else sys.executable
+
+
+def _campaign(*args, cwd, timeout=600, **kw):
+    env = dict(os.environ, PYTHONPATH=ROOT, OMP_NUM_THREADS="1")
+    env.pop("YADE_BATCH", None)
+    return subprocess.run([PY, "-m", "tubeflow.campaign", *args], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=timeout, **kw)
+
+
+def _expectations(path):
+    """{line number: [fragments]} from the '# expect:' comments of the data lines."""
+    out, header_seen, first = {}, False, {}
+    with open(path) as fh:
+        raw = fh.read().split("\n")
+    for no, line in enumerate(raw, start=1):
+        body = line.split("#", 1)[0].strip()
+        if not body:
+            continue
+        if not header_seen:
+            header_seen = True
+            continue
+        first.setdefault(body.split()[0], no)
+        out[no] = [f.strip() for f in line.split("# expect:", 1)[1].split("|")]
+    return {no: [re.sub(r"@(\w+)", lambda m: str(first[m.group(1)]), f) for f in frags]
+            for no, frags in out.items()}
+
+
+def _snapshot(folder):
+    """Every file under folder with its mtime and content."""
+    snap = {}
+    for root, _, files in os.walk(folder):
+        for f in files:
+            p = os.path.join(root, f)
+            with open(p, "rb") as fh:
+                snap[p] = (os.stat(p).st_mtime_ns, fh.read())
+    return snap
+
+
+def _plant_earlier_results(tmp_path):
+    """bad_out/shared: a fill made with seed 9 and one finished case, as an earlier campaign left them."""
+    p9 = P.resolve("tiny", dict(seed=9, orifice_diameters=[0.004]))
+    fill = tmp_path / "bad_out" / "shared" / "fill"
+    run = tmp_path / "bad_out" / "shared" / "orifice_0.00400"
+    fill.mkdir(parents=True)
+    run.mkdir()
+    (fill / "fill_meta.json").write_text(json.dumps(dict(fill_hash=P.fill_hash(p9), parameters=p9)))
+    (fill / "filled.yade.gz").write_bytes(b"planted state")
+    (run / "summary.json").write_text(json.dumps(dict(status="ok", parameters=p9, mass_flow_rate=0.001,
+                                                      mass_flow_rate_ci95=0.0001)))
+    (run / "samples.h5").write_bytes(b"planted samples")
+    old = time.time() - 3600
+    for f in (fill / "fill_meta.json", fill / "filled.yade.gz", run / "summary.json", run / "samples.h5"):
+        os.utime(f, (old, old))
+
+
+def test_every_bad_line_is_refused_before_anything_runs(tmp_path):
+    table = os.path.join(DATA, "bad_inputs.table")
+    expect = _expectations(table)
+    assert len(expect) >= 25
+    _plant_earlier_results(tmp_path)
+    before = _snapshot(tmp_path / "bad_out")
+    proc = _campaign("run", table, "--jobs", "1", cwd=tmp_path)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    messages = [l for l in proc.stderr.splitlines() if l.startswith("bad_inputs.table:")]
+    by_line = {}
+    for m in messages:
+        no = int(m.split(":")[1].split()[0])
+        assert no not in by_line, f"two messages for line {no}"
+        by_line[no] = m
+    assert sorted(by_line) == sorted(expect)            # every line refused, one message each
+    for no, frags in expect.items():
+        for frag in frags:
+            assert frag in by_line[no], (no, frag, by_line[no])
+    assert "nothing was run" in proc.stderr
+    assert _snapshot(tmp_path / "bad_out") == before    # earlier results untouched, nothing added
+    assert sorted(os.listdir(tmp_path)) == ["bad_out"]  # no state folder, no other output
+
+
+def test_unknown_column_is_refused_naming_the_header(tmp_path):
+    table = os.path.join(DATA, "bad_column.table")
+    proc = _campaign("validate", table, cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = [l for l in proc.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1
+    assert lines[0].startswith("bad_column.table:3 (header): unknown column 'frictoin_pp'")
+    assert "--list-params" in lines[0] and not os.listdir(tmp_path)
+
+
+def test_shipped_tables_are_valid():
+    quick = read_campaign(os.path.join(ROOT, "campaigns", "quick.table"), check_existing=False)
+    assert [c.orifice for c in quick] == P.resolve("quick")["orifice_diameters"]
+    assert len({c.out for c in quick}) == 1                       # one shared fill
+    tiny = read_campaign(os.path.join(ROOT, "campaigns", "tiny.table"), check_existing=False)
+    assert len(tiny) >= 8 and len({c.out for c in tiny}) == 4
+    for out in {c.out for c in tiny}:
+        assert len({c.fill_hash for c in tiny if c.out == out}) == 1
+    assert all(c.params["checkpoint_interval"] > 0 for c in tiny)
+
+
+# ---------------------------------------------------------------------------------- real runs
+def _table(path, prefix, extra_cols="", extra_vals=("", "", "", "")):
+    cols = ("description preset out stage fill_rounds seed orifice_diameters checkpoint_interval "
+            "target_ci95_fraction discharge_time_max " + extra_cols)
+    rows = []
+    for k, (seed, do) in enumerate([(1, 0.005), (1, 0.006), (2, 0.005), (2, 0.006)]):
+        rows.append(f"s{seed}_do{int(do * 1e3)} 'tiny' '{prefix}/s{seed}' 'discharge' 1 {seed} [{do}] 0.05 0 0.2 "
+                    + extra_vals[k])
+    path.write_text(cols.strip() + "\n" + "\n".join(rows) + "\n")
+    return str(path)
+
+
+def _crossings(run_dir):
+    with h5py.File(os.path.join(run_dir, "samples.h5"), "r") as f:
+        return (f["orifice_crossings/time"][:], f["orifice_crossings/id"][:], f["system_samples/step"][:],
+                f["checkpoints/step"][:] if "checkpoints" in f else np.array([]))
+
+
+@requires_yade
+def test_killed_campaign_resumes_to_the_uninterrupted_result(tmp_path):
+    ref_table = _table(tmp_path / "ref.table", "ref")
+    proc = _campaign("run", ref_table, "--jobs", "1", "--progress", "2", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    # progress lines were read from the running files
+    prog = [l for l in proc.stdout.splitlines() if " discharged, W = " in l]
+    assert prog and any("+-" in l and "ETA" in l for l in prog), proc.stdout[-3000:]
+    ref = {c.description: c for c in read_campaign(ref_table, cwd=str(tmp_path))}
+
+    table = _table(tmp_path / "killed.table", "kil")
+    cases = read_campaign(table, cwd=str(tmp_path))
+    rng = random.Random()
+    victim = cases[rng.randrange(3)]                      # kill while case 1, 2 or 3 is running
+    delay = rng.uniform(0.0, 1.0)
+    env = dict(os.environ, PYTHONPATH=ROOT, OMP_NUM_THREADS="1")
+    env.pop("YADE_BATCH", None)
+    with open(tmp_path / "killed.out", "w") as out:
+        p = subprocess.Popen([PY, "-m", "tubeflow.campaign", "run", table, "--jobs", "1"], cwd=tmp_path, env=env,
+                             stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+        ck = os.path.join(victim.run_dir, "checkpoint.json")
+        deadline = time.time() + 240
+        while not os.path.exists(ck) and time.time() < deadline and p.poll() is None:
+            time.sleep(0.05)
+        time.sleep(delay)
+        os.killpg(p.pid, signal.SIGKILL)                   # the driver, yade-batch and the running job
+        p.wait()
+    assert p.returncode == -signal.SIGKILL, (victim.description, open(tmp_path / "killed.out").read()[-2000:])
+    killed = [c for c in cases if not os.path.exists(os.path.join(c.run_dir, "summary.json"))]
+    assert killed, f"kill at {delay:.2f} s after {victim.description}'s first checkpoint hit no running case"
+    with_ck = [c for c in killed if os.path.exists(os.path.join(c.run_dir, "checkpoint.json"))]
+    t_ck = {c.description: load_json(os.path.join(c.run_dir, "checkpoint.json"))["time"] for c in with_ck}
+
+    proc = _campaign("run", table, "--jobs", "1", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    for c in with_ck:
+        assert f"{c.description}: resuming from its checkpoint" in proc.stdout
+    done_before = [c for c in cases if c not in killed]
+    for c in done_before:
+        assert re.search(rf"^{c.description}\s+ok \(done earlier\)", proc.stdout, re.M), proc.stdout
+    identical = {}
+    for c in cases:
+        s, r = load_json(os.path.join(c.run_dir, "summary.json")), load_json(
+            os.path.join(ref[c.description].run_dir, "summary.json"))
+        assert s["status"] == "ok" == r["status"]
+        assert s["steps"] == r["steps"] and s["n_inserted"] == s["n_remaining"] + s["n_discharged"]
+        t, ids, steps, ck_steps = _crossings(c.run_dir)
+        t_r, ids_r, steps_r, _ = _crossings(ref[c.description].run_dir)
+        # no gaps, no duplicates: the same sampling grid as the uninterrupted run, each particle once
+        assert np.array_equal(steps, steps_r), c.description
+        assert len(np.unique(ids)) == len(ids)
+        if c in with_ck:
+            tc = t_ck[c.description]           # identical up to the checkpoint the resume started from
+            assert np.array_equal(np.sort(t[t < tc - 1e-9]), np.sort(t_r[t_r < tc - 1e-9]))
+        assert abs(s["mass_flow_rate"] - r["mass_flow_rate"]) <= s["mass_flow_rate_ci95"] + r["mass_flow_rate_ci95"]
+        identical[c.description] = np.array_equal(np.sort(t), np.sort(t_r))
+    # runs that were not resumed (finished before the kill, or restarted from scratch) are bitwise
+    # deterministic; record what a resume gives (README/report: checked, not assumed)
+    for c in cases:
+        if c not in with_ck:
+            assert identical[c.description], c.description
+    print("resumed:", [c.description for c in with_ck], "identical:", identical)
+
+
+@requires_yade
+def test_failed_case_is_reported_and_does_not_stop_the_others(tmp_path):
+    # the second line's guard (overlap above 0.01 % d) stops its discharge at the first sample
+    table = tmp_path / "fail.table"
+    table.write_text(
+        "description preset out stage fill_rounds settle_time_max settle_kinetic_energy tube_length "
+        "orifice_diameters discharge_time_max target_ci95_fraction max_overlap_fraction\n"
+        "good_a 'tiny' 'f' 'discharge' 1 0.1 10.0 0.008 [0.006] 0.06 0 0.05\n"
+        "bad_b 'tiny' 'f' 'discharge' 1 0.1 10.0 0.008 [0.005] 0.06 0 0.0001\n"
+        "good_c 'tiny' 'f' 'discharge' 1 0.1 10.0 0.008 [0.004] 0.06 0 0.05\n")
+    proc = _campaign("run", str(table), "--jobs", "1", cwd=tmp_path)
+    assert proc.returncode == 1, proc.stdout[-3000:] + proc.stderr[-3000:]
+    log = os.path.join(str(tmp_path), "runs", "campaigns", "fail", "logs", "bad_b.log")
+    assert re.search(r"^FAILED bad_b \(table line 3\): unstable_overlap: .*-- log " + re.escape(log), proc.stdout, re.M)
+    assert os.path.exists(log)
+    assert load_json(tmp_path / "f" / "orifice_0.00600" / "summary.json")["status"] == "ok"
+    assert load_json(tmp_path / "f" / "orifice_0.00400" / "summary.json")["status"] in ("ok", "clogged")
+    rec = load_json(tmp_path / "runs" / "campaigns" / "fail" / "campaign.json")
+    assert rec["n_failed"] == 1 and [r["case"] for r in rec["cases"] if not r["ok"]] == ["bad_b"]
+
+
+@requires_yade
+def test_slurm_array_task_runs_exactly_its_line(tmp_path):
+    src = os.path.join(ROOT, "campaigns", "tiny.table")
+    table = tmp_path / "tiny.table"
+    table.write_text(open(src).read().replace("'runs/campaign_tiny/", "'out/"))
+    proc = _campaign("run", str(table), "--slurm", "--state", str(tmp_path / "st"), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    sdir = tmp_path / "st" / "slurm"
+    for name in ("job.sh", "collect.sh", "submit.sh"):
+        assert subprocess.run(["bash", "-n", str(sdir / name)]).returncode == 0, name
+    job = (sdir / "job.sh").read_text()
+    cases = read_campaign(str(table), cwd=str(tmp_path))
+    assert f"#SBATCH --array=1-{len(cases)}" in job and "#SBATCH --cpus-per-task=1" in job
+    assert re.search(r"^#SBATCH --mem=\d+M$", job, re.M) and re.search(r"^#SBATCH --time=\d-\d\d:\d\d:00$", job, re.M)
+    env = dict(os.environ, SLURM_ARRAY_TASK_ID="3", PYTHONPATH=ROOT)
+    env.pop("YADE_BATCH", None)
+    run = subprocess.run(["bash", str(sdir / "job.sh")], cwd=tmp_path, env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    third = cases[2]
+    made = sorted(os.path.relpath(os.path.join(r, d), tmp_path / "out")
+                  for r, ds, _ in os.walk(tmp_path / "out") for d in ds)
+    assert made == sorted([os.path.relpath(third.out, tmp_path / "out"),
+                           os.path.relpath(third.fill_dir, tmp_path / "out"),
+                           os.path.relpath(third.run_dir, tmp_path / "out")])     # exactly line 3
+    s = load_json(os.path.join(third.run_dir, "summary.json"))
+    assert s["status"] == "ok" and s["parameters"] == third.params
+    # a second run of the same task finds it finished; collect reports the 7 others as failed
+    again = subprocess.run(["bash", str(sdir / "job.sh")], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert again.returncode == 0 and f"case {third.description}: done" in again.stdout
+    col = subprocess.run(["bash", str(sdir / "collect.sh")], cwd=tmp_path, env=dict(env, PYTHONPATH=ROOT),
+                         capture_output=True, text=True)
+    assert col.returncode == 1 and re.search(rf"^{third.description}\s+ok", col.stdout, re.M)
