@@ -6,6 +6,11 @@
 #   ./run_all.sh study      the speed/accuracy study (docs/study.csv, docs/study_pareto.png)
 #   ./run_all.sh bench      the performance benchmark (runs/bench/bench.json)
 #   ./run_all.sh check      only check (and, as root, install) the dependencies
+#   ./run_all.sh campaign TABLE [--jobs N] [--force] [--slurm]
+#                           one parameter table (yade-batch format, e.g. campaigns/tiny.table):
+#                           validate every line, fill once per 'out', discharges via yade-batch,
+#                           resume killed cases; --slurm writes an array job instead
+#   ./run_all.sh scaling    thread / MPI / campaign-jobs scaling (idle machine!) -> runs/scaling/scaling.json
 #
 #   ./run_all.sh calibrate  angle of repose -> p-p friction, p-w friction tuning, sensitivity;
 #                           writes runs/calibration/material.json, which later sweeps then use
@@ -109,10 +114,16 @@ case "$mode" in
         "$PY" -m tubeflow.bench --preset quick --out "${OUT:-runs/bench}" "${filled[@]}" ;;
     check)
         check_deps; log "all dependencies present" ;;
+    campaign)
+        check_deps; shift; [ $# -ge 1 ] || { echo "usage: ./run_all.sh campaign TABLE [--jobs N] [--force] [--slurm]" >&2; exit 2; }
+        "$PY" -m tubeflow.campaign run "$@" ;;
+    scaling)
+        # measures speed: run it on an otherwise idle machine
+        check_deps; shift; "$PY" -m tubeflow.scaling --out "${OUT:-runs/scaling}" "$@" ;;
     quick)
         check_deps; sweep quick "${OUT:-runs/quick}" ;;
     sweep)
         check_deps; preset=${2:?usage: ./run_all.sh sweep PRESET [OUT]}; sweep "$preset" "${3:-runs/$preset}" ;;
     *)
-        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], calibrate, study, bench, check" >&2; exit 2 ;;
+        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], campaign TABLE, calibrate, study, bench, scaling, check" >&2; exit 2 ;;
 esac

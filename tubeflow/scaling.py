@@ -1,0 +1,197 @@
+"""Scaling measurements: OpenMP threads and MPI ranks on one large discharge, campaign jobs on one table.
+
+    /usr/bin/python3 -m tubeflow.scaling [--out runs/scaling] [--time 0.02] [--repeats 2]
+        [--table campaigns/tiny.table] [--mpi-steps 500] [--skip-mpi] [--skip-campaign] [--smoke]
+    (./run_all.sh scaling)
+
+Run it on an idle machine: every figure is a wall-clock ratio, and other load on the cores
+makes it meaningless (this module only measures; nothing here was run for figures).
+
+1. **Threads.** One large discharge: the ``quick`` geometry with d = 0.5 mm (``BIG``: D/d = 20,
+   >= 20 000 particles), D_o = 5 mm, a fixed ``--time`` of simulated discharge, no checkpoints or
+   snapshots. The fill runs once (reused when its fill hash matches; by a rough estimate, not a
+   measurement, an hour or more of one core), then the
+   same discharge runs with ``yade -j1`` and ``yade -j2`` (``OMP_NUM_THREADS`` alike),
+   ``--repeats`` times each; the figure is particle-steps/s (from each ``summary.json``) and the
+   speed-up = best -j2 / best -j1.
+2. **MPI.** ``yade_scripts/mpi_probe.py`` on the same filled state (orifice open): serially and
+   under ``mpirun --allow-run-as-root --oversubscribe -np 3`` (master + 2 workers, facets on the
+   master); particle-steps/s of both and their ratio. The probe runs the scene's physics only:
+   tubeflow's scene (callbacks, tracking, removal, HDF5) is not MPI-aware.
+3. **Campaign throughput.** The same table (default ``campaigns/tiny.table``, outputs moved
+   under ``--out``) run with ``--jobs 1`` and with ``--jobs 2`` (``--force``: fills and cases
+   from scratch, one run each); cases per hour from the driver's wall time and their ratio.
+
+Prints the figures and writes ``OUT/scaling.json``. ``--smoke`` swaps the large scene for the
+tiny preset (seconds): it checks the commands, its figures mean nothing.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import time
+from typing import Dict, List
+
+from . import params as P
+from .campaign import PY, ROOT, SCENE, write_batch_table
+from .campaign_table import read_campaign
+from .runfiles import orifice_run_name, write_json
+
+PROBE = os.path.join(ROOT, "yade_scripts", "mpi_probe.py")
+#: the large discharge: quick geometry, d = 0.5 mm (D/d = 20, D_o/d = 10)
+BIG = dict(particle_diameter=0.0005, orifice_diameters=[0.005], checkpoint_interval=0.0, snapshot_interval=0.0,
+           target_ci95_fraction=0.0, funnel_low_fraction=0.0, min_discharge_time=0.0)
+SMOKE = dict(orifice_diameters=[0.005], checkpoint_interval=0.0, snapshot_interval=0.0, target_ci95_fraction=0.0,
+             funnel_low_fraction=0.0, min_discharge_time=0.0, fill_rounds=1)
+
+
+def _sets(over: Dict[str, object]) -> List[str]:
+    out = []
+    for k, v in sorted(over.items()):
+        out += ["--set", f"{k}={v!r}"]
+    return out
+
+
+def _yade(args: List[str], threads: int, log: str, prefix: List[str] = ()) -> int:
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+    env.pop("YADE_BATCH", None)
+    cmd = list(prefix) + ["yade", "-n", f"-j{threads}", "-x"] + args
+    with open(log, "w") as fh:
+        fh.write("$ " + " ".join(cmd) + "\n")
+        fh.flush()
+        return subprocess.run(cmd, cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT, env=env).returncode
+
+
+def _tail(path: str, n: int = 15) -> str:
+    with open(path, errors="replace") as fh:
+        return "".join(fh.readlines()[-n:])
+
+
+def measure_threads(out: str, preset: str, over: Dict[str, object], repeats: int) -> Dict[str, object]:
+    p = P.resolve(preset, over)
+    fill_dir = os.path.join(out, "big", "fill")
+    meta = os.path.join(fill_dir, "fill_meta.json")
+    if not (os.path.isfile(meta) and json.load(open(meta)).get("fill_hash") == P.fill_hash(p)):
+        print(f"[scaling] filling the large scene once ({fill_dir}; long: reused by later runs)", flush=True)
+        rc = _yade([SCENE, "--preset", preset, *_sets(over), "--stage", "fill", "--overwrite", "--out",
+                    os.path.join(out, "big")], 1, os.path.join(out, "big_fill.log"))
+        if rc != 0:
+            raise RuntimeError(f"the large fill failed (exit {rc}): see {out}/big_fill.log\n{_tail(out + '/big_fill.log')}")
+    n = json.load(open(meta))["n_inserted"]
+    print(f"[scaling] large scene: {n} particles, {p['discharge_time_max']} s of discharge per run", flush=True)
+    runs = []
+    for threads in (1, 2):
+        for k in range(repeats):
+            run_out = os.path.join(out, f"threads{threads}_r{k}")
+            log = run_out + ".log"
+            rc = _yade([SCENE, "--preset", preset, *_sets(over), "--stage", "discharge", "--filled", fill_dir,
+                        "--overwrite", "--out", run_out], threads, log)
+            s = json.load(open(os.path.join(run_out, orifice_run_name(p["orifice_diameters"][0]), "summary.json"))) \
+                if rc == 0 else {}
+            runs.append(dict(threads=threads, repeat=k, exit=rc, log=log,
+                             particle_steps_per_second=s.get("particle_steps_per_second"),
+                             wall_seconds=s.get("wall_seconds"), steps=s.get("steps"),
+                             cpu_seconds_per_simulated_second=s.get("cpu_seconds_per_simulated_second")))
+            print(f"[scaling] -j{threads} #{k}: exit {rc}, {runs[-1]['particle_steps_per_second'] or float('nan'):.4g} "
+                  f"particle-steps/s, {runs[-1]['wall_seconds'] or float('nan'):.1f} s wall", flush=True)
+    best = {t: max([r["particle_steps_per_second"] or 0.0 for r in runs if r["threads"] == t]) for t in (1, 2)}
+    return dict(n_particles=n, discharge_time=p["discharge_time_max"], overrides=over, preset=preset, runs=runs,
+                best_particle_steps_per_second=best,
+                speedup_2_threads=(best[2] / best[1]) if best[1] else None)
+
+
+def measure_mpi(out: str, steps: int, orifice: float) -> Dict[str, object]:
+    fill_dir = os.path.join(out, "big", "fill")
+    res = {}
+    for label, prefix, ranks in (("serial", [], 1),
+                                 ("mpi_np3", ["mpirun", "--allow-run-as-root", "--oversubscribe", "-np", "3"], 3)):
+        js = os.path.join(out, f"mpi_{label}.json")
+        if os.path.exists(js):
+            os.remove(js)
+        log = os.path.join(out, f"mpi_{label}.log")
+        rc = _yade([PROBE, "--filled", fill_dir, "--steps", str(steps), "--open", repr(orifice), "--json", js],
+                   1, log, prefix)
+        r = json.load(open(js)) if (rc == 0 and os.path.exists(js)) else dict(error=_tail(log))
+        r.update(exit=rc, log=log, ranks=ranks)
+        res[label] = r
+        print(f"[scaling] MPI probe {label}: exit {rc}, "
+              f"{r.get('particle_steps_per_second', float('nan')):.4g} particle-steps/s", flush=True)
+    a, b = res["serial"].get("particle_steps_per_second"), res["mpi_np3"].get("particle_steps_per_second")
+    res["speedup_np3"] = (b / a) if (a and b) else None
+    return res
+
+
+def measure_campaign(out: str, table: str) -> Dict[str, object]:
+    cases = read_campaign(table, check_existing=False)
+    res = {}
+    for jobs in (1, 2):
+        base = os.path.join(out, f"campaign_jobs{jobs}")
+        moved = []
+        for c in cases:     # the same cases, outputs under OUT/campaign_jobsN/<out's last two parts>
+            tail = os.path.join(*c.out.split(os.sep)[-2:])
+            moved.append((dataclasses.replace(c, out=os.path.join(base, "runs", tail)), c.description, "discharge"))
+        os.makedirs(base, exist_ok=True)
+        tpath = os.path.join(base, "campaign.table")
+        write_batch_table(tpath, moved)
+        state = os.path.join(base, "state")
+        t0 = time.time()
+        env = dict(os.environ, PYTHONPATH=ROOT)
+        env.pop("YADE_BATCH", None)
+        with open(os.path.join(base, "driver.log"), "w") as fh:
+            rc = subprocess.run([PY, "-m", "tubeflow.campaign", "run", tpath, "--jobs", str(jobs), "--force",
+                                 "--state", state], cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT, env=env).returncode
+        wall = time.time() - t0
+        rec = json.load(open(os.path.join(state, "campaign.json"))) if os.path.exists(
+            os.path.join(state, "campaign.json")) else {}
+        res[f"jobs{jobs}"] = dict(exit=rc, wall_seconds=wall, n_cases=len(cases), n_failed=rec.get("n_failed"),
+                                  cases_per_hour=len(cases) / wall * 3600.0, log=os.path.join(base, "driver.log"))
+        print(f"[scaling] campaign --jobs {jobs}: exit {rc}, {len(cases)} cases in {wall:.0f} s = "
+              f"{res[f'jobs{jobs}']['cases_per_hour']:.1f} cases/h", flush=True)
+    res["throughput_ratio_jobs2_over_jobs1"] = res["jobs2"]["cases_per_hour"] / res["jobs1"]["cases_per_hour"]
+    return res
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python3 -m tubeflow.scaling", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=os.path.join(ROOT, "runs", "scaling"))
+    ap.add_argument("--time", type=float, default=0.02, help="simulated discharge per thread run (s)")
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--mpi-steps", type=int, default=500)
+    ap.add_argument("--table", default=os.path.join(ROOT, "campaigns", "tiny.table"))
+    ap.add_argument("--skip-mpi", action="store_true")
+    ap.add_argument("--skip-campaign", action="store_true")
+    ap.add_argument("--smoke", action="store_true", help="tiny scene instead of the large one: checks the commands only")
+    a = ap.parse_args(argv)
+    out = os.path.abspath(a.out)
+    os.makedirs(out, exist_ok=True)
+    preset, over = ("tiny", dict(SMOKE)) if a.smoke else ("quick", dict(BIG))
+    over["discharge_time_max"] = a.time
+    result = dict(machine=dict(nproc=os.cpu_count(), load_average=os.getloadavg()), smoke=a.smoke,
+                  started=time.strftime("%Y-%m-%d %H:%M:%S"))
+    result["threads"] = measure_threads(out, preset, over, a.repeats)
+    if not a.skip_mpi:
+        result["mpi"] = measure_mpi(out, a.mpi_steps, over["orifice_diameters"][0])
+    if not a.skip_campaign:
+        result["campaign"] = measure_campaign(out, a.table)
+    result["load_average_after"] = os.getloadavg()
+    write_json(os.path.join(out, "scaling.json"), result)
+    th = result["threads"]
+    print(f"[scaling] {th['n_particles']} particles: -j1 {th['best_particle_steps_per_second'][1]:.4g}, "
+          f"-j2 {th['best_particle_steps_per_second'][2]:.4g} particle-steps/s, speed-up {th['speedup_2_threads'] or 0:.2f}x")
+    if "mpi" in result:
+        print(f"[scaling] MPI np=3 / serial: {result['mpi']['speedup_np3'] or float('nan'):.2f}x")
+    if "campaign" in result:
+        c = result["campaign"]
+        print(f"[scaling] campaign: {c['jobs1']['cases_per_hour']:.1f} cases/h (--jobs 1), "
+              f"{c['jobs2']['cases_per_hour']:.1f} (--jobs 2), ratio {c['throughput_ratio_jobs2_over_jobs1']:.2f}")
+    print(f"[scaling] {os.path.join(out, 'scaling.json')} (load average before {result['machine']['load_average']}, "
+          f"after {result['load_average_after']}: measure on an idle machine)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
