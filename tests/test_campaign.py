@@ -257,3 +257,29 @@ def test_slurm_array_task_runs_exactly_its_line(tmp_path):
     col = subprocess.run(["bash", str(sdir / "collect.sh")], cwd=tmp_path, env=dict(env, PYTHONPATH=ROOT),
                          capture_output=True, text=True)
     assert col.returncode == 1 and re.search(rf"^{third.description}\s+ok", col.stdout, re.M)
+
+
+def test_case_plan_and_torn_checkpoint_pair(tmp_path):
+    """done / resume / fresh from the files a (killed) run leaves; a checkpoint state newer than
+    its checkpoint.json (a kill between the scene's two renames) is not resumed."""
+    from tubeflow.campaign import case_plan, checkpoint_problem, clear_case
+    table = tmp_path / "t.table"
+    table.write_text("description preset out orifice_diameters\nc1 'tiny' 'o' [0.004]\n")
+    case = read_campaign(str(table), cwd=str(tmp_path))[0]
+    run = tmp_path / "o" / "orifice_0.00400"
+    assert case_plan(case) == "fresh" and checkpoint_problem(str(run)) == "no checkpoint"
+    run.mkdir(parents=True)
+    (run / "samples.h5").write_bytes(b"partial")
+    (run / "checkpoint.yade.gz").write_bytes(b"state")
+    (run / "checkpoint.json").write_text(json.dumps(dict(state_file="checkpoint.yade.gz", time=0.05)))
+    os.utime(run / "checkpoint.yade.gz", ns=(1, 10 ** 18))
+    os.utime(run / "checkpoint.json", ns=(1, 10 ** 18 + 1))
+    assert checkpoint_problem(str(run)) is None and case_plan(case) == "resume"
+    os.utime(run / "checkpoint.yade.gz", ns=(1, 10 ** 18 + 2))       # state renamed, JSON not yet
+    assert "torn" in checkpoint_problem(str(run)) and case_plan(case) == "fresh"
+    clear_case(case, everything=False)
+    assert not (run / "checkpoint.json").exists() and (run / "samples.h5").exists()
+    (run / "summary.json").write_text(json.dumps(dict(status="ok", parameters=case.params)))
+    assert case_plan(case) == "done" and case_plan(case, force=True) == "fresh"
+    clear_case(case, everything=True)
+    assert not run.exists()

@@ -154,14 +154,23 @@ def write_batch_table(path: str, rows: List[Tuple[Case, str, str]]) -> Dict[str,
 class Progress:
     """Progress of one running discharge from its samples.h5 (SWMR: readable while written)."""
 
-    def __init__(self, case: Case):
+    def __init__(self, case: Case, fill: bool = False):
         self.case = case
+        self.fill = fill
         self.first: Optional[Tuple[float, float]] = None     # (wall, simulated) at first sight
 
     def line(self) -> str:
         c = self.case
-        path = os.path.join(c.run_dir, "samples.h5")
-        name = c.description
+        path = os.path.join(c.fill_dir if self.fill else c.run_dir, "samples.h5")
+        name = ("fill." if self.fill else "") + c.description
+        if self.fill and os.path.isfile(path):
+            try:
+                from postproc.io import SampleFile
+                sysd = SampleFile(path).read("system_samples", ["time", "n_present"])
+                return (f"{name}: filling, t = {float(sysd['time'][-1]):.3f} s simulated, "
+                        f"{int(sysd['n_present'][-1])} particles") if sysd["time"].size else f"{name}: filling"
+            except Exception as exc:  # noqa: BLE001 - a file being written: report, retry later
+                return f"{name}: filling (samples.h5 not readable yet: {type(exc).__name__})"
         if not os.path.isfile(path):
             return f"{name}: starting (no samples.h5 yet)"
         try:
@@ -338,7 +347,7 @@ def run(table: str, jobs: int = 1, force: bool = False, state: Optional[str] = N
         ft = os.path.join(state, "fills.table")
         write_batch_table(ft, fill_rows)
         log(f"running {len(fill_rows)} fill(s) with yade-batch -j {jobs}")
-        run_batch(ft, jobs, logs, batch_log, {}, every)
+        run_batch(ft, jobs, logs, batch_log, {d: Progress(c, fill=True) for c, d, _ in fill_rows}, every)
         for c, d, _ in fill_rows:
             if not fill_ready(c):
                 s = read_summary(c.fill_dir)

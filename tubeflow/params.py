@@ -332,11 +332,10 @@ def validate_cross(p: Dict[str, Any]) -> None:
         raise ParameterError(f"parameter 'funnel_wall_angle': value {p['funnel_wall_angle']!r} deg is not steeper than "
                              f"angle_of_repose={p['angle_of_repose']!r} deg (allowed range ({p['angle_of_repose']!r}, 89] "
                              f"deg; a flatter funnel does not empty)")
-    slab = p["slab_height"] if p["slab_height"] > 0 else 2 * d
-    if p["tube_length"] < 3 * slab:
+    if p["tube_length"] < 3 * d:
         raise ParameterError(f"parameter 'tube_length': value {p['tube_length']!r} m is too short for the sampling "
-                             f"zone: its middle third must hold one sampling slab of {slab!r} m (allowed range "
-                             f"[{3 * slab!r}, +inf) m)")
+                             f"zone: its middle third (the profile zone) must span one particle diameter "
+                             f"(allowed range [{3 * d!r}, +inf) m)")
     for h in p["measuring_plane_heights"]:
         if not d <= h <= p["tube_length"] - d:
             raise ParameterError(f"parameter 'measuring_plane_heights': value {h!r} m leaves no particle diameter to "
