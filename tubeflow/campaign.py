@@ -582,7 +582,11 @@ def main(argv: Optional[List[str]] = None) -> int:
                 f"[campaign] submit both: bash {paths['submit.sh']}   (one task by hand: "
                 f"SLURM_ARRAY_TASK_ID=1 bash {paths['job.sh']})")
             return EXIT_OK
-        return run(a.table, a.jobs, a.force, a.state, a.progress)
+        try:
+            return run(a.table, a.jobs, a.force, a.state, a.progress)
+        except RuntimeError as exc:          # yade-batch itself failed (not a case)
+            print(f"[campaign] error: {exc}", file=sys.stderr, flush=True)
+            return EXIT_FAILED
     if a.cmd == "validate":
         try:
             cases = read_campaign(a.table)

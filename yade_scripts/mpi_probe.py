@@ -67,10 +67,15 @@ def main(argv):
                 continue
             b.subdomain = (1 + (0 if b.state.pos[0] < 0 else 1) % (size - 1)) if isinstance(b.shape, Sphere) else 0
         mp.VERBOSE_OUTPUT = False
-        mp.mpirun(a.steps, size, True)          # withMerge: rank 0 holds the whole scene afterwards
+        mp.mpirun(a.steps, size, False)
+        own = [b for b in O.bodies if b is not None and isinstance(b.shape, Sphere) and b.subdomain == rank]
+        print(f"[mpi_probe rank {rank}] owns {len(own)} spheres; holds {len(O.bodies)} body slots", flush=True)
+        wall_run = time.time() - t0
+        mp.mergeScene()                         # rank 0 holds the whole scene afterwards
     else:
         O.run(a.steps, True)
-    wall = time.time() - t0
+        wall_run = time.time() - t0
+    wall = wall_run
     if rank == 0:
         sph = [b for b in O.bodies if b is not None and isinstance(b.shape, Sphere)]
         ke = sum(0.5 * b.state.mass * b.state.vel.squaredNorm() for b in sph)
