@@ -283,3 +283,24 @@ def test_case_plan_and_torn_checkpoint_pair(tmp_path):
     assert case_plan(case) == "done" and case_plan(case, force=True) == "fresh"
     clear_case(case, everything=True)
     assert not run.exists()
+
+
+def test_progress_reader_does_not_lock_out_the_writer(tmp_path):
+    """HDF5 1.10 locks files on open, SWMR readers included; a scene reopening its samples.h5
+    read-write (after creating it, at close, at resume) while the campaign's progress reader has
+    it open failed with 'unable to lock file'. The driver reads without locks."""
+    path = tmp_path / "samples.h5"
+    with h5py.File(path, "w", libver="latest") as f:
+        f.create_dataset("x", data=[1.0])
+    reader = ("import sys, time; sys.path.insert(0, %r); import tubeflow.campaign; import h5py; "
+              "f = h5py.File(%r, 'r', swmr=True); print('open', flush=True); time.sleep(5)") % (ROOT, str(path))
+    env = {k: v for k, v in os.environ.items() if k != "HDF5_USE_FILE_LOCKING"}
+    r = subprocess.Popen([PY, "-c", reader], stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        assert r.stdout.readline().strip() == "open"
+        w = subprocess.run([PY, "-c", "import h5py, sys; h5py.File(sys.argv[1], 'r+', libver='latest')", str(path)],
+                           capture_output=True, text=True, env=env)
+        assert w.returncode == 0, w.stderr[-500:]       # the writer (default locking) gets the file
+    finally:
+        r.kill()
+        r.wait()

@@ -39,9 +39,15 @@ import threading
 import time
 from typing import Dict, List, Optional, Tuple
 
-from . import params as P
-from .campaign_table import Case, CampaignTableError, read_campaign
-from .runfiles import write_json
+# HDF5 (1.10) locks a file on every open, SWMR readers included: a progress read that holds
+# samples.h5 while its scene reopens it read-write (right after creating it, in close() for the
+# final status, at a resume) makes the scene fail with "unable to lock file" (errno 11). SWMR
+# needs no locks: the driver and the scenes it starts run without them (set before h5py loads).
+os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
+
+from . import params as P  # noqa: E402
+from .campaign_table import Case, CampaignTableError, read_campaign  # noqa: E402
+from .runfiles import write_json  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
@@ -484,6 +490,7 @@ line=${{LINES[$task]}}
 out=${{OUTS[$task]}}
 log={logs}/${{NAMES[$task]}}.log
 export OMP_NUM_THREADS=${{THREADS[$task]}}
+export HDF5_USE_FILE_LOCKING=FALSE        # a reader of a running samples.h5 must not make the scene fail
 export YADE_BATCH="$TABLE:$line"          # the scene reads exactly this table line
 cd "$ROOT"
 scene() {{ yade -n --threads="$OMP_NUM_THREADS" -x "$SCENE" "$@"; }}
