@@ -14,6 +14,9 @@ import json
 import os
 import sys
 
+# HDF5 1.10 locks files on open: a reader of a running samples.h5 (postproc, a campaign's progress
+# line) would make this writer's read-write reopen fail ("unable to lock file"); SWMR needs no locks
+os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 # under yade -x, __file__ is /usr/bin/yade: locate the repository from the script path
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(sys.argv[0]))))
 
