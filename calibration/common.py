@@ -100,7 +100,9 @@ def discharge_point(out_dir: str, preset: str, material: Optional[str], override
     runs, missing = {}, []
     for do in orifices:
         s = read_json(os.path.join(out_dir, orifice_run_name(do), "summary.json"))
-        same = s is not None and {k: v for k, v in s.get("parameters", {}).items() if k != "orifice_diameters"} == ref
+        # a parameter added since the run was made counts as its default (the run used that behaviour)
+        stored = s.get("parameters", {}) if s is not None else {}
+        same = s is not None and {k: stored.get(k, P.SPEC_BY_NAME[k].default) for k in ref} == ref
         if same:
             runs[do] = s
         else:
