@@ -38,15 +38,17 @@ def case_name(head: float) -> str:
 
 def write_table(path: str, out: str, preset: str, orifice: float, heads: List[float], target: float,
                 time_max: float) -> None:
-    D = P.resolve(preset)["tube_diameter"]
+    base = P.resolve(preset)
+    D = base["tube_diameter"]
+    # the tube itself is pinned in the table (the preset is resolved again when each job starts)
     cols = ["description", "preset", "out", "stage", "orifice_diameters", "reservoir", "reservoir_height", "feed",
-            "target_ci95_fraction", "discharge_time_max", "fill_collapse_time"]
+            "target_ci95_fraction", "discharge_time_max", "fill_collapse_time", "tube_length", "tube_diameter"]
     with open(path, "w") as fh:
         fh.write(" ".join(cols) + "\n")
         for h in heads:
             fh.write(" ".join([case_name(h), repr(preset), repr(os.path.join(out, case_name(h))), "'all'",
                                f"[{orifice!r}]", "'tube'", repr(h * D), "'recirculate'", repr(target),
-                               repr(time_max), "0.1"]) + "\n")
+                               repr(time_max), "0.1", repr(base["tube_length"]), repr(D)]) + "\n")
 
 
 def analyse(out: str, orifice: float, heads: List[float]) -> Dict[str, object]:
@@ -62,6 +64,7 @@ def analyse(out: str, orifice: float, heads: List[float]) -> Dict[str, object]:
             rows.append(row)
             continue
         s = json.load(open(path))
+        row.update(tube_length=s["parameters"]["tube_length"], tube_diameter=s["parameters"]["tube_diameter"])
         row.update(status=s["status"], n_particles=s["n_inserted"], t_simulated=s["t_simulated"],
                    cpu_seconds=s.get("cpu_seconds"), n_crossings=s.get("n_orifice_crossings"),
                    stop_reason=s.get("stop_reason"))
@@ -71,6 +74,10 @@ def analyse(out: str, orifice: float, heads: List[float]) -> Dict[str, object]:
                        packing_fraction=rec.get("packing_fraction"))
         rows.append(row)
     ok = [r for r in rows if r.get("mass_flow_rate") is not None]
+    tubes = {(r["tube_length"], r["tube_diameter"]) for r in ok}
+    if len(tubes) > 1:
+        raise ValueError(f"reservoir study: the cases were run with different tubes (tube_length, tube_diameter) "
+                         f"{sorted(tubes)}; rerun the odd ones (delete their folders)")
     needed = None
     if ok:
         ref = max(ok, key=lambda r: r["head_over_diameter"])
