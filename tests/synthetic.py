@@ -327,3 +327,77 @@ def full_sweep(folder: str, C: float = 0.75, k: float = 1.5, phi: float = 0.6,
         entries.append(dict(orifice_diameter=do, status=status, mass_flow_rate=W))
     write_sweep_summary(folder, entries)
     return folder
+
+
+# ---------------------------------------------------------------------------------------
+# stationary crossing processes with a known long-run rate (coverage tests)
+# ---------------------------------------------------------------------------------------
+def poisson_times(count_rate: float, duration: float, rng, t0: float = 0.0) -> np.ndarray:
+    """Homogeneous Poisson crossing times on [t0, t0 + duration): long-run rate ``count_rate`` (1/s)."""
+    n = rng.poisson(count_rate * duration)
+    return np.sort(t0 + duration * rng.random(n))
+
+
+def ou_path(duration: float, tau_c: float, rng, dt: float) -> np.ndarray:
+    """A stationary Ornstein-Uhlenbeck path X (mean 0, variance 1, correlation exp(-|s|/tau_c))
+    on the grid 0, dt, 2 dt, ... < duration + dt (exact AR(1) update)."""
+    n = int(math.ceil(duration / dt)) + 1
+    a = math.exp(-dt / tau_c)
+    eps = rng.standard_normal(n)
+    eps[1:] *= math.sqrt(1.0 - a * a)
+    # x_i = a x_{i-1} + eps_i as a linear filter (vectorised)
+    from scipy.signal import lfilter
+    return lfilter([1.0], [1.0, -a], eps)
+
+
+def ou_modulated_times(count_rate: float, duration: float, tau_c: float, sigma: float, rng,
+                       regular: float = 0.0, dt: Optional[float] = None, t0: float = 0.0) -> np.ndarray:
+    """Bursty, time-correlated crossings: intensity lambda(t) = count_rate exp(sigma X(t) - sigma²/2)
+    with X a stationary unit Ornstein-Uhlenbeck process of correlation time ``tau_c`` (a log-normal
+    Cox process). E[lambda] = count_rate exactly, so the long-run rate is ``count_rate`` (1/s).
+    With ``regular`` > 0 the crossings are, in the intensity's time, a renewal stream with
+    gamma gaps of shape 1/(1 - regular) (more regular than Poisson at short times, like a
+    granular discharge; the long-run rate stays ``count_rate`` up to an O(1)-crossing start effect).
+
+    Pair correlation of the intensity: cov(lambda(0), lambda(s)) = count_rate² (exp(sigma² e^{-|s|/tau_c}) - 1),
+    so the long-run variance of the count in a window T is
+    ~ count_rate T [F + 2 count_rate ∫_0^∞ (exp(sigma² e^{-s/tau_c}) - 1) ds] (F = 1 - regular for the renewal part).
+    """
+    dt = dt or min(tau_c / 10.0, 0.2 / count_rate)
+    x = ou_path(duration, tau_c, rng, dt)
+    lam = count_rate * np.exp(sigma * x - 0.5 * sigma * sigma)
+    grid = dt * np.arange(x.size)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (lam[1:] + lam[:-1]) * dt)])
+    if regular > 0:
+        shape = 1.0 / (1.0 - regular)
+        n_max = int(cum[-1] * 1.3 + 50)
+        u = np.cumsum(rng.gamma(shape, 1.0 / shape, size=n_max))
+    else:
+        u = np.cumsum(rng.exponential(1.0, size=int(cum[-1] * 1.3 + 50)))
+    u = u[u < np.interp(duration, grid, cum)]
+    return t0 + np.interp(u, cum, grid)
+
+
+def clustered_times(count_rate: float, duration: float, mean_cluster: float, spread: float, rng,
+                    t0: float = 0.0) -> np.ndarray:
+    """Clustered (bursty) crossings, a stationary Neyman-Scott process: cluster centres are Poisson,
+    each cluster has 1 + Poisson(mean_cluster - 1) crossings displaced by exponential delays of
+    mean ``spread`` (s) after the centre. Long-run rate ``count_rate`` (1/s) exactly (centres
+    start ``20 spread`` before t0 so the record is stationary)."""
+    lead = 20.0 * spread
+    parent_rate = count_rate / mean_cluster
+    n_par = rng.poisson(parent_rate * (duration + lead))
+    centres = -lead + (duration + lead) * rng.random(n_par)
+    size = 1 + rng.poisson(mean_cluster - 1.0, size=n_par)
+    t = np.repeat(centres, size) + rng.exponential(spread, size=int(size.sum()))
+    t = t[(t >= 0) & (t < duration)]
+    return t0 + np.sort(t)
+
+
+def ar1_series(n: int, n_columns: int, phi: float, rng) -> np.ndarray:
+    """(n, n_columns) independent stationary AR(1) series x_i = phi x_{i-1} + e_i with unit
+    marginal variance (correlation time -1 / ln(phi) samples)."""
+    from scipy.signal import lfilter
+    e = rng.standard_normal((n, n_columns))
+    e[1:] *= math.sqrt(1.0 - phi * phi)
+    return lfilter([1.0], [1.0, -phi], e, axis=0)

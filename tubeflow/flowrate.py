@@ -21,16 +21,23 @@ Method
 from __future__ import annotations
 
 import math
-from statistics import NormalDist
 from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
+from .stats import BATCH_TAU_FACTOR, MAX_BATCHES, MIN_BATCHES, batch_plan, integrated_autocorrelation_time
 from .stats import t975 as _t975
 
-#: batches of the batch-means interval; a flow-rate half-width has N_BATCHES - 1 dof
+#: the fixed batch count of :func:`batch_means` when asked for one (old default)
 N_BATCHES = 10
-CI_DOF = N_BATCHES - 1
+#: dof of a flow-rate half-width whose dof was not recorded (e.g. a summary.json written
+#: before ``mass_flow_rate_dof`` existed): the smallest the automatic rule uses
+#: (MIN_BATCHES - 1); callers that know the dof (``mass_flow_rate_dof``) must use it
+CI_DOF = MIN_BATCHES - 1
+#: fine bins for the correlation time hold about this many crossings
+FINE_BIN_CROSSINGS = 10.0
+#: a batch holds at least this many crossings on average
+MIN_BATCH_CROSSINGS = 25.0
 
 
 def cumulative_mass(times: Sequence[float], masses: Sequence[float]) -> Tuple[np.ndarray, np.ndarray]:
@@ -41,47 +48,50 @@ def cumulative_mass(times: Sequence[float], masses: Sequence[float]) -> Tuple[np
     return t[order], np.cumsum(m[order])
 
 
-def batch_means(times: Sequence[float], masses: Sequence[float], t0: float, t1: float,
-                n_batches: int = N_BATCHES) -> Dict[str, object]:
-    """Batch-means mass flow rate over [t0, t1] (kg/s) with its 95 % half-width."""
-    if not t1 > t0:
-        raise ValueError(f"batch_means: empty window [{t0}, {t1}]")
-    if n_batches < 2:
-        raise ValueError(f"batch_means: n_batches={n_batches} must be >= 2")
-    t = np.asarray(times, dtype=float)
-    m = np.broadcast_to(np.asarray(masses, dtype=float), t.shape)
-    edges = np.linspace(t0, t1, n_batches + 1)
-    mass_in, _ = np.histogram(t, bins=edges, weights=m)
-    rates = mass_in / np.diff(edges)
-    mean = float(rates.mean())
-    sd = float(rates.std(ddof=1))
-    half = _t975(n_batches - 1) * sd / math.sqrt(n_batches)
-    return dict(rate=mean, ci95=half, batch_rates=rates.tolist(), n_batches=n_batches)
+def _window_fano(t_sorted: np.ndarray, a: float, b: float, length: float, n_shift: int = 8):
+    """Fano factor F = var/mean of the crossing counts in windows of ``length`` (s) inside [a, b),
+    all window positions a step length / (k n_shift) apart (overlapping windows), and the
+    effective degrees of freedom of that variance, 1.5 (n - 1) with n = (b - a) / length
+    non-overlapping windows (the overlapping-batch variance). None if [a, b) is shorter than 2 windows."""
+    if b - a < 2.0 * length:
+        return None, 0.0
+    step = length / n_shift
+    starts = a + step * np.arange(int(math.floor((b - a - length) / step)) + 1)
+    c = np.searchsorted(t_sorted, starts + length) - np.searchsorted(t_sorted, starts)
+    mean = float(c.mean())
+    fano = float(c.var() / mean) if mean > 0 else 1.0
+    return fano, max(1.5 * ((b - a) / length - 1.0), 1.0)
 
 
-def _fano(cnt: np.ndarray, core: slice) -> float:
-    """Fano factor F = var/mean of the bin counts in the core bins (granular discharge is
-    more regular than Poisson, F < 1), clipped to [0.25, 3]."""
-    c = cnt[core].astype(float)
-    fano = float(c.var(ddof=1) / c.mean()) if (c.size > 2 and c.mean() > 0) else 1.0
-    return min(max(fano, 0.25), 3.0)
+def steady_window_bins(times: Sequence[float], masses: Sequence[float], t_start: float = 0.0,
+                       t_end: Optional[float] = None, rel_tol: float = 0.05, persist: int = 2,
+                       min_per_bin: float = 30.0, false_alarm: float = 0.05, outer: float = 1.0 / 3.0,
+                       gross_z: float = 5.0, tail_z: float = 0.5) -> Dict[str, object]:
+    """The steady-window detector with its bins (:func:`detect_steady_window` returns only [t0, t1]).
 
+    Bins: n = clip(N / ``min_per_bin``, 8, 60) equal bins over [t_start, t_end]; x_i the
+    discharged mass of bin i in mean particle masses ("crossings"). Only the outer thirds may
+    be trimmed (a transient sits at the start or at the end; an excursion in the middle of a
+    discharge is a fluctuation, not a transient). Tests: every group of k = 1..``persist``+1
+    adjacent bins inside an outer third (bin 0 included as evidence), statistic
 
-def detect_steady_window(times: Sequence[float], masses: Sequence[float], t_start: float = 0.0,
-                         t_end: Optional[float] = None, rel_tol: float = 0.05, persist: int = 2,
-                         min_per_bin: float = 30.0, false_alarm: float = 0.05) -> Tuple[float, float]:
-    """Steady discharge window [t0, t1] (s): excludes the start-up transient after the
-    opening and the end when the funnel runs dry (or a late clog).
+        |mean(x_group) - p| / sqrt(F_k E (1/k + 1/n_w)),   E = p = plateau (crossings per bin),
 
-    The crossings are binned (>= ``min_per_bin`` expected crossings per bin, 8..60 bins); the
-    plateau rate is the median bin rate over the middle half of the record. The window is the
-    contiguous run of bins around the middle in which no bin, and no group of 2..``persist``+1
-    adjacent bins, deviates from the plateau by more than z sigma of its mean (sigma from the
-    counts' Fano factor, floored at ``rel_tol`` of the plateau; z is the two-sided
-    Bonferroni threshold for a family-wise ``false_alarm`` probability per test family over
-    the bins); the bin right after the opening is always dropped. Two passes refine
-    the plateau. ``t_start`` is the opening time, ``t_end`` the end of the record (default:
-    last crossing). Raises ValueError if there are too few crossings to tell.
+    with F_k = max(F_1..F_k) the Fano factor of the counts in windows of k bins (so a positively
+    correlated, bursty flow gets the wider spread it really has over k bins) and n_w the bins
+    of the plateau window. A group is flagged beyond t_{q, nu_k}, q = 1 - false_alarm / (2 m)
+    (Bonferroni over the m tests: family-wise ``false_alarm``), nu_k the degrees of freedom of
+    F_k; the bins of a flagged group that deviate the same way are marked. The window is the
+    run of unmarked bins grown from the middle (bin 0 always dropped).
+
+    Passes: (1) plateau = median of the middle half, F from the middle half, fixed threshold
+    ``gross_z`` (cuts only gross transients, so they cannot inflate F); (2) plateau = mean and F
+    from the window of pass 1, Student-t thresholds. (3) Tail: once a transient was found at
+    an end, its tail is trimmed further inward while single bins still deviate the same way by
+    more than ``tail_z`` sigma (a transient decays smoothly; the false-cut rate on stationary
+    records is unchanged by this step because it only runs after a detection).
+    Returns t0, t1, i0, i1 (first/last bin of the window), n_bins, width, edges, plateau
+    (kg/s), fano (dict k -> F_k), transient_start, transient_end (bools).
     """
     t_raw = np.asarray(times, dtype=float)
     order = np.argsort(t_raw, kind="stable")
@@ -94,49 +104,179 @@ def detect_steady_window(times: Sequence[float], masses: Sequence[float], t_star
         raise ValueError(f"too few crossings ({t.size}) to find a steady window")
     n_bins = int(min(60, max(8, t.size // min_per_bin)))
     width = span / n_bins
-    edges = t_start + width * np.arange(n_bins + 1)
-    mass_in, _ = np.histogram(t, bins=edges, weights=m)
-    cnt, _ = np.histogram(t, bins=edges)
-    rate = mass_in / width
+    inside = (t >= t_start) & (t < t_end)
+    idx = np.clip(((t[inside] - t_start) / width).astype(int), 0, n_bins - 1)
     mean_mass = float(m.mean())
+    x = np.bincount(idx, weights=m[inside], minlength=n_bins) / mean_mass
     lo_i, hi_i = n_bins // 4, max(n_bins // 4 + 1, (3 * n_bins) // 4)
-    core = slice(lo_i, hi_i)
-    plateau = float(np.median(rate[core]))
-    fano = _fano(cnt, core)
-    z = NormalDist().inv_cdf(1.0 - false_alarm / (2.0 * n_bins))
-    i0, i1 = 1, n_bins - 1
-    mid = (lo_i + hi_i) // 2
-    for _ in range(2):
-        expected = max(plateau * width / mean_mass, 1.0)  # crossings per bin at the plateau
-        sigma = max(math.sqrt(fano * expected) * mean_mass / width, rel_tol * plateau)
-        dev = rate - plateau
-        bad = np.abs(dev) > z * sigma
-        for k in range(2, max(2, int(persist)) + 2):  # k adjacent bins off on average
-            for j in range(n_bins - k + 1):
-                sl = slice(j, j + k)
-                if abs(dev[sl].mean()) > z * sigma / math.sqrt(k):
-                    bad[sl] |= np.sign(dev[sl]) == np.sign(dev[sl].mean())
+    n_out = max(1, int(math.floor(outer * n_bins)))
+    n_lo, n_hi = n_out, n_bins - n_out           # bins 1..n_lo and n_hi..n-1 may be trimmed
+    ks = list(range(1, max(1, int(persist)) + 2))
+    segs = sorted({(j, j + k) for k in ks for j in list(range(0, n_lo - k + 2)) + list(range(n_hi, n_bins - k + 1))
+                   if 0 <= j and j + k <= n_bins})
+    s0 = np.array([s[0] for s in segs])
+    s1 = np.array([s[1] for s in segs])
+    kk = s1 - s0
+    q = 1.0 - false_alarm / (2.0 * max(len(segs), 1))
+    cs = np.concatenate([[0.0], np.cumsum(x)])
+    group_mean = (cs[s1] - cs[s0]) / kk
+    i0, i1 = lo_i, hi_i - 1
+    fano: Dict[int, float] = {}
+    bad = np.zeros(n_bins, dtype=bool)
+    plateau = float(np.median(x[lo_i:hi_i]))
+    for p in range(2):
+        a, b = t_start + i0 * width, t_start + (i1 + 1) * width
+        nw = i1 - i0 + 1
+        plateau = float(np.median(x[i0:i1 + 1])) if p == 0 else float(x[i0:i1 + 1].mean())
+        E = max(plateau, 1.0)
+        fano, dof, f_run = {}, {}, 0.25
+        for k in ks:
+            f_k, d_k = _window_fano(t, a, b, k * width)
+            if f_k is None:
+                break
+            f_run = max(f_run, f_k)
+            fano[k], dof[k] = f_run, d_k
+        bad = np.zeros(n_bins, dtype=bool)
+        kmax = max(fano) if fano else 1
+        f_of = np.array([fano.get(int(k), fano.get(kmax, 1.0)) for k in kk])
+        sig = np.maximum(np.sqrt(f_of * E * (1.0 / kk + 1.0 / nw)), rel_tol * plateau / np.sqrt(kk))
+        if p == 0:
+            thr = np.full(kk.size, gross_z)
+        else:
+            thr_k = {k: _t_quantile(q, dof.get(k, dof.get(kmax, 1.0))) for k in ks}
+            thr = np.array([thr_k[int(k)] for k in kk])
+        dev = group_mean - plateau
+        for j in np.where(np.abs(dev) > thr * sig)[0]:
+            sl = slice(s0[j], s1[j])
+            bad[sl] |= np.sign(x[sl] - plateau) == np.sign(dev[j])
+        mid = (lo_i + hi_i) // 2
         i0 = mid
-        while i0 > 0 and not bad[i0 - 1]:
+        while i0 > 1 and not (bad[i0 - 1] and i0 - 1 <= n_lo):
             i0 -= 1
-        i0 = max(i0, 1)  # always drop the opening bin (the free-fall arch is forming)
         i1 = mid
-        while i1 < n_bins - 1 and not bad[i1 + 1]:
+        while i1 < n_bins - 1 and not (bad[i1 + 1] and i1 + 1 >= n_hi):
             i1 += 1
-        if i1 - i0 + 1 < 3:
-            i0, i1 = max(1, lo_i), max(hi_i - 1, lo_i + 1)
-        plateau = float(rate[i0:i1 + 1].mean())
-    return float(edges[i0]), float(edges[i1 + 1])
+    nw = i1 - i0 + 1
+    s_1 = math.sqrt(fano.get(1, 1.0) * max(plateau, 1.0) * (1.0 + 1.0 / nw))
+    dev = x - plateau
+    start_found, end_found = bool(bad[:max(i0, 1)].any()), bool(bad[i1 + 1:].any())
+    if start_found:                               # the start-up transient's tail
+        sgn = np.sign(dev[max(i0 - 1, 0)])
+        while i0 < n_lo and sgn * dev[i0] > tail_z * s_1:
+            i0 += 1
+    if end_found:                                 # the funnel running dry / a late clog
+        sgn = np.sign(dev[min(i1 + 1, n_bins - 1)])
+        while i1 > n_hi and sgn * dev[i1] > tail_z * s_1:
+            i1 -= 1
+    edges = t_start + width * np.arange(n_bins + 1)
+    return dict(t0=float(edges[i0]), t1=float(edges[i1 + 1]), i0=int(i0), i1=int(i1), n_bins=n_bins, width=width,
+                edges=edges, plateau=plateau * mean_mass / width, fano=fano, transient_start=start_found,
+                transient_end=end_found)
+
+
+def _t_quantile(q: float, dof: float) -> float:
+    from scipy.stats import t as student_t
+    return float(student_t.ppf(q, max(dof, 1.0)))
+
+
+def detect_steady_window(times: Sequence[float], masses: Sequence[float], t_start: float = 0.0,
+                         t_end: Optional[float] = None, rel_tol: float = 0.05, persist: int = 2,
+                         min_per_bin: float = 30.0, false_alarm: float = 0.05) -> Tuple[float, float]:
+    """Steady discharge window [t0, t1] (s): excludes the start-up transient after the
+    opening and the end when the funnel runs dry (or a late clog).
+
+    The method is :func:`steady_window_bins` (bins, the tests, their thresholds). On a
+    stationary record it trims more than one bin beyond the always-dropped opening bin in
+    about ``false_alarm`` of the records or fewer (family-wise rate of the tests; measured
+    in ``tests/test_coverage_flowrate.py`` on Poisson, clustered and correlated streams).
+    ``t_start`` is the opening time, ``t_end`` the end of the record (default: last
+    crossing). Raises ValueError if there are too few crossings to tell.
+    """
+    w = steady_window_bins(times, masses, t_start=t_start, t_end=t_end, rel_tol=rel_tol, persist=persist,
+                           min_per_bin=min_per_bin, false_alarm=false_alarm)
+    return w["t0"], w["t1"]
+
+
+def flow_rate_batches(times: Sequence[float], masses: Sequence[float], t0: float, t1: float,
+                      n_batches: Optional[int] = None, fine_crossings: float = FINE_BIN_CROSSINGS,
+                      min_batch_crossings: float = MIN_BATCH_CROSSINGS, tau_factor: float = BATCH_TAU_FACTOR,
+                      min_batches: int = MIN_BATCHES, max_batches: int = MAX_BATCHES) -> Dict[str, object]:
+    """Batch-means mass flow rate over [t0, t1] (kg/s), the batch length from the measured
+    correlation time of the crossings.
+
+    * Fine bins: the window is cut into n_f = clip(N / ``fine_crossings``, 16, 4096) bins of
+      width delta (about ``fine_crossings`` crossings each); c_j their crossing counts.
+    * Correlation time: tau_int = 1 + 2 sum_{k=1}^{M} rho_c(k) of the counts (Sokal's window,
+      :func:`tubeflow.stats.integrated_autocorrelation_time`); ``correlation_time`` =
+      tau_int delta (s). The variance of the count in a long window T is
+      ~ var(c) tau_int T / delta.
+    * Batches (:func:`tubeflow.stats.batch_plan`): wanted length
+      b* = max(``tau_factor`` max(tau_int, 1) delta, ``min_batch_crossings`` / crossing rate);
+      n_b = clip(floor(T / b*), ``min_batches``, ``max_batches``) equal batches of length
+      b = T / n_b cover the window exactly (``n_batches`` given: that many, no measurement).
+    * Estimate: W = (mass in [t0, t1)) / (t1 - t0) = mean of the batch rates W_b = m_b / b
+      (the same number, since the batches are equal and cover the window).
+    * 95 % half-width: t_{0.975, n_b - 1} sd(W_b) / sqrt(n_b), dof = n_b - 1.
+    ``short_batches`` is True when the window holds fewer than ``min_batches`` wanted batches
+    (the batches are then shorter than b* and the interval is less trustworthy).
+    """
+    if not t1 > t0:
+        raise ValueError(f"batch_means: empty window [{t0}, {t1}]")
+    t = np.asarray(times, dtype=float)
+    m = np.broadcast_to(np.asarray(masses, dtype=float), t.shape)
+    sel = (t >= t0) & (t < t1)
+    ts, ms = t[sel], m[sel]
+    T = t1 - t0
+    n = int(ts.size)
+    if n_batches is None:
+        n_fine = int(min(4096, max(16, n // max(fine_crossings, 1.0))))
+        delta = T / n_fine
+        counts = np.bincount(np.clip(((ts - t0) / delta).astype(int), 0, n_fine - 1), minlength=n_fine)
+        tau = integrated_autocorrelation_time(counts)["tau_int"] if n > 0 else 1.0
+        per_bin = n / n_fine if n else 1.0
+        plan = batch_plan(n_fine, tau, min_length=min_batch_crossings / max(per_bin, 1e-12), factor=tau_factor,
+                          min_batches=min_batches, max_batches=max_batches)
+        nb = plan["n_batches"]
+        corr_time, short = tau * delta, plan["short_batches"]
+    else:
+        if n_batches < 2:
+            raise ValueError(f"batch_means: n_batches={n_batches} must be >= 2")
+        nb, tau, corr_time, short, delta = int(n_batches), float("nan"), float("nan"), False, float("nan")
+    edges = t0 + T * np.arange(nb + 1) / nb
+    b_idx = np.clip(((ts - t0) / (T / nb)).astype(int), 0, nb - 1)
+    rates = np.bincount(b_idx, weights=ms, minlength=nb) / (T / nb)
+    mean = float(ms.sum() / T)
+    half = _t975(nb - 1) * float(rates.std(ddof=1)) / math.sqrt(nb)
+    return dict(rate=mean, ci95=half, batch_rates=rates.tolist(), n_batches=nb, dof=nb - 1, batch_length=T / nb,
+                correlation_time=float(corr_time), tau_int_bins=float(tau), fine_bin_width=float(delta),
+                short_batches=bool(short), edges=edges, n_crossings=n)
+
+
+def batch_means(times: Sequence[float], masses: Sequence[float], t0: float, t1: float,
+                n_batches: Optional[int] = N_BATCHES) -> Dict[str, object]:
+    """Batch-means mass flow rate over [t0, t1] (kg/s) with its 95 % half-width, ``n_batches``
+    equal batches (None: the count from the measured correlation time, :func:`flow_rate_batches`)."""
+    if n_batches is not None and n_batches < 2:
+        raise ValueError(f"batch_means: n_batches={n_batches} must be >= 2")
+    return flow_rate_batches(times, masses, t0, t1, n_batches=n_batches)
 
 
 def steady_flow_rate(times: Sequence[float], masses: Sequence[float], t_start: float = 0.0,
-                     t_end: Optional[float] = None, n_batches: int = N_BATCHES,
+                     t_end: Optional[float] = None, n_batches: Optional[int] = None,
                      window: Optional[Tuple[float, float]] = None) -> Dict[str, object]:
-    """The mass flow rate of a discharge (kg/s) with its 95 % batch-means half-width.
+    """The mass flow rate of a discharge (kg/s) with its 95 % batch-means half-width; value and
+    interval come from one estimator (:func:`flow_rate_batches`).
 
-    Returns a dict with ``mass_flow_rate`` (least-squares slope of M(t) in the window),
-    ``mass_flow_rate_ci95``, ``batch_mean_rate``, ``steady_window`` [t0, t1] (s),
-    ``n_crossings_in_window``. Raises ValueError when there is too little data.
+    The steady window is :func:`detect_steady_window` unless ``window`` is given; the batch
+    count comes from the measured correlation time unless ``n_batches`` is given. Returns a
+    dict with ``mass_flow_rate`` (batch-means estimate = mass in the window / its duration),
+    ``mass_flow_rate_ci95`` (t_{0.975, dof} sd(batch rates) / sqrt(n_batches)), ``dof``
+    (= n_batches - 1: use it to turn the half-width into a standard error),
+    ``batch_mean_rate`` (the same value, kept for old callers), ``batch_rates``,
+    ``n_batches``, ``batch_length`` (s), ``correlation_time`` (s), ``short_batches``,
+    ``steady_window`` [t0, t1] (s), ``n_crossings_in_window``, and ``slope_rate`` (least-squares
+    slope of M(t) over the window, for comparison only: its residuals are correlated, it has
+    no interval). Raises ValueError when there is too little data.
     """
     t = np.asarray(times, dtype=float)
     m = np.broadcast_to(np.asarray(masses, dtype=float), t.shape)
@@ -144,12 +284,15 @@ def steady_flow_rate(times: Sequence[float], masses: Sequence[float], t_start: f
         window = detect_steady_window(t, m, t_start=t_start, t_end=t_end)
     t0, t1 = window
     sel = (t >= t0) & (t < t1)
-    if sel.sum() < 2 * n_batches:
-        raise ValueError(f"only {int(sel.sum())} crossings in the steady window [{t0:.4g}, {t1:.4g}] s")
+    need = 2 * (n_batches or MIN_BATCHES)
+    if sel.sum() < need:
+        raise ValueError(f"only {int(sel.sum())} crossings in the steady window [{t0:.4g}, {t1:.4g}] s "
+                         f"(need {need})")
     ts, cm = cumulative_mass(t[sel], m[sel])
     slope = float(np.polyfit(ts, cm, 1)[0])
-    bm = batch_means(t, m, t0, t1, n_batches=n_batches)
-    return dict(mass_flow_rate=slope, mass_flow_rate_ci95=float(bm["ci95"]),
+    bm = flow_rate_batches(t, m, t0, t1, n_batches=n_batches)
+    return dict(mass_flow_rate=float(bm["rate"]), mass_flow_rate_ci95=float(bm["ci95"]), dof=int(bm["dof"]),
                 batch_mean_rate=float(bm["rate"]), batch_rates=bm["batch_rates"],
                 steady_window=[float(t0), float(t1)], n_crossings_in_window=int(sel.sum()),
-                n_batches=n_batches)
+                n_batches=int(bm["n_batches"]), batch_length=float(bm["batch_length"]),
+                correlation_time=bm["correlation_time"], short_batches=bm["short_batches"], slope_rate=slope)

@@ -177,3 +177,116 @@ def _time_average(a: np.ndarray, n_batches: int) -> Dict[str, np.ndarray]:
         ci = np.full(np.shape(mean), np.nan)
     return dict(mean=mean, std=np.nanstd(a, axis=0, ddof=1) if a.shape[0] > 1 else np.full(np.shape(mean), np.nan),
                 ci95=ci, min=np.nanmin(a, axis=0), max=np.nanmax(a, axis=0), n_samples=a.shape[0])
+
+
+# ------------------------------------------------------------------------------------------
+# correlation time and the batch length of batch means
+# ------------------------------------------------------------------------------------------
+#: batch-means plan defaults: batch length >= BATCH_TAU_FACTOR x tau_int, between
+#: MIN_BATCHES and MAX_BATCHES batches (so the half-width has 9..29 degrees of freedom)
+BATCH_TAU_FACTOR = 5.0
+MIN_BATCHES = 10
+MAX_BATCHES = 30
+
+
+def autocorrelation(x, max_lag: Optional[int] = None) -> np.ndarray:
+    """Sample autocorrelation rho(k), k = 0..max_lag, of a 1-D series (FFT; the usual biased
+    estimator gamma(k) = (1/n) sum_i (x_i - xbar)(x_{i+k} - xbar), rho = gamma / gamma(0)).
+    A constant series gives rho = [1, 0, 0, ...]."""
+    a = np.asarray(x, dtype=float)
+    a = a[np.isfinite(a)]
+    n = a.size
+    max_lag = n - 1 if max_lag is None else int(min(max_lag, n - 1))
+    if n < 2:
+        return np.ones(1)
+    d = a - a.mean()
+    nfft = 1 << int(math.ceil(math.log2(2 * n)))
+    f = np.fft.rfft(d, nfft)
+    acov = np.fft.irfft(f * np.conj(f), nfft)[: max_lag + 1] / n
+    if not acov[0] > 0:
+        out = np.zeros(max_lag + 1)
+        out[0] = 1.0
+        return out
+    return acov / acov[0]
+
+
+def integrated_autocorrelation_time(x, c: float = 5.0, min_window: int = 0,
+                                    max_window: Optional[int] = None) -> Dict[str, float]:
+    """Integrated autocorrelation time of a series, in samples (Sokal's automatic window).
+
+        tau_int(M) = 1 + 2 sum_{k=1}^{M} rho(k),   M = the smallest lag with M >= c tau_int(M)
+
+    (and M >= ``min_window``, M <= ``max_window``, default n/4). The variance of the mean of
+    n samples is then gamma(0) tau_int / n: tau_int = 1 for independent samples, < 1 for
+    anti-correlated (more regular than random) ones, > 1 for positively correlated ones.
+    Returns ``tau_int`` (samples, >= 1/n), ``window`` M, ``n``.
+    """
+    a = np.asarray(x, dtype=float)
+    a = a[np.isfinite(a)]
+    n = a.size
+    if n < 4:
+        return dict(tau_int=1.0, window=0, n=int(n))
+    max_window = int(max(1, min(n // 4 if max_window is None else max_window, n - 1)))
+    rho = autocorrelation(a, max_window)
+    tau = 1.0 + 2.0 * np.cumsum(rho[1:])          # tau[M - 1] = tau_int(M)
+    lags = np.arange(1, rho.size)
+    ok = (lags >= c * tau) & (lags >= min_window)
+    m = int(lags[np.argmax(ok)]) if ok.any() else int(lags[-1])
+    return dict(tau_int=float(max(tau[m - 1], 1.0 / n)), window=m, n=int(n))
+
+
+def batch_plan(n: int, tau_int: float, min_length: float = 1.0, factor: float = BATCH_TAU_FACTOR,
+               min_batches: int = MIN_BATCHES, max_batches: int = MAX_BATCHES) -> Dict[str, object]:
+    """Number and length of equal batches for batch means over ``n`` samples (or fine bins)
+    whose integrated autocorrelation time is ``tau_int`` samples.
+
+    Rule: the wanted batch length is b* = max(factor * max(tau_int, 1), min_length) samples
+    (batch means of batches >= 5 tau_int long are nearly independent: the relative bias of
+    the batch-means variance is of order tau/b); the number of batches is
+    n_b = clip(floor(n / b*), min_batches, max_batches), and the batches are then
+    n / n_b samples long (the whole series is used). With fewer than min_batches * b*
+    samples the batches are shorter than wanted: ``short_batches`` is True and the interval
+    is less trustworthy (it is still made, with n_b - 1 dof). Returns ``n_batches``,
+    ``batch_length`` (samples, may be fractional), ``wanted_length``, ``short_batches``,
+    ``dof`` (= n_batches - 1).
+    """
+    if n < 2:
+        raise ValueError(f"batch_plan: {n} samples, need at least 2")
+    t = float(tau_int) if np.isfinite(tau_int) else 1.0
+    wanted = max(factor * max(t, 1.0), float(min_length), 1.0)
+    nb = int(math.floor(n / wanted))
+    short = nb < min_batches
+    nb = int(min(max(nb, min_batches), max_batches, n))
+    nb = max(nb, 2)
+    return dict(n_batches=nb, batch_length=n / nb, wanted_length=wanted, short_batches=bool(short), dof=nb - 1)
+
+
+def batch_means_ci95(values, n_batches: Optional[int] = None, tau_int: Optional[float] = None,
+                     **plan_kwargs) -> Dict[str, object]:
+    """Mean of a correlated series (first axis = time) with a batch-means 95 % half-width,
+    the batch count from :func:`batch_plan` (tau_int measured by
+    :func:`integrated_autocorrelation_time` unless given; for a 2-D series the largest over
+    the columns) or fixed by ``n_batches``. Batches are contiguous and of near-equal length;
+    half-width = t_{0.975, n_b - 1} sd(batch means) / sqrt(n_b).
+    Returns ``mean``, ``ci95``, ``batch_means`` (n_b, ...), ``n_batches``, ``dof``, ``tau_int``."""
+    a = np.asarray(values, dtype=float)
+    if a.shape[0] < 2:
+        raise ValueError("batch_means_ci95: need at least 2 samples")
+    if tau_int is None:
+        cols = a.reshape(a.shape[0], -1)
+        taus = [integrated_autocorrelation_time(cols[:, j])["tau_int"] for j in range(cols.shape[1])
+                if np.isfinite(cols[:, j]).sum() >= 4]
+        tau_int = max(taus) if taus else 1.0
+    if n_batches is None:
+        plan = batch_plan(a.shape[0], tau_int, **plan_kwargs)
+    else:
+        nb = max(2, min(int(n_batches), a.shape[0]))
+        plan = dict(n_batches=nb, batch_length=a.shape[0] / nb, dof=nb - 1, short_batches=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        blocks = np.array([np.nanmean(a[idx], axis=0) for idx in batch_indices(a.shape[0], plan["n_batches"])])
+        nb = plan["n_batches"]
+        ci = t975(nb - 1) * np.std(blocks, axis=0, ddof=1) / math.sqrt(nb)
+        mean = np.nanmean(a, axis=0)
+    return dict(mean=mean, ci95=ci, batch_means=blocks, n_batches=nb, dof=nb - 1, tau_int=float(tau_int),
+                batch_length=plan["batch_length"], short_batches=plan["short_batches"])
