@@ -5,9 +5,14 @@ Eq. 1:  W = C rho_b sqrt(g) (D_o - k d_p)^(5/2)
 
 W mass flow rate (kg/s), D_o orifice diameter, d_p particle diameter, rho_b = phi rho_p the
 bulk density (eq. 26 without the gas term), g = |gravity|. C and k are fitted jointly by
-weighted nonlinear least squares (weights 1/sigma_i², sigma_i = ci95_i / t_{0.975, 9} from each
-run's batch-means interval); the 95 % intervals come from the covariance scaled by the
-reduced chi-square, with Student-t on n - 2 degrees of freedom.
+weighted nonlinear least squares (weights 1/sigma_i², sigma_i = ci95_i / t_{0.975, dof_i} from
+each run's batch-means interval and its dof, ``mass_flow_rate_dof``; CI_DOF = 9 where a run
+did not record it); the 95 % intervals come from the covariance scaled by the reduced
+chi-square, with Student-t on n - 2 degrees of freedom. C and k are strongly correlated
+(a larger k with a larger C fits nearly as well): ``C_k_correlation`` = cov(C, k) /
+sqrt(var C var k) is reported with the free fit, and beside it the one-parameter fit with k
+held at ``k_fixed`` (default 1.5, the thesis' value): W_i = C B_i, B_i = rho_b sqrt(g)
+(D_o,i - k d)^(5/2), weighted least squares, half-width t_{0.975, n-1} sqrt(chi2_red / sum w B²).
 
 Un-choking: when the orifice approaches the tube diameter the tube no longer chokes the
 flow, the points leave the Beverloo curve and the tube goes dilute. At the large-orifice end
@@ -20,12 +25,12 @@ orifice of the same tube is excluded too.
 from __future__ import annotations
 
 import math
-from typing import Dict, List, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
 from tubeflow.flowrate import CI_DOF
-from tubeflow.stats import clean_sigma, fit_curve, sigma_from_ci95
+from tubeflow.stats import clean_sigma, fit_curve, sigma_from_ci95, t975
 
 
 def beverloo_mass_flow_rate(orifice_diameter, C: float, k: float, bulk_density, particle_diameter,
@@ -39,13 +44,28 @@ def _as_arrays(n, *values):
     return [np.array(np.broadcast_to(np.asarray(v, dtype=float), (n,))) for v in values]
 
 
+def flow_rate_sigma(mass_flow_rate_ci95, mass_flow_rate_dof=None, n: Optional[int] = None) -> np.ndarray:
+    """Standard errors of the runs' flow rates from their 95 % half-widths and the dof each was
+    made with (per point; NaN or None -> :data:`tubeflow.flowrate.CI_DOF`)."""
+    ci = np.asarray(mass_flow_rate_ci95, dtype=float)
+    n = ci.size if n is None else n
+    ci = np.array(np.broadcast_to(ci, (n,)), dtype=float)
+    if mass_flow_rate_dof is None:
+        return np.asarray(sigma_from_ci95(ci, CI_DOF), dtype=float)
+    dof = np.array(np.broadcast_to(np.asarray(mass_flow_rate_dof, dtype=float), (n,)), dtype=float)
+    dof = np.where(np.isfinite(dof) & (dof >= 1), dof, CI_DOF)
+    return np.array([c / t975(k) if np.isfinite(c) else np.nan for c, k in zip(ci, dof)])
+
+
 def fit_beverloo(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle_diameter,
-                 bulk_density, g: float = 9.81, C0: float = 0.6, k0: float = 1.5) -> Dict[str, object]:
+                 bulk_density, g: float = 9.81, C0: float = 0.6, k0: float = 1.5,
+                 mass_flow_rate_dof=None) -> Dict[str, object]:
     """Joint weighted fit of eq. 1's C and k.
 
     Arrays (or scalars broadcast over the points): orifice_diameter (m), mass_flow_rate (kg/s),
-    mass_flow_rate_ci95 (kg/s, the weights), particle_diameter (m), bulk_density (kg/m³).
-    Returns C, k, C_ci95, k_ci95, cov (2x2), chi2_reduced, dof, r2, n_points.
+    mass_flow_rate_ci95 (kg/s, the weights), particle_diameter (m), bulk_density (kg/m³),
+    mass_flow_rate_dof (the half-widths' dof; default CI_DOF). Returns C, k, C_ci95, k_ci95,
+    cov (2x2), C_k_correlation, chi2_reduced, dof, r2, n_points.
     Raises ValueError with fewer than 3 points (no interval with 2 parameters and 2 points).
     """
     Do = np.asarray(orifice_diameter, dtype=float)
@@ -54,7 +74,7 @@ def fit_beverloo(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle
     if n < 3:
         raise ValueError(f"Beverloo fit needs at least 3 orifice sizes, got {n}")
     k_max = 0.999 * float(np.min(Do / d))
-    sigma = clean_sigma(sigma_from_ci95(ci, CI_DOF), n)
+    sigma = clean_sigma(flow_rate_sigma(ci, mass_flow_rate_dof, n), n)
 
     def model(idx, C, k):
         i = idx.astype(int)
@@ -76,9 +96,37 @@ def fit_beverloo(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle
     if best is None:
         raise ValueError("Beverloo fit did not converge")
     fit = best[1]
+    cov = np.asarray(fit["cov"], dtype=float)
+    corr = float(cov[0, 1] / math.sqrt(cov[0, 0] * cov[1, 1])) if (np.all(np.isfinite(cov)) and
+                                                                    cov[0, 0] > 0 and cov[1, 1] > 0) else float("nan")
     return dict(C=fit["params"]["C"], k=fit["params"]["k"], C_ci95=fit["ci95"]["C"], k_ci95=fit["ci95"]["k"],
-                cov=fit["cov"].tolist(), chi2_reduced=fit["chi2_reduced"], dof=fit["dof"], r2=fit["r2"],
-                n_points=int(n))
+                cov=fit["cov"].tolist(), C_k_correlation=corr, chi2_reduced=fit["chi2_reduced"], dof=fit["dof"],
+                r2=fit["r2"], n_points=int(n))
+
+
+def fit_beverloo_k_fixed(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle_diameter,
+                         bulk_density, k_fixed: float = 1.5, g: float = 9.81,
+                         mass_flow_rate_dof=None) -> Dict[str, object]:
+    """Eq. 1 with k held at ``k_fixed``: C by weighted least squares (module docstring).
+
+    W_i = C B_i, B_i = rho_b sqrt(g) (D_o,i - k d)^(5/2); C = sum(w B W) / sum(w B²), w = 1/sigma²;
+    half-width t_{0.975, n-1} sqrt(chi2_red / sum(w B²)) (the weights' scale set by the scatter,
+    as in the free fit). Points with D_o <= k d are skipped. Returns C, C_ci95, k (= k_fixed),
+    chi2_reduced, dof, r2, n_points. Raises ValueError with fewer than 2 usable points.
+    """
+    Do = np.asarray(orifice_diameter, dtype=float)
+    n = Do.size
+    W, ci, d, rho = _as_arrays(n, mass_flow_rate, mass_flow_rate_ci95, particle_diameter, bulk_density)
+    B = beverloo_mass_flow_rate(Do, 1.0, k_fixed, rho, d, g)
+    good = np.isfinite(W) & (B > 0)
+    if good.sum() < 2:
+        raise ValueError(f"Beverloo fit with k = {k_fixed} needs at least 2 orifices above k d, got {int(good.sum())}")
+    sig = flow_rate_sigma(ci, mass_flow_rate_dof, n)[good]
+    s = clean_sigma(sig, int(good.sum()))
+    fit = fit_curve(lambda x, C: C * x, B[good], W[good], p0=[float(np.median(W[good] / B[good]))], sigma=s,
+                    names=["C"])
+    return dict(C=fit["params"]["C"], C_ci95=fit["ci95"]["C"], k=float(k_fixed), chi2_reduced=fit["chi2_reduced"],
+                dof=fit["dof"], r2=fit["r2"], n_points=int(good.sum()))
 
 
 def _prediction(fit: Dict[str, object], Do, rho, d, g):
@@ -94,7 +142,8 @@ def _prediction(fit: Dict[str, object], Do, rho, d, g):
 
 def detect_unchoking(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle_diameter,
                      bulk_density, g: float = 9.81, packing_fraction=None, group=None,
-                     n_sigma: float = 4.0, dilute_drop: float = 0.05, min_points: int = 3) -> Dict[str, object]:
+                     n_sigma: float = 4.0, dilute_drop: float = 0.05, min_points: int = 3,
+                     mass_flow_rate_dof=None) -> Dict[str, object]:
     """Iteratively exclude the un-choked take-off at the large-orifice end (module docstring).
 
     ``group`` labels the tube (e.g. the tube diameter) of each point; ``packing_fraction``
@@ -108,7 +157,8 @@ def detect_unchoking(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, part
     W, ci, d, rho = _as_arrays(n, mass_flow_rate, mass_flow_rate_ci95, particle_diameter, bulk_density)
     phi = _as_arrays(n, np.nan if packing_fraction is None else packing_fraction)[0]
     grp = np.zeros(n) if group is None else np.asarray(group, dtype=float)
-    sigma = clean_sigma(sigma_from_ci95(ci, CI_DOF), n)
+    dofs = None if mass_flow_rate_dof is None else np.array(np.broadcast_to(np.asarray(mass_flow_rate_dof, float), (n,)))
+    sigma = clean_sigma(flow_rate_sigma(ci, dofs, n), n)
     sigma = np.full(n, np.nan) if sigma is None else sigma
     dense = float(np.nanmedian(phi)) if np.isfinite(phi).any() else float("nan")
     included = np.ones(n, dtype=bool)
@@ -125,7 +175,8 @@ def detect_unchoking(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, part
             others[i] = False
             if others.sum() >= min_points:
                 try:
-                    f = fit_beverloo(Do[others], W[others], ci[others], d[others], rho[others], g)
+                    f = fit_beverloo(Do[others], W[others], ci[others], d[others], rho[others], g,
+                                     mass_flow_rate_dof=None if dofs is None else dofs[others])
                 except ValueError:
                     f = None
                 if f is not None:
@@ -157,20 +208,25 @@ def detect_unchoking(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, part
 
 def beverloo_analysis(points: Sequence[Dict[str, float]], g: float = 9.81,
                       fallback_packing_fraction: float = 0.6, n_sigma: float = 4.0,
-                      dilute_drop: float = 0.05) -> Dict[str, object]:
+                      dilute_drop: float = 0.05, k_fixed: float = 1.5) -> Dict[str, object]:
     """Fit eq. 1 to per-run points (dicts with orifice_diameter, mass_flow_rate,
-    mass_flow_rate_ci95, particle_diameter, tube_diameter, density, packing_fraction).
+    mass_flow_rate_ci95, particle_diameter, tube_diameter, density, packing_fraction, and
+    optionally mass_flow_rate_dof: the half-width's dof, else CI_DOF).
 
     rho_b = phi rho_p with phi the mean measured tube packing fraction of the choked runs
     (``fallback_packing_fraction`` if no run has packing data; stated in the result).
-    Returns the report's ``beverloo`` block: C, k, C_ci95, k_ci95, unchoked_orifice_diameter,
+    Returns the report's ``beverloo`` block: C, k, C_ci95, k_ci95, C_k_correlation (free fit),
+    C_k_fixed, C_k_fixed_ci95, k_fixed (the fit with k held), unchoked_orifice_diameter,
     bulk_density, packing_fraction, packing_fraction_source, g, points (with ``included``).
     """
     if len(points) < 3:
         raise ValueError(f"Beverloo fit needs at least 3 runs with a flow rate, got {len(points)}")
     P = {k: np.array([float(p.get(k, np.nan)) for p in points]) for k in
          ("orifice_diameter", "mass_flow_rate", "mass_flow_rate_ci95", "particle_diameter",
-          "tube_diameter", "density", "packing_fraction")}
+          "tube_diameter", "density", "packing_fraction", "mass_flow_rate_dof")}
+    P["mass_flow_rate_dof"] = np.array([np.nan if p.get("mass_flow_rate_dof") is None else float(p["mass_flow_rate_dof"])
+                                        for p in points])
+    dof = P["mass_flow_rate_dof"]
     phi = P["packing_fraction"]
     have_phi = np.isfinite(phi)
     if have_phi.any():
@@ -182,13 +238,18 @@ def beverloo_analysis(points: Sequence[Dict[str, float]], g: float = 9.81,
     rho_b = phi_used * P["density"]
     unch = detect_unchoking(P["orifice_diameter"], P["mass_flow_rate"], P["mass_flow_rate_ci95"],
                             P["particle_diameter"], rho_b, g, packing_fraction=phi, group=P["tube_diameter"],
-                            n_sigma=n_sigma, dilute_drop=dilute_drop)
+                            n_sigma=n_sigma, dilute_drop=dilute_drop, mass_flow_rate_dof=dof)
     inc = np.array(unch["included"])
     if have_phi[inc].any():  # re-evaluate phi on the choked runs only
         phi_used = float(phi[inc & have_phi].mean())
         rho_b = phi_used * P["density"]
     fit = fit_beverloo(P["orifice_diameter"][inc], P["mass_flow_rate"][inc], P["mass_flow_rate_ci95"][inc],
-                       P["particle_diameter"][inc], rho_b[inc], g)
+                       P["particle_diameter"][inc], rho_b[inc], g, mass_flow_rate_dof=dof[inc])
+    try:
+        fk = fit_beverloo_k_fixed(P["orifice_diameter"][inc], P["mass_flow_rate"][inc], P["mass_flow_rate_ci95"][inc],
+                                  P["particle_diameter"][inc], rho_b[inc], k_fixed, g, mass_flow_rate_dof=dof[inc])
+    except ValueError as exc:
+        fk = dict(C=None, C_ci95=None, chi2_reduced=None, dof=None, r2=None, n_points=0, reason=str(exc))
     pts = []
     for i, p in enumerate(points):
         q = dict(p)
@@ -196,11 +257,18 @@ def beverloo_analysis(points: Sequence[Dict[str, float]], g: float = 9.81,
         q["bulk_density"] = float(rho_b[i])
         q["beverloo_prediction"] = float(beverloo_mass_flow_rate(P["orifice_diameter"][i], fit["C"], fit["k"],
                                                                  rho_b[i], P["particle_diameter"][i], g))
+        q["beverloo_prediction_k_fixed"] = (float(beverloo_mass_flow_rate(P["orifice_diameter"][i], fk["C"], k_fixed,
+                                                                          rho_b[i], P["particle_diameter"][i], g))
+                                            if fk["C"] is not None else None)
         pts.append(q)
     return dict(C=fit["C"], k=fit["k"], C_ci95=fit["C_ci95"], k_ci95=fit["k_ci95"],
+                C_k_correlation=fit["C_k_correlation"], C_k_fixed=fk["C"], C_k_fixed_ci95=fk["C_ci95"],
+                k_fixed=float(k_fixed), k_fixed_fit=dict(chi2_reduced=fk["chi2_reduced"], dof=fk["dof"], r2=fk["r2"],
+                                                         n_points=fk["n_points"], reason=fk.get("reason")),
                 unchoked_orifice_diameter=unch["unchoked_orifice_diameter"],
                 unchoked_per_tube_diameter={str(k): v for k, v in unch["per_group"].items()},
                 excluded=unch["excluded"], chi2_reduced=fit["chi2_reduced"], dof=fit["dof"], r2=fit["r2"],
                 cov=fit["cov"], n_points=fit["n_points"], bulk_density=float(np.mean(rho_b[inc])),
                 packing_fraction=phi_used, packing_fraction_source=source, g=g,
-                weights="1/sigma^2, sigma = mass_flow_rate_ci95 / t_{0.975, 9} (10 batch means)", points=pts)
+                weights="1/sigma^2, sigma = mass_flow_rate_ci95 / t_{0.975, mass_flow_rate_dof} "
+                        f"(each run's batch-means dof; {CI_DOF} where not recorded)", points=pts)

@@ -3,20 +3,26 @@ to the crossings stored in ``samples.h5``, plus the mass flux and the M(t) serie
 from __future__ import annotations
 
 import math
-from typing import Dict
+from typing import Dict, Optional
 
-from tubeflow.flowrate import (N_BATCHES, batch_means, cumulative_mass, detect_steady_window,  # noqa: F401
-                               steady_flow_rate)
+from tubeflow.flowrate import (N_BATCHES, StoppingRule, batch_means, cumulative_mass,  # noqa: F401
+                               detect_steady_window, steady_flow_rate)
 
 
-def analyse_flow_rate(samples, n_batches: int = N_BATCHES) -> Dict[str, object]:
+def analyse_flow_rate(samples, n_batches: Optional[int] = None,
+                      stopped_by_target: Optional[float] = None) -> Dict[str, object]:
     """Flow rate of one discharge sample file (a :class:`postproc.io.SampleFile`).
 
     The opening time is the first ``/system_samples`` time (else the first crossing), the
     record ends at the last sample or crossing flushed to the file (a running or killed run
     is analysed up to there). Adds to :func:`steady_flow_rate`'s result the mass flux per
     tube cross-section G = W / (pi D_t^2 / 4) (kg m^-2 s^-1) and its interval, the series
-    t, M(t) for the figure, and ``record`` = [t_open, t_end].
+    t, M(t) for the figure, ``record`` = [t_open, t_end], and ``mass_flow_rate_dof`` (the dof
+    of the half-width, for converting it to a standard error). ``n_batches`` None: the batch
+    count from the measured correlation time. ``stopped_by_target`` = f: the run was stopped
+    by the interval rule with target fraction f (:class:`tubeflow.flowrate.StoppingRule`), so
+    the reported half-width is widened the same way, max(h, f W) (the raw one is kept as
+    ``mass_flow_rate_ci95_batch_means``).
     """
     samples.require("orifice_crossings", ["time", "mass"], min_rows=1, analysis="flowrate")
     oc = samples.read("orifice_crossings", ["time", "mass"])
@@ -27,6 +33,9 @@ def analyse_flow_rate(samples, n_batches: int = N_BATCHES) -> Dict[str, object]:
         if ts.size:
             t_open, t_end = min(t_open, float(ts.min())), max(t_end, float(ts.max()))
     res = steady_flow_rate(t, m, t_start=t_open, t_end=t_end, n_batches=n_batches)
+    if stopped_by_target:
+        res = StoppingRule(stopped_by_target).report(res)
+    res["mass_flow_rate_dof"] = res["dof"]
     area = math.pi * samples.tube_diameter ** 2 / 4.0
     res["mass_flux"] = res["mass_flow_rate"] / area
     res["mass_flux_ci95"] = res["mass_flow_rate_ci95"] / area

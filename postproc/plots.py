@@ -72,8 +72,17 @@ def beverloo(bev: Dict, path: str) -> str:
                             mfc=c if inc else "none", capsize=3,
                             label=f"D_t = {D * 1e3:.2f} mm" + ("" if inc else " (un-choked, excluded)"))
         do = np.linspace(min(p["orifice_diameter"] for p in g) * 0.9, max(p["orifice_diameter"] for p in g) * 1.05, 200)
+        first = D == groups[0]
         ax.plot(do * 1e3, beverloo_mass_flow_rate(do, bev["C"], bev["k"], g[0]["bulk_density"], g[0]["particle_diameter"],
-                                                  bev["g"]) * 1e3, color=c, lw=1)
+                                                  bev["g"]) * 1e3, color=c, lw=1,
+                label=(f"free fit: C = {bev['C']:.3f} ± {bev['C_ci95']:.3f}, k = {bev['k']:.2f} ± {bev['k_ci95']:.2f}"
+                       + (f" (corr. {bev['C_k_correlation']:+.2f})" if bev.get("C_k_correlation") is not None else ""))
+                if first else None)
+        if bev.get("C_k_fixed") is not None:
+            ax.plot(do * 1e3, beverloo_mass_flow_rate(do, bev["C_k_fixed"], bev["k_fixed"], g[0]["bulk_density"],
+                                                      g[0]["particle_diameter"], bev["g"]) * 1e3, color=c, lw=1, ls="--",
+                    label=(f"k fixed at {bev['k_fixed']:g}: C = {bev['C_k_fixed']:.3f} ± {bev['C_k_fixed_ci95']:.3f}"
+                           if first else None))
     if bev.get("unchoked_orifice_diameter"):
         ax.axvline(bev["unchoked_orifice_diameter"] * 1e3, color="0.5", ls=":", label="un-choking")
     ax.set_xlabel("orifice diameter D_o [mm]")

@@ -25,6 +25,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from tubeflow.flowrate import CI_DOF
+
 from . import __version__, plots
 from .beverloo import beverloo_analysis
 from .contacts import analyse_contacts
@@ -62,7 +64,9 @@ class Options:
     unchoke_dilute_drop: float = 0.05
     static_fraction: float = 0.2      # fill stage: use the last 20 % of the record
     max_frames: int = 40
-    n_batches: int = 10
+    n_batches: int = 10               # time averages of wall/slab samples
+    flow_rate_batches: Optional[int] = None   # None: batch count from the measured correlation time
+    k_fixed: float = 1.5              # Beverloo fit with k held (beside the free fit)
     exclude_bottom: Optional[float] = None
 
 
@@ -104,6 +108,18 @@ def _blank_record(run: Run) -> Dict[str, object]:
     return rec
 
 
+def _stop_target(run: Run) -> Optional[float]:
+    """The target fraction if the run was stopped by the interval rule (``stop_reason``
+    "ci_target" in summary.json or the file's provenance), else None."""
+    reason = run.summary.get("stop_reason") or (run.samples.provenance.get("stop_reason") if run.samples else None)
+    if reason != "ci_target":
+        return None
+    f = _num(run.summary.get("target_ci95_fraction"))
+    if f is None and run.samples is not None:
+        f = _num(run.samples.parameters.get("target_ci95_fraction"))
+    return f if f and f > 0 else None
+
+
 def _window_for(rec: Dict, run: Run):
     if rec.get("steady_window"):
         return rec["steady_window"]
@@ -124,18 +140,29 @@ def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] =
         return res
     rec["data"] = _attempt(rec, "data", s.completeness)
     if "flowrate" in steps:
-        fr = _attempt(rec, "flowrate", lambda: analyse_flow_rate(s, n_batches=opts.n_batches))
+        target = _stop_target(run)
+        fr = _attempt(rec, "flowrate", lambda: analyse_flow_rate(s, n_batches=opts.flow_rate_batches,
+                                                                 stopped_by_target=target))
         if fr is not None:
             res.raw["flowrate"] = fr
             rec.update(mass_flow_rate=fr["mass_flow_rate"], mass_flow_rate_ci95=fr["mass_flow_rate_ci95"],
+                       mass_flow_rate_dof=fr["mass_flow_rate_dof"], mass_flow_rate_n_batches=fr["n_batches"],
+                       mass_flow_rate_correlation_time=fr["correlation_time"],
+                       mass_flow_rate_batch_length=fr["batch_length"], mass_flow_rate_slope=fr["slope_rate"],
                        mass_flux=fr["mass_flux"], mass_flux_ci95=fr["mass_flux_ci95"], steady_window=fr["steady_window"],
                        n_crossings=fr["n_crossings"], n_crossings_in_window=fr["n_crossings_in_window"],
                        record=fr["record"], flow_rate_source="orifice crossings")
+            if target:
+                rec["mass_flow_rate_ci95_batch_means"] = fr["mass_flow_rate_ci95_batch_means"]
+                rec["mass_flow_rate_interval"] = (f"stopped by the interval rule (target {target}): reported "
+                                                  "half-width max(batch means, target x rate)")
         elif _num(run.summary.get("mass_flow_rate")) is not None:
             area = math.pi * s.tube_diameter ** 2 / 4
             w = float(run.summary["mass_flow_rate"])
             ci = _num(run.summary.get("mass_flow_rate_ci95"))
+            dof = _num(run.summary.get("mass_flow_rate_dof"))
             rec.update(mass_flow_rate=w, mass_flow_rate_ci95=ci, mass_flux=w / area,
+                       mass_flow_rate_dof=int(dof) if dof is not None else CI_DOF,
                        mass_flux_ci95=ci / area if ci is not None else None, flow_rate_source="summary.json")
         rec["summary_mass_flow_rate"] = _num(run.summary.get("mass_flow_rate"))
     window = _window_for(rec, run)
@@ -350,10 +377,12 @@ def build_report(paths: Sequence[str], out_dir: str, analyses: Sequence[str] = A
         runs=[r.record for r in results], fill={os.path.basename(k): v.record for k, v in fills.items()})
 
     # --- Beverloo ---------------------------------------------------------------------
-    report["beverloo"] = dict(C=None, k=None, C_ci95=None, k_ci95=None, unchoked_orifice_diameter=None)
+    report["beverloo"] = dict(C=None, k=None, C_ci95=None, k_ci95=None, unchoked_orifice_diameter=None,
+                              C_k_correlation=None, C_k_fixed=None, C_k_fixed_ci95=None, k_fixed=opts.k_fixed)
     if "beverloo" in analyses:
         pts = [dict(run=_run_label(r), orifice_diameter=r.record["orifice_diameter"], mass_flow_rate=r.record["mass_flow_rate"],
                     mass_flow_rate_ci95=r.record["mass_flow_rate_ci95"] if r.record["mass_flow_rate_ci95"] is not None else float("nan"),
+                    mass_flow_rate_dof=r.record.get("mass_flow_rate_dof"),
                     particle_diameter=r.record["particle_diameter"], tube_diameter=r.record["tube_diameter"],
                     density=r.record["density"],
                     packing_fraction=r.record["packing_fraction"] if r.record["packing_fraction"] is not None else float("nan"))
@@ -361,12 +390,14 @@ def build_report(paths: Sequence[str], out_dir: str, analyses: Sequence[str] = A
         g = ok[0].run.samples.g if ok else 9.81
         try:
             bev = beverloo_analysis(pts, g=g, fallback_packing_fraction=opts.fallback_packing_fraction,
-                                    n_sigma=opts.unchoke_sigma, dilute_drop=opts.unchoke_dilute_drop)
+                                    n_sigma=opts.unchoke_sigma, dilute_drop=opts.unchoke_dilute_drop,
+                                    k_fixed=opts.k_fixed)
             report["beverloo"] = bev
             figures.append(plots.beverloo(bev, os.path.join(out_dir, "beverloo.png")))
             tables.append(write_csv(os.path.join(out_dir, "beverloo_points.csv"), {
                 k: [p.get(k) for p in bev["points"]] for k in
-                ("run", "orifice_diameter", "mass_flow_rate", "mass_flow_rate_ci95", "beverloo_prediction",
+                ("run", "orifice_diameter", "mass_flow_rate", "mass_flow_rate_ci95", "mass_flow_rate_dof",
+                 "beverloo_prediction", "beverloo_prediction_k_fixed",
                  "packing_fraction", "bulk_density", "included", "tube_diameter", "particle_diameter")}))
         except ValueError as exc:
             report["beverloo"]["skipped"] = str(exc)

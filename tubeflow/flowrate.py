@@ -6,17 +6,22 @@ this module, so the scene and the report use one definition of "the flow rate".
 Method
 ------
 1. Discharged mass M(t) is the cumulative sum of crossing masses (orifice plane, downward).
-2. Steady window [t0, t1] (:func:`detect_steady_window`): the crossings are binned; the
-   plateau is the median bin rate over the middle half of the record; the window is the
-   contiguous run of bins around the middle with no significant deviation from the plateau
-   (single bins beyond 3 sigma, or adjacent pairs beyond 2 sigma of their mean, sigma from the
-   counts' Fano factor and at least ``rel_tol`` of the plateau). This cuts the start-up
-   transient and the end when the funnel runs dry (or a late clog). Two passes refine it.
-3. Rate = least-squares slope of M(t) over the window (the thesis: "particles crossing the
-   orifice per time", eq. 1's left-hand side).
-4. 95 % interval from *batch means*: the window is cut into ``n_batches`` equal batches, the
-   rate of each is mass / duration, and the half-width is t_{0.975, n-1} s / sqrt(n). (The fit
-   residuals of M(t) are strongly correlated and would understate the interval.)
+2. Steady window [t0, t1] (:func:`detect_steady_window`, details in :func:`steady_window_bins`):
+   the crossings are binned; only the outer thirds of the record may be trimmed (start-up
+   transient, funnel running dry, late clog); a group of 1..3 adjacent bins is flagged when
+   it deviates from the plateau beyond a Bonferroni/Student-t threshold whose spread is the
+   measured Fano factor of the counts over that many bins (so bursty, correlated flows are
+   not cut for their own fluctuations). False-cut rate on stationary records <= 5 %.
+3. Rate and interval from one estimator, batch means (:func:`flow_rate_batches`): the window
+   is cut into n_b equal batches, W = mass in the window / its duration = mean of the batch
+   rates, half-width t_{0.975, n_b - 1} sd(batch rates) / sqrt(n_b). The batch length is
+   >= 5 integrated autocorrelation times of the crossing counts (and >= 25 crossings), with
+   10 <= n_b <= 30, so the half-width has 9..29 dof (reported as ``dof``; use it with
+   :func:`tubeflow.stats.sigma_from_ci95`). The least-squares slope of M(t) is kept as
+   ``slope_rate`` for comparison only (its residuals are strongly correlated).
+4. Stopping on a target precision (:class:`StoppingRule`): a stricter internal target and a
+   widened reported interval keep the reported intervals honest although the stop depends
+   on the data.
 """
 from __future__ import annotations
 
@@ -25,7 +30,8 @@ from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .stats import BATCH_TAU_FACTOR, MAX_BATCHES, MIN_BATCHES, batch_plan, integrated_autocorrelation_time
+from .stats import (BATCH_TAU_FACTOR, MAX_BATCHES, MIN_BATCHES, batch_plan, integrated_autocorrelation_time,
+                    t_quantile)
 from .stats import t975 as _t975
 
 #: the fixed batch count of :func:`batch_means` when asked for one (old default)
@@ -175,8 +181,7 @@ def steady_window_bins(times: Sequence[float], masses: Sequence[float], t_start:
 
 
 def _t_quantile(q: float, dof: float) -> float:
-    from scipy.stats import t as student_t
-    return float(student_t.ppf(q, max(dof, 1.0)))
+    return t_quantile(q, round(max(dof, 1.0) * 4) / 4)   # quarter-dof grid: cached
 
 
 def detect_steady_window(times: Sequence[float], masses: Sequence[float], t_start: float = 0.0,
@@ -296,3 +301,107 @@ def steady_flow_rate(times: Sequence[float], masses: Sequence[float], t_start: f
                 steady_window=[float(t0), float(t1)], n_crossings_in_window=int(sel.sum()),
                 n_batches=int(bm["n_batches"]), batch_length=float(bm["batch_length"]),
                 correlation_time=bm["correlation_time"], short_batches=bm["short_batches"], slope_rate=slope)
+
+
+class StoppingRule:
+    """The interval-based stopping rule of a discharge: stop once the flow rate is known to
+    ``target_fraction`` (95 % half-width / rate), with an interval that stays honest although
+    the stop was chosen by looking at the data.
+
+    Why a plain rule is biased: checking "half-width <= f W" repeatedly and stopping at the
+    first success stops preferentially where the estimated half-width happens to be small,
+    so the reported batch-means interval covers the true rate less often than 95 %.
+
+    Remedy (stricter internal target + widened reported interval): the rule stops at the
+    first check t >= ``min_time`` (after the opening) with at least ``min_crossings``
+    crossings where the batch-means half-width h (dof = n_batches - 1) satisfies
+
+        h <= kappa f W,   kappa = 1 / (1 + z / sqrt(2 dof))   (z = ``selection_z`` = 1;
+                                                               kappa = 0.81..0.88 for 9..29 dof)
+
+    (sd(h)/h ~ 1/sqrt(2 dof): the target is shrunk by z standard deviations of the estimated
+    half-width; ``internal_factor`` fixes kappa instead), and it then *reports* the half-width
+    max(h, f W) = f W, the interval the user asked for, which is >= h / kappa. The widening
+    absorbs the selection: measured in ``tests/test_coverage_stopping.py`` on 200 runs each of
+    Poisson and of bursty, correlated streams, the reported intervals cover the true rate in
+    >= 94 % (raw batch-means intervals at the stop: about 90 %). The cost is a longer run:
+    about 1/kappa² = 1.3-1.5 x the simulated time a (biased) plain rule would take. The raw
+    half-width is kept as ``mass_flow_rate_ci95_batch_means``. ``target_fraction`` <= 0
+    switches the rule off.
+
+    The scene calls :meth:`check` every ``stop_check_interval`` with the crossing times
+    relative to the opening (``t_open`` = 0) and the current time ``t_now``.
+    """
+
+    def __init__(self, target_fraction: float, min_time: float = 0.0, internal_factor: Optional[float] = None,
+                 min_crossings: int = 60, selection_z: float = 1.0):
+        if internal_factor is not None and not 0 < internal_factor <= 1:
+            raise ValueError(f"StoppingRule: internal_factor = {internal_factor!r} must be in (0, 1]")
+        self.target_fraction = float(target_fraction)
+        self.min_time = float(min_time)
+        self.internal_factor = None if internal_factor is None else float(internal_factor)
+        self.min_crossings = int(min_crossings)
+        self.selection_z = float(selection_z)
+
+    def factor(self, dof: int) -> float:
+        """The internal factor kappa: fixed if given, else 1 / (1 + z / sqrt(2 dof)) (z =
+        ``selection_z``), i.e. the target shrunk by z relative standard deviations of the
+        half-width estimate (sd(h)/h ~ 1/sqrt(2 dof))."""
+        if self.internal_factor is not None:
+            return self.internal_factor
+        return 1.0 / (1.0 + self.selection_z / math.sqrt(2.0 * max(int(dof), 1)))
+
+    @property
+    def active(self) -> bool:
+        return self.target_fraction > 0
+
+    def estimate(self, times: Sequence[float], masses, t_open: float, t_now: float) -> Optional[Dict[str, object]]:
+        """:func:`steady_flow_rate` of the record so far (None if there is too little data)."""
+        try:
+            return steady_flow_rate(times, masses, t_start=t_open, t_end=t_now)
+        except ValueError:
+            return None
+
+    def report(self, est: Dict[str, object]) -> Dict[str, object]:
+        """The estimate of a run stopped by this rule, with the widened reported interval."""
+        out = dict(est)
+        f = self.target_fraction
+        out["mass_flow_rate_ci95_batch_means"] = est["mass_flow_rate_ci95"]
+        out["mass_flow_rate_ci95"] = max(float(est["mass_flow_rate_ci95"]), f * float(est["mass_flow_rate"]))
+        out["stopping_rule"] = dict(target_fraction=f, internal_factor=self.factor(est["dof"]), min_time=self.min_time,
+                                    reported="max(batch-means half-width, target_fraction * rate)")
+        return out
+
+    def check(self, times: Sequence[float], masses, t_open: float, t_now: float) -> Tuple[bool, Optional[Dict]]:
+        """(stop, estimate): ``stop`` True when the rule is met; ``estimate`` is then the
+        reported estimate (:meth:`report`), otherwise the current raw estimate (or None)."""
+        if not self.active or t_now - t_open < self.min_time or len(times) < self.min_crossings:
+            return False, None
+        est = self.estimate(times, masses, t_open, t_now)
+        if est is None or not est["mass_flow_rate"] > 0:
+            return False, est
+        if est["mass_flow_rate_ci95"] <= self.factor(est["dof"]) * self.target_fraction * est["mass_flow_rate"]:
+            return True, self.report(est)
+        return False, est
+
+
+def run_stopping_rule(rule: StoppingRule, times: Sequence[float], masses, t_max: float, check_interval: float,
+                      t_open: float = 0.0) -> Tuple[float, Optional[Dict[str, object]], bool]:
+    """Apply ``rule`` to a recorded discharge as the scene would: checks at t_open + k
+    ``check_interval`` on the crossings seen so far, up to ``t_max``. Returns (stop time,
+    estimate, stopped_by_rule); if the rule never fires the estimate is the one at t_max
+    (a run ended by its time limit)."""
+    t = np.sort(np.asarray(times, dtype=float))
+    m = np.broadcast_to(np.asarray(masses, dtype=float), t.shape) if np.ndim(masses) else masses
+    k = max(1, int(math.ceil((rule.min_time) / check_interval - 1e-9)))
+    while True:
+        t_now = t_open + k * check_interval
+        if t_now > t_max + 1e-12:
+            break
+        n = int(np.searchsorted(t, t_now, side="right"))
+        stop, est = rule.check(t[:n], m[:n] if np.ndim(m) else m, t_open, t_now)
+        if stop:
+            return t_now, est, True
+        k += 1
+    n = int(np.searchsorted(t, t_max, side="right"))
+    return t_max, rule.estimate(t[:n], m[:n] if np.ndim(m) else m, t_open, t_max), False

@@ -13,6 +13,7 @@ caller says the weights are absolute.
 """
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from typing import Callable, Dict, Optional, Sequence
@@ -29,8 +30,17 @@ def t975(dof) -> float:
         return Z975
     if dof < 1:
         raise ValueError(f"t975: degrees of freedom {dof} must be >= 1")
-    from scipy.stats import t as student_t
-    return float(student_t.ppf(0.975, dof))
+    return t_quantile(0.975, float(dof))
+
+
+@functools.lru_cache(maxsize=4096)
+def t_quantile(p: float, dof: float) -> float:
+    """Student-t quantile t_{p, dof} (cached: the tests and the detector ask for few values).
+    ``dof`` = inf gives the normal quantile."""
+    from scipy.stats import norm, t as student_t
+    if dof == math.inf:
+        return float(norm.ppf(p))
+    return float(student_t.ppf(p, dof))
 
 
 def sigma_from_ci95(ci95, dof=None):
