@@ -160,6 +160,9 @@ class SampleFile:
 
     # -- tables ---------------------------------------------------------------------------
     def has(self, table: str, min_rows: int = 1) -> bool:
+        """True if the file holds ``table`` with at least ``min_rows`` rows. Optional tables
+        (``ring_samples``, ``reinsertions``: schema version 2; a version-1 file, or a run without
+        rings or recirculation, lacks them) simply answer False."""
         return table in self._lengths and self._lengths[table] >= min_rows
 
     def length(self, table: str) -> int:
@@ -216,7 +219,7 @@ class SampleFile:
 
     # -- what is there --------------------------------------------------------------------
     def time_span(self, table: str):
-        if not self.has(table) or "time" not in schema.TABLES[table]["columns"]:
+        if not self.has(table) or "time" not in schema.TABLES.get(table, {}).get("columns", {}):
             return None
         t = self.read(table, ["time"])["time"]
         return [float(t.min()), float(t.max())] if t.size else None
@@ -226,7 +229,7 @@ class SampleFile:
         for t in self.tables:
             self.require(t, min_rows=0)
         spans = {t: self.time_span(t) for t in ("orifice_crossings", "wall_samples", "slab_samples",
-                                                 "system_samples", "plane_crossings")
+                                                 "system_samples", "plane_crossings", "ring_samples", "reinsertions")
                  if t in self.tables}
         last = max((s[1] for s in spans.values() if s), default=None)
         status = self.status

@@ -99,8 +99,9 @@ def velocity_profiles(runs: Sequence[Dict], path: str) -> str:
     for c, r in zip(_colors(len(runs)), runs):
         v = r["velocity"]
         prof, fit, d = v["profile"], v["gaussian"], r["particle_diameter"]
+        src = " (ring samples)" if v.get("source") == "ring_samples" else ""
         ax.errorbar(prof["r"] / d, prof["velocity"], yerr=prof["velocity_ci95"], fmt="o", ms=3, color=c, capsize=2,
-                    label=f"{_label(r)}, R² = {fit['r2']:.3f}")
+                    label=f"{_label(r)}{src}, R² = {fit['r2']:.3f}")
         rr = np.linspace(0, r["tube_radius"] - d / 2, 200)
         ax.plot(rr / d, gaussian_profile(rr, fit["A"], fit["B"], fit["Y"], fit["Z"]), color=c, lw=1)
         vm = v["characteristics"].get("mean_velocity_from_flow_rate")
@@ -133,14 +134,22 @@ def normalised_profiles(runs: Sequence[Dict], path: str) -> str:
 
 
 def packing_profiles(entries: Sequence[Dict], path: str) -> str:
-    """Radial packing fraction: exact sphere–annulus volumes (lines) vs centroid counting (dots)."""
+    """Radial packing fraction: exact sphere–annulus volumes of snapshots (lines) vs centroid
+    counting (crosses), and the time average of ``/ring_samples`` with its interval (circles)."""
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     for c, e in zip(_colors(len(entries)), entries):
         d = e["particle_diameter"]
-        ex, ce = e["packing"]["exact"], e["packing"]["centroid"]
-        ax.step(np.r_[ex["r_lower"], ex["r_upper"][-1]] / d, np.r_[ex["phi"], ex["phi"][-1]], where="post", color=c,
-                label=f"{e['label']}: exact, area-avg {ex['area_averaged']:.3f}")
-        ax.plot(ce["r_mid"] / d, ce["phi"], "x", color=c, ms=4, label=f"{e['label']}: centroid counting")
+        if e.get("packing"):
+            ex, ce = e["packing"]["exact"], e["packing"]["centroid"]
+            ax.step(np.r_[ex["r_lower"], ex["r_upper"][-1]] / d, np.r_[ex["phi"], ex["phi"][-1]], where="post", color=c,
+                    label=f"{e['label']}: exact (snapshots), area-avg {ex['area_averaged']:.3f}")
+            ax.plot(ce["r_mid"] / d, ce["phi"], "x", color=c, ms=4, label=f"{e['label']}: centroid counting")
+        if e.get("rings"):
+            pr = e["rings"]["profile"]
+            mid = 0.5 * (np.asarray(pr["r_lower"]) + np.asarray(pr["r_upper"]))
+            ax.errorbar(mid / d, pr["phi"], yerr=pr["phi_ci95"], fmt="o", ms=3, color=c, mfc="none", capsize=2,
+                        label=f"{e['label']}: ring samples (time average), area-avg "
+                              f"{e['rings']['packing']['area_averaged']:.3f}")
     ax.set_xlabel("r / d")
     ax.set_ylabel("packing fraction phi")
     ax.set_title("Radial packing fraction: exact volumes vs centroid counting", fontsize=10)

@@ -33,6 +33,7 @@ from .contacts import analyse_contacts
 from .flowrate import analyse_flow_rate
 from .io import Collection, Run, SampleFileError, discover
 from .packing import analyse_packing_profile, bulk_density, tube_packing_fraction
+from .profiles import analyse_ring_profiles, has_ring_samples
 from .rheology import rheology_summary, run_rheology
 from .velocity import analyse_velocity_profile, ring_edges
 from .walls import analyse_walls
@@ -176,32 +177,51 @@ def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] =
                                   "the fill's packing fraction" if fill_phi else
                                   f"fallback packing fraction {opts.fallback_packing_fraction}")
     edges = ring_edges(s.tube_radius, s.particle_diameter, opts.ring_core_width, opts.ring_wall_width, opts.ring_wall_zone)
+    rings = has_ring_samples(s)
     if "velocity" in steps:
-        v = _attempt(rec, "velocity_profile", lambda: analyse_velocity_profile(
+        # primary profile: /ring_samples (schema v2) when the file has it; the plane-crossing
+        # profile is kept as a second, independent estimate ("..._plane_crossings")
+        ring = None
+        if rings:
+            ring = _attempt(rec, "ring_profiles", lambda: analyse_ring_profiles(
+                s, window=window, mass_flow_rate=rec["mass_flow_rate"], bulk_density=rec["bulk_density"]))
+        v = _attempt(rec, "velocity_profile" + ("_plane_crossings" if rings else ""), lambda: analyse_velocity_profile(
             s, window=window, edges=edges, average=opts.velocity_average, mass_flow_rate=rec["mass_flow_rate"],
             bulk_density=rec["bulk_density"]))
-        if v is not None:
+        if ring is not None:
+            res.raw["velocity"] = ring
+            _velocity_into(rec, ring, "solid-volume weighted (ring_samples)", "")
+            rec["profile_source"] = "ring_samples"
+            if v is not None:
+                res.raw["velocity_plane_crossings"] = v
+                _velocity_into(rec, v, opts.velocity_average, "_plane_crossings")
+        elif v is not None:
             res.raw["velocity"] = v
-            g, ch = v["gaussian"], v["characteristics"]
-            rec["gaussian"] = dict(A=g["A"], B=g["B"], Y=g["Y"], Z=g["Z"], r2=g["r2"],
-                                   ci95={k: _num(x) for k, x in g["ci95"].items()}, n_rings=g["n_points"])
-            rec["velocity"] = {k: ch[k] for k in ("slip_velocity", "slip_velocity_ci95", "centre_velocity",
-                                                  "centre_velocity_ci95", "axis_velocity", "mean_velocity_from_flow_rate",
-                                                  "wall_shear_rate", "wall_shear_rate_ci95", "shear_band_thickness",
-                                                  "band_level", "slip_radius")}
-            rec["velocity"]["n_crossings"] = v["n_crossings"]
-            rec["velocity"]["average"] = opts.velocity_average
-            rec["shear_band_thickness_d"] = ch["shear_band_thickness_d"]
-            rec["shear_band_thickness_d_ci95"] = ch["shear_band_thickness_d_ci95"]
+            _velocity_into(rec, v, opts.velocity_average, "")
+            rec["profile_source"] = "plane_crossings"
     if "packing_profile" in steps:
         pp = _attempt(rec, "packing_profile", lambda: analyse_packing_profile(s, edges, window=window or _record_tail(s, opts),
                                                                               max_frames=opts.max_frames))
+        ring = res.raw.get("velocity") if res.raw.get("velocity", {}).get("source") == "ring_samples" else None
+        if ring is None and rings:
+            ring = _attempt(rec, "ring_profiles", lambda: analyse_ring_profiles(s, window=window))
+        if ring is not None:
+            res.raw["packing_rings"] = ring
+            p = ring["profile"]
+            rec["packing_profile"] = dict(area_averaged=ring["packing"]["area_averaged"],
+                                          area_averaged_ci95=ring["packing"]["area_averaged_ci95"],
+                                          phi=p["phi"], phi_ci95=p["phi_ci95"], r_lower=p["r_lower"], r_upper=p["r_upper"],
+                                          n_samples=ring["n_samples"], n_batches=ring["n_batches"],
+                                          ring_zone=ring["ring_zone"], source="ring_samples")
         if pp is not None:
             res.raw["packing"] = pp
-            rec["packing_profile"] = dict(area_averaged=pp["exact"]["area_averaged"],
-                                          area_averaged_ci95=pp["exact"]["area_averaged_ci95"],
-                                          centroid_area_averaged=pp["centroid"]["area_averaged"],
-                                          n_frames=pp["exact"]["n_frames"], z_range=pp["exact"]["z_range"])
+            snap = dict(area_averaged=pp["exact"]["area_averaged"], area_averaged_ci95=pp["exact"]["area_averaged_ci95"],
+                        centroid_area_averaged=pp["centroid"]["area_averaged"], n_frames=pp["exact"]["n_frames"],
+                        z_range=pp["exact"]["z_range"])
+            if ring is not None:
+                rec["packing_profile_snapshots"] = dict(snap, source="snapshots (exact sphere-annulus volumes)")
+            else:
+                rec["packing_profile"] = snap
     if "walls" in steps:
         w = _attempt(rec, "walls", lambda: analyse_walls(s, rec["bulk_density"], window=window,
                                                          exclude_bottom=opts.exclude_bottom, n_batches=opts.n_batches))
@@ -233,6 +253,25 @@ def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] =
                                 phi_variation=wv["phi_variation"], flow_max_over_mean=wv["flow_max_over_mean"],
                                 flow_min=wv["flow_min"], n_samples=int(wv["time"].size))
     return res
+
+
+def _velocity_into(rec: Dict, v: Dict, average: str, suffix: str) -> None:
+    """The report fields of a velocity-profile analysis; ``suffix`` "" for the primary one."""
+    g, ch = v["gaussian"], v["characteristics"]
+    rec["gaussian" + suffix] = dict(A=g["A"], B=g["B"], Y=g["Y"], Z=g["Z"], r2=g["r2"],
+                                    ci95={k: _num(x) for k, x in g["ci95"].items()}, n_rings=g["n_points"],
+                                    interval=g.get("interval"))
+    if "ci95_fit" in g and g.get("n_batch_fits"):
+        rec["gaussian" + suffix]["ci95_fit_covariance"] = {k: _num(x) for k, x in g["ci95_fit"].items()}
+    vel = {k: ch[k] for k in ("slip_velocity", "slip_velocity_ci95", "centre_velocity", "centre_velocity_ci95",
+                              "axis_velocity", "mean_velocity_from_flow_rate", "wall_shear_rate", "wall_shear_rate_ci95",
+                              "shear_band_thickness", "band_level", "slip_radius")}
+    vel["n_crossings"] = v.get("n_crossings")
+    vel["average"] = average
+    vel["source"] = v.get("source", "plane_crossings")
+    rec["velocity" + suffix] = vel
+    rec["shear_band_thickness_d" + suffix] = ch["shear_band_thickness_d"]
+    rec["shear_band_thickness_d" + suffix + "_ci95"] = ch["shear_band_thickness_d_ci95"]
 
 
 def _record_tail(s, opts: Options):
@@ -444,21 +483,31 @@ def build_report(paths: Sequence[str], out_dir: str, analyses: Sequence[str] = A
             figures.append(plots.velocity_profiles(vel, os.path.join(out_dir, "velocity_profiles.png")))
             figures.append(plots.normalised_profiles(vel, os.path.join(out_dir, "velocity_profiles_normalised.png")))
             for r in results:
-                if "velocity" in r.raw:
-                    p = r.raw["velocity"]["profile"]
-                    tables.append(write_csv(os.path.join(out_dir, f"velocity_profile_{_safe(_run_label(r))}.csv"), {
-                        "r_lower": p["r_lower"], "r_upper": p["r_upper"], "r_mean": p["r"], "velocity": p["velocity"],
-                        "velocity_ci95": p["velocity_ci95"], "normalised": p["normalised"], "count": p["count"]}))
-        pk = [r for r in list(fills.values()) + results if "packing" in r.raw]
+                for key, tag in (("velocity", ""), ("velocity_plane_crossings", "_plane_crossings")):
+                    if key not in r.raw:
+                        continue
+                    p = r.raw[key]["profile"]
+                    cols = {"r_lower": p["r_lower"], "r_upper": p["r_upper"], "r_mean": p["r"], "velocity": p["velocity"],
+                            "velocity_ci95": p["velocity_ci95"], "normalised": p["normalised"], "count": p["count"]}
+                    if "phi" in p:
+                        cols.update(phi=p["phi"], phi_ci95=p["phi_ci95"])
+                    tables.append(write_csv(os.path.join(out_dir, f"velocity_profile{tag}_{_safe(_run_label(r))}.csv"), cols))
+        pk = [r for r in list(fills.values()) + results if "packing" in r.raw or "packing_rings" in r.raw]
         if pk:
             figures.append(plots.packing_profiles(
-                [dict(label=_run_label(r), packing=r.raw["packing"], particle_diameter=r.record["particle_diameter"])
-                 for r in pk], os.path.join(out_dir, "packing_profiles.png")))
+                [dict(label=_run_label(r), packing=r.raw.get("packing"), rings=r.raw.get("packing_rings"),
+                      particle_diameter=r.record["particle_diameter"]) for r in pk],
+                os.path.join(out_dir, "packing_profiles.png")))
             for r in pk:
-                ex, ce = r.raw["packing"]["exact"], r.raw["packing"]["centroid"]
-                tables.append(write_csv(os.path.join(out_dir, f"packing_profile_{_safe(_run_label(r))}.csv"), {
-                    "r_lower": ex["r_lower"], "r_upper": ex["r_upper"], "phi_exact": ex["phi"], "phi_exact_ci95": ex["phi_ci95"],
-                    "phi_centroid": ce["phi"]}))
+                if "packing" in r.raw:
+                    ex, ce = r.raw["packing"]["exact"], r.raw["packing"]["centroid"]
+                    tables.append(write_csv(os.path.join(out_dir, f"packing_profile_{_safe(_run_label(r))}.csv"), {
+                        "r_lower": ex["r_lower"], "r_upper": ex["r_upper"], "phi_exact": ex["phi"],
+                        "phi_exact_ci95": ex["phi_ci95"], "phi_centroid": ce["phi"]}))
+                if "packing_rings" in r.raw:
+                    p = r.raw["packing_rings"]["profile"]
+                    tables.append(write_csv(os.path.join(out_dir, f"packing_profile_rings_{_safe(_run_label(r))}.csv"), {
+                        "r_lower": p["r_lower"], "r_upper": p["r_upper"], "phi": p["phi"], "phi_ci95": p["phi_ci95"]}))
     if "walls" in analyses or "rheology" in analyses:
         wl = [r for r in list(fills.values()) + results if "walls" in r.raw]
         if wl:

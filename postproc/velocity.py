@@ -23,7 +23,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.stats import batch_indices, fit_curve, propagate, t975
+from tubeflow.stats import Z975, batch_indices, fit_curve, propagate, t975
 
 
 def ring_edges(tube_radius: float, particle_diameter: float, core_width: float = 0.5,
@@ -103,28 +103,89 @@ def gaussian_profile(r, A: float, B: float, Y: float, Z: float):
     return A * np.exp(-((np.asarray(r, dtype=float) - B) / Y) ** 2) + Z
 
 
-def fit_gaussian_profile(r, velocity, velocity_ci95=None, tube_radius: Optional[float] = None) -> Dict[str, object]:
+_GL8_X, _GL8_W = np.polynomial.legendre.leggauss(8)
+
+
+def ring_mean_radius(r_lower, r_upper) -> np.ndarray:
+    """Area-weighted mean radius of annuli r_lower <= r < r_upper: (2/3)(r2³ - r1³)/(r2² - r1²)."""
+    r1, r2 = np.asarray(r_lower, dtype=float), np.asarray(r_upper, dtype=float)
+    return 2.0 / 3.0 * (r2 ** 3 - r1 ** 3) / (r2 ** 2 - r1 ** 2)
+
+
+def ring_averaged_gaussian(r_lower, r_upper, A: float, B: float, Y: float, Z: float) -> np.ndarray:
+    """Eq. 22 averaged over each annulus with the area weight r (what a ring average of a
+    uniformly filled ring measures): int v(r) r dr / int r dr, 8-point Gauss-Legendre per ring."""
+    r1, r2 = np.asarray(r_lower, dtype=float), np.asarray(r_upper, dtype=float)
+    h = 0.5 * (r2 - r1)
+    rr = (0.5 * (r1 + r2))[:, None] + h[:, None] * _GL8_X[None, :]
+    w = _GL8_W[None, :] * rr
+    return np.sum(w * gaussian_profile(rr, A, B, Y, Z), axis=1) / np.sum(w, axis=1)
+
+
+def _gaussian_jacobian(r, A, B, Y, Z):
+    """d eq.22 / d(A, B, Y, Z) at r, shape r.shape + (4,)."""
+    r = np.asarray(r, dtype=float)
+    u = (r - B) / Y
+    e = np.exp(-u * u)
+    return np.stack([e, A * e * 2 * u / Y, A * e * 2 * u * u / Y, np.ones_like(r)], axis=-1)
+
+
+def _ring_gaussian_jacobian(r_lower, r_upper, A, B, Y, Z):
+    """Jacobian of :func:`ring_averaged_gaussian`, shape (n_rings, 4)."""
+    r1, r2 = np.asarray(r_lower, dtype=float), np.asarray(r_upper, dtype=float)
+    h = 0.5 * (r2 - r1)
+    rr = (0.5 * (r1 + r2))[:, None] + h[:, None] * _GL8_X[None, :]
+    w = _GL8_W[None, :] * rr
+    return np.sum(w[:, :, None] * _gaussian_jacobian(rr, A, B, Y, Z), axis=1) / np.sum(w, axis=1)[:, None]
+
+
+def fit_gaussian_profile(r, velocity, velocity_ci95=None, tube_radius: Optional[float] = None,
+                         ring_bounds: Optional[Sequence[Sequence[float]]] = None,
+                         batch_velocities=None) -> Dict[str, object]:
     """Fit eq. 22 to a ring profile (NaN rings dropped), weighted by the rings' intervals
     when given. Several starts (B at the axis, mid-radius, the profile maximum); the best
-    is kept. Returns A, B, Y, Z, their ``ci95`` dict, ``cov``, ``r2``, ``n_points``."""
+    is kept. Returns A, B, Y, Z, their ``ci95`` dict, ``cov``, ``r2``, ``n_points``.
+
+    ``ring_bounds`` = (r_lower, r_upper): the data are ring averages, and the model is eq. 22
+    averaged over each ring (:func:`ring_averaged_gaussian`) instead of its value at r.
+
+    ``batch_velocities`` (n_batches, n_rings): the same profile from each of n_b contiguous
+    time batches (long enough to be nearly independent). The parameter intervals are then
+    batch means of the fit: every batch profile is fitted the same way (started from the
+    full fit), and ci95 = t_{0.975, n_ok - 1} sd(p_b) / sqrt(n_ok) over the n_ok batch fits
+    that converged; ``cov`` = cov(p_b) / n_ok. This stays honest when the rings fluctuate
+    together (e.g. the whole profile scales with the flow rate), which the covariance of the
+    one fit, scaled by the scatter of the rings about the curve, cannot see; that interval is
+    kept as ``ci95_fit``. ``interval`` says which one ``ci95`` is.
+    """
     r = np.asarray(r, dtype=float)
     v = np.asarray(velocity, dtype=float)
     good = np.isfinite(r) & np.isfinite(v)
     sig = None
     if velocity_ci95 is not None:
         sig = np.asarray(velocity_ci95, dtype=float)[good]
+    if ring_bounds is not None:
+        lo = np.asarray(ring_bounds[0], dtype=float)[good]
+        hi = np.asarray(ring_bounds[1], dtype=float)[good]
+        model = lambda idx, A, B, Y, Z: ring_averaged_gaussian(lo[idx.astype(int)], hi[idx.astype(int)], A, B, Y, Z)
+        jac = lambda idx, A, B, Y, Z: _ring_gaussian_jacobian(lo[idx.astype(int)], hi[idx.astype(int)], A, B, Y, Z)
+    else:
+        model = None
+        jac = _gaussian_jacobian
     r, v = r[good], v[good]
     if r.size < 5:
         raise ValueError(f"Gaussian fit (eq. 22) needs at least 5 rings with data, got {r.size}")
+    x = np.arange(r.size, dtype=float) if model is not None else r
+    func = model if model is not None else gaussian_profile
     R = tube_radius if tube_radius else float(r.max())
+    bounds = ([-np.inf, -2 * R, 1e-3 * R, -np.inf], [np.inf, 2 * R, 20 * R, np.inf])
     vmin, vmax = float(v.min()), float(v.max())
     best = None
     for B0 in (0.0, 0.5 * R, float(r[np.argmax(v)])):
         for Y0 in (0.3 * R, 0.7 * R, 1.5 * R):
             try:
-                f = fit_curve(gaussian_profile, r, v, p0=[vmax - vmin + 1e-9, B0, Y0, vmin], sigma=sig,
-                              bounds=([-np.inf, -2 * R, 1e-3 * R, -np.inf], [np.inf, 2 * R, 20 * R, np.inf]),
-                              names=["A", "B", "Y", "Z"])
+                f = fit_curve(func, x, v, p0=[vmax - vmin + 1e-9, B0, Y0, vmin], sigma=sig, bounds=bounds,
+                              names=["A", "B", "Y", "Z"], jac=jac)
             except ValueError:
                 continue
             w = 1.0 if sig is None or not np.all(np.isfinite(sig) & (sig > 0)) else sig
@@ -135,8 +196,38 @@ def fit_gaussian_profile(r, velocity, velocity_ci95=None, tube_radius: Optional[
         raise ValueError("Gaussian fit (eq. 22) did not converge")
     f = best[1]
     out = dict(f["params"])
-    out.update(r2=f["r2"], ci95=f["ci95"], cov=f["cov"].tolist(), n_points=int(r.size), popt=f["popt"].tolist())
+    out.update(r2=f["r2"], ci95=f["ci95"], ci95_fit=dict(f["ci95"]), cov=f["cov"].tolist(), n_points=int(r.size),
+               popt=f["popt"].tolist(), interval="fit covariance scaled by the scatter of the rings (t, n - 4 dof)")
+    if batch_velocities is not None:
+        out.update(_batch_fit_intervals(func, x, np.asarray(batch_velocities, dtype=float)[:, good], sig, f["popt"],
+                                        bounds, ["A", "B", "Y", "Z"], jac=jac))
     return out
+
+
+def _batch_fit_intervals(func, x, batches, sig, p_full, bounds, names, jac=None) -> Dict[str, object]:
+    """Batch means of a fit's parameters: fit each batch's profile (from the full fit's
+    parameters), ci95 = t_{0.975, n-1} sd / sqrt(n), cov = cov / n over the converged fits."""
+    ps = []
+    for vb in batches:
+        ok = np.isfinite(vb)
+        if ok.sum() < len(names) + 1:
+            continue
+        try:
+            fb = fit_curve(func, x[ok], vb[ok], p0=list(p_full), sigma=None if sig is None else sig[ok], bounds=bounds,
+                           names=names, jac=jac)
+        except ValueError:
+            continue
+        ps.append(fb["popt"])
+    n_ok = len(ps)
+    if n_ok < 3:
+        return dict(n_batch_fits=n_ok, interval="fit covariance (too few batch fits converged)")
+    P = np.array(ps)
+    cov = np.cov(P, rowvar=False) / n_ok
+    half = t975(n_ok - 1) * np.sqrt(np.diag(cov))
+    return dict(ci95=dict(zip(names, map(float, half))), cov=cov.tolist(), n_batch_fits=n_ok, ci95_dof=n_ok - 1,
+                batch_params={k: P[:, i].tolist() for i, k in enumerate(names)},
+                cov_propagation=(cov * (t975(n_ok - 1) / Z975) ** 2).tolist(),
+                interval=f"batch means of the fit over {n_ok} time batches (t, {n_ok - 1} dof)")
 
 
 _GRID = np.linspace(0.0, 1.0, 2001)
@@ -182,7 +273,8 @@ def profile_characteristics(fit: Dict[str, object], tube_radius: float, particle
     Intervals by Monte Carlo over the fit covariance.
     """
     p = np.asarray(fit["popt"] if "popt" in fit else [fit[k] for k in "ABYZ"], dtype=float)
-    cov = np.asarray(fit.get("cov", np.full((4, 4), np.nan)), dtype=float)
+    # batch-fit intervals carry a t-scaled covariance for the (normal) Monte Carlo propagation
+    cov = np.asarray(fit.get("cov_propagation", fit.get("cov", np.full((4, 4), np.nan))), dtype=float)
     rs = tube_radius - 0.5 * particle_diameter
 
     def shear_rate(q):

@@ -171,7 +171,8 @@ def snapshot_tables(frames: Sequence[Dict[str, np.ndarray]], times: Sequence[flo
 # ---------------------------------------------------------------------------------------
 # files and folders
 # ---------------------------------------------------------------------------------------
-def _schema_columns(table: str, cols: Dict[str, np.ndarray], n_segments: int, n_slabs: int) -> Dict[str, object]:
+def _schema_columns(table: str, cols: Dict[str, np.ndarray], n_segments: int, n_slabs: int,
+                    n_rings: int = 0) -> Dict[str, object]:
     """The columns ``schema.TABLES[table]`` defines, from ``cols``; a column the generator
     does not provide is zero-filled (so the helper follows the current schema)."""
     n = len(next(iter(cols.values())))
@@ -180,7 +181,8 @@ def _schema_columns(table: str, cols: Dict[str, np.ndarray], n_segments: int, n_
         if c in cols:
             v = np.asarray(cols[c])
         else:
-            width = n_segments if (table, c) in schema.PER_SEGMENT else n_slabs if (table, c) in schema.PER_SLAB else None
+            width = n_segments if (table, c) in schema.PER_SEGMENT else n_slabs if (table, c) in schema.PER_SLAB else \
+                n_rings if (table, c) in schema.PER_RING else None
             v = np.array([""] * n, dtype=object) if dt == "str" else np.zeros((n,) if width is None else (n, width), dtype=dt)
         out[c] = v.tolist() if v.ndim > 1 else v
     return out
@@ -194,13 +196,14 @@ def write_samples(path: str, stage: str, geo: Dict[str, float], arrays: Dict[str
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     n_segments = arrays["wall_segment_area"].size
     n_slabs = arrays["slab_volume"].size
+    n_rings = int(arrays["ring_volume"].size) if "ring_volume" in arrays else 0
     prov = dict(parameters_json=json.dumps(dict(particle_diameter=geo["particle_diameter"])),
                 yade_version="synthetic", python_version="3", git_commit="synthetic",
                 tubeflow_version="0", seed=seed, dt=1e-5, stage=stage, n_inserted=n_inserted)
     w = SampleWriter(path, stage=stage, n_segments=n_segments, n_slabs=n_slabs, geometry=geo,
-                     geometry_arrays=arrays, provenance=prov)
+                     geometry_arrays=arrays, provenance=prov, n_rings=n_rings)
     for t, cols in tables.items():
-        w.add_rows(t, **_schema_columns(t, cols, n_segments, n_slabs))
+        w.add_rows(t, **_schema_columns(t, cols, n_segments, n_slabs, n_rings))
     if status == "running":
         w.flush()
         w.f.close()
@@ -401,3 +404,54 @@ def ar1_series(n: int, n_columns: int, phi: float, rng) -> np.ndarray:
     e = rng.standard_normal((n, n_columns))
     e[1:] *= math.sqrt(1.0 - phi * phi)
     return lfilter([1.0], [1.0, -phi], e, axis=0)
+
+
+# ---------------------------------------------------------------------------------------
+# schema version 2: /ring_samples (coarse-grained radial profiles)
+# ---------------------------------------------------------------------------------------
+def ring_geometry(geo: Dict[str, float], edges: Sequence[float], z_lower: float, z_upper: float):
+    """/geometry datasets ring_r_inner, ring_r_outer, ring_volume and attributes
+    ring_zone_z_lower/upper (returned as (arrays, attrs)) for rings with ``edges`` (m)."""
+    e = np.asarray(edges, dtype=float)
+    vol = np.pi * (e[1:] ** 2 - e[:-1] ** 2) * (z_upper - z_lower)
+    return (dict(ring_r_inner=e[:-1], ring_r_outer=e[1:], ring_volume=vol),
+            dict(ring_zone_z_lower=float(z_lower), ring_zone_z_upper=float(z_upper), feed="batch"))
+
+
+def ring_average(profile: Callable, r_lower, r_upper, n: int = 2001) -> np.ndarray:
+    """Area-weighted ring averages int f(r) r dr / int r dr of ``profile`` (trapezoid, n points)."""
+    out = []
+    for a, b in zip(np.asarray(r_lower, float), np.asarray(r_upper, float)):
+        r = np.linspace(a, b, n)
+        w = r * profile(r)
+        out.append(np.trapz(w, r) / np.trapz(r, r))
+    return np.array(out)
+
+
+def ring_sample_arrays(n_samples: int, ring_volume, phi_rings, velocity_rings, rng, particle_diameter: float = 0.001,
+                       ar: float = 0.8, phi_rel: float = 0.03, phi_common: float = 0.01, v_rel: float = 0.05,
+                       v_common: float = 0.04) -> Dict[str, np.ndarray]:
+    """Time-correlated ``/ring_samples`` columns with planted time-averaged profiles.
+
+    phi_j(t) = phi_j (1 + phi_common X_0(t) + phi_rel X_j(t)), downward speed
+    v_j(t) = v_j (1 + v_common Y_0(t) + v_rel Y_j(t)), with X, Y independent unit AR(1) series
+    (coefficient ``ar``; X_0, Y_0 common to all rings: the whole profile breathes with the
+    flow), solid_volume = phi_j(t) ring_volume_j, axial_volume_velocity = -v_j(t) solid_volume
+    (v_z < 0 downward), count = solid volume / particle volume. phi and v fluctuate
+    independently, so E[sum Q] / E[sum S] = -v_j: the planted velocity is the solid-volume-
+    weighted mean the analysis estimates."""
+    V = np.asarray(ring_volume, float)
+    m = V.size
+    X = ar1_series(n_samples, m + 1, ar, rng)
+    Y = ar1_series(n_samples, m + 1, ar, rng)
+    phi_t = np.asarray(phi_rings, float)[None, :] * (1 + phi_common * X[:, :1] + phi_rel * X[:, 1:])
+    v_t = np.asarray(velocity_rings, float)[None, :] * (1 + v_common * Y[:, :1] + v_rel * Y[:, 1:])
+    S = phi_t * V[None, :]
+    vp = math.pi * particle_diameter ** 3 / 6
+    return dict(solid_volume=S, axial_volume_velocity=-v_t * S, count=np.round(S / vp).astype(np.int32))
+
+
+def ring_samples_table(times, cols: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
+    times = np.asarray(times, float)
+    return dict(step=(times / 1e-5).astype(np.int64), time=times, count=cols["count"], solid_volume=cols["solid_volume"],
+                axial_volume_velocity=cols["axial_volume_velocity"])

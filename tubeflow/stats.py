@@ -73,12 +73,13 @@ def clean_sigma(sigma: Optional[Sequence[float]], n: int) -> Optional[np.ndarray
 
 def fit_curve(func: Callable, x, y, p0: Sequence[float], sigma=None, bounds=(-np.inf, np.inf),
               absolute_sigma: bool = False, names: Optional[Sequence[str]] = None,
-              maxfev: int = 20000) -> Dict[str, object]:
+              maxfev: int = 20000, jac: Optional[Callable] = None) -> Dict[str, object]:
     """Nonlinear least squares ``y ≈ func(x, *p)`` with 95 % parameter intervals.
 
     Returns ``params`` (dict name -> value), ``ci95`` (dict name -> half-width, NaN when the
     covariance is undefined, e.g. as many points as parameters), ``cov`` (array), ``dof``,
     ``r2`` (unweighted), ``chi2_reduced`` (with the weights, NaN if unweighted), ``popt``.
+    ``jac(x, *p)`` (n, p): the model's Jacobian, if known (faster, same result).
     Raises ValueError when the fit does not converge or there are fewer points than parameters.
     """
     from scipy.optimize import OptimizeWarning, curve_fit
@@ -93,8 +94,9 @@ def fit_curve(func: Callable, x, y, p0: Sequence[float], sigma=None, bounds=(-np
     try:
         with warnings.catch_warnings():  # an undefined covariance is reported as NaN intervals
             warnings.simplefilter("ignore", OptimizeWarning)
+            kw = dict(jac=jac) if jac is not None else {}
             popt, pcov = curve_fit(func, x, y, p0=p0, sigma=s, absolute_sigma=absolute_sigma and s is not None,
-                                   bounds=bounds, maxfev=maxfev)
+                                   bounds=bounds, maxfev=maxfev, **kw)
     except (RuntimeError, ValueError) as exc:
         raise ValueError(f"fit did not converge: {exc}") from None
     dof = n - p
