@@ -23,9 +23,9 @@ over both series — and 10 <= n_b <= 30; the same rule as the flow rate). Then
   half-width t_{0.975, n_b-1} sd_b(d_jb) / (sqrt(n_b) Sbar_j).
 
 The Gaussian (eq. 22) is fitted to the ring averages (the model averaged over each ring,
-:func:`postproc.velocity.ring_averaged_gaussian`), weighted by those intervals, and its
-parameter intervals are batch means of the fit (the profile of each batch fitted the same
-way), which stays honest when all rings fluctuate together (:func:`fit_gaussian_profile`).
+:func:`postproc.velocity.ring_averaged_gaussian`), unweighted, and its parameter intervals
+are batch means of the fit (the profile of each batch fitted the same way), which stays
+honest when all rings fluctuate together (:func:`postproc.velocity.fit_gaussian_profile`).
 """
 from __future__ import annotations
 

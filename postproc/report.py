@@ -67,6 +67,7 @@ class Options:
     max_frames: int = 40
     n_batches: int = 10               # time averages of wall/slab samples
     flow_rate_batches: Optional[int] = None   # None: batch count from the measured correlation time
+    wall_batches: Optional[int] = None        # None: batch count from the measured correlation time
     k_fixed: float = 1.5              # Beverloo fit with k held (beside the free fit)
     exclude_bottom: Optional[float] = None
 
@@ -224,7 +225,7 @@ def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] =
                 rec["packing_profile"] = snap
     if "walls" in steps:
         w = _attempt(rec, "walls", lambda: analyse_walls(s, rec["bulk_density"], window=window,
-                                                         exclude_bottom=opts.exclude_bottom, n_batches=opts.n_batches))
+                                                         exclude_bottom=opts.exclude_bottom, n_batches=opts.wall_batches))
         if w is not None:
             _walls_into(rec, res, w)
     if "velocity" in steps and "walls" in steps and rec.get("velocity") is not None:
@@ -321,7 +322,7 @@ def analyse_fill(run: Run, steps: set, opts: Options) -> RunResult:
                                           n_frames=pp["exact"]["n_frames"])
     if "walls" in steps:
         w = _attempt(rec, "walls", lambda: analyse_walls(s, rec["bulk_density"], window=tail,
-                                                         exclude_bottom=opts.exclude_bottom, n_batches=opts.n_batches))
+                                                         exclude_bottom=opts.exclude_bottom, n_batches=opts.wall_batches))
         if w is not None:
             _walls_into(rec, res, w)
     if "contacts" in steps:

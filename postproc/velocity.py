@@ -156,13 +156,16 @@ def fit_gaussian_profile(r, velocity, velocity_ci95=None, tube_radius: Optional[
     that converged; ``cov`` = cov(p_b) / n_ok. This stays honest when the rings fluctuate
     together (e.g. the whole profile scales with the flow rate), which the covariance of the
     one fit, scaled by the scatter of the rings about the curve, cannot see; that interval is
-    kept as ``ci95_fit``. ``interval`` says which one ``ci95`` is.
+    kept as ``ci95_fit``. ``interval`` says which one ``ci95`` is. With batches the fits are
+    unweighted (``velocity_ci95`` is ignored): ring intervals estimated from the same few
+    batches are noisy, and weights that follow the noise of the data make the batch fits
+    scatter less than the full fit errs (measured: coverage 92 % weighted, 95-97 % unweighted).
     """
     r = np.asarray(r, dtype=float)
     v = np.asarray(velocity, dtype=float)
     good = np.isfinite(r) & np.isfinite(v)
     sig = None
-    if velocity_ci95 is not None:
+    if velocity_ci95 is not None and batch_velocities is None:
         sig = np.asarray(velocity_ci95, dtype=float)[good]
     if ring_bounds is not None:
         lo = np.asarray(ring_bounds[0], dtype=float)[good]

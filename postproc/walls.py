@@ -26,7 +26,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.stats import fit_curve, time_average
+from tubeflow.stats import batch_indices, batch_plan, fit_curve, integrated_autocorrelation_time, t975, time_average
 
 
 def janssen_wall_stress(depth, mu_eff: float, saturation_length: float, bulk_density: float, g: float,
@@ -44,17 +44,28 @@ def mohr_coulomb_friction(shear_stress, normal_stress):
 
 
 def fit_janssen(depth, normal_stress, bulk_density: float, g: float, tube_radius: float,
-                normal_stress_ci95=None, fit_top_stress: bool = True) -> Dict[str, object]:
+                normal_stress_ci95=None, fit_top_stress: bool = True, batch_stresses=None) -> Dict[str, object]:
     """Fit the generalised eq. 24 to a wall normal-stress profile.
 
     Returns mu_eff, saturation_length (lambda, m), top_stress (Pa), their ci95, the
     saturation stress P_sat = rho_b g R / (2 mu_eff) with ci95, janssen_K = R / (2 mu_eff lambda),
     saturation_depth_95 = 3 lambda, r2, n_points.
+
+    ``batch_stresses`` (n_batches, n_points): the profile of each of n_b contiguous time
+    batches. The intervals are then batch means of the fit: each batch profile is fitted the
+    same way (started from the full fit), ci95 = t_{0.975, n_ok-1} sd(p_b) / sqrt(n_ok).
+    Wall stresses fluctuate together along the tube (the whole column loads and unloads), so
+    the scatter of the time-averaged segments about the curve, which scales the one fit's
+    covariance, understates the uncertainty; that interval is kept as ``<name>_ci95_fit``.
+    ``interval`` says which one ``<name>_ci95`` is. With batches the fits are unweighted
+    (``normal_stress_ci95`` is ignored): per-segment intervals estimated from the same few
+    batches are noisy, and weights that follow the noise of the data make the batch fits
+    scatter less than the full fit errs (measured: 0.78 x the true standard error).
     """
     z = np.asarray(depth, float)
     s = np.asarray(normal_stress, float)
     good = np.isfinite(z) & np.isfinite(s)
-    sig = None if normal_stress_ci95 is None else np.asarray(normal_stress_ci95, float)[good]
+    sig = None if (normal_stress_ci95 is None or batch_stresses is not None) else np.asarray(normal_stress_ci95, float)[good]
     z, s = z[good], s[good]
     n_par = 3 if fit_top_stress else 2
     if z.size < n_par + 1:
@@ -87,6 +98,27 @@ def fit_janssen(depth, normal_stress, bulk_density: float, g: float, tube_radius
     f = best[1]
     out = dict(f["params"])
     out.update({k + "_ci95": v for k, v in f["ci95"].items()})
+    out.update({k + "_ci95_fit": v for k, v in f["ci95"].items()})
+    out["interval"] = "fit covariance scaled by the scatter of the segments (t, n - p dof)"
+    if batch_stresses is not None:
+        bs = np.asarray(batch_stresses, float)[:, good]
+        ps = []
+        for sb in bs:
+            ok = np.isfinite(sb)
+            if ok.sum() < n_par + 1:
+                continue
+            try:
+                fb = fit_curve(func, z[ok], sb[ok], p0=list(f["popt"]), sigma=None if sig is None else sig[ok],
+                               bounds=bounds, names=names)
+            except ValueError:
+                continue
+            ps.append(fb["popt"])
+        if len(ps) >= 3:
+            P = np.array(ps)
+            half = t975(len(ps) - 1) * P.std(axis=0, ddof=1) / math.sqrt(len(ps))
+            out.update({k + "_ci95": float(h) for k, h in zip(names, half)})
+            out["interval"] = f"batch means of the fit over {len(ps)} time batches (t, {len(ps) - 1} dof)"
+            out["n_batch_fits"] = len(ps)
     if not fit_top_stress:
         out.update(top_stress=0.0, top_stress_ci95=0.0)
     mu, lam = out["mu_eff"], out["saturation_length"]
@@ -124,9 +156,47 @@ def wall_stress_series(samples, window: Optional[Sequence[float]] = None, last_f
     return t[sel], zm, samples.tube_length - zm, ws["normal_force"][sel] / area, ws["shear_force"][sel] / area
 
 
+def wall_batches(stress_series, n_batches: Optional[int] = None) -> int:
+    """Number of time batches for wall-stress batch means: ``n_batches`` if given (at most the
+    sample count), else :func:`tubeflow.stats.batch_plan` with the largest integrated
+    autocorrelation time over the segments' stress series."""
+    a = np.asarray(stress_series, float)
+    n = a.shape[0]
+    if n_batches is not None:
+        return int(max(1, min(n_batches, n)))
+    if n < 4:
+        return int(n)
+    taus = [integrated_autocorrelation_time(a[:, j])["tau_int"] for j in range(a.shape[1])
+            if np.isfinite(a[:, j]).sum() >= 8 and np.nanstd(a[:, j]) > 0]
+    return int(batch_plan(n, max(taus) if taus else 1.0)["n_batches"])
+
+
+def janssen_from_series(depth, normal_stress_series, bulk_density: float, g: float, tube_radius: float,
+                        n_batches: Optional[int] = None, fit_top_stress: Optional[bool] = None) -> Dict[str, object]:
+    """Time-averaged wall normal-stress profile (n_t, n_segments samples at ``depth``) and its
+    Janssen fit (eq. 24) with batch-fit intervals: the batches from :func:`wall_batches`, the
+    profile's intervals batch means, the fit's intervals batch means of the fit
+    (:func:`fit_janssen`). ``fit_top_stress`` None: free sigma_0 with >= 4 segments.
+    Returns ``janssen`` (None with ``janssen_error`` if the fit fails), ``mean``, ``ci95``,
+    ``n_batches``, ``batch_means``."""
+    sig = np.asarray(normal_stress_series, float)
+    z = np.asarray(depth, float)
+    nb = wall_batches(sig, n_batches)
+    ts = time_average(sig, nb)
+    batch_sig = np.array([np.nanmean(sig[i], axis=0) for i in batch_indices(sig.shape[0], nb)]) if nb >= 3 else None
+    out = dict(mean=ts["mean"], ci95=ts["ci95"], n_batches=nb, batch_means=batch_sig, janssen=None)
+    try:
+        out["janssen"] = fit_janssen(z, ts["mean"], bulk_density, g, tube_radius, ts["ci95"],
+                                     fit_top_stress=(z.size >= 4) if fit_top_stress is None else fit_top_stress,
+                                     batch_stresses=batch_sig)
+    except ValueError as exc:
+        out["janssen_error"] = str(exc)
+    return out
+
+
 def analyse_walls(samples, bulk_density: float, window: Optional[Sequence[float]] = None,
                   last_fraction: Optional[float] = None, exclude_bottom: Optional[float] = None,
-                  saturated_lengths: float = 3.0, n_batches: int = 10) -> Dict[str, object]:
+                  saturated_lengths: float = 3.0, n_batches: Optional[int] = None) -> Dict[str, object]:
     """Wall stress profiles, Janssen fit and eq. 23 in the saturated zone for one file.
 
     ``window``: time window (discharge: the steady window); ``last_fraction``: use the end of
@@ -134,27 +204,28 @@ def analyse_walls(samples, bulk_density: float, window: Optional[Sequence[float]
     lambda among the fitted segments; if the tube is shorter than that, the deepest third of
     the fitted segments is used and ``saturated`` is False. mu_eff (eq. 23) = mean tau_w /
     mean sigma_w over the zone, with a batch-means interval over time; ``saturated_pressure``
-    is the zone's mean sigma_w (the P of the inertial number).
+    is the zone's mean sigma_w (the P of the inertial number). Batches: ``n_batches``, or
+    (None) from the measured correlation time of the stresses (:func:`wall_batches`); the
+    Janssen intervals are batch means of the fit (:func:`fit_janssen`).
     """
     t, zm, depth, sig, tau = wall_stress_series(samples, window, last_fraction)
     g = samples.g_axial
     R = samples.tube_radius
-    nb = min(n_batches, t.size)
-    ts, tt = time_average(sig, nb), time_average(tau, nb)
     if exclude_bottom is None:
         do = samples.orifice_diameter
         exclude_bottom = do if math.isfinite(do) else 0.0
     use = zm >= exclude_bottom
+    nb = wall_batches(sig[:, use] if use.any() else sig, n_batches)
+    ts, tt = time_average(sig, nb), time_average(tau, nb)
     profile = dict(z=zm, depth=depth, normal_stress=ts["mean"], normal_stress_ci95=ts["ci95"],
                    normal_stress_std=ts["std"], shear_stress=tt["mean"], shear_stress_ci95=tt["ci95"],
                    shear_stress_std=tt["std"], used_in_fit=use, n_samples=int(t.size))
-    out = dict(profile=profile, exclude_bottom=float(exclude_bottom), bulk_density=bulk_density, g=g)
-    try:  # sigma_0 free with >= 4 segments; with 3, the plain two-parameter form
-        jf = fit_janssen(depth[use], ts["mean"][use], bulk_density, g, R, ts["ci95"][use],
-                         fit_top_stress=int(use.sum()) >= 4)
-    except ValueError as exc:
-        jf = None
-        out["janssen_error"] = str(exc)
+    out = dict(profile=profile, exclude_bottom=float(exclude_bottom), bulk_density=bulk_density, g=g, n_batches=nb)
+    # sigma_0 free with >= 4 segments; with 3, the plain two-parameter form
+    jr = janssen_from_series(depth[use], sig[:, use], bulk_density, g, R, n_batches=nb)
+    jf = jr["janssen"]
+    if jf is None:
+        out["janssen_error"] = jr.get("janssen_error", "no wall segment to fit")
     out["janssen"] = jf
     fitted = np.where(use)[0]
     if jf is not None and math.isfinite(jf["saturation_length"]):

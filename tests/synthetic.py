@@ -455,3 +455,14 @@ def ring_samples_table(times, cols: Dict[str, np.ndarray]) -> Dict[str, np.ndarr
     times = np.asarray(times, float)
     return dict(step=(times / 1e-5).astype(np.int64), time=times, count=cols["count"], solid_volume=cols["solid_volume"],
                 axial_volume_velocity=cols["axial_volume_velocity"])
+
+
+def correlated_profile_series(truth, n_samples: int, rng, ar: float = 0.6, common: float = 0.03,
+                              rel: float = 0.03) -> np.ndarray:
+    """(n_samples, n_points) samples of a profile ``truth`` with time-correlated multiplicative
+    noise: truth_j (1 + common X_0(t) + rel X_j(t)), X unit AR(1) series with coefficient ``ar``
+    (X_0 shared by all points: the whole profile fluctuates together, as wall stresses do when
+    the column loads and unloads). The time mean of every point is ``truth`` exactly."""
+    truth = np.asarray(truth, float)
+    X = ar1_series(n_samples, truth.size + 1, ar, rng)
+    return truth[None, :] * (1 + common * X[:, :1] + rel * X[:, 1:])
