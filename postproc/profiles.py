@@ -16,7 +16,7 @@ Over the n samples of the window:
 Intervals: the samples are correlated in time, so the window is cut into n_b equal
 contiguous batches (:func:`tubeflow.stats.batch_plan`: batch length >= 5 integrated
 autocorrelation times tau_int of the sample series — the largest tau_int over the rings and
-over both series — and 10 <= n_b <= 30; the same rule as the flow rate). Then
+over both series — and 10 <= n_b <= 20; the same rule as the flow rate). Then
 
 * phi_j: half-width t_{0.975, n_b-1} sd_b(phi_jb) / sqrt(n_b) (batch means of phi);
 * v_j (a ratio of means): linearised, d_jb = -Qbar_jb - v_j Sbar_jb = Sbar_jb (v_jb - v_j),

@@ -16,7 +16,7 @@ Method
    is cut into n_b equal batches, W = mass in the window / its duration = mean of the batch
    rates, half-width t_{0.975, n_b - 1} sd(batch rates) / sqrt(n_b). The batch length is
    >= 5 integrated autocorrelation times of the crossing counts (and >= 25 crossings), with
-   10 <= n_b <= 30, so the half-width has 9..29 dof (reported as ``dof``; use it with
+   10 <= n_b <= 20, so the half-width has 9..19 dof (reported as ``dof``; use it with
    :func:`tubeflow.stats.sigma_from_ci95`). The least-squares slope of M(t) is kept as
    ``slope_rate`` for comparison only (its residuals are strongly correlated).
 4. Stopping on a target precision (:class:`StoppingRule`): a stricter internal target and a
@@ -69,6 +69,18 @@ def _window_fano(t_sorted: np.ndarray, a: float, b: float, length: float, n_shif
     return fano, max(1.5 * ((b - a) / length - 1.0), 1.0)
 
 
+def _long_run_fano(t_sorted: np.ndarray, a: float, b: float, fine_crossings: float = FINE_BIN_CROSSINGS) -> float:
+    """Long-run Fano factor of the crossings in [a, b): var/mean of fine-bin counts times their
+    integrated autocorrelation time (the variance of a long count is mean x this)."""
+    n = int(np.searchsorted(t_sorted, b) - np.searchsorted(t_sorted, a))
+    n_fine = int(min(4096, max(16, n // max(fine_crossings, 1.0))))
+    if n < 32:
+        return 1.0
+    edges = a + (b - a) * np.arange(n_fine + 1) / n_fine
+    c = np.diff(np.searchsorted(t_sorted, edges)).astype(float)
+    return float(c.var(ddof=1) / max(c.mean(), 1e-12) * integrated_autocorrelation_time(c)["tau_int"])
+
+
 def steady_window_bins(times: Sequence[float], masses: Sequence[float], t_start: float = 0.0,
                        t_end: Optional[float] = None, rel_tol: float = 0.05, persist: int = 2,
                        min_per_bin: float = 30.0, false_alarm: float = 0.05, outer: float = 1.0 / 3.0,
@@ -84,8 +96,10 @@ def steady_window_bins(times: Sequence[float], masses: Sequence[float], t_start:
         |mean(x_group) - p| / sqrt(F_k E (1/k + 1/n_w)),   E = p = plateau (crossings per bin),
 
     with F_k = max(F_1..F_k) the Fano factor of the counts in windows of k bins (so a positively
-    correlated, bursty flow gets the wider spread it really has over k bins) and n_w the bins
-    of the plateau window. A group is flagged beyond t_{q, nu_k}, q = 1 - false_alarm / (2 m)
+    correlated, bursty flow gets the wider spread it really has over k bins), in pass 2 at
+    least the long-run Fano factor F_inf = Fano(fine-bin counts) x tau_int (the spread the
+    plateau and slow excursions of a correlated flow have), and n_w the bins of the plateau
+    window. A group is flagged beyond t_{q, nu_k}, q = 1 - false_alarm / (2 m)
     (Bonferroni over the m tests: family-wise ``false_alarm``), nu_k the degrees of freedom of
     F_k; the bins of a flagged group that deviate the same way are marked. The window is the
     run of unmarked bins grown from the middle (bin 0 always dropped).
@@ -145,7 +159,9 @@ def steady_window_bins(times: Sequence[float], masses: Sequence[float], t_start:
         bad = np.zeros(n_bins, dtype=bool)
         kmax = max(fano) if fano else 1
         f_of = np.array([fano.get(int(k), fano.get(kmax, 1.0)) for k in kk])
-        sig = np.maximum(np.sqrt(f_of * E * (1.0 / kk + 1.0 / nw)), rel_tol * plateau / np.sqrt(kk))
+        if p > 0:  # correlated flows: a group's spread is at most the long-run Fano factor's
+            f_of = np.maximum(f_of, _long_run_fano(t, a, b))
+        sig = np.maximum(np.sqrt(E * f_of * (1.0 / kk + 1.0 / nw)), rel_tol * plateau / np.sqrt(kk))
         if p == 0:
             thr = np.full(kk.size, gross_z)
         else:
@@ -317,7 +333,7 @@ class StoppingRule:
     crossings where the batch-means half-width h (dof = n_batches - 1) satisfies
 
         h <= kappa f W,   kappa = 1 / (1 + z / sqrt(2 dof))   (z = ``selection_z`` = 1;
-                                                               kappa = 0.81..0.88 for 9..29 dof)
+                                                               kappa = 0.81..0.86 for 9..19 dof)
 
     (sd(h)/h ~ 1/sqrt(2 dof): the target is shrunk by z standard deviations of the estimated
     half-width; ``internal_factor`` fixes kappa instead), and it then *reports* the half-width

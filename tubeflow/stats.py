@@ -195,10 +195,10 @@ def _time_average(a: np.ndarray, n_batches: int) -> Dict[str, np.ndarray]:
 # correlation time and the batch length of batch means
 # ------------------------------------------------------------------------------------------
 #: batch-means plan defaults: batch length >= BATCH_TAU_FACTOR x tau_int, between
-#: MIN_BATCHES and MAX_BATCHES batches (so the half-width has 9..29 degrees of freedom)
+#: MIN_BATCHES and MAX_BATCHES batches (so the half-width has 9..19 degrees of freedom)
 BATCH_TAU_FACTOR = 5.0
 MIN_BATCHES = 10
-MAX_BATCHES = 30
+MAX_BATCHES = 20
 
 
 def autocorrelation(x, max_lag: Optional[int] = None) -> np.ndarray:
