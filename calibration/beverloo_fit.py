@@ -30,7 +30,7 @@ THESIS_C, THESIS_K, THESIS_PHI = 0.75, 1.5, 0.6
 
 def fit_C_k_held(orifice_diameter: Sequence[float], mass_flow_rate: Sequence[float],
                  mass_flow_rate_ci95: Sequence[float], particle_diameter: float, bulk_density: float,
-                 k: float = THESIS_K, g: float = G) -> Dict[str, float]:
+                 k: float = THESIS_K, g: float = G, mass_flow_rate_dof=None) -> Dict[str, float]:
     """C of eq. 1 with k held, by weighted least squares (W_i = C B_i, B_i = rho_b sqrt(g) (D_o,i - k d)^2.5).
 
     C = sum(w B W) / sum(w B^2), w = 1/sigma^2. The 95 % half-width is
@@ -46,7 +46,11 @@ def fit_C_k_held(orifice_diameter: Sequence[float], mass_flow_rate: Sequence[flo
     if not good.any():
         raise ValueError("no orifice with a flow rate above k d: C cannot be fitted")
     B, W, ci = B[good], W[good], ci[good]
-    sig = sigma_from_ci95(ci, CI_DOF)
+    if mass_flow_rate_dof is None:   # the runs' batch-means dof when known, else CI_DOF
+        sig = np.asarray(sigma_from_ci95(ci, CI_DOF), dtype=float)
+    else:
+        dof = np.broadcast_to(np.asarray(mass_flow_rate_dof, dtype=float), Do.shape)[good]
+        sig = np.array([c / t975(k_ if np.isfinite(k_) and k_ >= 1 else CI_DOF) for c, k_ in zip(ci, dof)])
     ok = np.isfinite(sig) & (sig > 0)
     sig[~ok] = np.median(sig[ok]) if ok.any() else 0.05 * W[~ok] + 1e-30
     w = 1.0 / sig ** 2

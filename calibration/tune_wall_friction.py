@@ -107,7 +107,8 @@ def misfit_of(runs: dict, targets: list) -> dict:
         r = (W - T) / T
         res.append(r)
         if math.isfinite(W):
-            var += (sigma_from_ci95(ci, CI_DOF) / T) ** 2 + (sigma_from_ci95(Tci) * W / T ** 2) ** 2
+            dof = s.get("mass_flow_rate_dof") or CI_DOF   # the run's batch-means dof when recorded
+            var += (sigma_from_ci95(ci, dof) / T) ** 2 + (sigma_from_ci95(Tci) * W / T ** 2) ** 2
         rows.append(dict(orifice_diameter=do, mass_flow_rate=W, mass_flow_rate_ci95=ci if ci is not None else
                          float("nan"), target_mass_flow_rate=T, target_ci95=Tci, relative_residual=r, status=status))
     n = len(res)

@@ -8,10 +8,13 @@ Modules (each one job; this file imports none of them, so the YADE scene can imp
 
 * :mod:`postproc.io` — :class:`~postproc.io.SampleFile` reader (SWMR, shortest column,
   validation with errors naming file and group), :func:`~postproc.io.discover` run/sweep folders
-* :mod:`postproc.stats` — fits with Student-t 95 % intervals, batch means, propagation
-* :mod:`postproc.flowrate` — steady window, mass flow rate, batch-means interval, mass flux
+* :mod:`tubeflow.stats` (core layer) — fits with Student-t 95 % intervals, batch means, correlation time, propagation
+* :mod:`postproc.flowrate` — steady window, mass flow rate and its batch-means interval (one
+  estimator, batch length from the correlation time), mass flux, the stopping rule's widening
 * :mod:`postproc.beverloo` — eq. 1 fit of C and k, un-choking detection
 * :mod:`postproc.velocity` — ring profiles from plane crossings, eq. 22 Gaussian fit, shear band
+* :mod:`postproc.profiles` — time-averaged radial φ and velocity profiles from ``/ring_samples``
+  (schema v2) with batch-means intervals, eq. 22 fit with batch-fit intervals
 * :mod:`postproc.packing` — exact sphere–annulus volumes, radial φ profile, tube φ, eq. 26
 * :mod:`postproc.walls` — wall stresses vs depth, Janssen eq. 24 fit, Mohr–Coulomb eq. 23
 * :mod:`postproc.rheology` — inertial number, μ(I) fit, quasi-static flag

@@ -37,7 +37,7 @@ def _colors(n):
 
 
 def flowrate(runs: Sequence[Dict], path: str) -> str:
-    """Discharged mass M(t) with the steady window and the fitted line, per run."""
+    """Discharged mass M(t) with the steady window and the batch-means rate over it, per run."""
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for c, r in zip(_colors(len(runs)), runs):
         fr = r["flowrate"]
@@ -52,7 +52,7 @@ def flowrate(runs: Sequence[Dict], path: str) -> str:
             ax.axvspan(t0, t1, color=c, alpha=0.05)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("discharged mass M(t) [g]")
-    ax.set_title("Flow rate: thick lines = linear fit over the detected steady window")
+    ax.set_title("Flow rate: thick lines = batch-means rate over the detected steady window")
     ax.legend(fontsize=7)
     return _save(fig, path)
 
