@@ -37,7 +37,7 @@ def _colors(n):
 
 
 def flowrate(runs: Sequence[Dict], path: str) -> str:
-    """Discharged mass M(t) with the steady window and the fitted line, per run."""
+    """Discharged mass M(t) with the steady window and the batch-means rate over it, per run."""
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for c, r in zip(_colors(len(runs)), runs):
         fr = r["flowrate"]
@@ -52,7 +52,7 @@ def flowrate(runs: Sequence[Dict], path: str) -> str:
             ax.axvspan(t0, t1, color=c, alpha=0.05)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("discharged mass M(t) [g]")
-    ax.set_title("Flow rate: thick lines = linear fit over the detected steady window")
+    ax.set_title("Flow rate: thick lines = batch-means rate over the detected steady window")
     ax.legend(fontsize=7)
     return _save(fig, path)
 
@@ -72,8 +72,17 @@ def beverloo(bev: Dict, path: str) -> str:
                             mfc=c if inc else "none", capsize=3,
                             label=f"D_t = {D * 1e3:.2f} mm" + ("" if inc else " (un-choked, excluded)"))
         do = np.linspace(min(p["orifice_diameter"] for p in g) * 0.9, max(p["orifice_diameter"] for p in g) * 1.05, 200)
+        first = D == groups[0]
         ax.plot(do * 1e3, beverloo_mass_flow_rate(do, bev["C"], bev["k"], g[0]["bulk_density"], g[0]["particle_diameter"],
-                                                  bev["g"]) * 1e3, color=c, lw=1)
+                                                  bev["g"]) * 1e3, color=c, lw=1,
+                label=(f"free fit: C = {bev['C']:.3f} ± {bev['C_ci95']:.3f}, k = {bev['k']:.2f} ± {bev['k_ci95']:.2f}"
+                       + (f" (corr. {bev['C_k_correlation']:+.2f})" if bev.get("C_k_correlation") is not None else ""))
+                if first else None)
+        if bev.get("C_k_fixed") is not None:
+            ax.plot(do * 1e3, beverloo_mass_flow_rate(do, bev["C_k_fixed"], bev["k_fixed"], g[0]["bulk_density"],
+                                                      g[0]["particle_diameter"], bev["g"]) * 1e3, color=c, lw=1, ls="--",
+                    label=(f"k fixed at {bev['k_fixed']:g}: C = {bev['C_k_fixed']:.3f} ± {bev['C_k_fixed_ci95']:.3f}"
+                           if first else None))
     if bev.get("unchoked_orifice_diameter"):
         ax.axvline(bev["unchoked_orifice_diameter"] * 1e3, color="0.5", ls=":", label="un-choking")
     ax.set_xlabel("orifice diameter D_o [mm]")
@@ -90,8 +99,9 @@ def velocity_profiles(runs: Sequence[Dict], path: str) -> str:
     for c, r in zip(_colors(len(runs)), runs):
         v = r["velocity"]
         prof, fit, d = v["profile"], v["gaussian"], r["particle_diameter"]
+        src = " (ring samples)" if v.get("source") == "ring_samples" else ""
         ax.errorbar(prof["r"] / d, prof["velocity"], yerr=prof["velocity_ci95"], fmt="o", ms=3, color=c, capsize=2,
-                    label=f"{_label(r)}, R² = {fit['r2']:.3f}")
+                    label=f"{_label(r)}{src}, R² = {fit['r2']:.3f}")
         rr = np.linspace(0, r["tube_radius"] - d / 2, 200)
         ax.plot(rr / d, gaussian_profile(rr, fit["A"], fit["B"], fit["Y"], fit["Z"]), color=c, lw=1)
         vm = v["characteristics"].get("mean_velocity_from_flow_rate")
@@ -124,14 +134,22 @@ def normalised_profiles(runs: Sequence[Dict], path: str) -> str:
 
 
 def packing_profiles(entries: Sequence[Dict], path: str) -> str:
-    """Radial packing fraction: exact sphere–annulus volumes (lines) vs centroid counting (dots)."""
+    """Radial packing fraction: exact sphere–annulus volumes of snapshots (lines) vs centroid
+    counting (crosses), and the time average of ``/ring_samples`` with its interval (circles)."""
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     for c, e in zip(_colors(len(entries)), entries):
         d = e["particle_diameter"]
-        ex, ce = e["packing"]["exact"], e["packing"]["centroid"]
-        ax.step(np.r_[ex["r_lower"], ex["r_upper"][-1]] / d, np.r_[ex["phi"], ex["phi"][-1]], where="post", color=c,
-                label=f"{e['label']}: exact, area-avg {ex['area_averaged']:.3f}")
-        ax.plot(ce["r_mid"] / d, ce["phi"], "x", color=c, ms=4, label=f"{e['label']}: centroid counting")
+        if e.get("packing"):
+            ex, ce = e["packing"]["exact"], e["packing"]["centroid"]
+            ax.step(np.r_[ex["r_lower"], ex["r_upper"][-1]] / d, np.r_[ex["phi"], ex["phi"][-1]], where="post", color=c,
+                    label=f"{e['label']}: exact (snapshots), area-avg {ex['area_averaged']:.3f}")
+            ax.plot(ce["r_mid"] / d, ce["phi"], "x", color=c, ms=4, label=f"{e['label']}: centroid counting")
+        if e.get("rings"):
+            pr = e["rings"]["profile"]
+            mid = 0.5 * (np.asarray(pr["r_lower"]) + np.asarray(pr["r_upper"]))
+            ax.errorbar(mid / d, pr["phi"], yerr=pr["phi_ci95"], fmt="o", ms=3, color=c, mfc="none", capsize=2,
+                        label=f"{e['label']}: ring samples (time average), area-avg "
+                              f"{e['rings']['packing']['area_averaged']:.3f}")
     ax.set_xlabel("r / d")
     ax.set_ylabel("packing fraction phi")
     ax.set_title("Radial packing fraction: exact volumes vs centroid counting", fontsize=10)

@@ -171,7 +171,8 @@ def snapshot_tables(frames: Sequence[Dict[str, np.ndarray]], times: Sequence[flo
 # ---------------------------------------------------------------------------------------
 # files and folders
 # ---------------------------------------------------------------------------------------
-def _schema_columns(table: str, cols: Dict[str, np.ndarray], n_segments: int, n_slabs: int) -> Dict[str, object]:
+def _schema_columns(table: str, cols: Dict[str, np.ndarray], n_segments: int, n_slabs: int,
+                    n_rings: int = 0) -> Dict[str, object]:
     """The columns ``schema.TABLES[table]`` defines, from ``cols``; a column the generator
     does not provide is zero-filled (so the helper follows the current schema)."""
     n = len(next(iter(cols.values())))
@@ -180,7 +181,8 @@ def _schema_columns(table: str, cols: Dict[str, np.ndarray], n_segments: int, n_
         if c in cols:
             v = np.asarray(cols[c])
         else:
-            width = n_segments if (table, c) in schema.PER_SEGMENT else n_slabs if (table, c) in schema.PER_SLAB else None
+            width = n_segments if (table, c) in schema.PER_SEGMENT else n_slabs if (table, c) in schema.PER_SLAB else \
+                n_rings if (table, c) in schema.PER_RING else None
             v = np.array([""] * n, dtype=object) if dt == "str" else np.zeros((n,) if width is None else (n, width), dtype=dt)
         out[c] = v.tolist() if v.ndim > 1 else v
     return out
@@ -194,13 +196,14 @@ def write_samples(path: str, stage: str, geo: Dict[str, float], arrays: Dict[str
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     n_segments = arrays["wall_segment_area"].size
     n_slabs = arrays["slab_volume"].size
+    n_rings = int(arrays["ring_volume"].size) if "ring_volume" in arrays else 0
     prov = dict(parameters_json=json.dumps(dict(particle_diameter=geo["particle_diameter"])),
                 yade_version="synthetic", python_version="3", git_commit="synthetic",
                 tubeflow_version="0", seed=seed, dt=1e-5, stage=stage, n_inserted=n_inserted)
     w = SampleWriter(path, stage=stage, n_segments=n_segments, n_slabs=n_slabs, geometry=geo,
-                     geometry_arrays=arrays, provenance=prov)
+                     geometry_arrays=arrays, provenance=prov, n_rings=n_rings)
     for t, cols in tables.items():
-        w.add_rows(t, **_schema_columns(t, cols, n_segments, n_slabs))
+        w.add_rows(t, **_schema_columns(t, cols, n_segments, n_slabs, n_rings))
     if status == "running":
         w.flush()
         w.f.close()
@@ -327,3 +330,139 @@ def full_sweep(folder: str, C: float = 0.75, k: float = 1.5, phi: float = 0.6,
         entries.append(dict(orifice_diameter=do, status=status, mass_flow_rate=W))
     write_sweep_summary(folder, entries)
     return folder
+
+
+# ---------------------------------------------------------------------------------------
+# stationary crossing processes with a known long-run rate (coverage tests)
+# ---------------------------------------------------------------------------------------
+def poisson_times(count_rate: float, duration: float, rng, t0: float = 0.0) -> np.ndarray:
+    """Homogeneous Poisson crossing times on [t0, t0 + duration): long-run rate ``count_rate`` (1/s)."""
+    n = rng.poisson(count_rate * duration)
+    return np.sort(t0 + duration * rng.random(n))
+
+
+def ou_path(duration: float, tau_c: float, rng, dt: float) -> np.ndarray:
+    """A stationary Ornstein-Uhlenbeck path X (mean 0, variance 1, correlation exp(-|s|/tau_c))
+    on the grid 0, dt, 2 dt, ... < duration + dt (exact AR(1) update)."""
+    n = int(math.ceil(duration / dt)) + 1
+    a = math.exp(-dt / tau_c)
+    eps = rng.standard_normal(n)
+    eps[1:] *= math.sqrt(1.0 - a * a)
+    # x_i = a x_{i-1} + eps_i as a linear filter (vectorised)
+    from scipy.signal import lfilter
+    return lfilter([1.0], [1.0, -a], eps)
+
+
+def ou_modulated_times(count_rate: float, duration: float, tau_c: float, sigma: float, rng,
+                       regular: float = 0.0, dt: Optional[float] = None, t0: float = 0.0) -> np.ndarray:
+    """Bursty, time-correlated crossings: intensity lambda(t) = count_rate exp(sigma X(t) - sigma²/2)
+    with X a stationary unit Ornstein-Uhlenbeck process of correlation time ``tau_c`` (a log-normal
+    Cox process). E[lambda] = count_rate exactly, so the long-run rate is ``count_rate`` (1/s).
+    With ``regular`` > 0 the crossings are, in the intensity's time, a renewal stream with
+    gamma gaps of shape 1/(1 - regular) (more regular than Poisson at short times, like a
+    granular discharge; the long-run rate stays ``count_rate`` up to an O(1)-crossing start effect).
+
+    Pair correlation of the intensity: cov(lambda(0), lambda(s)) = count_rate² (exp(sigma² e^{-|s|/tau_c}) - 1),
+    so the long-run variance of the count in a window T is
+    ~ count_rate T [F + 2 count_rate ∫_0^∞ (exp(sigma² e^{-s/tau_c}) - 1) ds] (F = 1 - regular for the renewal part).
+    """
+    dt = dt or min(tau_c / 10.0, 0.2 / count_rate)
+    x = ou_path(duration, tau_c, rng, dt)
+    lam = count_rate * np.exp(sigma * x - 0.5 * sigma * sigma)
+    grid = dt * np.arange(x.size)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (lam[1:] + lam[:-1]) * dt)])
+    if regular > 0:
+        shape = 1.0 / (1.0 - regular)
+        n_max = int(cum[-1] * 1.3 + 50)
+        u = np.cumsum(rng.gamma(shape, 1.0 / shape, size=n_max))
+    else:
+        u = np.cumsum(rng.exponential(1.0, size=int(cum[-1] * 1.3 + 50)))
+    u = u[u < np.interp(duration, grid, cum)]
+    return t0 + np.interp(u, cum, grid)
+
+
+def clustered_times(count_rate: float, duration: float, mean_cluster: float, spread: float, rng,
+                    t0: float = 0.0) -> np.ndarray:
+    """Clustered (bursty) crossings, a stationary Neyman-Scott process: cluster centres are Poisson,
+    each cluster has 1 + Poisson(mean_cluster - 1) crossings displaced by exponential delays of
+    mean ``spread`` (s) after the centre. Long-run rate ``count_rate`` (1/s) exactly (centres
+    start ``20 spread`` before t0 so the record is stationary)."""
+    lead = 20.0 * spread
+    parent_rate = count_rate / mean_cluster
+    n_par = rng.poisson(parent_rate * (duration + lead))
+    centres = -lead + (duration + lead) * rng.random(n_par)
+    size = 1 + rng.poisson(mean_cluster - 1.0, size=n_par)
+    t = np.repeat(centres, size) + rng.exponential(spread, size=int(size.sum()))
+    t = t[(t >= 0) & (t < duration)]
+    return t0 + np.sort(t)
+
+
+def ar1_series(n: int, n_columns: int, phi: float, rng) -> np.ndarray:
+    """(n, n_columns) independent stationary AR(1) series x_i = phi x_{i-1} + e_i with unit
+    marginal variance (correlation time -1 / ln(phi) samples)."""
+    from scipy.signal import lfilter
+    e = rng.standard_normal((n, n_columns))
+    e[1:] *= math.sqrt(1.0 - phi * phi)
+    return lfilter([1.0], [1.0, -phi], e, axis=0)
+
+
+# ---------------------------------------------------------------------------------------
+# schema version 2: /ring_samples (coarse-grained radial profiles)
+# ---------------------------------------------------------------------------------------
+def ring_geometry(geo: Dict[str, float], edges: Sequence[float], z_lower: float, z_upper: float):
+    """/geometry datasets ring_r_inner, ring_r_outer, ring_volume and attributes
+    ring_zone_z_lower/upper (returned as (arrays, attrs)) for rings with ``edges`` (m)."""
+    e = np.asarray(edges, dtype=float)
+    vol = np.pi * (e[1:] ** 2 - e[:-1] ** 2) * (z_upper - z_lower)
+    return (dict(ring_r_inner=e[:-1], ring_r_outer=e[1:], ring_volume=vol),
+            dict(ring_zone_z_lower=float(z_lower), ring_zone_z_upper=float(z_upper), feed="batch"))
+
+
+def ring_average(profile: Callable, r_lower, r_upper, n: int = 2001) -> np.ndarray:
+    """Area-weighted ring averages int f(r) r dr / int r dr of ``profile`` (trapezoid, n points)."""
+    out = []
+    for a, b in zip(np.asarray(r_lower, float), np.asarray(r_upper, float)):
+        r = np.linspace(a, b, n)
+        w = r * profile(r)
+        out.append(np.trapz(w, r) / np.trapz(r, r))
+    return np.array(out)
+
+
+def ring_sample_arrays(n_samples: int, ring_volume, phi_rings, velocity_rings, rng, particle_diameter: float = 0.001,
+                       ar: float = 0.8, phi_rel: float = 0.03, phi_common: float = 0.01, v_rel: float = 0.05,
+                       v_common: float = 0.04) -> Dict[str, np.ndarray]:
+    """Time-correlated ``/ring_samples`` columns with planted time-averaged profiles.
+
+    phi_j(t) = phi_j (1 + phi_common X_0(t) + phi_rel X_j(t)), downward speed
+    v_j(t) = v_j (1 + v_common Y_0(t) + v_rel Y_j(t)), with X, Y independent unit AR(1) series
+    (coefficient ``ar``; X_0, Y_0 common to all rings: the whole profile breathes with the
+    flow), solid_volume = phi_j(t) ring_volume_j, axial_volume_velocity = -v_j(t) solid_volume
+    (v_z < 0 downward), count = solid volume / particle volume. phi and v fluctuate
+    independently, so E[sum Q] / E[sum S] = -v_j: the planted velocity is the solid-volume-
+    weighted mean the analysis estimates."""
+    V = np.asarray(ring_volume, float)
+    m = V.size
+    X = ar1_series(n_samples, m + 1, ar, rng)
+    Y = ar1_series(n_samples, m + 1, ar, rng)
+    phi_t = np.asarray(phi_rings, float)[None, :] * (1 + phi_common * X[:, :1] + phi_rel * X[:, 1:])
+    v_t = np.asarray(velocity_rings, float)[None, :] * (1 + v_common * Y[:, :1] + v_rel * Y[:, 1:])
+    S = phi_t * V[None, :]
+    vp = math.pi * particle_diameter ** 3 / 6
+    return dict(solid_volume=S, axial_volume_velocity=-v_t * S, count=np.round(S / vp).astype(np.int32))
+
+
+def ring_samples_table(times, cols: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
+    times = np.asarray(times, float)
+    return dict(step=(times / 1e-5).astype(np.int64), time=times, count=cols["count"], solid_volume=cols["solid_volume"],
+                axial_volume_velocity=cols["axial_volume_velocity"])
+
+
+def correlated_profile_series(truth, n_samples: int, rng, ar: float = 0.6, common: float = 0.03,
+                              rel: float = 0.03) -> np.ndarray:
+    """(n_samples, n_points) samples of a profile ``truth`` with time-correlated multiplicative
+    noise: truth_j (1 + common X_0(t) + rel X_j(t)), X unit AR(1) series with coefficient ``ar``
+    (X_0 shared by all points: the whole profile fluctuates together, as wall stresses do when
+    the column loads and unloads). The time mean of every point is ``truth`` exactly."""
+    truth = np.asarray(truth, float)
+    X = ar1_series(n_samples, truth.size + 1, ar, rng)
+    return truth[None, :] * (1 + common * X[:, :1] + rel * X[:, 1:])
