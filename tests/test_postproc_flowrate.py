@@ -59,3 +59,18 @@ def test_too_few_crossings_raise():
         detect_steady_window([0.1, 0.2], M)
     with pytest.raises(ValueError, match="empty window"):
         batch_means([0.1], M, 0.5, 0.5)
+
+
+def test_a_bed_running_out_inside_the_middle_third_is_cut():
+    """A batch bed that empties at 55 % of the record (the rate decays inside the middle third,
+    beyond the outer-thirds tests) is cut where the decay starts, and the rate is the plateau's."""
+    rng = np.random.default_rng(11)
+    rate, t_dry, t_end = 3000.0, 0.165, 0.3          # particles/s; the decay starts at t_dry
+    t = np.sort(rng.uniform(0.0, t_dry, rng.poisson(rate * t_dry)))
+    # after t_dry the rate decays exponentially (time constant 25 ms)
+    n_tail = rng.poisson(rate * 0.025)
+    tail = t_dry + rng.exponential(0.025, n_tail)
+    t = np.concatenate([t, tail[tail < t_end]])
+    res = steady_flow_rate(t, 1.0, t_start=0.0, t_end=t_end)
+    assert res["steady_window"][1] <= t_dry + 0.02
+    assert abs(res["mass_flow_rate"] - rate) <= max(res["mass_flow_rate_ci95"], 0.05 * rate)

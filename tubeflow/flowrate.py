@@ -104,8 +104,11 @@ def steady_window_bins(times: Sequence[float], masses: Sequence[float], t_start:
     F_k; the bins of a flagged group that deviate the same way are marked. The window is the
     run of unmarked bins grown from the middle (bin 0 always dropped).
 
-    Passes: (1) plateau = median of the middle half, F from the middle half, fixed threshold
-    ``gross_z`` (cuts only gross transients, so they cannot inflate F); (2) plateau = mean and F
+    Passes: (0) gross end transients anywhere in the record (:func:`_gross_end_transients`, a
+    level-shift-robust spread: a batch bed running out inside the middle third is cut, and its
+    tail then followed inward past the outer third); (1) plateau = median of the middle half,
+    F from the middle half, fixed threshold ``gross_z`` (cuts only gross transients, so they
+    cannot inflate F); (2) plateau = mean and F
     from the window of pass 1, Student-t thresholds. (3) Tail: once a transient was found at
     an end, its tail is trimmed further inward while single bins still deviate the same way by
     more than ``tail_z`` sigma (a transient decays smoothly; the false-cut rate on stationary
@@ -134,6 +137,7 @@ def steady_window_bins(times: Sequence[float], masses: Sequence[float], t_start:
     ks = list(range(1, max(1, int(persist)) + 2))
     segs = sorted({(j, j + k) for k in ks for j in list(range(0, n_lo - k + 2)) + list(range(n_hi, n_bins - k + 1))
                    if 0 <= j and j + k <= n_bins})
+    i0_gross, i1_gross = _gross_end_transients(x, ks, gross_z)
     s0 = np.array([s[0] for s in segs])
     s1 = np.array([s[1] for s in segs])
     kk = s1 - s0
@@ -178,22 +182,63 @@ def steady_window_bins(times: Sequence[float], masses: Sequence[float], t_start:
         i1 = mid
         while i1 < n_bins - 1 and not (bad[i1 + 1] and i1 + 1 >= n_hi):
             i1 += 1
+        if p == 0:          # gross transients reaching into the middle third (a bed running out early)
+            if i0_gross > i0:
+                i0 = i0_gross
+                bad[:i0] = True
+            if i1_gross < i1:
+                i1 = i1_gross
+                bad[i1 + 1:] = True
     nw = i1 - i0 + 1
     s_1 = math.sqrt(fano.get(1, 1.0) * max(plateau, 1.0) * (1.0 + 1.0 / nw))
     dev = x - plateau
     start_found, end_found = bool(bad[:max(i0, 1)].any()), bool(bad[i1 + 1:].any())
+    # a gross transient found inside the middle third (pass 0) may be followed further inward
+    mid = (lo_i + hi_i) // 2
+    lo_limit = mid if i0_gross > n_lo else n_lo
+    hi_limit = mid if i1_gross < n_hi else n_hi
     if start_found:                               # the start-up transient's tail
         sgn = np.sign(dev[max(i0 - 1, 0)])
-        while i0 < n_lo and sgn * dev[i0] > tail_z * s_1:
+        while i0 < lo_limit and sgn * dev[i0] > tail_z * s_1:
             i0 += 1
     if end_found:                                 # the funnel running dry / a late clog
         sgn = np.sign(dev[min(i1 + 1, n_bins - 1)])
-        while i1 > n_hi and sgn * dev[i1] > tail_z * s_1:
+        while i1 > hi_limit and sgn * dev[i1] > tail_z * s_1:
             i1 -= 1
     edges = t_start + width * np.arange(n_bins + 1)
     return dict(t0=float(edges[i0]), t1=float(edges[i1 + 1]), i0=int(i0), i1=int(i1), n_bins=n_bins, width=width,
                 edges=edges, plateau=plateau * mean_mass / width, fano=fano, transient_start=start_found,
                 transient_end=end_found)
+
+
+def _gross_end_transients(x: np.ndarray, ks, gross_z: float) -> Tuple[int, int]:
+    """First and last bin of the part of the record free of *gross* end transients, anywhere in
+    the record (a batch bed that runs out at 60 % of the record decays inside the middle third,
+    where the outer-thirds tests cannot reach). The spread is robust to the level shift itself:
+    the per-bin standard deviation from the median absolute first difference,
+    s = 1.4826 MAD(diff x) / sqrt(2), at least Poisson's sqrt(plateau); a group of k adjacent bins
+    at an end counts as transient when its mean deviates from the median of the bins by more
+    than ``gross_z`` s / sqrt(k) (the same z as pass 1's gross threshold). The run grows from the
+    middle bin outward and stops at the first such group."""
+    n = x.size
+    core = x[1:] if n > 3 else x
+    med = float(np.median(core))
+    d1 = np.diff(core)
+    s = max(1.4826 * float(np.median(np.abs(d1 - np.median(d1)))) / math.sqrt(2.0), math.sqrt(max(med, 1.0)))
+    cs = np.concatenate([[0.0], np.cumsum(x)])
+
+    def off(j0: int, j1: int) -> bool:
+        k = j1 - j0
+        return abs((cs[j1] - cs[j0]) / k - med) > gross_z * s / math.sqrt(k)
+
+    mid = n // 2
+    i1 = mid
+    while i1 < n - 1 and not any(i1 + k < n + 1 and off(i1 + 1, min(n, i1 + 1 + k)) for k in ks):
+        i1 += 1
+    i0 = mid
+    while i0 > 1 and not any(off(max(1, i0 - k), i0) for k in ks):
+        i0 -= 1
+    return max(i0, 1), i1
 
 
 def _t_quantile(q: float, dof: float) -> float:

@@ -36,7 +36,7 @@ from yade.utils import sphere
 
 from . import coarse, params as P, sampling
 from .feed import RecirculatingFeed
-from .flowrate import steady_flow_rate
+from .flowrate import StoppingRule, steady_flow_rate
 from .geometry import TubeGeometry, orifice_hole
 from .runfiles import orifice_run_name, write_json
 from .scenecore import GRAVITY, SceneAbort, SceneCore, Timer, read_checkpoint
@@ -75,6 +75,7 @@ class TubeScene(SceneCore):
         self.checkpoint_due = False
         self.run_dir = out_dir
         self.material_changed: List[str] = []
+        self.stopping_rule = StoppingRule(self.p.target_ci95_fraction, min_time=self.p.min_discharge_time)
 
     # ------------------------------------------------------------------ periods (in steps)
     @property
@@ -204,11 +205,11 @@ class TubeScene(SceneCore):
         if not self.stop_reason and t - last > p.clog_time:
             self.status, self.stop_reason = "clogged", "clogged"
             self.message = f"no particle crossed the orifice for {t - last:.3g} s (clog_time={p.clog_time} s)"
-        if not self.stop_reason and p.target_ci95_fraction > 0 and t >= p.min_discharge_time \
-                and len(self.crossing_times) >= 60:
-            est = self._flow_rate(t)
-            if est is not None and est["mass_flow_rate"] > 0 and \
-                    est["mass_flow_rate_ci95"] <= p.target_ci95_fraction * est["mass_flow_rate"]:
+        if not self.stop_reason and self.stopping_rule.active:
+            # a stricter internal target + the target width reported: intervals stay honest
+            # although the stop looks at the data (tubeflow.flowrate.StoppingRule)
+            stop, _ = self.stopping_rule.check(self.crossing_times, self.particle_mass, 0.0, t)
+            if stop:
                 self.stop_reason = "ci_target"
         if self.stop_reason:
             O.pause()
@@ -462,6 +463,8 @@ class TubeScene(SceneCore):
         if self.status == "running":
             self.status = "ok"
         est = self._flow_rate(t_sim) if self.status == "ok" else None
+        if est is not None and self.stop_reason == "ci_target":
+            est = self.stopping_rule.report(est)
         if self.status == "ok" and est is None:
             self.status, self.message = "clogged", f"only {len(self.crossing_times)} crossings: no steady flow"
         summary = dict(
@@ -479,6 +482,11 @@ class TubeScene(SceneCore):
             mass_flow_rate_ci95=est["mass_flow_rate_ci95"] if est else None,
             steady_window=est["steady_window"] if est else None,
             n_crossings_in_window=est["n_crossings_in_window"] if est else None,
+            mass_flow_rate_dof=est["dof"] if est else None,
+            mass_flow_rate_ci95_batch_means=est.get("mass_flow_rate_ci95_batch_means", est["mass_flow_rate_ci95"])
+            if est else None,
+            flow_rate_correlation_time=est.get("correlation_time") if est else None,
+            flow_rate_batches=est.get("n_batches") if est else None,
             feed=self.p.feed, fill_hash=self.fill_hash, parameters=self.p.as_dict(),
             reused_fill_material_changes=self.material_changed or None)
         if self.feed is not None:
