@@ -61,7 +61,7 @@ def test_reinserted_particles_never_overlap(recirculating):
         r = np.hypot(f["reinsertions/x"][:], f["reinsertions/y"][:])
     assert c.size and np.all(c >= gap * (1 - 1e-9)), f"smallest clearance {c.min():.3g} m < {gap:.3g} m"
     assert np.all(r + 0.5 * d < 0.5 * s["tube_diameter"])          # inside the tube
-    assert np.allclose(z, s["reinsertion_height"])                  # on the insertion layer
+    assert np.all((z >= s["reinsertion_height"] - 1e-12) & (z <= s["reinsertion_height"] + s["reinsertion_zone_height"] + 1e-12))
     assert s["max_overlap_fraction"] < 0.05
 
 

@@ -1,15 +1,19 @@
 """The recirculating feed: particles that left through the orifice go back on top of the bed at a
 free position, so the inventory and the free surface stay constant (runs inside YADE).
 
-At the opening the insertion layer is fixed at z_insert = (highest particle centre) + 1.5 d,
-below the top of the domain. Each crossing check, every particle that has reached
-``drop_depth`` below the plate (it was counted as discharged when it crossed the orifice) is
-moved — same body, id and mass — to a random point of that layer that keeps a gap of at least
-``reinsertion_clearance`` d to every particle and to the walls (checked against all particles
-near the layer, :func:`tubeflow.packing.free_layer_positions`), with velocity
-(0, 0, -``reinsertion_velocity``) and no spin. A particle that finds no free point stays
-*pending* below the plate (still a body, counted as discharged, not yet re-inserted) and is
-tried again at the next check. Every re-insertion is a row of ``/reinsertions``.
+At the opening the insertion zone is fixed: z_insert = (highest particle centre) + 1.5 d up to
+2 d higher (or the top of the domain less d/2). Each crossing check, every particle that has
+reached ``drop_depth`` below the plate (it was counted as discharged when it crossed the
+orifice) is moved — same body, id and mass — to a random point of that zone that keeps a gap
+of at least ``reinsertion_clearance`` d to every particle and to the walls (checked against all
+particles near the zone, :func:`tubeflow.packing.free_layer_positions`), with velocity
+(0, 0, -``reinsertion_velocity``) and no spin; the downward speed clears the zone for the next
+ones (a zone of area A holds about A / (1.2 d^2) particles per layer and is cleared in
+d / v). A particle that finds no free point is *pending*: parked at rest beside the exit
+stream, below the plate (still a body, counted as discharged, not yet re-inserted), and tried
+again at the next check; more than ``max_pending_fraction`` of the inventory pending means the
+feed cannot keep up with the orifice (the inventory above the plate is no longer constant):
+the run stops with status ``feed_saturated``. Every re-insertion is a row of ``/reinsertions``.
 
 Bookkeeping (the scene's conservation invariant uses it): ``n_discharged`` particles reached
 the removal depth, ``n_reinserted`` were put back, ``n_pending`` wait.
@@ -28,9 +32,10 @@ _SEED_OFFSET = 104729
 
 
 class RecirculatingFeed:
-    def __init__(self, scene, z_insert: float, rng: np.random.RandomState):
+    def __init__(self, scene, z_insert: float, rng: np.random.RandomState, z_span: float = 0.0):
         self.scene = scene
         self.z_insert = float(z_insert)
+        self.z_span = float(z_span)
         self.rng = rng
         self.n_discharged = 0
         self.n_reinserted = 0
@@ -50,7 +55,7 @@ class RecirculatingFeed:
             raise SceneAbort("leak", f"no room above the bed to re-insert particles: bed top {z_top:.4g} m + 1.5 d "
                                      f"> domain top - d/2 = {limit:.4g} m (lower funnel_fill_fraction)")
         seed = (int(scene.p.seed) * 1000003 + int(round(orifice_diameter * 1e7)) + _SEED_OFFSET) % (2 ** 32)
-        return cls(scene, z_ins, np.random.RandomState(seed))
+        return cls(scene, z_ins, np.random.RandomState(seed), z_span=max(0.0, min(2.0 * d, limit - z_ins)))
 
     @property
     def n_pending(self) -> int:
@@ -70,12 +75,12 @@ class RecirculatingFeed:
         d = p.particle_diameter
         r = 0.5 * d
         gap = p.reinsertion_clearance * d
-        near = np.nonzero(np.abs(z - self.z_insert) < 2.0 * r + gap + r)[0]
+        near = np.nonzero((z > self.z_insert - 2.0 * r - gap) & (z < self.z_insert + self.z_span + 2.0 * r + gap))[0]
         near = near[~np.isin(near, rows)]
         npos = tr.read_full(near)[0] if near.size else np.zeros((0, 3))
         r_wall = float(self.scene.geometry.clearance_radius(np.array([self.z_insert]), r, 2.0 * p.reinsertion_clearance)[0])
         placed, clearance = free_layer_positions(len(rows), self.z_insert, r, r_wall, npos, tr.radii[near], gap,
-                                                 self.rng)
+                                                 self.rng, z_span=self.z_span)
         n = len(placed)
         if n:
             put = rows[:n]
@@ -88,17 +93,34 @@ class RecirculatingFeed:
                                    vx=vel[0], vy=vel[1], vz=vel[2], clearance=c)
             self.n_reinserted += n
             self.min_clearance_seen = min(self.min_clearance_seen, float(np.min(clearance)))
+        if n < len(rows):
+            self._park(rows[n:])
         self.max_pending = max(self.max_pending, self.n_pending)
+        if self.n_pending > max(20, p.max_pending_fraction * self.scene.n_inserted):
+            self.scene.abort("feed_saturated", f"{self.n_pending} discharged particles wait for a free insertion point "
+                                               f"(max_pending_fraction={p.max_pending_fraction}): the feed cannot keep "
+                                               f"up with this orifice; the inventory above the plate is not constant")
+
+    def _park(self, rows: np.ndarray) -> None:
+        """Pending particles wait at rest in a row beside the exit stream, below the plate
+        (spaced 1.1 d: no contacts), so they neither gain energy nor hit the falling stream."""
+        tr, d = self.scene.tracker, self.scene.p.particle_diameter
+        x0 = self.scene.domain.tube_radius + 3.0 * d
+        z0 = -self.scene.d["drop_depth"] - 2.0 * d
+        spots = np.array([[x0 + 1.1 * d * k, 0.0, z0] for k in range(len(rows))])
+        tr.relocate(rows, spots, (0.0, 0.0, 0.0))
+        for bid in tr.ids[rows]:          # relocate() forgets the crossing: they are still pending
+            tr.crossed.add(int(bid))
 
     def summary(self) -> Dict[str, object]:
         return dict(n_reinserted=self.n_reinserted, n_pending=self.n_pending, max_pending=self.max_pending,
-                    reinsertion_height=self.z_insert,
+                    reinsertion_height=self.z_insert, reinsertion_zone_height=self.z_span,
                     min_reinsertion_clearance=self.min_clearance_seen if self.n_reinserted else None)
 
     # -- checkpoint ---------------------------------------------------------------------------
     def state_dict(self) -> Dict[str, object]:
         name, keys, pos, has_gauss, cached = self.rng.get_state()
-        return dict(z_insert=self.z_insert, n_discharged=self.n_discharged, n_reinserted=self.n_reinserted,
+        return dict(z_insert=self.z_insert, z_span=self.z_span, n_discharged=self.n_discharged, n_reinserted=self.n_reinserted,
                     pending=sorted(self.pending), max_pending=self.max_pending,
                     min_clearance_seen=self.min_clearance_seen if np.isfinite(self.min_clearance_seen) else None,
                     rng=[name, keys.tolist(), int(pos), int(has_gauss), float(cached)])
@@ -108,7 +130,7 @@ class RecirculatingFeed:
         rng = np.random.RandomState()
         name, keys, pos, has_gauss, cached = st["rng"]
         rng.set_state((name, np.asarray(keys, dtype=np.uint32), pos, has_gauss, cached))
-        obj = cls(scene, st["z_insert"], rng)
+        obj = cls(scene, st["z_insert"], rng, z_span=st.get("z_span", 0.0))
         obj.n_discharged, obj.n_reinserted = int(st["n_discharged"]), int(st["n_reinserted"])
         obj.pending = set(int(i) for i in st["pending"])
         obj.max_pending = int(st["max_pending"])

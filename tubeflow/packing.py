@@ -63,11 +63,12 @@ def lattice_points(domain: Domain, particle_diameter: float, z_top: float, spaci
 
 def free_layer_positions(n_wanted: int, z_layer: float, radius: float, r_wall: float, neighbours: np.ndarray,
                          neighbour_radii: np.ndarray, gap: float, rng: np.random.RandomState,
-                         tries_per_particle: int = 40):
-    """Up to ``n_wanted`` free sphere centres on the layer z = ``z_layer`` (recirculating feed).
+                         tries_per_particle: int = 40, z_span: float = 0.0):
+    """Up to ``n_wanted`` free sphere centres in the insertion zone z_layer <= z <= z_layer + z_span
+    (recirculating feed; ``z_span`` = 0: one layer).
 
-    Candidates are uniform random points of the disc r <= ``r_wall`` (the largest centre distance
-    that clears the wall polygon); a candidate is accepted if its surface keeps at least ``gap``
+    Candidates are uniform random points of the cylinder r <= ``r_wall`` (the largest centre
+    distance that clears the wall polygon); a candidate is accepted if its surface keeps at least ``gap``
     to every sphere in ``neighbours`` (centres (n, 3), radii) and to every centre accepted
     before it. Returns (positions (k, 3), clearances (k,)) with k <= n_wanted, the clearance
     being the smallest surface gap to any sphere (or the wall margin if no sphere is near).
@@ -82,7 +83,8 @@ def free_layer_positions(n_wanted: int, z_layer: float, radius: float, r_wall: f
             break
         rr = r_wall * math.sqrt(rng.uniform())
         phi = rng.uniform(0.0, 2.0 * math.pi)
-        c = np.array([rr * math.cos(phi), rr * math.sin(phi), z_layer])
+        zc = z_layer + (rng.uniform(0.0, z_span) if z_span > 0 else 0.0)
+        c = np.array([rr * math.cos(phi), rr * math.sin(phi), zc])
         cand = others if not out else np.vstack([others, np.array(out)])
         cand_r = other_r if not out else np.concatenate([other_r, np.full(len(out), radius)])
         if len(cand):

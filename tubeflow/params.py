@@ -99,7 +99,8 @@ SPECS: List[Spec] = [
     _s("fill_collapse_time", 0.02, "s", "shortest time an intermediate insertion round waits for its lattice to collapse before the next top-up", lo=0, fill=True),
     # --- feed during the discharge ---
     _s("feed", "batch", "-", "'batch': the reservoir empties (the thesis); 'recirculate': every particle removed below the orifice is put back at a free position at the top of the reservoir (constant inventory and free surface)", kind="str", choices=("batch", "recirculate")),
-    _s("reinsertion_velocity", 0.0, "m/s", "downward speed given to a re-inserted particle (feed='recirculate')", lo=0, hi=10),
+    _s("reinsertion_velocity", 0.3, "m/s", "downward speed given to a re-inserted particle (feed='recirculate'); it clears the insertion zone for the next ones", lo=0, hi=10),
+    _s("max_pending_fraction", 0.05, "1", "feed='recirculate': abort (status feed_saturated) when more than this fraction of the inventory waits below the plate for a free insertion point", lo=0, hi=1, open_lo=True),
     _s("reuse_fill_material", False, "-", "feed='recirculate' only: discharge a filled state made with other friction, restitution, stiffness or rolling friction (the steady state forgets the fill); materials are reassigned and every contact is re-created at the opening", kind="bool"),
     _s("reinsertion_clearance", 0.05, "1", "smallest gap to any particle or wall at re-insertion, in particle diameters", lo=0, hi=2, open_lo=True),
     # --- stopping rule of each discharge (whichever comes first) ---
@@ -140,16 +141,17 @@ THESIS_MATERIAL = dict(
 PRESETS: Dict[str, Dict[str, Any]] = {
     # The precision presets (recirculating feed, stop on the interval target): the scaled-down
     # system d = 1 mm, D = 10 mm (D/d = 10), E = 2 MPa, no rolling friction, a 2.5 D tube under a
-    # straight head (docs/reservoir_study.md: the head needed), orifices D_o/d = 4.5 .. 8.5.
+    # straight head (docs/reservoir_study.md: the head needed). quick: 6 orifices D_o/d = 4.5 .. 7
+    # (un-choking sets in between 6.5 and 7.5 mm); standard: D_o/d = 4 .. 8.5, past un-choking.
     "quick": dict(
         tube_length=0.025, reservoir="tube", reservoir_height=0.005, feed="recirculate", fill_collapse_time=0.1,
-        orifice_diameters=[0.0045, 0.0055, 0.0065, 0.0075, 0.0085], target_ci95_fraction=0.05,
+        orifice_diameters=[0.0045, 0.005, 0.0055, 0.006, 0.0065, 0.007], target_ci95_fraction=0.05,
         discharge_time_max=4.0, min_discharge_time=0.3, checkpoint_interval=0.5, snapshot_interval=0.1,
     ),
     "standard": dict(
         tube_length=0.025, reservoir="tube", reservoir_height=0.005, feed="recirculate", fill_collapse_time=0.1,
-        orifice_diameters=[0.0045, 0.005, 0.0055, 0.006, 0.0065, 0.0075, 0.0085], target_ci95_fraction=0.03,
-        discharge_time_max=12.0, min_discharge_time=0.3, checkpoint_interval=0.5, snapshot_interval=0.2,
+        orifice_diameters=[0.004, 0.0045, 0.005, 0.0055, 0.006, 0.0065, 0.007, 0.0075, 0.0085],
+        target_ci95_fraction=0.03, discharge_time_max=16.0, min_discharge_time=0.3, checkpoint_interval=0.5, snapshot_interval=0.2,
     ),
     # The first quick sweep (batch feed, the funnel empties): d = 1 mm (D/d = 10), E = 2 MPa, no
     # rolling friction, a 3 D long tube under a 60-degree funnel, 4 orifices. These are the

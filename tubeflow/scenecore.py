@@ -40,7 +40,8 @@ from .tracking import ParticleSet
 
 GRAVITY = 9.81
 #: statuses a guard sets (the scene then exits 3 and writes no result)
-GUARD_STATUSES = ("unstable_energy", "unstable_overlap", "leak", "conservation_violated", "escaped")
+GUARD_STATUSES = ("unstable_energy", "unstable_overlap", "leak", "conservation_violated", "escaped",
+                  "feed_saturated")
 
 _CALLBACKS: Dict[str, Callable[[], None]] = {}
 

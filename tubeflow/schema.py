@@ -325,7 +325,7 @@ PROVENANCE_ATTRS = (
 ROOT_ATTRS = ("schema_version", "file_kind", "stage")
 
 STATUSES = ("running", "ok", "clogged", "unstable_energy", "unstable_overlap", "leak",
-            "conservation_violated", "not_settled", "error",
+            "conservation_violated", "not_settled", "error", "feed_saturated",
             # heap / calibration scenes
             "settled", "escaped", "container_limited", "measurement_failed")
 
