@@ -199,8 +199,10 @@ class TubeScene(SceneCore):
                 np.count_nonzero(self.last_z > p.tube_length) < p.funnel_low_fraction * self.funnel_at_open:
             self.stop_reason = "funnel_low"
         if not self.stop_reason and self.feed is None and \
-                np.count_nonzero(self.last_z > 0.0) < max(10, 0.02 * self.n_inserted):
-            self.stop_reason = "emptied"          # a batch bed without a funnel ran out: not a clog
+                np.count_nonzero(self.last_z > 2.0 * self.orifice_diameter) < max(10, 0.02 * self.n_inserted):
+            # a batch bed ran out: what is left lies on the plate around the orifice (its dead
+            # zone, below twice the orifice diameter) and cannot flow; not a clog
+            self.stop_reason = "emptied"
         last = self.crossing_times[-1] if self.crossing_times else 0.0
         if not self.stop_reason and t - last > p.clog_time:
             self.status, self.stop_reason = "clogged", "clogged"
