@@ -32,6 +32,10 @@ def analyse_flow_rate(samples, n_batches: Optional[int] = None,
         ts = samples.read("system_samples", ["time"])["time"]
         if ts.size:
             t_open, t_end = min(t_open, float(ts.min())), max(t_end, float(ts.max()))
+    # a recirculating run's warm-up (the filled bed relaxing) is not part of the steady flow
+    warm = samples.provenance.get("estimate_start_time") if hasattr(samples, "provenance") else None
+    if isinstance(warm, (int, float)) and math.isfinite(warm) and warm > t_open:
+        t_open = float(warm)
     res = steady_flow_rate(t, m, t_start=t_open, t_end=t_end, n_batches=n_batches)
     if stopped_by_target:
         res = StoppingRule(stopped_by_target).report(res)

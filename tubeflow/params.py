@@ -100,6 +100,7 @@ SPECS: List[Spec] = [
     # --- feed during the discharge ---
     _s("feed", "batch", "-", "'batch': the reservoir empties (the thesis); 'recirculate': every particle removed below the orifice is put back at a free position at the top of the reservoir (constant inventory and free surface)", kind="str", choices=("batch", "recirculate")),
     _s("reinsertion_velocity", 0.3, "m/s", "downward speed given to a re-inserted particle (feed='recirculate'); it clears the insertion zone for the next ones", lo=0, hi=10),
+    _s("warmup_turnovers", 0.0, "1", "feed='recirculate': the flow rate, its stopping rule and the report ignore the first warmup_turnovers x inventory discharged particles (the filled bed relaxing to the recirculated steady state)", lo=0, hi=20),
     _s("max_pending_fraction", 0.05, "1", "feed='recirculate': abort (status feed_saturated) when more than this fraction of the inventory waits below the plate for a free insertion point", lo=0, hi=1, open_lo=True),
     _s("reuse_fill_material", False, "-", "feed='recirculate' only: discharge a filled state made with other friction, restitution, stiffness or rolling friction (the steady state forgets the fill); materials are reassigned and every contact is re-created at the opening", kind="bool"),
     _s("reinsertion_clearance", 0.05, "1", "smallest gap to any particle or wall at re-insertion, in particle diameters", lo=0, hi=2, open_lo=True),
@@ -145,12 +146,12 @@ PRESETS: Dict[str, Dict[str, Any]] = {
     # (un-choking sets in between 6.5 and 7.5 mm); standard: D_o/d = 4 .. 8.5, past un-choking.
     "quick": dict(
         tube_length=0.025, reservoir="tube", reservoir_height=0.005, feed="recirculate", fill_collapse_time=0.1,
-        orifice_diameters=[0.0045, 0.005, 0.0055, 0.006, 0.0065, 0.007], target_ci95_fraction=0.05,
+        warmup_turnovers=1.0, orifice_diameters=[0.0045, 0.005, 0.0055, 0.006, 0.0065, 0.007], target_ci95_fraction=0.05,
         discharge_time_max=4.0, min_discharge_time=0.3, checkpoint_interval=0.5, snapshot_interval=0.1,
     ),
     "standard": dict(
         tube_length=0.025, reservoir="tube", reservoir_height=0.005, feed="recirculate", fill_collapse_time=0.1,
-        orifice_diameters=[0.004, 0.0045, 0.005, 0.0055, 0.006, 0.0065, 0.007, 0.0075, 0.0085],
+        warmup_turnovers=1.0, orifice_diameters=[0.004, 0.0045, 0.005, 0.0055, 0.006, 0.0065, 0.007, 0.0075, 0.0085],
         target_ci95_fraction=0.03, discharge_time_max=16.0, min_discharge_time=0.3, checkpoint_interval=0.5, snapshot_interval=0.2,
     ),
     # The first quick sweep (batch feed, the funnel empties): d = 1 mm (D/d = 10), E = 2 MPa, no

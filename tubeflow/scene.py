@@ -76,6 +76,7 @@ class TubeScene(SceneCore):
         self.run_dir = out_dir
         self.material_changed: List[str] = []
         self.stopping_rule = StoppingRule(self.p.target_ci95_fraction, min_time=self.p.min_discharge_time)
+        self.t_estimate_start: Optional[float] = 0.0     # None: still warming up (recirculating feed)
 
     # ------------------------------------------------------------------ periods (in steps)
     @property
@@ -134,6 +135,11 @@ class TubeScene(SceneCore):
                           r=math.hypot(x, y), vx=vx, vy=vy, vz=vz, direction=direction, radius=rad)
         if recirculate:
             self.feed.handle_below(res["below"], res["z"], self._now(), w)
+            if self.t_estimate_start is None and \
+                    self.feed.n_discharged >= self.p.warmup_turnovers * self.n_inserted:
+                self.t_estimate_start = self._now()
+                self.say(f"  warm-up done at t = {self.t_estimate_start:.3f} s ({self.p.warmup_turnovers:g} turnover(s) "
+                         f"of the inventory): the flow rate is measured from here")
         self.last_z = res["z"]
         self._check_conservation()
 
@@ -207,10 +213,10 @@ class TubeScene(SceneCore):
         if not self.stop_reason and t - last > p.clog_time:
             self.status, self.stop_reason = "clogged", "clogged"
             self.message = f"no particle crossed the orifice for {t - last:.3g} s (clog_time={p.clog_time} s)"
-        if not self.stop_reason and self.stopping_rule.active:
+        if not self.stop_reason and self.stopping_rule.active and self.t_estimate_start is not None:
             # a stricter internal target + the target width reported: intervals stay honest
             # although the stop looks at the data (tubeflow.flowrate.StoppingRule)
-            stop, _ = self.stopping_rule.check(self.crossing_times, self.particle_mass, 0.0, t)
+            stop, _ = self.stopping_rule.check(self.crossing_times, self.particle_mass, self.t_estimate_start, t)
             if stop:
                 self.stop_reason = "ci_target"
         if self.stop_reason:
@@ -382,6 +388,7 @@ class TubeScene(SceneCore):
         self.next_progress = 0.1
         self.max_overlap_seen, self.n_samples, self.snapshot_rows = 0.0, 0, 0
         self.feed = RecirculatingFeed.at_opening(self, orifice_diameter) if self.p.feed == "recirculate" else None
+        self.t_estimate_start = None if (self.feed is not None and self.p.warmup_turnovers > 0) else 0.0
         self._open_writer(os.path.join(run_dir, "samples.h5"), "discharge", orifice_diameter)
         self._discharge_engines()
         feed = f", recirculating feed at z = {self.feed.z_insert:.4g} m" if self.feed else ""
@@ -413,6 +420,7 @@ class TubeScene(SceneCore):
         self.next_progress = ck["next_progress"]
         self.max_overlap_seen, self.n_samples, self.snapshot_rows = ck["max_overlap_seen"], ck["n_samples"], ck["snapshot_rows"]
         self.feed = RecirculatingFeed.from_state_dict(self, ck["feed"]) if ck.get("feed") else None
+        self.t_estimate_start = ck.get("t_estimate_start", 0.0)
         self.writer = h5io.SampleWriter.open_for_resume(os.path.join(run_dir, "samples.h5"), ck["table_lengths"])
         self._discharge_engines(ck["runner_iter_last"])
         self.say(f"resume D_o = {self.orifice_diameter * 1e3:.3f} mm at t = {self._now():.4f} s "
@@ -453,8 +461,10 @@ class TubeScene(SceneCore):
         return self._finish_discharge(timer)
 
     def _flow_rate(self, t_end: float) -> Optional[Dict]:
+        if self.t_estimate_start is None:      # the run ended inside its warm-up
+            return None
         try:
-            return steady_flow_rate(self.crossing_times, self.particle_mass, t_start=0.0, t_end=t_end)
+            return steady_flow_rate(self.crossing_times, self.particle_mass, t_start=self.t_estimate_start, t_end=t_end)
         except ValueError:
             return None
 
@@ -467,7 +477,10 @@ class TubeScene(SceneCore):
         est = self._flow_rate(t_sim) if self.status == "ok" else None
         if est is not None and self.stop_reason == "ci_target":
             est = self.stopping_rule.report(est)
-        if self.status == "ok" and est is None:
+        if self.status == "ok" and est is None and self.t_estimate_start is None:
+            self.status, self.message = "not_settled", (f"the run ended inside its warm-up ({self.p.warmup_turnovers:g} "
+                                                         f"turnovers): raise discharge_time_max")
+        elif self.status == "ok" and est is None:
             self.status, self.message = "clogged", f"only {len(self.crossing_times)} crossings: no steady flow"
         summary = dict(
             stage="discharge", status=self.status, stop_reason=self.stop_reason, message=self.message,
@@ -489,14 +502,16 @@ class TubeScene(SceneCore):
             if est else None,
             flow_rate_correlation_time=est.get("correlation_time") if est else None,
             flow_rate_batches=est.get("n_batches") if est else None,
-            feed=self.p.feed, fill_hash=self.fill_hash, parameters=self.p.as_dict(),
+            feed=self.p.feed, estimate_start_time=self.t_estimate_start, fill_hash=self.fill_hash,
+            parameters=self.p.as_dict(),
             reused_fill_material_changes=self.material_changed or None)
         if self.feed is not None:
             summary.update(self.feed.summary())
         if self.p.engine_timing:
             summary["engine_seconds"] = {(e.label or type(e).__name__): e.execTime * 1e-9 for e in O.engines}
         self.finish(os.path.join(self.run_dir, "summary.json"), summary,
-                    dict(status=self.status, stop_reason=self.stop_reason, wall_seconds=wall))
+                    dict(status=self.status, stop_reason=self.stop_reason, wall_seconds=wall,
+                         estimate_start_time=self.t_estimate_start if self.t_estimate_start is not None else float("nan")))
         rate = f"{summary['mass_flow_rate'] * 1e3:.4g} ± {summary['mass_flow_rate_ci95'] * 1e3:.2g} g/s" if est else "-"
         self.say(f"D_o = {self.orifice_diameter * 1e3:.3f} mm {self.status} ({self.stop_reason}): "
                  f"W = {rate}, discharged {self.n_discharged}, t = {t_sim:.3f} s, {steps} steps, "
@@ -511,6 +526,7 @@ class TubeScene(SceneCore):
             snapshot_rows=self.snapshot_rows, n_samples=self.n_samples, max_overlap_seen=self.max_overlap_seen,
             next_progress=self.next_progress, funnel_at_open=self.funnel_at_open, walls=self.walls,
             orifice_diameter=self.orifice_diameter, feed=self.feed.state_dict() if self.feed else None,
+            t_estimate_start=self.t_estimate_start,
             wall_seconds=timer.wall))
 
     # ------------------------------------------------------------------ dry run

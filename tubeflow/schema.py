@@ -318,7 +318,7 @@ GEOMETRY_ATTRS = {
 PROVENANCE_ATTRS = (
     "parameters_json", "yade_version", "python_version", "git_commit", "tubeflow_version",
     "seed", "dt", "dt_rayleigh", "dt_hertz", "dt_travel", "dt_safety", "dt_limiting",
-    "stage", "status", "stop_reason", "wall_seconds", "n_inserted", "fill_hash",
+    "stage", "status", "stop_reason", "wall_seconds", "n_inserted", "fill_hash", "estimate_start_time",
     "created_utc", "hostname", "threads",
 )
 # root attributes
