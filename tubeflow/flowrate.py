@@ -182,13 +182,13 @@ def steady_window_bins(times: Sequence[float], masses: Sequence[float], t_start:
         i1 = mid
         while i1 < n_bins - 1 and not (bad[i1 + 1] and i1 + 1 >= n_hi):
             i1 += 1
-        if p == 0:          # gross transients reaching into the middle third (a bed running out early)
-            if i0_gross > i0:
-                i0 = i0_gross
-                bad[:i0] = True
-            if i1_gross < i1:
-                i1 = i1_gross
-                bad[i1 + 1:] = True
+        # gross transients reaching into the middle third (a bed running out early), every pass
+        if i0_gross > i0:
+            i0 = i0_gross
+            bad[:i0] = True
+        if i1_gross < i1:
+            i1 = i1_gross
+            bad[i1 + 1:] = True
     nw = i1 - i0 + 1
     s_1 = math.sqrt(fano.get(1, 1.0) * max(plateau, 1.0) * (1.0 + 1.0 / nw))
     dev = x - plateau
@@ -216,9 +216,10 @@ def _gross_end_transients(x: np.ndarray, ks, gross_z: float) -> Tuple[int, int]:
     the record (a batch bed that runs out at 60 % of the record decays inside the middle third,
     where the outer-thirds tests cannot reach). The spread is robust to the level shift itself:
     the per-bin standard deviation from the median absolute first difference,
-    s = 1.4826 MAD(diff x) / sqrt(2), at least Poisson's sqrt(plateau); a group of k adjacent bins
-    at an end counts as transient when its mean deviates from the median of the bins by more
-    than ``gross_z`` s / sqrt(k) (the same z as pass 1's gross threshold). The run grows from the
+    s = 1.4826 MAD(diff x) / sqrt(2), at least Poisson's sqrt(plateau); three adjacent bins at an
+    end count as transient when all three deviate the same way and their mean deviates from the
+    median of the bins by more than ``gross_z`` s / sqrt(3) (a decay persists; a burst of a
+    correlated flow rarely does). The run grows from the
     middle bin outward and stops at the first such group."""
     n = x.size
     core = x[1:] if n > 3 else x
@@ -227,16 +228,21 @@ def _gross_end_transients(x: np.ndarray, ks, gross_z: float) -> Tuple[int, int]:
     s = max(1.4826 * float(np.median(np.abs(d1 - np.median(d1)))) / math.sqrt(2.0), math.sqrt(max(med, 1.0)))
     cs = np.concatenate([[0.0], np.cumsum(x)])
 
+    k = 3                     # a decay persists: three adjacent bins, all on the same side
+
     def off(j0: int, j1: int) -> bool:
-        k = j1 - j0
-        return abs((cs[j1] - cs[j0]) / k - med) > gross_z * s / math.sqrt(k)
+        if j1 - j0 < k:
+            return False
+        dev = x[j0:j1] - med
+        return bool(np.all(np.sign(dev) == np.sign(dev[0]))) and \
+            abs((cs[j1] - cs[j0]) / k - med) > gross_z * s / math.sqrt(k)
 
     mid = n // 2
     i1 = mid
-    while i1 < n - 1 and not any(i1 + k < n + 1 and off(i1 + 1, min(n, i1 + 1 + k)) for k in ks):
+    while i1 < n - 1 and not off(i1 + 1, min(n, i1 + 1 + k)):
         i1 += 1
     i0 = mid
-    while i0 > 1 and not any(off(max(1, i0 - k), i0) for k in ks):
+    while i0 > 1 and not off(max(1, i0 - k), i0):
         i0 -= 1
     return max(i0, 1), i1
 

@@ -204,10 +204,7 @@ class TubeScene(SceneCore):
         elif self.feed is None and self.funnel_at_open >= 50 and \
                 np.count_nonzero(self.last_z > p.tube_length) < p.funnel_low_fraction * self.funnel_at_open:
             self.stop_reason = "funnel_low"
-        if not self.stop_reason and self.feed is None and \
-                np.count_nonzero(self.last_z > 2.0 * self.orifice_diameter) < max(10, 0.02 * self.n_inserted):
-            # a batch bed ran out: what is left lies on the plate around the orifice (its dead
-            # zone, below twice the orifice diameter) and cannot flow; not a clog
+        if not self.stop_reason and self.feed is None and self._bed_exhausted():
             self.stop_reason = "emptied"
         last = self.crossing_times[-1] if self.crossing_times else 0.0
         if not self.stop_reason and t - last > p.clog_time:
@@ -224,6 +221,13 @@ class TubeScene(SceneCore):
         elif t >= self.next_progress:
             self.next_progress += 0.1
             self.say(f"  t = {t:.2f} s: {len(self.crossing_times)} crossings, {self.tracker.n_present} present")
+
+    def _bed_exhausted(self) -> bool:
+        """A batch bed has run out when what is left above the plate is lower than the orifice
+        diameter (98th percentile of the heights): the dead zone on the plate, which cannot flow
+        (not a clog)."""
+        above = self.last_z[self.last_z > 0.0]
+        return above.size == 0 or float(np.percentile(above, 98)) < self.orifice_diameter
 
     def _cb_checkpoint(self) -> None:
         if O.iter > self.iter0:
