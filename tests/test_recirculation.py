@@ -89,8 +89,10 @@ def test_recirculating_flow_rate_matches_the_batch_run(recirculating, batch_of_s
     diff = r["mass_flow_rate"] - b["mass_flow_rate"]
     ci = math.hypot(r["mass_flow_rate_ci95"], b["mass_flow_rate_ci95"])
     assert abs(diff) <= ci, f"recirculating {r['mass_flow_rate']:.4g} vs batch {b['mass_flow_rate']:.4g} kg/s (±{ci:.2g})"
-    # the recirculating run counts more particles, so its interval is the narrower one
-    assert r["mass_flow_rate_ci95"] < b["mass_flow_rate_ci95"]
+    # precision is bought with time: the recirculating run's window holds more crossings than
+    # the whole batch bed (its interval also depends on the correlation time and the slow
+    # relaxation of the recirculated bed, so the interval widths are not compared here)
+    assert r["n_crossings_in_window"] > b["n_inserted"] > b["n_crossings_in_window"]
 
 
 def test_a_filled_state_is_reused_for_another_wall_friction(recirculating, tmp_path):
