@@ -106,24 +106,24 @@ case "$mode" in
         check_deps; calibration/run_calibration.sh "${OUT:-runs/calibration}" ;;
     study)
         # speed against accuracy: one factor at a time, 2 parallel yade-batch jobs; -> docs/study.*
-        check_deps; "$PY" -m tubeflow.study --out "${OUT:-runs/study}" --jobs "$JOBS" --docs docs ;;
+        check_deps; "$PY" -m drivers.study --out "${OUT:-runs/study}" --jobs "$JOBS" --docs docs ;;
     bench)
         # particle-steps/s on 1 and 2 threads, per-engine shares, sampling overhead -> bench.json
         check_deps
         filled=()
         "$PY" -m tubeflow.cli fill-matches runs/quick/fill quick && filled=(--filled "$ROOT/runs/quick/fill")
-        "$PY" -m tubeflow.bench --preset quick --out "${OUT:-runs/bench}" "${filled[@]}" ;;
+        "$PY" -m drivers.bench --preset quick --out "${OUT:-runs/bench}" "${filled[@]}" ;;
     reservoir)
         # how tall a head the recirculating feed needs (docs/reservoir_study.*)
-        check_deps; "$PY" -m tubeflow.reservoir_study --out "${OUT:-runs/reservoir}" --jobs "$JOBS" --docs docs ;;
+        check_deps; "$PY" -m drivers.reservoir_study --out "${OUT:-runs/reservoir}" --jobs "$JOBS" --docs docs ;;
     check)
         check_deps; log "all dependencies present" ;;
     campaign)
         check_deps; shift; [ $# -ge 1 ] || { echo "usage: ./run_all.sh campaign TABLE [--jobs N] [--force] [--slurm]" >&2; exit 2; }
-        "$PY" -m tubeflow.campaign run "$@" ;;
+        "$PY" -m drivers.campaign run "$@" ;;
     scaling)
         # measures speed: run it on an otherwise idle machine
-        check_deps; shift; "$PY" -m tubeflow.scaling --out "${OUT:-runs/scaling}" "$@" ;;
+        check_deps; shift; "$PY" -m drivers.scaling --out "${OUT:-runs/scaling}" "$@" ;;
     quick)
         check_deps; sweep quick "${OUT:-runs/quick}" ;;
     sweep)

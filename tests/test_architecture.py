@@ -17,8 +17,8 @@ CORE = {"params", "schema", "h5io", "provenance", "runfiles", "timestep", "domai
         "stats", "flowrate", "cli"}
 #: the YADE layer: scene skeleton, geometry objects, samplers, the scenes
 SCENE = {"contacts", "geometry", "tracking", "sampling", "scenecore", "scene", "feed"}
-#: drivers (plain Python, run scenes as subprocesses, analyse through postproc)
-DRIVERS = {"study", "bench", "campaign", "campaign_table", "reservoir_study", "scaling"}
+#: drivers live in their own package (drivers/): they run scenes and analyse through postproc
+DRIVERS: set = set()
 
 
 def _imports(path):
@@ -81,7 +81,14 @@ def test_postproc_never_imports_yade_or_the_scene_layer(mod):
     assert not bad, f"postproc.{mod} imports {bad}"
 
 
-@pytest.mark.parametrize("pkg", ["tubeflow", "postproc", "calibration"])
+@pytest.mark.parametrize("mod", sorted(CORE | SCENE))
+def test_the_library_never_imports_the_analysis_or_the_drivers(mod):
+    imps = _imports(os.path.join(ROOT, "tubeflow", mod + ".py"))
+    bad = {i for i in imps if i.split(".")[0] in ("postproc", "drivers", "calibration")}
+    assert not bad, f"tubeflow.{mod} imports {bad}"
+
+
+@pytest.mark.parametrize("pkg", ["tubeflow", "postproc", "calibration", "drivers"])
 def test_every_module_states_its_one_job(pkg):
     for mod in _modules(pkg) + ["__init__"]:
         doc = ast.get_docstring(ast.parse(open(os.path.join(ROOT, pkg, mod + ".py")).read()))

@@ -18,7 +18,7 @@ import pytest
 from conftest import ROOT, load_json, requires_yade
 
 from tubeflow import params as P
-from tubeflow.campaign_table import read_campaign
+from drivers.campaign_table import read_campaign
 
 DATA = os.path.join(ROOT, "tests", "data")
 PY = "/usr/bin/python3" if os.path.exists("/usr/bin/python3") else sys.executable
@@ -27,7 +27,7 @@ PY = "/usr/bin/python3" if os.path.exists("/usr/bin/python3") else sys.executabl
 def _campaign(*args, cwd, timeout=600, **kw):
     env = dict(os.environ, PYTHONPATH=ROOT, OMP_NUM_THREADS="1")
     env.pop("YADE_BATCH", None)
-    return subprocess.run([PY, "-m", "tubeflow.campaign", *args], cwd=cwd, env=env, capture_output=True,
+    return subprocess.run([PY, "-m", "drivers.campaign", *args], cwd=cwd, env=env, capture_output=True,
                           text=True, timeout=timeout, **kw)
 
 
@@ -157,7 +157,7 @@ def test_killed_campaign_resumes_to_the_uninterrupted_result(tmp_path):
     env = dict(os.environ, PYTHONPATH=ROOT, OMP_NUM_THREADS="1")
     env.pop("YADE_BATCH", None)
     with open(tmp_path / "killed.out", "w") as out:
-        p = subprocess.Popen([PY, "-m", "tubeflow.campaign", "run", table, "--jobs", "1"], cwd=tmp_path, env=env,
+        p = subprocess.Popen([PY, "-m", "drivers.campaign", "run", table, "--jobs", "1"], cwd=tmp_path, env=env,
                              stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
         ck = os.path.join(victim.run_dir, "checkpoint.json")
         deadline = time.time() + 240
@@ -262,7 +262,7 @@ def test_slurm_array_task_runs_exactly_its_line(tmp_path):
 def test_case_plan_and_torn_checkpoint_pair(tmp_path):
     """done / resume / fresh from the files a (killed) run leaves; a checkpoint state newer than
     its checkpoint.json (a kill between the scene's two renames) is not resumed."""
-    from tubeflow.campaign import case_plan, checkpoint_problem, clear_case
+    from drivers.campaign import case_plan, checkpoint_problem, clear_case
     table = tmp_path / "t.table"
     table.write_text("description preset out orifice_diameters\nc1 'tiny' 'o' [0.004]\n")
     case = read_campaign(str(table), cwd=str(tmp_path))[0]
@@ -292,7 +292,7 @@ def test_progress_reader_does_not_lock_out_the_writer(tmp_path):
     path = tmp_path / "samples.h5"
     with h5py.File(path, "w", libver="latest") as f:
         f.create_dataset("x", data=[1.0])
-    reader = ("import sys, time; sys.path.insert(0, %r); import tubeflow.campaign; import h5py; "
+    reader = ("import sys, time; sys.path.insert(0, %r); import drivers.campaign; import h5py; "
               "f = h5py.File(%r, 'r', swmr=True); print('open', flush=True); time.sleep(5)") % (ROOT, str(path))
     env = {k: v for k, v in os.environ.items() if k != "HDF5_USE_FILE_LOCKING"}
     r = subprocess.Popen([PY, "-c", reader], stdout=subprocess.PIPE, text=True, env=env)

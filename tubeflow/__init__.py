@@ -6,6 +6,7 @@ Layers (checked by tests/test_architecture.py):
   packing, coarse, stats, flowrate, cli — imported by the scenes and by :mod:`postproc`;
 * scene layer, inside YADE's interpreter: scenecore (the skeleton every scene shares),
   contacts, geometry, tracking, sampling, feed, scene (the tube discharge stages);
-* drivers: study, bench (run scenes as subprocesses, analyse through :mod:`postproc`).
+* the drivers (study, bench, campaign, reservoir study, scaling) are a separate package,
+  ``drivers/``, above both this library and :mod:`postproc`; nothing here imports them.
 """
 __version__ = "0.2.0"

@@ -166,7 +166,7 @@ PRESETS: Dict[str, Dict[str, Any]] = {
         wall_segments=25, facets_per_circle=48, sample_interval=0.002, snapshot_interval=0.02,
         discharge_time_max=5.0, settle_time_max=2.0,
     ),
-    # The speed/accuracy study's reference (tubeflow.study): D/d = 8, one orifice, fixed-length runs.
+    # The speed/accuracy study's reference (drivers.study): D/d = 8, one orifice, fixed-length runs.
     "study": dict(
         tube_diameter=0.008, tube_length=0.024, funnel_diameter=0.014, funnel_wall_angle=60.0,
         particle_diameter=0.001, orifice_diameters=[0.005], wall_segments=6, discharge_time_max=0.45,

@@ -333,9 +333,9 @@ class TubeScene(SceneCore):
             meta = json.load(fh)
         self.material_changed = []
         if meta["fill_hash"] != self.fill_hash:
+            mine = self.p.as_dict()
             changed = sorted(k for k, v in meta["parameters"].items()
-                             if P.SPEC_BY_NAME.get(k) and P.SPEC_BY_NAME[k].fill and self.p.get(k) != v
-                             and not (isinstance(self.p.get(k), tuple) and list(self.p.get(k)) == v))
+                             if P.SPEC_BY_NAME.get(k) and P.SPEC_BY_NAME[k].fill and mine.get(k) != v)
             missing = sorted(s.name for s in P.SPECS if s.fill and s.name not in meta["parameters"])
             reusable = self.p.reuse_fill_material and not missing and set(changed) <= set(P.MATERIAL_REUSABLE)
             if not reusable:

@@ -1,6 +1,6 @@
 """Scaling measurements: OpenMP threads and MPI ranks on one large discharge, campaign jobs on one table.
 
-    /usr/bin/python3 -m tubeflow.scaling [--out runs/scaling] [--time 0.02] [--repeats 2]
+    /usr/bin/python3 -m drivers.scaling [--out runs/scaling] [--time 0.02] [--repeats 2]
         [--table campaigns/tiny.table] [--mpi-steps 500] [--skip-mpi] [--skip-campaign] [--smoke]
     (./run_all.sh scaling)
 
@@ -36,10 +36,10 @@ import sys
 import time
 from typing import Dict, List
 
-from . import params as P
-from .campaign import PY, ROOT, SCENE, write_batch_table
-from .campaign_table import read_campaign
-from .runfiles import orifice_run_name, write_json
+from tubeflow import params as P
+from drivers.campaign import PY, ROOT, SCENE, write_batch_table
+from drivers.campaign_table import read_campaign
+from tubeflow.runfiles import orifice_run_name, write_json
 
 PROBE = os.path.join(ROOT, "yade_scripts", "mpi_probe.py")
 #: the large discharge: quick geometry, d = 0.5 mm (D/d = 20, D_o/d = 10)
@@ -142,7 +142,7 @@ def measure_campaign(out: str, table: str) -> Dict[str, object]:
         env = dict(os.environ, PYTHONPATH=ROOT)
         env.pop("YADE_BATCH", None)
         with open(os.path.join(base, "driver.log"), "w") as fh:
-            rc = subprocess.run([PY, "-m", "tubeflow.campaign", "run", tpath, "--jobs", str(jobs), "--force",
+            rc = subprocess.run([PY, "-m", "drivers.campaign", "run", tpath, "--jobs", str(jobs), "--force",
                                  "--state", state], cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT, env=env).returncode
         wall = time.time() - t0
         rec = json.load(open(os.path.join(state, "campaign.json"))) if os.path.exists(
@@ -156,7 +156,7 @@ def measure_campaign(out: str, table: str) -> Dict[str, object]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python3 -m tubeflow.scaling", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python3 -m drivers.scaling", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(ROOT, "runs", "scaling"))
     ap.add_argument("--time", type=float, default=0.02, help="simulated discharge per thread run (s)")
     ap.add_argument("--repeats", type=int, default=2)

@@ -1,7 +1,7 @@
 """How tall a reservoir the recirculating feed needs: one orifice discharged below straight heads
 of several heights, each flow rate compared with the tallest head's (a driver, plain Python).
 
-    /usr/bin/python3 -m tubeflow.reservoir_study [--preset quick] [--orifice 0.006]
+    /usr/bin/python3 -m drivers.reservoir_study [--preset quick] [--orifice 0.006]
         [--heads 0.25,0.5,1,2] [--target 0.03] [--out runs/reservoir] [--jobs 2] [--docs docs]
 
 Every head (in tube diameters) is its own fill (``reservoir='tube'``,
@@ -25,8 +25,8 @@ import subprocess
 import sys
 from typing import Dict, List
 
-from . import params as P
-from .runfiles import orifice_run_name, write_json
+from tubeflow import params as P
+from tubeflow.runfiles import orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
@@ -115,7 +115,7 @@ def markdown(res: Dict[str, object]) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python3 -m tubeflow.reservoir_study", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python3 -m drivers.reservoir_study", description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="quick")
     ap.add_argument("--orifice", type=float, default=0.006)
     ap.add_argument("--heads", default="0.25,0.5,1,2", help="head heights in tube diameters")

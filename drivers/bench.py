@@ -1,6 +1,6 @@
 """Performance benchmark of the discharge scene (``./run_all.sh bench``). Plain Python driver.
 
-    /usr/bin/python3 -m tubeflow.bench [--preset quick] [--out DIR] [--time 0.1] [--orifice D]
+    /usr/bin/python3 -m drivers.bench [--preset quick] [--out DIR] [--time 0.1] [--orifice D]
 
 Runs the same short discharge from one filled state several times, each as its own
 ``yade -n -x`` process so thread counts can differ:
@@ -23,8 +23,8 @@ import subprocess
 import sys
 import time
 
-from . import params as P
-from .runfiles import orifice_run_name, write_json
+from tubeflow import params as P
+from tubeflow.runfiles import orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
@@ -40,7 +40,7 @@ def yade_run(args, threads: int, log_path: str) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python3 -m tubeflow.bench", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python3 -m drivers.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="quick")
     ap.add_argument("--out", default=os.path.join(ROOT, "runs", "bench"))
     ap.add_argument("--time", type=float, default=0.1, help="simulated discharge time per case (s)")

@@ -1,6 +1,6 @@
 """Speed against accuracy: one-factor-at-a-time study of the discharge scene.
 
-    /usr/bin/python3 -m tubeflow.study [--out runs/study] [--jobs 2] [--analyse-only] [--docs docs]
+    /usr/bin/python3 -m drivers.study [--out runs/study] [--jobs 2] [--analyse-only] [--docs docs]
 
 Takes the ``study`` preset as the converged reference (run with three seeds to measure the
 seed-to-seed noise), varies one factor at a time (Young's modulus, time-step safety factor,
@@ -33,8 +33,8 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from . import params as P
-from .runfiles import orifice_run_name, write_json
+from tubeflow import params as P
+from tubeflow.runfiles import orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
@@ -292,7 +292,7 @@ def pareto(rows: List[Dict[str, object]], path: str) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python3 -m tubeflow.study", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python3 -m drivers.study", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(ROOT, "runs", "study"))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--analyse-only", action="store_true", help="only analyse existing case folders")

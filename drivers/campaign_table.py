@@ -22,8 +22,8 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Tuple
 
-from . import params as P
-from .runfiles import orifice_run_name
+from tubeflow import params as P
+from tubeflow.runfiles import orifice_run_name
 
 #: run-control columns a campaign table may carry (besides scene parameters)
 CONTROL_COLUMNS = ("description", "preset", "out", "stage", "material")
