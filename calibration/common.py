@@ -145,9 +145,8 @@ def report_quantities(run_dir: str, summary: Dict) -> Dict:
     values are kept as ``scene_mass_flow_rate``/``_ci95``)."""
     if summary.get("status") != "ok" or not os.path.exists(os.path.join(run_dir, "samples.h5")):
         return summary
-    from postproc.io import load_run
-    from postproc.report import Options, analyse_run
-    rec = analyse_run(load_run(run_dir), {"flowrate", "tube_packing"}, Options()).record
+    from postproc.report import run_record
+    rec = run_record(run_dir)
     if rec.get("mass_flow_rate") is None:
         return summary
     out = dict(summary, scene_mass_flow_rate=summary.get("mass_flow_rate"),

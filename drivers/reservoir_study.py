@@ -52,8 +52,7 @@ def write_table(path: str, out: str, preset: str, orifice: float, heads: List[fl
 
 
 def analyse(out: str, orifice: float, heads: List[float]) -> Dict[str, object]:
-    from postproc.io import load_run
-    from postproc.report import Options, analyse_run
+    from postproc.report import run_record
     rows = []
     for h in heads:
         run_dir = os.path.join(out, case_name(h), orifice_run_name(orifice))
@@ -69,7 +68,7 @@ def analyse(out: str, orifice: float, heads: List[float]) -> Dict[str, object]:
                    cpu_seconds=s.get("cpu_seconds"), n_crossings=s.get("n_orifice_crossings"),
                    stop_reason=s.get("stop_reason"))
         if s["status"] == "ok":
-            rec = analyse_run(load_run(run_dir), {"flowrate", "tube_packing"}, Options()).record
+            rec = run_record(run_dir)
             row.update(mass_flow_rate=rec["mass_flow_rate"], mass_flow_rate_ci95=rec["mass_flow_rate_ci95"],
                        packing_fraction=rec.get("packing_fraction"))
         rows.append(row)

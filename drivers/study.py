@@ -112,8 +112,7 @@ def measure(run_dir: str) -> Dict[str, float]:
     functions, window and estimators the report uses): flow rate, tube packing fraction, the
     Gaussian profile's centre and slip velocities, the saturated wall normal stress, each with
     its 95 % interval, plus the run's cost from its summary."""
-    from postproc.io import load_run
-    from postproc.report import Options, analyse_run
+    from postproc.report import run_record
     s = json.load(open(os.path.join(run_dir, "summary.json")))
     m: Dict[str, float] = dict(mass_flow_rate=s.get("mass_flow_rate"), mass_flow_rate_ci95=s.get("mass_flow_rate_ci95"),
                                max_overlap_fraction=s.get("max_overlap_fraction"),
@@ -123,7 +122,7 @@ def measure(run_dir: str) -> Dict[str, float]:
                                t_simulated=s.get("t_simulated"), message=s.get("message", ""))
     if s["status"] != "ok" or not s.get("steady_window"):
         return m
-    rec = analyse_run(load_run(run_dir), {"flowrate", "tube_packing", "velocity", "walls"}, Options()).record
+    rec = run_record(run_dir, ("flowrate", "tube_packing", "velocity", "walls"))
     vel = rec.get("velocity") or {}
     m.update(mass_flow_rate=rec.get("mass_flow_rate"), mass_flow_rate_ci95=rec.get("mass_flow_rate_ci95"),
              packing_fraction=rec.get("packing_fraction"), packing_fraction_ci95=rec.get("packing_fraction_ci95"),

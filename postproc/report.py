@@ -275,6 +275,13 @@ def _velocity_into(rec: Dict, v: Dict, average: str, suffix: str) -> None:
     rec["shear_band_thickness_d" + suffix + "_ci95"] = ch["shear_band_thickness_d_ci95"]
 
 
+def run_record(run_dir: str, steps=("flowrate", "tube_packing"), opts: Optional[Options] = None) -> Dict[str, object]:
+    """The report's per-run record of one run folder (the numbers ``report.json`` shows), for
+    drivers that need them without a whole report (study, calibration, reservoir study)."""
+    from .io import load_run
+    return analyse_run(load_run(run_dir), set(steps), opts or Options()).record
+
+
 def _record_tail(s, opts: Options):
     span = s.time_span("wall_samples") or s.time_span("slab_samples") or s.time_span("snapshot_index")
     if not span:
