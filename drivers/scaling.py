@@ -43,9 +43,9 @@ from tubeflow.runfiles import orifice_run_name, write_json
 
 PROBE = os.path.join(ROOT, "yade_scripts", "mpi_probe.py")
 #: the large discharge: quick geometry, d = 0.5 mm (D/d = 20, D_o/d = 10)
-BIG = dict(particle_diameter=0.0005, orifice_diameters=[0.005], checkpoint_interval=0.0, snapshot_interval=0.0,
+BIG = dict(particle_diameter=0.0005, warmup_turnovers=0.0, orifice_diameters=[0.005], checkpoint_interval=0.0, snapshot_interval=0.0,
            target_ci95_fraction=0.0, funnel_low_fraction=0.0, min_discharge_time=0.0)
-SMOKE = dict(orifice_diameters=[0.005], checkpoint_interval=0.0, snapshot_interval=0.0, target_ci95_fraction=0.0,
+SMOKE = dict(warmup_turnovers=0.0, orifice_diameters=[0.005], checkpoint_interval=0.0, snapshot_interval=0.0, target_ci95_fraction=0.0,
              funnel_low_fraction=0.0, min_discharge_time=0.0, fill_rounds=1)
 
 
@@ -71,7 +71,8 @@ def _tail(path: str, n: int = 15) -> str:
         return "".join(fh.readlines()[-n:])
 
 
-def measure_threads(out: str, preset: str, over: Dict[str, object], repeats: int) -> Dict[str, object]:
+def ensure_fill(out: str, preset: str, over: Dict[str, object]) -> int:
+    """Fill the large scene once (reused while its fill hash matches); return its particle count."""
     p = P.resolve(preset, over)
     fill_dir = os.path.join(out, "big", "fill")
     meta = os.path.join(fill_dir, "fill_meta.json")
@@ -81,7 +82,13 @@ def measure_threads(out: str, preset: str, over: Dict[str, object], repeats: int
                     os.path.join(out, "big")], 1, os.path.join(out, "big_fill.log"))
         if rc != 0:
             raise RuntimeError(f"the large fill failed (exit {rc}): see {out}/big_fill.log\n{_tail(out + '/big_fill.log')}")
-    n = json.load(open(meta))["n_inserted"]
+    return int(json.load(open(meta))["n_inserted"])
+
+
+def measure_threads(out: str, preset: str, over: Dict[str, object], repeats: int) -> Dict[str, object]:
+    p = P.resolve(preset, over)
+    fill_dir = os.path.join(out, "big", "fill")
+    n = ensure_fill(out, preset, over)
     print(f"[scaling] large scene: {n} particles, {p['discharge_time_max']} s of discharge per run", flush=True)
     runs = []
     for threads in (1, 2):
@@ -165,6 +172,8 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-mpi", action="store_true")
     ap.add_argument("--skip-campaign", action="store_true")
     ap.add_argument("--smoke", action="store_true", help="tiny scene instead of the large one: checks the commands only")
+    ap.add_argument("--fill-only", action="store_true",
+                    help="make (or check) the large fill and stop: the long part, which needs no idle machine")
     a = ap.parse_args(argv)
     out = os.path.abspath(a.out)
     os.makedirs(out, exist_ok=True)
@@ -172,6 +181,10 @@ def main(argv=None) -> int:
     over["discharge_time_max"] = a.time
     result = dict(machine=dict(nproc=os.cpu_count(), load_average=os.getloadavg()), smoke=a.smoke,
                   started=time.strftime("%Y-%m-%d %H:%M:%S"))
+    if a.fill_only:
+        n = ensure_fill(out, preset, over)
+        print(f"[scaling] large fill ready: {n} particles in {os.path.join(out, 'big', 'fill')}")
+        return 0
     result["threads"] = measure_threads(out, preset, over, a.repeats)
     if not a.skip_mpi:
         result["mpi"] = measure_mpi(out, a.mpi_steps, over["orifice_diameters"][0])

@@ -163,39 +163,64 @@ def detect_unchoking(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, part
     dense = float(np.nanmedian(phi)) if np.isfinite(phi).any() else float("nan")
     included = np.ones(n, dtype=bool)
     excluded: List[Dict[str, object]] = []
+
+    def reasons_for(i: int, reference: np.ndarray, against: str) -> List[str]:
+        """Why point i leaves the curve of the points ``reference`` (empty: it does not)."""
+        out = []
+        if math.isfinite(dense) and math.isfinite(phi[i]) and phi[i] < dense - dilute_drop:
+            out.append(f"tube packing fraction {phi[i]:.3f} < dense {dense:.3f} - {dilute_drop}")
+        if reference.sum() >= min_points:
+            try:
+                f = fit_beverloo(Do[reference], W[reference], ci[reference], d[reference], rho[reference], g,
+                                 mass_flow_rate_dof=None if dofs is None else dofs[reference])
+            except ValueError:
+                f = None
+            if f is not None:
+                pred, sp = _prediction(f, Do[i], rho[i], d[i], g)
+                scale = math.sqrt(max(1.0, f["chi2_reduced"])) if math.isfinite(f["chi2_reduced"]) else 1.0
+                s_i = sigma[i] * scale if math.isfinite(sigma[i]) else 0.05 * pred
+                z = (W[i] - pred) / math.sqrt(s_i ** 2 + sp ** 2)
+                if abs(z) > n_sigma:
+                    out.append(f"{z:+.1f} sigma off the Beverloo fit of the {against}")
+        return out
+
+    def exclude_from(i: int, reason: str) -> None:
+        above = np.where(included & (grp == grp[i]) & (Do >= Do[i]))[0]
+        for j in above:
+            included[j] = False
+            excluded.append(dict(index=int(j), orifice_diameter=float(Do[j]), group=float(grp[j]),
+                                 reason=reason if j == i else f"above the un-choked orifice {Do[i]:.4g} m"))
+
+    # forward pass: grow each tube's curve from its smallest orifices upward; the first point off
+    # the curve of the smaller ones (and everything above it) is excluded. Two un-choked points
+    # cannot mask each other here, as they can when each is judged against the other.
+    for gval in np.unique(grp):
+        order = [int(i) for i in np.argsort(Do) if grp[i] == gval]
+        if len(order) <= min_points:
+            continue
+        reference = np.zeros(n, dtype=bool)
+        reference[order[:min_points]] = True
+        for i in order[min_points:]:
+            why = reasons_for(i, reference | (included & (grp != gval)), "smaller orifices")
+            if why:
+                exclude_from(i, "; ".join(why))
+                break
+            reference[i] = True
+    # backward pass: the largest remaining orifice of each tube against all the other points
     while included.sum() > min_points:
         flagged = []
         for gval in np.unique(grp[included]):
             members = np.where(included & (grp == gval))[0]
             i = int(members[np.argmax(Do[members])])
-            reasons = []
-            if math.isfinite(dense) and math.isfinite(phi[i]) and phi[i] < dense - dilute_drop:
-                reasons.append(f"tube packing fraction {phi[i]:.3f} < dense {dense:.3f} - {dilute_drop}")
             others = included.copy()
             others[i] = False
-            if others.sum() >= min_points:
-                try:
-                    f = fit_beverloo(Do[others], W[others], ci[others], d[others], rho[others], g,
-                                     mass_flow_rate_dof=None if dofs is None else dofs[others])
-                except ValueError:
-                    f = None
-                if f is not None:
-                    pred, sp = _prediction(f, Do[i], rho[i], d[i], g)
-                    scale = math.sqrt(max(1.0, f["chi2_reduced"])) if math.isfinite(f["chi2_reduced"]) else 1.0
-                    s_i = sigma[i] * scale if math.isfinite(sigma[i]) else 0.05 * pred
-                    z = (W[i] - pred) / math.sqrt(s_i ** 2 + sp ** 2)
-                    if abs(z) > n_sigma:
-                        reasons.append(f"{z:+.1f} sigma off the Beverloo fit of the other points")
-            if reasons:
-                flagged.append((i, "; ".join(reasons)))
+            why = reasons_for(i, others, "other points")
+            if why:
+                flagged.append((i, "; ".join(why)))
         if not flagged:
             break
         for i, reason in flagged:
-            above = np.where(included & (grp == grp[i]) & (Do >= Do[i]))[0]
-            for j in above:
-                included[j] = False
-                excluded.append(dict(index=int(j), orifice_diameter=float(Do[j]), group=float(grp[j]),
-                                     reason=reason if j == i else f"above the un-choked orifice {Do[i]:.4g} m"))
+            exclude_from(i, reason)
     per_group = {}
     for gval in np.unique(grp):
         ex = [e["orifice_diameter"] for e in excluded if e["group"] == gval]

@@ -25,7 +25,6 @@ from yade.wrapper import (Bo1_Facet_Aabb, Bo1_Sphere_Aabb, ForceResetter, Insert
                           NewtonIntegrator, Sphere)
 
 from tubeflow import contacts, geometry, params as P  # noqa: E402
-from tubeflow.domain import Domain  # noqa: E402
 
 
 def main(argv):
@@ -45,8 +44,7 @@ def main(argv):
     mat_p, mat_w = meta["materials"]
     walls = meta["walls"]
     if a.open > 0:
-        d = P.derived(p)
-        geometry.open_orifice(walls, Domain.from_params(p, d), a.open, p["facets_per_circle"], mat_w)
+        geometry.TubeGeometry(p, P.derived(p)).open_orifice(walls, a.open, mat_w)
     radius = 0.5 * p["particle_diameter"]
     O.engines = [
         ForceResetter(),
