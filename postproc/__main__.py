@@ -75,6 +75,10 @@ def _print_summary(rep: dict, out: str) -> None:
         print(f"  Beverloo: C = {b['C']:.4g} ± {b['C_ci95']:.2g}, k = {b['k']:.4g} ± {b['k_ci95']:.2g}, "
               f"un-choked from D_o = {_fmt(b.get('unchoked_orifice_diameter'), ' mm', 1e3)} "
               f"(thesis: C = 0.75, k = 1.5)")
+    for name, t in (rep.get("trends") or {}).items():
+        if "slope" in t:
+            print(f"  trend {name} vs W: slope {t['slope'] * 1e-3:+.3g} ± {t['slope_ci95'] * 1e-3:.2g} {t['unit']} per g/s "
+                  f"over {t['x_min'] * 1e3:.3g}-{t['x_max'] * 1e3:.3g} g/s ({t['n']} runs): {t['verdict']}")
     if rep.get("packing_fraction_mean") is not None:
         print(f"  packing fraction mean = {rep['packing_fraction_mean']:.4f} ({rep.get('packing_fraction_source')})")
     print(f"  figures: {', '.join(rep['figures']) or 'none'}")

@@ -11,7 +11,8 @@ Stable ``report.json`` names read by other tools: ``beverloo.C``, ``beverloo.k``
 ``beverloo.C_ci95``, ``beverloo.k_ci95``, ``beverloo.unchoked_orifice_diameter``,
 ``packing_fraction_mean`` and, per entry of ``runs``: ``orifice_diameter``,
 ``mass_flow_rate``, ``gaussian`` (A, B, Y, Z, r2), ``shear_band_thickness_d``, ``janssen``
-(mu_eff, saturation_length), ``inertial_number``, ``mu_eff``.
+(mu_eff, saturation_length), ``inertial_number``, ``mu_eff``; ``trends`` (per quantity: slope vs the
+flow rate with its 95 % interval and verdict, postproc.trends).
 """
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ from .io import Collection, Run, SampleFileError, discover
 from .packing import analyse_packing_profile, bulk_density, tube_packing_fraction
 from .profiles import analyse_ring_profiles, has_ring_samples
 from .rheology import rheology_summary, run_rheology
+from .trends import trends_vs_flow_rate
 from .velocity import analyse_velocity_profile, ring_edges
 from .walls import analyse_walls
 from .waves import analyse_waves
@@ -536,6 +538,7 @@ def build_report(paths: Sequence[str], out_dir: str, analyses: Sequence[str] = A
             skipped.append(dict(run="(sweep)", analysis="rheology figure", reason="no ok run has both I and mu_eff"))
         if rs["fit"].get("model") is None:
             skipped.append(dict(run="(sweep)", analysis="mu(I) fit", reason=rs["fit"].get("reason")))
+    report["trends"] = trends_vs_flow_rate([r.record for r in ok])
     if "contacts" in analyses:
         crow = []
         for r in list(fills.values()) + results:

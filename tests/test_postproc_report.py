@@ -47,6 +47,9 @@ def test_report_names_and_values(sweep, tmp_path):
     assert clogged["in_fits"] is False and b["n_points"] == 4
     assert any(s["analysis"] == "cross-run fits" and "clogged" in s["reason"] for s in rep["skipped"])
     assert rep["fill"]["quick"]["janssen"]["mu_eff"] == pytest.approx(0.35, abs=0.02)
+    # trends over the 4 ok runs: the planted mu_eff does not change with W -> its interval holds 0
+    tj = rep["trends"]["janssen_mu_eff"]
+    assert tj["n"] == 4 and abs(tj["slope"]) <= tj["slope_ci95"] and tj["verdict"] == "not distinguishable from zero"
     for fig in ("flowrate.png", "beverloo.png", "velocity_profiles.png", "velocity_profiles_normalised.png",
                 "packing_profiles.png", "wall_stress.png", "rheology.png", "contacts.png"):
         assert fig in rep["figures"] and os.path.getsize(os.path.join(out, fig)) > 5000
