@@ -118,6 +118,7 @@ case "$mode" in
         check_deps; "$PY" -m drivers.reservoir_study --out "${OUT:-runs/reservoir}" --jobs "$JOBS" --docs docs ;;
     check)
         check_deps; log "all dependencies present" ;;
+    verify) check_deps; shift; "$PY" -m drivers.verification "$@" ;;
     campaign)
         check_deps; shift; [ $# -ge 1 ] || { echo "usage: ./run_all.sh campaign TABLE [--jobs N] [--force] [--slurm]" >&2; exit 2; }
         "$PY" -m drivers.campaign run "$@" ;;
