@@ -13,7 +13,7 @@ from calibration import heap_params as HP  # noqa: E402
 from tubeflow import params as P  # noqa: E402
 
 #: the non-YADE core: parameters, schema, writer, estimators, statistics, geometry maths
-CORE = {"params", "schema", "h5io", "provenance", "runfiles", "timestep", "domain", "packing", "coarse",
+CORE = {"params", "hertz_theory", "schema", "h5io", "provenance", "runfiles", "timestep", "domain", "packing", "coarse",
         "stats", "flowrate", "cli"}
 #: the YADE layer: scene skeleton, geometry objects, samplers, the scenes
 SCENE = {"contacts", "geometry", "tracking", "sampling", "scenecore", "scene", "feed"}

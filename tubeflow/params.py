@@ -116,6 +116,7 @@ SPECS: List[Spec] = [
     _s("engine_timing", False, "-", "measure the time spent per engine (O.timingEnabled) into summary.json", kind="bool"),
     _s("sample_interval", 0.005, "s", "interval of wall/slab/system samples", lo=0, open_lo=True),
     _s("snapshot_interval", 0.05, "s", "interval of full particle snapshots (positions, velocities); 0 = off", lo=0),
+    _s("vtk_interval", 0.0, "s", "discharge: interval of ParaView particle files (RUN/vtk/, YADE's VTKRecorder: spheres with velocity and id; walls once); 0 = off", lo=0),
     _s("crossing_travel_fraction", 0.5, "1", "crossing checks every n steps with n*dt*v_impact <= this * d", lo=0, hi=5, open_lo=True),
     _s("profile_zone_lower_fraction", 1.0 / 3.0, "1", "axial measuring zone of the radial profiles (/ring_samples): lower edge as a fraction of tube_length", lo=0, hi=1),
     _s("profile_zone_upper_fraction", 2.0 / 3.0, "1", "upper edge of the profile measuring zone as a fraction of tube_length", lo=0, hi=1, open_lo=True),

@@ -445,7 +445,9 @@ class TubeScene(SceneCore):
         if p.record and p.checkpoint_interval > 0 and self.writer is not None:
             runners.append(self.runner("checkpointer", self._cb_checkpoint, self.steps(p.checkpoint_interval)))
         self.restore_runner_grid(runners, iter_last)
-        self.set_engines(0.0, runners)
+        extra = self.vtk_recorders(os.path.join(self.run_dir, "vtk"), self.steps(p.vtk_interval)) \
+            if p.vtk_interval > 0 else []
+        self.set_engines(0.0, runners, extra)
         O.timingEnabled = bool(p.engine_timing)
         self.checkpoint_due = False
 

@@ -31,7 +31,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 from yade import O, utils
 from yade.wrapper import (Bo1_Facet_Aabb, Bo1_Sphere_Aabb, ForceResetter, InsertionSortCollider,
-                          NewtonIntegrator, PyRunner)
+                          NewtonIntegrator, PyRunner, VTKRecorder)
 
 from . import contacts, h5io, params as P, provenance
 from .runfiles import write_json
@@ -130,6 +130,17 @@ class SceneCore:
             contacts.interaction_loop(self.p, self.mat_p, self.mat_w),
             NewtonIntegrator(gravity=self.gravity, damping=damping, label="newton"),
         ] + list(extra) + list(runners)
+
+    @staticmethod
+    def vtk_recorders(folder: str, period_steps: int) -> List[VTKRecorder]:
+        """ParaView output by YADE's own ``VTKRecorder``: ``folder/spheres.<iter>.vtu`` (positions,
+        radii, velocities, ids) every ``period_steps`` steps, and the walls once
+        (``folder/walls-facets.<iter>.vtu``, the first step of the stage)."""
+        os.makedirs(folder, exist_ok=True)
+        return [VTKRecorder(fileName=os.path.join(folder, "spheres-"), recorders=["spheres", "velocity", "ids"],
+                            iterPeriod=int(period_steps), label="vtk_spheres"),
+                VTKRecorder(fileName=os.path.join(folder, "walls-"), recorders=["facets"], iterPeriod=1, nDo=1,
+                            label="vtk_walls")]
 
     def physics_only(self) -> None:
         """Drop the extra engines and callbacks (keep the four physics engines)."""
