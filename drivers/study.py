@@ -33,6 +33,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from drivers.batch import publish, run_batch
 from tubeflow import params as P
 from tubeflow.runfiles import orifice_run_name, write_json
 
@@ -97,13 +98,6 @@ def write_table(case_list: List[Dict[str, object]], out_dir: str, path: str) -> 
                 v = c["overrides"].get(k, ref[k])
                 row.append(repr(v).replace(" ", ""))
             fh.write(" ".join(row) + "\n")
-
-
-def run_batch(table: str, out_dir: str, jobs: int) -> None:
-    cmd = ["yade-batch", "--job-threads=1", "--nice", "0", "-j", str(jobs), "--log", os.path.join(out_dir, "@.log"),
-           "--plot-update=0", table, SCENE]
-    with open(os.path.join(out_dir, "batch.log"), "w") as log:
-        subprocess.run(cmd, cwd=out_dir, stdout=log, stderr=subprocess.STDOUT)  # exits 0 even on failures
 
 
 # ---------------------------------------------------------------------------------------------
@@ -244,10 +238,7 @@ def write_outputs(result: Dict[str, object], out_dir: str, docs: Optional[str]) 
             w.writerow({k: (f"{r[k]:.6g}" if isinstance(r.get(k), float) else r.get(k, "")) for k in cols})
     write_json(os.path.join(out_dir, "study.json"), {k: v for k, v in result.items()})
     pareto(rows, os.path.join(out_dir, "study_pareto.png"))
-    if docs:
-        os.makedirs(docs, exist_ok=True)
-        for name in ("study.csv", "study.json", "study_pareto.png"):
-            shutil.copy(os.path.join(out_dir, name), os.path.join(docs, name))
+    publish(out_dir, docs, ("study.csv", "study.json", "study_pareto.png"))
 
 
 def pareto(rows: List[Dict[str, object]], path: str) -> None:

@@ -18,16 +18,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
-import subprocess
 import sys
 from typing import Dict, List
 
+from drivers.batch import publish, run_batch
 from tubeflow import params as P
 from tubeflow.runfiles import orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
 
 
 def case_dir(out: str, orifice: float) -> str:
@@ -127,18 +125,12 @@ def main(argv=None) -> int:
     if todo and not a.analyse_only:
         table = os.path.join(out, "window_study.table")
         write_table(table, out, a.preset, todo, a.time)
-        with open(os.path.join(out, "batch.log"), "w") as log:
-            subprocess.run(["yade-batch", "--job-threads=1", "-j", str(a.jobs), "--nice", "0", "--log",
-                            os.path.join(out, "@.log"), "--plot-update=0", table, SCENE], cwd=out, stdout=log,
-                           stderr=subprocess.STDOUT)      # exits 0 even when jobs fail: checked below
+        run_batch(table, out, a.jobs)      # yade-batch exits 0 even when jobs fail: checked below
     res = analyse(out, orifices, segments)
     write_json(os.path.join(out, "window_study.json"), res)
     with open(os.path.join(out, "window_study.md"), "w") as fh:
         fh.write(markdown(res))
-    if a.docs:
-        os.makedirs(a.docs, exist_ok=True)
-        for name in ("window_study.json", "window_study.md"):
-            shutil.copy(os.path.join(out, name), os.path.join(a.docs, name))
+    publish(out, a.docs, ("window_study.json", "window_study.md"))
     print(markdown(res))
     failed = [r for r in res["rows"] if r.get("status") != "ok"]
     return 1 if failed else 0
