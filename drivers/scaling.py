@@ -42,8 +42,9 @@ from drivers.campaign_table import read_campaign
 from tubeflow.runfiles import orifice_run_name, write_json
 
 PROBE = os.path.join(ROOT, "yade_scripts", "mpi_probe.py")
-#: the large discharge: quick geometry, d = 0.5 mm (D/d = 20, D_o/d = 10)
-BIG = dict(particle_diameter=0.0005, warmup_turnovers=0.0, orifice_diameters=[0.005], checkpoint_interval=0.0, snapshot_interval=0.0,
+#: the large discharge: quick geometry with a 30 mm tube, d = 0.5 mm (D/d = 20, D_o/d = 10; the 25 mm tube
+#: held 18 500 particles, short of the 20 000 asked for)
+BIG = dict(particle_diameter=0.0005, tube_length=0.03, warmup_turnovers=0.0, orifice_diameters=[0.005], checkpoint_interval=0.0, snapshot_interval=0.0,
            target_ci95_fraction=0.0, funnel_low_fraction=0.0, min_discharge_time=0.0)
 SMOKE = dict(warmup_turnovers=0.0, orifice_diameters=[0.005], checkpoint_interval=0.0, snapshot_interval=0.0, target_ci95_fraction=0.0,
              funnel_low_fraction=0.0, min_discharge_time=0.0, fill_rounds=1)
