@@ -109,13 +109,16 @@ def test_static_wall_stress_saturates_with_depth(tmp_path):
         plate = w["plate_force"][-3:].mean()
         funnel = w["funnel_normal_force"][-3:].mean()
         lo, hi = g["wall_segment_z_lower"][:], g["wall_segment_z_upper"][:]
-        mass = g.attrs["density"] * np.pi * g.attrs["particle_diameter"] ** 3 / 6
+        d = g.attrs["particle_diameter"]
+        mass = g.attrs["density"] * np.pi * d ** 3 / 6
     weight = fill["n_present"] * mass * 9.81
     assert abs(plate + shear + funnel - weight) < 0.05 * weight            # static equilibrium
     assert shear > 0.2 * weight                                            # the walls carry load
     assert plate < 0.8 * weight                                            # Janssen: plate < weight
     top = fill["bed_top"]
-    full = (hi < top) & (lo > 0)                    # segments inside the bed, not on the plate
+    # segments inside the bed (upper edge >= 2 d below the top centre: not the loose surface
+    # layer, where the continuum Janssen profile does not hold), not on the plate
+    full = (hi < top - 2 * d) & (lo > 0)
     depth = top - 0.5 * (lo + hi)
     ratio = sigma[full] / depth[full]               # hydrostatic would keep this constant
     assert ratio[0] < 0.85 * ratio[-1], (sigma, depth)   # deepest (first) vs shallowest (last)

@@ -184,11 +184,12 @@ PRESETS: Dict[str, Dict[str, Any]] = {
         target_ci95_fraction=0.0, sample_interval=0.01, snapshot_interval=0.0, checkpoint_interval=0.0,
         young_modulus=5e6, clog_time=0.15, funnel_low_fraction=0.0,
     ),
-    # A few hundred particles: for tests (seconds per run).
+    # A few hundred particles: for tests (seconds per run). dt_safety 0.25 (the default; 0.5 is
+    # in the range the study calls non-settling); fill + 2 discharges 37 s here (25 s at 0.5).
     "tiny": dict(
         tube_diameter=0.008, tube_length=0.016, funnel_diameter=0.012, funnel_wall_angle=60.0,
         particle_diameter=0.001, orifice_diameters=[0.004, 0.006], wall_segments=4,
-        facets_per_circle=16, fill_rounds=3, settle_time_max=0.4, dt_safety=0.5, discharge_time_max=0.3,
+        facets_per_circle=16, fill_rounds=3, settle_time_max=0.4, dt_safety=0.25, discharge_time_max=0.3,
         min_discharge_time=0.1, sample_interval=0.005, snapshot_interval=0.05,
         checkpoint_interval=0.0, young_modulus=5e6, clog_time=0.15, funnel_low_fraction=0.0,
     ),
@@ -365,6 +366,13 @@ def validate_cross(p: Dict[str, Any]) -> None:
         raise ParameterError(f"parameter 'funnel_fill_fraction': value {p['funnel_fill_fraction']!r} leaves less than two "
                              f"particle diameters above the bed for re-insertion (feed='recirculate'); allowed range "
                              f"(0, {1.0 - 2.0 * d / derived(p)['funnel_height']:.3g}]")
+    if p["tube_inclination"] > 0 and p["reservoir"] == "funnel":
+        # the scene tilts gravity, not the walls: with a funnel the whole funnel would tilt with the tube
+        raise ParameterError(f"parameter 'tube_inclination': value {p['tube_inclination']!r} deg is not allowed with "
+                             f"reservoir='funnel' (gravity is rotated for the whole scene, so the funnel would tilt "
+                             f"with the tube); allowed: tube_inclination=0 with reservoir='funnel', or "
+                             f"tube_inclination in [0, 80] deg with reservoir='tube' (an inclined tube fed at its top: "
+                             f"feed='recirculate', as the quick preset)")
     if p["reuse_fill_material"] and p["feed"] != "recirculate":
         raise ParameterError("parameter 'reuse_fill_material': value True needs feed='recirculate' (a batch "
                              "discharge keeps the memory of its fill); allowed: False, or feed='recirculate'")
