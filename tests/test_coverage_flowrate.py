@@ -61,7 +61,7 @@ def test_flow_rate_interval_covers_the_true_rate(estimates, name):
 def test_value_and_interval_from_one_estimator(estimates, name):
     for e in estimates[name][:20]:
         rates = np.array(e["batch_rates"])
-        assert e["n_batches"] == rates.size and 10 <= e["n_batches"] <= 20 and e["dof"] == e["n_batches"] - 1
+        assert e["n_batches"] == rates.size and 5 <= e["n_batches"] <= 20 and e["dof"] == e["n_batches"] - 1
         assert e["mass_flow_rate"] == pytest.approx(rates.mean(), rel=1e-12)   # equal batches cover the window
         assert e["mass_flow_rate_ci95"] == pytest.approx(t975(e["dof"]) * rates.std(ddof=1) / np.sqrt(rates.size))
         t0, t1 = e["steady_window"]
@@ -113,3 +113,49 @@ def test_batch_plan_rule():
     assert p["n_batches"] == 10 and p["short_batches"]
     p = batch_plan(1000, 0.3, min_length=80)      # anti-correlated: tau floored at 1, min length rules
     assert p["n_batches"] == 12
+
+
+# ------------------------------------------------------------------ slow fluctuations
+# A recirculating discharge's flow rate also wanders slowly (drivers.window_study: correlation
+# visible at 0.1-0.3 s in a 5-12 s record). Log-normal OU intensity, log-sd 0.15 / 0.1, correlation
+# time 50 ms / 200 ms, windows of 5 s (1 % / 4 % of the window), 200 replicates each. Measured
+# with these seeds: multi-level correlation time 0.965 / 0.935; the fine-level Sokal window alone
+# (the estimator before) 0.95 / 0.845. At 10 % of the window (500 ms) 0.905 (before: 0.725): no
+# estimator finds a correlation time reliably from a record only ten of them long, which is why
+# the window study (drivers.window_study) sets the minimum window of a scene.
+SLOW_T = 5.0
+
+
+def _slow_coverage(tau_c, sigma, n=200, rate=2000.0):
+    hits, nb = 0, []
+    for i in range(n):
+        t = S.ou_modulated_times(rate, SLOW_T, tau_c, sigma, np.random.default_rng([77, i]), regular=0.5)
+        e = steady_flow_rate(t, 1.0, window=(0.0, SLOW_T))
+        hits += abs(e["mass_flow_rate"] - rate) <= e["mass_flow_rate_ci95"]
+        nb.append(e["n_batches"])
+    return hits / n, float(np.mean(nb))
+
+
+def test_slow_fluctuation_1_percent_of_the_window_is_covered():
+    cov, nb = _slow_coverage(0.05, 0.15)
+    assert cov >= 0.94 and nb < 18          # longer, fewer batches than for a fast stream
+
+
+def test_slow_fluctuation_4_percent_of_the_window_is_nearly_covered():
+    cov, nb = _slow_coverage(0.2, 0.1)
+    assert cov >= 0.90 and nb < 10
+
+
+def test_multilevel_correlation_time_finds_the_slow_scale():
+    from tubeflow.flowrate import multilevel_correlation_time
+    rng = np.random.default_rng(3)
+    t = S.ou_modulated_times(2000.0, SLOW_T, 0.2, 0.15, rng, regular=0.5)
+    delta = SLOW_T / 1000
+    c = np.bincount((t / delta).astype(int), minlength=1000)[:1000]
+    ml = multilevel_correlation_time(c, delta)
+    fine = integrated_autocorrelation_time(c)["tau_int"] * delta
+    assert ml["level"] > 0 and ml["correlation_time"] > 1.4 * fine      # measured 0.100 s vs 0.065 s
+    # a Poisson stream: no coarse level is significant, the fine value stands
+    tp = S.poisson_times(2000.0, SLOW_T, rng)
+    cp = np.bincount((tp / delta).astype(int), minlength=1000)[:1000]
+    assert multilevel_correlation_time(cp, delta)["level"] == 0

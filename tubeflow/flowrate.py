@@ -15,13 +15,15 @@ Method
 3. Rate and interval from one estimator, batch means (:func:`flow_rate_batches`): the window
    is cut into n_b equal batches, W = mass in the window / its duration = mean of the batch
    rates, half-width t_{0.975, n_b - 1} sd(batch rates) / sqrt(n_b). The batch length is
-   >= 5 integrated autocorrelation times of the crossing counts (and >= 25 crossings), with
-   10 <= n_b <= 20, so the half-width has 9..19 dof (reported as ``dof``; use it with
-   :func:`tubeflow.stats.sigma_from_ci95`). The least-squares slope of M(t) is kept as
-   ``slope_rate`` for comparison only (its residuals are strongly correlated).
+   >= 5 integrated autocorrelation times of the crossing counts, measured on every time scale
+   (:func:`multilevel_correlation_time`), and >= 25 crossings, with 5 <= n_b <= 20, so the
+   half-width has 4..19 dof (reported as ``dof``; use it with
+   :func:`tubeflow.stats.sigma_from_ci95`). When even 5 batches are shorter than wanted,
+   ``short_batches`` says so: the window is too short for the flow's correlation time. The
+   least-squares slope of M(t) is kept as ``slope_rate`` for comparison only.
 4. Stopping on a target precision (:class:`StoppingRule`): a stricter internal target and a
    widened reported interval keep the reported intervals honest although the stop depends
-   on the data.
+   on the data; the rule never stops on short batches.
 """
 from __future__ import annotations
 
@@ -42,6 +44,14 @@ N_BATCHES = 10
 CI_DOF = MIN_BATCHES - 1
 #: fine bins for the correlation time hold about this many crossings
 FINE_BIN_CROSSINGS = 10.0
+#: the flow rate's batch count may drop to this when the measured correlation time asks for long
+#: batches: with a slow fluctuation (correlation time 1-4 % of the window) five long batches
+#: cover better than ten short ones (synthetic, tests/test_coverage_flowrate.py)
+FLOW_MIN_BATCHES = 5
+#: coarse levels of the multi-level correlation time hold at least this many bins
+LEVEL_MIN_BINS = 64
+#: a coarse level counts only when its bins are clearly correlated (tau_int above this)
+LEVEL_TAU_THRESHOLD = 1.5
 #: a batch holds at least this many crossings on average
 MIN_BATCH_CROSSINGS = 25.0
 
@@ -79,6 +89,40 @@ def _long_run_fano(t_sorted: np.ndarray, a: float, b: float, fine_crossings: flo
     edges = a + (b - a) * np.arange(n_fine + 1) / n_fine
     c = np.diff(np.searchsorted(t_sorted, edges)).astype(float)
     return float(c.var(ddof=1) / max(c.mean(), 1e-12) * integrated_autocorrelation_time(c)["tau_int"])
+
+
+def multilevel_correlation_time(counts: np.ndarray, delta: float, min_bins: int = LEVEL_MIN_BINS,
+                                threshold: float = LEVEL_TAU_THRESHOLD) -> Dict[str, object]:
+    """Correlation time (s) of a crossing-count series of bin width ``delta``, seen on every scale.
+
+    Sokal's automatic window on the fine counts stops where the autocorrelation first looks
+    small; a slow fluctuation (a weak correlation lasting hundreds of fine bins: measured in a
+    recirculating discharge, ``drivers.window_study``) is then missed. So the counts are summed
+    pairwise into coarser levels k (bins of 2^k delta) while a level keeps >= ``min_bins`` bins,
+    Sokal's tau_int^(k) is measured on each, and
+
+        correlation_time = max(tau_int^(0) delta, max_k {tau_int^(k) 2^k delta : tau_int^(k) > threshold})
+
+    (a level whose bins are not clearly correlated adds nothing, so an uncorrelated stream keeps
+    its fine-level value: tau_int^(k) must also exceed 1 by 3 of its standard deviations,
+    sqrt(2 (2M + 1) / n_k) with M Sokal's window and n_k the level's bin count). Returns ``correlation_time``, ``tau_int_bins`` (= correlation_time /
+    delta, in fine bins), ``level`` (the level that set it) and ``levels`` (tau_int per level).
+    """
+    c = np.asarray(counts, dtype=float)
+    tau0 = integrated_autocorrelation_time(c)["tau_int"] if c.size else 1.0
+    best, level, levels = tau0 * delta, 0, [float(tau0)]
+    k, ck = 0, c
+    while ck.size // 2 >= min_bins:
+        k += 1
+        ck = ck[: ck.size // 2 * 2].reshape(-1, 2).sum(axis=1)
+        r = integrated_autocorrelation_time(ck)
+        tk = r["tau_int"]
+        levels.append(float(tk))
+        # Sokal: var(tau_hat) ~ 2 (2M + 1) / n tau^2; a level counts when tau_int is 3 sd above 1
+        significant = max(threshold, 1.0 + 3.0 * math.sqrt(2.0 * (2 * r["window"] + 1) / ck.size))
+        if tk > significant and tk * delta * 2 ** k > best:
+            best, level = tk * delta * 2 ** k, k
+    return dict(correlation_time=float(best), tau_int_bins=float(best / delta), level=level, levels=levels)
 
 
 def steady_window_bins(times: Sequence[float], masses: Sequence[float], t_start: float = 0.0,
@@ -272,19 +316,20 @@ def detect_steady_window(times: Sequence[float], masses: Sequence[float], t_star
 def flow_rate_batches(times: Sequence[float], masses: Sequence[float], t0: float, t1: float,
                       n_batches: Optional[int] = None, fine_crossings: float = FINE_BIN_CROSSINGS,
                       min_batch_crossings: float = MIN_BATCH_CROSSINGS, tau_factor: float = BATCH_TAU_FACTOR,
-                      min_batches: int = MIN_BATCHES, max_batches: int = MAX_BATCHES) -> Dict[str, object]:
+                      min_batches: int = FLOW_MIN_BATCHES, max_batches: int = MAX_BATCHES) -> Dict[str, object]:
     """Batch-means mass flow rate over [t0, t1] (kg/s), the batch length from the measured
     correlation time of the crossings.
 
     * Fine bins: the window is cut into n_f = clip(N / ``fine_crossings``, 16, 4096) bins of
       width delta (about ``fine_crossings`` crossings each); c_j their crossing counts.
     * Correlation time: tau_int = 1 + 2 sum_{k=1}^{M} rho_c(k) of the counts (Sokal's window,
-      :func:`tubeflow.stats.integrated_autocorrelation_time`); ``correlation_time`` =
-      tau_int delta (s). The variance of the count in a long window T is
-      ~ var(c) tau_int T / delta.
+      :func:`tubeflow.stats.integrated_autocorrelation_time`), on the fine bins and on every
+      coarser level of pairwise-summed bins (:func:`multilevel_correlation_time`: a slow
+      fluctuation the fine-level window misses is seen there); ``correlation_time`` =
+      tau_int delta (s), tau_int in fine bins.
     * Batches (:func:`tubeflow.stats.batch_plan`): wanted length
       b* = max(``tau_factor`` max(tau_int, 1) delta, ``min_batch_crossings`` / crossing rate);
-      n_b = clip(floor(T / b*), ``min_batches``, ``max_batches``) equal batches of length
+      n_b = clip(floor(T / b*), ``min_batches`` (5), ``max_batches`` (20)) equal batches of length
       b = T / n_b cover the window exactly (``n_batches`` given: that many, no measurement).
     * Estimate: W = (mass in [t0, t1)) / (t1 - t0) = mean of the batch rates W_b = m_b / b
       (the same number, since the batches are equal and cover the window).
@@ -304,7 +349,7 @@ def flow_rate_batches(times: Sequence[float], masses: Sequence[float], t0: float
         n_fine = int(min(4096, max(16, n // max(fine_crossings, 1.0))))
         delta = T / n_fine
         counts = np.bincount(np.clip(((ts - t0) / delta).astype(int), 0, n_fine - 1), minlength=n_fine)
-        tau = integrated_autocorrelation_time(counts)["tau_int"] if n > 0 else 1.0
+        tau = multilevel_correlation_time(counts, delta)["tau_int_bins"] if n > 0 else 1.0
         per_bin = n / n_fine if n else 1.0
         plan = batch_plan(n_fine, tau, min_length=min_batch_crossings / max(per_bin, 1e-12), factor=tau_factor,
                           min_batches=min_batches, max_batches=max_batches)
@@ -445,8 +490,8 @@ class StoppingRule:
         if not self.active or t_now - t_open < self.min_time or len(times) < self.min_crossings:
             return False, None
         est = self.estimate(times, masses, t_open, t_now)
-        if est is None or not est["mass_flow_rate"] > 0:
-            return False, est
+        if est is None or not est["mass_flow_rate"] > 0 or est["short_batches"]:
+            return False, est           # short batches: the window is too short for its correlation time
         if est["mass_flow_rate_ci95"] <= self.factor(est["dof"]) * self.target_fraction * est["mass_flow_rate"]:
             return True, self.report(est)
         return False, est
