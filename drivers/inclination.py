@@ -28,6 +28,7 @@ import datetime
 import json
 import math
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -80,6 +81,24 @@ def run_angle(out: str, preset: str, orifice: float, angle: float, sets: List[st
     return s or dict(status=f"failed (exit {rc})", message=f"see {log}")
 
 
+def slab_packing(run_dir: str, window, tube_length: float) -> Dict[str, object]:
+    """Solid fraction per axial slab over the steady window: is the tube still full at its top
+    when the free surface tilts (inclined gravity, walls along z)?"""
+    import h5py
+    import numpy as np
+    with h5py.File(os.path.join(run_dir, "samples.h5"), "r", swmr=True) as f:
+        g = f["geometry"]
+        lo, hi, vol = g["slab_z_lower"][:], g["slab_z_upper"][:], g["slab_volume"][:]
+        t = f["slab_samples/time"][:]
+        sv = f["slab_samples/solid_volume"][:]
+    sel = (t >= window[0]) & (t <= window[1])
+    phi = sv[sel].mean(axis=0) / vol
+    tube = hi <= tube_length + 1e-12
+    return dict(slab_z_lower=lo.tolist(), slab_z_upper=hi.tolist(), slab_solid_fraction=phi.tolist(),
+                tube_top_slab_solid_fraction=float(phi[tube][-1]),
+                tube_solid_fraction_min=float(phi[tube].min()), tube_solid_fraction_max=float(phi[tube].max()))
+
+
 def analyse(out: str, orifice: float, angles: List[float]) -> Dict[str, object]:
     from postproc.report import run_record
     rows = []
@@ -99,6 +118,7 @@ def analyse(out: str, orifice: float, angles: List[float]) -> Dict[str, object]:
                        conservation_exact=(s["n_remaining"] - s.get("n_pending", 0) + s["n_discharged"]
                                            - s.get("n_reinserted", 0) == s["n_inserted"]),
                        sqrt_cos=math.sqrt(math.cos(math.radians(a))))
+            row.update(slab_packing(run_dir, rec["steady_window"], s["parameters"]["tube_length"]))
         rows.append(row)
     ref = next((r for r in rows if r["inclination_deg"] == 0.0 and r.get("mass_flow_rate")), None)
     for r in rows:
@@ -146,6 +166,11 @@ def write_outputs(res: Dict[str, object], out: str, docs: str) -> None:
                      f"{r['mass_flow_rate'] * 1e3:.3f} ± {r['mass_flow_rate_ci95'] * 1e3:.3f} | {diff} | {ratio} | "
                      f"{r['sqrt_cos']:.3f} | {r['n_crossings_in_window']} | {r['t_simulated']:.2f} | "
                      f"{r['wall_seconds']:.0f} |")
+    lines += ["", "Solid fraction of the axial slabs over the steady window (the tube stays full at its top when "
+              "the free surface tilts?): " + "; ".join(
+                  f"{r['inclination_deg']:g}°: tube slabs {r['tube_solid_fraction_min']:.3f}–"
+                  f"{r['tube_solid_fraction_max']:.3f}, top tube slab {r['tube_top_slab_solid_fraction']:.3f}"
+                  for r in res["rows"] if "tube_solid_fraction_min" in r) + "."]
     lines += ["", "Conservation was exact in every run listed ok: "
               + ", ".join(f"{r['inclination_deg']:g}°: {r.get('conservation_exact')}" for r in res["rows"]) + ".",
               "", "√cos a is what a flow rate set by the axial component of gravity alone would give (Beverloo's "
@@ -170,6 +195,7 @@ def main(argv=None) -> int:
     ap.add_argument("--docs", default=os.path.join(ROOT, "docs"), help="copy inclination.json/.md here ('' = no)")
     ap.add_argument("--set", dest="sets", action="append", default=[], help="extra key=value for every run")
     ap.add_argument("--analyse-only", action="store_true", help="no runs: analyse what --out holds")
+    ap.add_argument("--note", dest="notes", action="append", default=[], help="a note for the .md (repeatable)")
     a = ap.parse_args(argv)
     angles = [float(x) for x in a.angles.split(",") if x.strip()]
     over = P.parse_assignments(a.sets)
@@ -186,12 +212,14 @@ def main(argv=None) -> int:
     p = P.resolve(a.preset, dict(over, orifice_diameters=[a.orifice]))
     res = analyse(a.out, a.orifice, angles)
     from tubeflow.provenance import git_commit
-    res.update(command="python3 -m drivers.inclination " + " ".join(argv if argv is not None else sys.argv[1:]),
+    args = list(argv if argv is not None else sys.argv[1:])
+    shown = [x for i, x in enumerate(args) if x != "--note" and (i == 0 or args[i - 1] != "--note")]
+    res.update(command="python3 -m drivers.inclination " + shlex.join(shown) + (" --note ..." if a.notes else ""),
                generated=datetime.datetime.utcnow().strftime("%Y-%m-%dT%H:%M:%SZ"), git_commit=git_commit(ROOT),
                preset=a.preset, orifice_diameter=a.orifice, angles_deg=angles, extra_parameters=over,
                tube_diameter=p["tube_diameter"], tube_length=p["tube_length"],
                reservoir_height=p["reservoir_height"] or p["tube_diameter"], particle_diameter=p["particle_diameter"],
-               target_ci95_fraction=p["target_ci95_fraction"], warmup_turnovers=p["warmup_turnovers"], notes=[])
+               target_ci95_fraction=p["target_ci95_fraction"], warmup_turnovers=p["warmup_turnovers"], notes=list(a.notes))
     write_outputs(res, a.out, a.docs)
     for r in res["rows"]:
         w = r.get("mass_flow_rate")
