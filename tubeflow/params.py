@@ -145,15 +145,18 @@ PRESETS: Dict[str, Dict[str, Any]] = {
     # system d = 1 mm, D = 10 mm (D/d = 10), E = 2 MPa, no rolling friction, a 2.5 D tube under a
     # straight head (docs/reservoir_study.md: the head needed). quick: 6 orifices D_o/d = 4.5 .. 7
     # (un-choking sets in between 6.5 and 7.5 mm); standard: D_o/d = 4 .. 8.5, past un-choking.
+    # Both measure for at least 2 s after the warm-up: shorter windows miss the flow's slow
+    # fluctuation and their intervals under-cover (docs/window_study.md: at 5.5 mm, 1 s segments
+    # scatter 1.77x their own intervals, 2 s segments 1.29x, consistent with 1).
     "quick": dict(
         tube_length=0.025, reservoir="tube", reservoir_height=0.005, feed="recirculate", fill_collapse_time=0.1,
         warmup_turnovers=1.0, orifice_diameters=[0.0045, 0.005, 0.0055, 0.006, 0.0065, 0.007], target_ci95_fraction=0.05,
-        discharge_time_max=4.0, min_discharge_time=0.3, checkpoint_interval=0.5, snapshot_interval=0.1,
+        discharge_time_max=5.0, min_discharge_time=2.0, checkpoint_interval=0.5, snapshot_interval=0.1,
     ),
     "standard": dict(
         tube_length=0.025, reservoir="tube", reservoir_height=0.005, feed="recirculate", fill_collapse_time=0.1,
         warmup_turnovers=1.0, orifice_diameters=[0.004, 0.0045, 0.005, 0.0055, 0.006, 0.0065, 0.007, 0.0075, 0.0085],
-        target_ci95_fraction=0.03, discharge_time_max=16.0, min_discharge_time=0.3, checkpoint_interval=0.5, snapshot_interval=0.2,
+        target_ci95_fraction=0.03, discharge_time_max=16.0, min_discharge_time=2.0, checkpoint_interval=0.5, snapshot_interval=0.2,
     ),
     # The first quick sweep (batch feed, the funnel empties): d = 1 mm (D/d = 10), E = 2 MPa, no
     # rolling friction, a 3 D long tube under a 60-degree funnel, 4 orifices. These are the
