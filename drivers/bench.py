@@ -57,7 +57,8 @@ def main(argv=None) -> int:
                  os.path.join(args.out, "fill.log"))
     common = ["--preset", args.preset, "--stage", "discharge", "--filled", fill_dir, "--overwrite",
               "--set", f"orifice_diameters=[{orifice!r}]", "--set", f"discharge_time_max={args.time!r}",
-              "--set", "target_ci95_fraction=0", "--set", "funnel_low_fraction=0", "--set", "checkpoint_interval=0"]
+              "--set", "target_ci95_fraction=0", "--set", "funnel_low_fraction=0", "--set", "checkpoint_interval=0",
+              "--set", "warmup_turnovers=0"]   # a timing run: no warm-up (it would outlast the short run)
     cases = [("1thread_recording", 1, ["--set", "record=True", "--set", "engine_timing=True"]),
              ("1thread_bare", 1, ["--set", "record=False"]),
              ("2threads_recording", 2, ["--set", "record=True"])]
