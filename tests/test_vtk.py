@@ -5,6 +5,8 @@ import json
 import os
 import re
 
+import numpy as np
+
 from conftest import requires_yade, run_yade
 
 
@@ -37,3 +39,16 @@ def test_vtk_output_when_asked_only(tiny_sweep, tmp_path):
     assert 0 < n_last < n0                             # batch feed: particles have left
     nw, _ = _points(walls[0])
     assert nw > 0
+    # the plain-Python reader (postproc.vtu) decodes the recorder's base64 + zlib arrays
+    from postproc.vtu import read_vtu, render_frame
+    d = read_vtu(spheres[0])
+    assert d["Points"].shape == (n0, 3) and d["radii"].shape == (n0,) and d["linVelVec"].shape == (n0, 3)
+    assert len(set(d["id"].astype(int))) == n0                  # one point per particle
+    assert abs(float(d["radii"][0]) - 0.0005) < 1e-12           # d = 1 mm
+    par = json.load(open(os.path.join(run, "summary.json")))["parameters"]
+    in_tube = d["Points"][:, 2] < par["tube_length"]                        # (above it: the funnel)
+    assert in_tube.sum() > n0 / 2
+    rho = np.hypot(d["Points"][in_tube, 0], d["Points"][in_tube, 1])
+    assert float(rho.max()) < par["tube_diameter"] / 2                      # every tube centre inside the wall
+    png = render_frame(spheres[-1], str(tmp_path / "frame.png"))
+    assert os.path.getsize(png) > 10000
