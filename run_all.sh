@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # tubeflow batch driver.
 #
-#   ./run_all.sh            the quick sweep: fill once, 4 orifices in parallel (2 jobs), report
+#   ./run_all.sh            the quick sweep: fill once, 6 orifices in 2 parallel jobs, report (21 min idle)
 #   ./run_all.sh sweep PRESET [OUT]   the same for another preset (e.g. thesis: days of CPU)
 #   ./run_all.sh study      the speed/accuracy study (docs/study.csv, docs/study_pareto.png)
 #   ./run_all.sh bench      the performance benchmark (runs/bench/bench.json)
@@ -12,6 +12,7 @@
 #                           validate every line, fill once per 'out', discharges via yade-batch,
 #                           resume killed cases; --slurm writes an array job instead
 #   ./run_all.sh scaling    thread / MPI / campaign-jobs scaling (idle machine!) -> runs/scaling/scaling.json
+#   ./run_all.sh verify     contact-law verification against theory -> docs/verification.md
 #
 #   ./run_all.sh calibrate  angle of repose -> p-p friction, p-w friction tuning, sensitivity;
 #                           writes runs/calibration/material.json, which later sweeps then use
@@ -130,5 +131,5 @@ case "$mode" in
     sweep)
         check_deps; preset=${2:?usage: ./run_all.sh sweep PRESET [OUT]}; sweep "$preset" "${3:-runs/$preset}" ;;
     *)
-        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], campaign TABLE, calibrate, study, bench, reservoir, scaling, check" >&2; exit 2 ;;
+        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], campaign TABLE, calibrate, study, bench, reservoir, scaling, verify, check" >&2; exit 2 ;;
 esac
