@@ -62,8 +62,9 @@ def analyse(out: str, orifices: List[float], segments: List[float]) -> Dict[str,
         run = load_run(run_dir)
         smp = run.samples
         oc = smp.read("orifice_crossings", ["time", "mass"])
-        t0 = smp.provenance.get("estimate_start_time") or float(smp.read("system_samples", ["time"])["time"].min())
-        t1 = float(smp.read("system_samples", ["time"])["time"].max())
+        ts = smp.read("system_samples", ["time"])["time"]
+        t0 = smp.provenance.get("estimate_start_time") or float(ts.min())
+        t1 = float(ts.max())
         inventory = s["n_inserted"] * smp.density * 3.141592653589793 * smp.particle_diameter ** 3 / 6.0
         res = window_study(oc["time"], oc["mass"], float(t0), t1, segments, inventory_mass=inventory)
         row.update(res, measured_from=float(t0), inventory_mass=inventory)
@@ -118,7 +119,7 @@ def main(argv=None) -> int:
         print(f"window_study: error: --segments and --time must be > 0 (got {a.segments!r}, {a.time!r})",
               file=sys.stderr)
         return 2
-    P.resolve(a.preset, dict(orifice_diameters=orifices))          # bad preset / orifice: ValueError, exit 2
+    P.resolve(a.preset, dict(orifice_diameters=orifices))          # bad preset / orifice: ParameterError before any run
     out = os.path.abspath(a.out)
     os.makedirs(out, exist_ok=True)
     todo = [d for d in orifices if not os.path.exists(os.path.join(case_dir(out, d), orifice_run_name(d), "summary.json"))]
