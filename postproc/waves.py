@@ -5,6 +5,11 @@ the growth of the amplitude with height.
 Fields, per tube slab and sample (``/slab_samples``):
     phi(t, z) = solid_volume / slab_volume,   q(t, z) = rho_p * downward_volume_flow_rate (kg/s).
 
+Local flow rate from the particles themselves (schema >= 3): the cumulative crossings of
+each slab's lower boundary, q(t, z_b) = m (Delta N_down - Delta N_up) / tau over consecutive
+intervals tau = ``flow_average_time`` (the thesis' "number of particles crossing a
+cross-section"); older files fall back to the volume flux of the slab above.
+
 Wave speed from the slope of the space–time correlation: the fluctuations of each slab are
 standardised, and for slab separations Delta z = 1..m slabs the lag tau*(Delta z) of the
 maximum of the cross-correlation C(Delta z, tau) = <f(z, t) f(z + Delta z, t + tau)> is found
@@ -21,7 +26,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.stats import linear_fit, t975
+from tubeflow.stats import batch_means_ci95, linear_fit, t975
 
 
 def slab_fields(samples, window: Optional[Sequence[float]] = None) -> Dict[str, np.ndarray]:
@@ -178,22 +183,210 @@ def amplitude_growth(z, amplitude) -> Dict[str, object]:
                 amplitude_bottom=float(math.exp(f["params"]["intercept"] + g * z[good].min())), r2=f["r2"])
 
 
-def analyse_waves(samples, window: Optional[Sequence[float]] = None, long_tube_ratio: float = 10.0) -> Dict[str, object]:
-    """Axial profiles, space–time field, wave speed and amplitude growth of one file.
+def boundary_flux(samples, window: Optional[Sequence[float]] = None, average_time: float = 0.01) -> Optional[Dict[str, np.ndarray]]:
+    """Local mass flow rate (kg/s, + downward) through every slab's lower boundary inside the
+    tube, from the cumulative crossing counts, on consecutive intervals of ``average_time``
+    (a whole number k >= 1 of sample intervals). Returns time (interval mid-points), z
+    (boundary heights), counts [n_int, n_z] (net downward crossings per interval), flow,
+    interval (s), mass (kg); None when the file has no crossing counts (schema < 3, or all
+    zero)."""
+    cols = ["time", "down_crossings", "up_crossings"]
+    if not samples.has("slab_samples", 2):
+        return None
+    try:
+        samples.require("slab_samples", cols, min_rows=2, analysis="waves")
+    except Exception:
+        return None
+    ss = samples.read("slab_samples", cols)
+    zl = samples.geo_array("slab_z_lower")
+    n = min(zl.size, ss["down_crossings"].shape[1])
+    tube = zl[:n] < samples.tube_length * (1 - 1e-9)
+    t = ss["time"]
+    sel = np.ones(t.size, bool) if window is None else (t >= window[0] - 1e-12) & (t <= window[1] + 1e-12)
+    net = (ss["down_crossings"].astype(np.int64) - ss["up_crossings"].astype(np.int64))[sel][:, :n][:, tube]
+    t = t[sel]
+    if t.size < 2 or not np.any(net[-1] - net[0]):
+        return None
+    dt_s = float(np.median(np.diff(t)))
+    k = max(1, int(round(average_time / dt_s)))
+    idx = np.arange(0, t.size, k)
+    counts = np.diff(net[idx], axis=0)
+    tau = np.diff(t[idx])
+    mass = samples.density * math.pi * samples.particle_diameter ** 3 / 6.0
+    return dict(time=0.5 * (t[idx][1:] + t[idx][:-1]), z=zl[:n][tube], counts=counts,
+                flow=mass * counts / tau[:, None], interval=float(k * dt_s), mass=mass)
+
+
+def count_statistics(counts, interval: float, mass: float) -> Dict[str, np.ndarray]:
+    """Per height, from net crossings per interval n_j(z): the flow statistics (kg/s) and what
+    counting noise alone would give. Fano factor F = var(n) / mean(n) (1 for a Poisson stream,
+    < 1 for a more regular one, > 1 when crossings bunch: waves); the Poisson baselines of
+    max/mean (the median of the largest of n_int Poisson(lambda) counts) and of the fraction
+    of empty intervals (exp(-lambda)) tell whether a large max/mean or a stagnant interval is
+    more than counting noise."""
+    from scipy.stats import poisson
+    c = np.asarray(counts, float)
+    n_int = c.shape[0]
+    lam = c.mean(axis=0)
+    var = c.var(axis=0, ddof=1) if n_int > 1 else np.zeros(c.shape[1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fano = np.where(lam > 0, var / lam, np.nan)
+        max_over_mean = np.where(lam > 0, c.max(axis=0) / lam, np.nan)
+    base = np.full(c.shape[1], np.nan)
+    for j, l in enumerate(lam):
+        if l > 0:   # median of the max of n_int iid Poisson(l): smallest k with F(k)^n >= 1/2
+            base[j] = poisson.ppf(0.5 ** (1.0 / n_int), l) / l
+    return dict(mean_count=lam, fano=fano, max_over_mean=max_over_mean, max_over_mean_poisson=base,
+                zero_fraction=(c <= 0).mean(axis=0), zero_fraction_poisson=np.exp(-np.maximum(lam, 0.0)),
+                flow_mean=mass * lam / interval, flow_std=mass * np.sqrt(var) / interval,
+                flow_min=mass * c.min(axis=0) / interval, flow_max=mass * c.max(axis=0) / interval)
+
+
+def mass_balance(flux: Dict[str, np.ndarray], reference_flow_rate: Optional[float] = None,
+                 reference_ci95: Optional[float] = None) -> Dict[str, object]:
+    """Time-averaged local flux at every height against the flux through the lowest boundary
+    (the orifice plate) over the same intervals: the paired difference series
+    d_j(z) = q_j(z) - q_j(0) has a batch-means 95 % interval (tubeflow.stats, batches from its
+    correlation time), so ``balanced`` says whether the difference is distinguishable from zero
+    at that height. Steady flow conserves mass: the difference is only the change of the
+    inventory below z over the window, divided by its length. With the orifice flow rate from
+    the crossing estimator (``reference_flow_rate``) the lowest boundary's mean is compared too."""
+    q = np.asarray(flux["flow"], float)
+    if q.shape[0] < 4:
+        return dict(balanced=None, reason=f"{q.shape[0]} flux intervals (need >= 4)")
+    mean = q.mean(axis=0)
+    ci = np.array([batch_means_ci95(q[:, j])["ci95"] for j in range(q.shape[1])], float)
+    diff = q - q[:, :1]
+    dci = np.array([batch_means_ci95(diff[:, j])["ci95"] if j else 0.0 for j in range(q.shape[1])], float)
+    dmean = diff.mean(axis=0)
+    ok = np.abs(dmean) <= dci + 1e-300
+    ok[0] = True
+    out = dict(z=flux["z"], flow_mean=mean, flow_mean_ci95=ci, difference=dmean, difference_ci95=dci,
+               within=ok, fraction_within=float(ok[1:].mean()) if ok.size > 1 else 1.0,
+               max_abs_relative_difference=float(np.max(np.abs(dmean)) / mean[0]) if mean[0] > 0 else None)
+    # with exact 95 % intervals about 1 height in 20 falls outside by chance: balanced means
+    # no more than that (and never by more than the interval's own size twice over)
+    out["balanced"] = bool(out["fraction_within"] >= 0.9 and np.all(np.abs(dmean) <= 2.0 * dci + 1e-300))
+    if reference_flow_rate is not None:
+        out["orifice_flow_rate"] = float(reference_flow_rate)
+        out["orifice_flow_rate_ci95"] = None if reference_ci95 is None else float(reference_ci95)
+        out["plate_minus_orifice"] = float(mean[0] - reference_flow_rate)
+    return out
+
+
+def dominant_frequency(time, field, n_blocks: int = 4, min_periods: float = 3.0) -> Dict[str, object]:
+    """Dominant frequency (Hz) of the fluctuations of a [n_t, n_z] field: the peak of the
+    periodogram averaged over heights (each height standardised, Hann window), above the
+    lowest frequency that fits ``min_periods`` periods in a block. The interval: Student-t over
+    the peak frequencies of ``n_blocks`` time blocks. ``peak_to_median`` (peak power / median
+    power of the averaged spectrum) says how far the peak stands above a flat (noise) spectrum;
+    a peak with peak_to_median < 2 or blocks that disagree (interval > half the frequency) is
+    reported as no dominant frequency."""
+    t = np.asarray(time, float)
+    f = np.asarray(field, float)
+    if t.size < 32:
+        return dict(frequency=None, frequency_ci95=None, reason=f"{t.size} samples (need >= 32)")
+    dt = float(np.median(np.diff(t)))
+
+    def spectrum(block):
+        sd = block.std(axis=0)
+        keep = sd > 0
+        if not keep.any():
+            return None, None
+        x = (block[:, keep] - block[:, keep].mean(axis=0)) / sd[keep]
+        w = np.hanning(x.shape[0])[:, None]
+        p = (np.abs(np.fft.rfft(x * w, axis=0)) ** 2).mean(axis=1)
+        fr = np.fft.rfftfreq(x.shape[0], dt)
+        return fr, p
+
+    def peak(block):
+        fr, p = spectrum(block)
+        if fr is None:
+            return None, None
+        lo = min_periods / (block.shape[0] * dt)
+        m = fr >= lo
+        if m.sum() < 3:
+            return None, None
+        j = int(np.argmax(p[m]))
+        med = float(np.median(p[m]))
+        return float(fr[m][j]), (float(p[m][j] / med) if med > 0 else float("inf"))
+
+    f_all, ratio = peak(f)
+    if f_all is None:
+        return dict(frequency=None, frequency_ci95=None, reason="field does not fluctuate")
+    blocks = [peak(f[idx])[0] for idx in np.array_split(np.arange(t.size), n_blocks)]
+    blocks = [b for b in blocks if b is not None]
+    ci = t975(len(blocks) - 1) * float(np.std(blocks, ddof=1)) / math.sqrt(len(blocks)) if len(blocks) >= 2 else float("nan")
+    out = dict(frequency=f_all, frequency_ci95=ci, block_frequencies=blocks, peak_to_median=ratio,
+               resolution=1.0 / (t.size * dt))
+    if ratio < 2.0 or not (ci <= 0.5 * f_all):
+        out.update(frequency=None, reason=f"no dominant frequency: peak {f_all:.3g} Hz, {ratio:.2g}x the median power, "
+                                          f"blocks {', '.join(f'{b:.3g}' for b in blocks)} Hz")
+        out["peak_frequency"] = f_all
+    return out
+
+
+def block_growth(z, field_time_blocks) -> Dict[str, object]:
+    """Growth rate of the fluctuation amplitude (std over time) with height, with an interval
+    that holds when neighbouring heights are correlated: the rate is fitted on each time block
+    and the larger of the full fit's interval and the blocks' Student-t interval is reported."""
+    z = np.asarray(z, float)
+    full = amplitude_growth(z, np.nanstd(np.concatenate(field_time_blocks), axis=0))
+    if full.get("growth_rate") is None:
+        return full
+    rates = [amplitude_growth(z, np.nanstd(b, axis=0)).get("growth_rate") for b in field_time_blocks]
+    rates = [r for r in rates if r is not None]
+    if len(rates) >= 2:
+        bci = t975(len(rates) - 1) * float(np.std(rates, ddof=1)) / math.sqrt(len(rates))
+        full["growth_rate_ci95_line"] = full["growth_rate_ci95"]
+        full["growth_rate_ci95_blocks"] = bci
+        full["growth_rate_ci95"] = max(full["growth_rate_ci95"], bci)
+    full["distinguishable_from_zero"] = bool(abs(full["growth_rate"]) > full["growth_rate_ci95"])
+    return full
+
+
+def analyse_waves(samples, window: Optional[Sequence[float]] = None, long_tube_ratio: float = 10.0,
+                  flow_average_time: float = 0.01, n_blocks: int = 4,
+                  orifice_flow_rate: Optional[float] = None, orifice_flow_rate_ci95: Optional[float] = None) -> Dict[str, object]:
+    """Axial profiles, space–time field, wave speed and direction, amplitude growth, dominant
+    frequency, flow statistics against counting noise and the mass balance of one file.
     ``long_tube`` tells whether L/D >= ``long_tube_ratio`` (the thesis saw waves grow over
-    its 0.3 m tube, L/D = 39); short tubes are analysed too but flagged."""
+    its 0.3 m tube, L/D = 39); short tubes are analysed too but flagged. The local flow rate
+    is the boundary-crossing flux (:func:`boundary_flux`) when the file has it (``flow_source``
+    'crossings'), else the slabs' volume flux ('volume_flux')."""
     fld = slab_fields(samples, window)
     if fld["time"].size < 2:
         raise ValueError(f"{samples.path}: /slab_samples has {fld['time'].size} rows in the window (need >= 2)")
-    phi_s, q_s = axial_statistics(fld["phi"]), axial_statistics(fld["flow"])
-    out = dict(z=fld["z"], time=fld["time"], phi=fld["phi"], flow=fld["flow"], phi_stats=phi_s, flow_stats=q_s,
+    flux = boundary_flux(samples, window, flow_average_time)
+    phi_s = axial_statistics(fld["phi"])
+    out = dict(z=fld["z"], time=fld["time"], phi=fld["phi"], phi_stats=phi_s,
                long_tube=bool(samples.tube_length / samples.tube_diameter >= long_tube_ratio),
                aspect_ratio=samples.tube_length / samples.tube_diameter)
+    if flux is not None:
+        cs = count_statistics(flux["counts"], flux["interval"], flux["mass"])
+        q_s = dict(mean=cs["flow_mean"], std=cs["flow_std"], min=cs["flow_min"], max=cs["flow_max"],
+                   overall_mean=float(np.mean(cs["flow_mean"])))
+        out.update(flow_source="crossings", flow_z=flux["z"], flow_time=flux["time"], flow=flux["flow"],
+                   flow_interval=flux["interval"], counts=cs)
+        out["mass_balance"] = mass_balance(flux, orifice_flow_rate, orifice_flow_rate_ci95)
+        q_field, q_t, q_z = flux["flow"], flux["time"], flux["z"]
+    else:
+        q_field = fld["flow"]
+        q_s = axial_statistics(q_field)
+        out.update(flow_source="volume_flux", flow_z=fld["z"], flow_time=fld["time"], flow=q_field,
+                   flow_interval=float(np.median(np.diff(fld["time"]))) if fld["time"].size > 1 else None)
+        q_t, q_z = fld["time"], fld["z"]
+    out["flow_stats"] = q_s
     out["speed"] = wave_speed(fld["time"], fld["z"], fld["phi"])
-    out["phi_growth"] = amplitude_growth(fld["z"], phi_s["std"])
-    out["flow_growth"] = amplitude_growth(fld["z"], q_s["std"])
+    out["flow_speed"] = wave_speed(q_t, q_z, q_field) if np.shape(q_field)[0] >= 20 else \
+        dict(speed=None, speed_ci95=None, direction=None, reason="too few flux intervals")
+    out["phi_growth"] = block_growth(fld["z"], [fld["phi"][i] for i in np.array_split(np.arange(fld["time"].size), n_blocks)])
+    out["flow_growth"] = block_growth(q_z, [q_field[i] for i in np.array_split(np.arange(np.shape(q_field)[0]), n_blocks)])
+    out["frequency"] = dominant_frequency(q_t, q_field, n_blocks=n_blocks)
+    out["phi_frequency"] = dominant_frequency(fld["time"], fld["phi"], n_blocks=n_blocks)
     mean_q = q_s["overall_mean"]
     out["phi_variation"] = float(np.nanmax(phi_s["max"] - phi_s["min"]) / phi_s["overall_mean"]) if phi_s["overall_mean"] else None
+    out["phi_std_relative"] = float(np.nanmax(phi_s["std"]) / phi_s["overall_mean"]) if phi_s["overall_mean"] else None
     out["flow_max_over_mean"] = float(np.nanmax(q_s["max"]) / mean_q) if mean_q else None
     out["flow_min"] = float(np.nanmin(q_s["min"]))
     return out

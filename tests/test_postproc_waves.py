@@ -66,3 +66,79 @@ def test_amplitude_growth_exact():
     g = amplitude_growth(z, 0.01 * np.exp(7.0 * z))
     assert g["growth_rate"] == pytest.approx(7.0, rel=1e-9)
     assert g["amplitude_ratio"] == pytest.approx(np.exp(0.7), rel=1e-9)
+
+
+# --- local flow rate from boundary crossings (schema 3) ----------------------------------
+RATE = 2.0e-3            # kg/s planted mean flow rate
+
+
+def crossing_file(tmp_path, name, seed=0, amplitude=0.0, speed=0.5, wavelength=0.03, top_factor=1.0,
+                  duration=2.0, dt=0.002):
+    """Net downward crossings of every slab's lower boundary: Poisson counts per sample
+    interval with a rate RATE (1 + amplitude sin(k (z - speed t))) (travelling upward for
+    speed > 0); ``top_factor`` scales the rate in the upper half of the tube (a planted
+    mass-balance violation)."""
+    rng = np.random.default_rng(seed)
+    geo = S.geometry(tube_diameter=0.007, tube_length=0.12, particle_diameter=0.001)
+    arrays = S.geometry_arrays(geo, n_segments=6, slab_height=0.002)
+    ts = np.arange(0.0, duration, dt)
+    zl = arrays["slab_z_lower"]
+    m = S.particle_mass(geo["particle_diameter"])
+    k = 2 * np.pi / wavelength
+    Z, T = np.meshgrid(zl, ts[1:])
+    lam = RATE / m * dt * (1 + amplitude * np.sin(k * (Z - speed * T)))
+    lam = lam * np.where(Z > 0.06, top_factor, 1.0)
+    counts = rng.poisson(np.clip(lam, 0, None))
+    cum = np.vstack([np.zeros((1, zl.size), np.int64), np.cumsum(counts, axis=0)])
+    sl = S.slab_samples(ts, arrays, lambda z, t: 0.6 + 0 * z, lambda z, t: 0 * z + RATE / geo["density"],
+                        geo["particle_diameter"])
+    sl["down_crossings"] = cum
+    sl["up_crossings"] = np.zeros_like(cum)
+    return SampleFile(S.write_samples(str(tmp_path / f"{name}.h5"), "discharge", geo, arrays, dict(slab_samples=sl)))
+
+
+def test_crossing_flux_recovers_planted_rate_and_balance(tmp_path):
+    res = analyse_waves(crossing_file(tmp_path, "steady"), window=[0.0, 2.0])
+    assert res["flow_source"] == "crossings"
+    mb = res["mass_balance"]
+    assert abs(mb["flow_mean"][0] - RATE) <= mb["flow_mean_ci95"][0]
+    assert mb["balanced"] is True and mb["fraction_within"] >= 0.9
+    c = res["counts"]
+    # Poisson counting: Fano factor 1, max/mean and empty intervals as the Poisson baseline
+    assert np.nanmean(c["fano"]) == pytest.approx(1.0, abs=0.08)
+    assert np.nanmedian(c["max_over_mean"] / c["max_over_mean_poisson"]) == pytest.approx(1.0, abs=0.15)
+    # no wave planted: no dominant frequency, no coherent speed, no growth claimed
+    assert res["frequency"]["frequency"] is None
+    assert res["flow_speed"]["speed"] is None
+    assert not res["flow_growth"]["distinguishable_from_zero"]
+
+
+def test_planted_imbalance_is_detected(tmp_path):
+    mb = analyse_waves(crossing_file(tmp_path, "leaky", top_factor=0.9), window=[0.0, 2.0])["mass_balance"]
+    assert mb["balanced"] is False
+    upper = mb["z"] > 0.06
+    assert np.median(mb["flow_mean"][upper]) / RATE == pytest.approx(0.9, abs=0.02)
+    # the paired difference carries the plate's own counting error (2-3 % here)
+    assert np.median(mb["difference"][upper]) / mb["flow_mean"][0] == pytest.approx(-0.1, abs=0.04)
+
+
+def test_planted_travelling_flux_wave(tmp_path):
+    speed, wavelength = 0.5, 0.03
+    res = analyse_waves(crossing_file(tmp_path, "wave", amplitude=0.8, speed=speed, wavelength=wavelength),
+                        window=[0.0, 2.0], flow_average_time=0.002)
+    fr = res["frequency"]
+    assert fr["frequency"] == pytest.approx(speed / wavelength, abs=max(fr["frequency_ci95"], fr["resolution"]))
+    sp = res["flow_speed"]
+    assert sp["direction"] == "upward"
+    assert abs(sp["speed"] - speed) <= max(sp["speed_ci95"], 0.05 * speed)
+    assert np.nanmean(res["counts"]["fano"]) > 1.2      # bunching beyond counting noise
+
+
+def test_growth_false_alarm_rate_on_noise(tmp_path):
+    """No growth planted: the block interval claims a growth at most ~10 % of the time."""
+    claims = 0
+    n = 20
+    for seed in range(n):
+        g = analyse_waves(crossing_file(tmp_path, f"n{seed}", seed=seed + 10, duration=1.0), window=[0.0, 1.0])["flow_growth"]
+        claims += bool(g["distinguishable_from_zero"])
+    assert claims <= 3

@@ -119,3 +119,28 @@ def free_surface_height(slab_lower: np.ndarray, slab_upper: np.ndarray, solid_vo
         return float(slab_upper[-1])
     f = (phi[k] - thr) / (phi[k] - phi[k + 1]) if phi[k] != phi[k + 1] else 0.0
     return float(mid[k] + f * (mid[k + 1] - mid[k]))
+
+
+def boundary_crossings(z_before: np.ndarray, z_after: np.ndarray, edges: np.ndarray):
+    """Particle centres crossing each horizontal boundary ``edges[b]`` between two checks:
+    (downward, upward) counts, int64 arrays of len(edges).
+
+    A centre crosses boundary b downward when z_before >= e_b > z_after and upward when
+    z_before < e_b <= z_after (the orifice convention: z >= 0 is above the plate), so a
+    particle moving several slabs in one interval is counted at every boundary it passes.
+    Vectorised with a difference array: for a downward mover the crossed boundaries are the
+    index range [#(e <= z_after), #(e <= z_before))."""
+    e = np.asarray(edges, dtype=float)
+    zb, za = np.asarray(z_before, dtype=float), np.asarray(z_after, dtype=float)
+    if zb.shape != za.shape:
+        raise ValueError(f"boundary_crossings: z_before {zb.shape} and z_after {za.shape} differ in shape")
+    nb = np.searchsorted(e, zb, side="right")
+    na = np.searchsorted(e, za, side="right")
+    out = []
+    for lo, hi in ((na, nb), (nb, na)):          # downward: [na, nb); upward: [nb, na)
+        m = hi > lo
+        diff = np.zeros(e.size + 1, dtype=np.int64)
+        np.add.at(diff, lo[m], 1)
+        np.add.at(diff, hi[m], -1)
+        out.append(np.cumsum(diff)[:-1])
+    return out[0], out[1]

@@ -101,6 +101,7 @@ SPECS: List[Spec] = [
     _s("feed", "batch", "-", "'batch': the reservoir empties (the thesis); 'recirculate': every particle removed below the orifice is put back at a free position at the top of the reservoir (constant inventory and free surface)", kind="str", choices=("batch", "recirculate")),
     _s("reinsertion_velocity", 0.3, "m/s", "downward speed given to a re-inserted particle (feed='recirculate'); it clears the insertion zone for the next ones", lo=0, hi=10),
     _s("warmup_turnovers", 0.0, "1", "feed='recirculate': the flow rate, its stopping rule and the report ignore the first warmup_turnovers x inventory discharged particles (the filled bed relaxing to the recirculated steady state)", lo=0, hi=20),
+    _s("warmup_time", 0.0, "s", "the flow rate, its stopping rule and the report ignore the first warmup_time seconds after the opening (with warmup_turnovers: whichever ends later); for long tubes, where a turnover takes longer than the run and the flow is set up once the opening's dilation has crossed the tube", lo=0),
     _s("max_pending_fraction", 0.05, "1", "feed='recirculate': abort (status feed_saturated) when more than this fraction of the inventory waits below the plate for a free insertion point", lo=0, hi=1, open_lo=True),
     _s("reuse_fill_material", False, "-", "feed='recirculate' only: discharge a filled state made with other friction, restitution, stiffness or rolling friction (the steady state forgets the fill); materials are reassigned and every contact is re-created at the opening", kind="bool"),
     _s("reinsertion_clearance", 0.05, "1", "smallest gap to any particle or wall at re-insertion, in particle diameters", lo=0, hi=2, open_lo=True),
@@ -157,6 +158,41 @@ PRESETS: Dict[str, Dict[str, Any]] = {
         tube_length=0.025, reservoir="tube", reservoir_height=0.005, feed="recirculate", fill_collapse_time=0.1,
         warmup_turnovers=1.0, orifice_diameters=[0.004, 0.0045, 0.005, 0.0055, 0.006, 0.0065, 0.007, 0.0075, 0.0085],
         target_ci95_fraction=0.03, discharge_time_max=16.0, min_discharge_time=2.0, checkpoint_interval=0.5, snapshot_interval=0.2,
+    ),
+    # Long tubes (density waves, thesis section 5.6): D/d = 7 inside the 6 < D/d < 30 range where
+    # waves are reported (Raafat et al.), L = 30 D, a recirculating feed under a head of one D, so
+    # the tube stays full and the inflow steady for the whole run (a turnover of the 0.21 m tube
+    # takes ~8 s, longer than the run: the window starts after warmup_time, once the opening's
+    # dilation front has crossed the tube). Three orifices, D_o/D = 0.57 / 0.64 / 0.71 (choked).
+    # Axial sampling (docs/waves.md derives it): slabs 2 d = 2 mm; expected wave speed
+    # c ~ 4 sqrt(g D) ~ 1 m/s (the thesis' short-tube waves crossed 0.06 m in ~0.06 s at D = 7.7 mm),
+    # so a sample every 2 ms lets a wave move at most one slab between samples.
+    # impact_velocity 0.45 m/s: the fastest particles fall ~8 mm (below the orifice, inside a wave's
+    # low-density "bubble", the insertion lattice's accumulated gaps); the default 0.35 x fill height
+    # (0.076 m -> 1.2 m/s) would cut dt 2.7x for speeds no particle reaches (the overlap guard checks).
+    "long_tube": dict(
+        tube_diameter=0.007, tube_length=0.21, reservoir="tube", reservoir_height=0.007, feed="recirculate",
+        particle_diameter=0.001, orifice_diameters=[0.004, 0.0045, 0.005], wall_segments=30,
+        impact_velocity=0.45, fill_rounds=3, fill_collapse_time=0.1, settle_time_max=1.0,
+        warmup_time=0.3, discharge_time_max=1.6, target_ci95_fraction=0.0, min_discharge_time=0.0,
+        sample_interval=0.002, snapshot_interval=0.25, checkpoint_interval=0.25, clog_time=0.2,
+    ),
+    # The thesis' long tube (0.3 m, D = 7.747 mm, d = 300 um, Table 4.1 material but E as the
+    # quick scale): ~6e5 particles -- listed for its cost estimate (--dry-run), not run here.
+    "long_tube_thesis": dict(
+        THESIS_MATERIAL, young_modulus=2.0e6, rolling_friction_pp=0.0, rolling_friction_pw=0.0,
+        tube_diameter=0.007747, tube_length=0.3, reservoir="tube", reservoir_height=0.007747, feed="recirculate",
+        orifice_diameters=[0.0030, 0.0035, 0.0045, 0.0055], wall_segments=40, facets_per_circle=48,
+        warmup_time=0.3, discharge_time_max=2.0, target_ci95_fraction=0.0, min_discharge_time=0.0,
+        sample_interval=0.001, snapshot_interval=0.1, checkpoint_interval=0.1,
+    ),
+    # A tiny long tube for the tests: L/D = 10 at D/d = 5, a few hundred particles.
+    "tiny_long_tube": dict(
+        tube_diameter=0.005, tube_length=0.05, reservoir="tube", reservoir_height=0.005, feed="recirculate",
+        particle_diameter=0.001, orifice_diameters=[0.004], wall_segments=5, facets_per_circle=16,
+        impact_velocity=0.45, fill_rounds=4, fill_collapse_time=0.1, settle_time_max=0.4,
+        warmup_time=0.1, discharge_time_max=0.6, target_ci95_fraction=0.0, min_discharge_time=0.0,
+        sample_interval=0.004, snapshot_interval=0.0, checkpoint_interval=0.0, clog_time=0.15,
     ),
     # The first quick sweep (batch feed, the funnel empties): d = 1 mm (D/d = 10), E = 2 MPa, no
     # rolling friction, a 3 D long tube under a 60-degree funnel, 4 orifices. These are the

@@ -11,7 +11,7 @@ radius (infinite-radius wall, thesis section 4.1.1), area = pi a^2.
 from __future__ import annotations
 
 import math
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 import numpy as np
 from yade import O, utils
@@ -84,13 +84,23 @@ def _max_overlap(fid: int) -> float:
     return m
 
 
-def slab_sample(z: np.ndarray, vz: np.ndarray, radii: np.ndarray, edges: np.ndarray) -> Dict[str, np.ndarray]:
-    """Per slab: centre count, exact solid volume, downward volume flow rate (m^3/s)."""
+def slab_sample(z: np.ndarray, vz: np.ndarray, radii: np.ndarray, edges: np.ndarray,
+                r: Optional[np.ndarray] = None, centreline_radius: float = 0.0) -> Dict[str, np.ndarray]:
+    """Per slab: centre count, exact solid volume, downward volume flow rate (m^3/s) and, with
+    the centres' distances ``r`` from the axis, the centre-line axial velocity: the mean vz of
+    the centres within ``centreline_radius`` of the axis (NaN in a slab without one)."""
     vols = sphere_slab_volumes(z, radii, edges)            # (n, n_slabs)
     heights = np.diff(edges)
     count, _ = np.histogram(z, bins=edges)
-    return dict(count=count.astype(np.int32), solid_volume=vols.sum(axis=0),
-                downward_volume_flow_rate=(vols * (-vz)[:, None]).sum(axis=0) / heights)
+    out = dict(count=count.astype(np.int32), solid_volume=vols.sum(axis=0),
+               downward_volume_flow_rate=(vols * (-vz)[:, None]).sum(axis=0) / heights)
+    if r is not None:
+        near = np.asarray(r) < centreline_radius
+        n_c, _ = np.histogram(z[near], bins=edges)
+        s_c, _ = np.histogram(z[near], bins=edges, weights=vz[near])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out["centreline_axial_velocity"] = np.where(n_c > 0, s_c / np.maximum(n_c, 1), np.nan)
+    return out
 
 
 def count_spheres() -> int:

@@ -77,6 +77,13 @@ class TubeScene(SceneCore):
         self.material_changed: List[str] = []
         self.stopping_rule = StoppingRule(self.p.target_ci95_fraction, min_time=self.p.min_discharge_time)
         self.t_estimate_start: Optional[float] = 0.0     # None: still warming up (recirculating feed)
+        self.slab_boundaries = self.domain.slab_edges()[:-1]   # lower edge of every slab
+        self._reset_boundary_counts()
+
+    def _reset_boundary_counts(self) -> None:
+        """Cumulative crossings of each slab's lower boundary since the orifice opened."""
+        self.boundary_down = np.zeros(self.slab_boundaries.size, dtype=np.int64)
+        self.boundary_up = np.zeros(self.slab_boundaries.size, dtype=np.int64)
 
     # ------------------------------------------------------------------ periods (in steps)
     @property
@@ -118,7 +125,11 @@ class TubeScene(SceneCore):
     # ------------------------------------------------------------------ callbacks
     def _cb_crossings(self) -> None:
         recirculate = self.feed is not None
-        res = self.tracker.check(self.d["measuring_plane_heights"], self.d["drop_depth"], remove=not recirculate)
+        res = self.tracker.check(self.d["measuring_plane_heights"], self.d["drop_depth"], remove=not recirculate,
+                                 boundaries=self.slab_boundaries if self.p.record else None)
+        if "boundary_down" in res:
+            self.boundary_down += res["boundary_down"]
+            self.boundary_up += res["boundary_up"]
         w = self.writer
         m = self.particle_mass
         for (tc, bid, x, y, vx, vy, vz, rad) in res["orifice"]:
@@ -135,11 +146,11 @@ class TubeScene(SceneCore):
                           r=math.hypot(x, y), vx=vx, vy=vy, vz=vz, direction=direction, radius=rad)
         if recirculate:
             self.feed.handle_below(res["below"], res["z"], self._now(), w)
-            if self.t_estimate_start is None and \
-                    self.feed.n_discharged >= self.p.warmup_turnovers * self.n_inserted:
-                self.t_estimate_start = self._now()
-                self.say(f"  warm-up done at t = {self.t_estimate_start:.3f} s ({self.p.warmup_turnovers:g} turnover(s) "
-                         f"of the inventory): the flow rate is measured from here")
+        if self.t_estimate_start is None and self._now() >= self.p.warmup_time and \
+                (not recirculate or self.feed.n_discharged >= self.p.warmup_turnovers * self.n_inserted):
+            self.t_estimate_start = self._now()
+            self.say(f"  warm-up done at t = {self.t_estimate_start:.3f} s ({self.p.warmup_turnovers:g} turnover(s) "
+                     f"of the inventory, at least {self.p.warmup_time:g} s): the flow rate is measured from here")
         self.last_z = res["z"]
         self._check_conservation()
 
@@ -170,8 +181,10 @@ class TubeScene(SceneCore):
                                 shear_force=ws["shear_force"], contact_count=ws["contact_count"],
                                 contact_area=ws["contact_area"], plate_force=ws["plate_force"],
                                 funnel_normal_force=ws["funnel_normal_force"])
-            sl = sampling.slab_sample(pos[:, 2], vel[:, 2], radii, self.domain.slab_edges())
-            self.writer.add_row("slab_samples", step=O.iter, time=t, **sl)
+            sl = sampling.slab_sample(pos[:, 2], vel[:, 2], radii, self.domain.slab_edges(),
+                                      r=np.hypot(pos[:, 0], pos[:, 1]), centreline_radius=self.p.particle_diameter)
+            self.writer.add_row("slab_samples", step=O.iter, time=t, down_crossings=self.boundary_down.copy(),
+                                up_crossings=self.boundary_up.copy(), **sl)
             rs = coarse.ring_sample(pos, vel, radii, self.ring_edges, *self.ring_zone)
             self.writer.add_row("ring_samples", step=O.iter, time=t, **rs)
             self.writer.add_row("system_samples", step=O.iter, time=t, n_present=self.tracker.n_present,
@@ -392,7 +405,9 @@ class TubeScene(SceneCore):
         self.next_progress = 0.1
         self.max_overlap_seen, self.n_samples, self.snapshot_rows = 0.0, 0, 0
         self.feed = RecirculatingFeed.at_opening(self, orifice_diameter) if self.p.feed == "recirculate" else None
-        self.t_estimate_start = None if (self.feed is not None and self.p.warmup_turnovers > 0) else 0.0
+        self.t_estimate_start = None if ((self.feed is not None and self.p.warmup_turnovers > 0)
+                                         or self.p.warmup_time > 0) else 0.0
+        self._reset_boundary_counts()
         self._open_writer(os.path.join(run_dir, "samples.h5"), "discharge", orifice_diameter)
         self._discharge_engines()
         feed = f", recirculating feed at z = {self.feed.z_insert:.4g} m" if self.feed else ""
@@ -425,6 +440,10 @@ class TubeScene(SceneCore):
         self.max_overlap_seen, self.n_samples, self.snapshot_rows = ck["max_overlap_seen"], ck["n_samples"], ck["snapshot_rows"]
         self.feed = RecirculatingFeed.from_state_dict(self, ck["feed"]) if ck.get("feed") else None
         self.t_estimate_start = ck.get("t_estimate_start", 0.0)
+        self._reset_boundary_counts()
+        if ck.get("boundary_down") is not None:
+            self.boundary_down[:] = ck["boundary_down"]
+            self.boundary_up[:] = ck["boundary_up"]
         self.writer = h5io.SampleWriter.open_for_resume(os.path.join(run_dir, "samples.h5"), ck["table_lengths"])
         self._discharge_engines(ck["runner_iter_last"])
         self.say(f"resume D_o = {self.orifice_diameter * 1e3:.3f} mm at t = {self._now():.4f} s "
@@ -533,6 +552,7 @@ class TubeScene(SceneCore):
             next_progress=self.next_progress, funnel_at_open=self.funnel_at_open, walls=self.walls,
             orifice_diameter=self.orifice_diameter, feed=self.feed.state_dict() if self.feed else None,
             t_estimate_start=self.t_estimate_start,
+            boundary_down=self.boundary_down.tolist(), boundary_up=self.boundary_up.tolist(),
             wall_seconds=timer.wall))
 
     # ------------------------------------------------------------------ dry run

@@ -11,12 +11,16 @@ killed run leaves equal-length columns up to its last flush.
 """
 from __future__ import annotations
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 # version history
 #   1  first layout
 #   2  adds /ring_samples (coarse-grained radial profiles from the particles, every sample),
 #      /reinsertions (recirculating feed), /geometry ring_* datasets and ring_zone_* attributes;
 #      version-1 files stay readable (they simply lack these tables)
+#   3  adds /slab_samples down_crossings, up_crossings (cumulative particle crossings of each
+#      slab's lower boundary, the local flow rate of the density-wave analysis) and
+#      centreline_axial_velocity; version-1/2 files stay readable (the wave analysis then falls
+#      back to the volume-flux estimate downward_volume_flow_rate)
 FILE_KIND = "tubeflow.samples"
 
 # column: (dtype, unit, meaning). "per_segment" / "per_slab" / "per_wall" mark 2-D columns
@@ -78,6 +82,12 @@ TABLES = {
             "count": ("int32", "1", "per_slab: particle centres in the slab"),
             "solid_volume": ("float64", "m^3", "per_slab: particle volume inside the slab"),
             "downward_volume_flow_rate": ("float64", "m^3/s", "per_slab: sum(V_i,slab * (-vz_i)) / slab height"),
+            "down_crossings": ("int64", "1", "per_slab: particle centres that crossed the slab's lower boundary "
+                                             "downward since the orifice opened (cumulative; checked every "
+                                             "crossing check, re-insertions excluded; version >= 3)"),
+            "up_crossings": ("int64", "1", "per_slab: the same, upward (version >= 3)"),
+            "centreline_axial_velocity": ("float64", "m/s", "per_slab: mean vz of the centres within one particle "
+                                                            "diameter of the axis; NaN if none (version >= 3)"),
         },
     },
     "ring_samples": {
@@ -296,7 +306,8 @@ SCENE_TABLES = ("orifice_crossings", "plane_crossings", "wall_samples", "slab_sa
                 "reinsertions", "system_samples", "snapshot_index", "snapshots", "checkpoints")
 
 PER_SEGMENT = {("wall_samples", c) for c in ("normal_force", "shear_force", "contact_count", "contact_area")}
-PER_SLAB = {("slab_samples", c) for c in ("count", "solid_volume", "downward_volume_flow_rate")}
+PER_SLAB = {("slab_samples", c) for c in ("count", "solid_volume", "downward_volume_flow_rate", "down_crossings",
+                                          "up_crossings", "centreline_axial_velocity")}
 PER_RING = {("ring_samples", c) for c in ("count", "solid_volume", "axial_volume_velocity")}
 
 # static datasets in /geometry (1-D arrays) and the scalar attributes of /geometry

@@ -13,6 +13,8 @@ import numpy as np
 from yade import O
 from yade.minieigenHP import Vector3
 
+from .domain import boundary_crossings
+
 
 class ParticleSet:
     """The alive spheres of a scene: ids, cached ``State`` objects and radii, read as arrays.
@@ -81,9 +83,13 @@ class ParticleTracker(ParticleSet):
         self.n_orifice_crossings = 0
 
     # -- crossings ----------------------------------------------------------------------------
-    def check(self, planes: List[float], drop_depth: float, remove: bool = True) -> Dict[str, object]:
+    def check(self, planes: List[float], drop_depth: float, remove: bool = True,
+              boundaries: Optional[np.ndarray] = None) -> Dict[str, object]:
         """Detect crossings since the last check; remove particles below ``-drop_depth``
         (``remove=False``: report their rows as ``below`` instead, for re-insertion).
+        With ``boundaries`` (slab edges, m) also ``boundary_down`` / ``boundary_up``: the
+        centres that crossed each edge since the last check (:func:`domain.boundary_crossings`;
+        a re-inserted particle's jump is not a crossing: :meth:`relocate` resets its height).
 
         Returns a dict: ``orifice`` (rows for new downward crossings of z = 0, each a tuple
         (time, id, x, y, vx, vy, vz, radius)), ``planes`` (rows (time, plane, id, x, y, vx, vy,
@@ -93,6 +99,8 @@ class ParticleTracker(ParticleSet):
         z = self.read_z()
         zp = self.z_prev
         out = dict(orifice=[], planes=[], removed=0, z=z, below=np.zeros(0, dtype=np.int64))
+        if boundaries is not None:
+            out["boundary_down"], out["boundary_up"] = boundary_crossings(zp, z, boundaries)
         # orifice plane z = 0, downward
         hits = np.nonzero((zp >= 0.0) & (z < 0.0))[0]
         plane_hits = [(k, np.nonzero((zp - h) * (z - h) < 0.0)[0]) for k, h in enumerate(planes)]
