@@ -13,6 +13,8 @@
 #                           resume killed cases; --slurm writes an array job instead
 #   ./run_all.sh scaling    thread / MPI / campaign-jobs scaling (idle machine!) -> runs/scaling/scaling.json
 #   ./run_all.sh verify     contact-law verification against theory -> docs/verification.md
+#   ./run_all.sh waves      density waves: the long-tube campaign (campaigns/long_tube.table, 3 flow
+#                           rates, resumable, ~35 min on 2 cores) + wave table and figures -> docs/waves/
 #
 #   ./run_all.sh calibrate  angle of repose -> p-p friction, p-w friction tuning, sensitivity;
 #                           writes runs/calibration/material.json, which later sweeps then use
@@ -120,6 +122,10 @@ case "$mode" in
     check)
         check_deps; log "all dependencies present" ;;
     verify) check_deps; shift; "$PY" -m drivers.verification "$@" ;;
+    waves)
+        # the campaign skips finished cases, so a killed run resumes; then the analysis
+        check_deps; shift
+        "$PY" -m drivers.waves --campaign campaigns/long_tube.table --jobs "$JOBS" --runs runs/long_tube --docs docs/waves "$@" ;;
     campaign)
         check_deps; shift; [ $# -ge 1 ] || { echo "usage: ./run_all.sh campaign TABLE [--jobs N] [--force] [--slurm]" >&2; exit 2; }
         "$PY" -m drivers.campaign run "$@" ;;
@@ -131,5 +137,5 @@ case "$mode" in
     sweep)
         check_deps; preset=${2:?usage: ./run_all.sh sweep PRESET [OUT]}; sweep "$preset" "${3:-runs/$preset}" ;;
     *)
-        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], campaign TABLE, calibrate, study, bench, reservoir, scaling, verify, check" >&2; exit 2 ;;
+        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], campaign TABLE, calibrate, study, bench, reservoir, scaling, verify, waves, check" >&2; exit 2 ;;
 esac

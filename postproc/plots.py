@@ -230,32 +230,105 @@ def contacts(rows: Sequence[Dict], path: str) -> str:
 def waves_axial(w: Dict, label: str, path: str) -> str:
     """Thesis Fig. 5.25–5.27: axial profiles of phi and local flow rate: mean, ±std, min/max."""
     fig, axs = plt.subplots(1, 2, figsize=(9, 5), sharey=True)
-    z = w["z"]
-    for ax, key, scale, lab in ((axs[0], "phi_stats", 1.0, "packing fraction phi"),
-                                (axs[1], "flow_stats", 1e3, "local mass flow rate q [g/s]")):
+    flow_lab = ("local mass flow rate q [g/s] (boundary crossings per "
+                f"{w['flow_interval'] * 1e3:.3g} ms)" if w.get("flow_source") == "crossings" else
+                "local mass flow rate q [g/s] (volume flux)")
+    for ax, key, z, scale, lab in ((axs[0], "phi_stats", w["z"], 1.0, "packing fraction phi"),
+                                   (axs[1], "flow_stats", w.get("flow_z", w["z"]), 1e3, flow_lab)):
         s = w[key]
-        ax.plot(s["mean"] * scale, z, "k.-", label="time mean")
-        ax.errorbar(s["mean"] * scale, z, xerr=s["std"] * scale, fmt="none", ecolor="C0", capsize=3, label="± std")
+        ax.plot(s["mean"] * scale, z, "k.-", ms=3, label="time mean")
+        ax.errorbar(s["mean"] * scale, z, xerr=s["std"] * scale, fmt="none", ecolor="C0", capsize=2, label="± std")
         ax.hlines(z, s["min"] * scale, s["max"] * scale, color="C3", lw=0.6, label="min/max")
         ax.axvline(s["overall_mean"] * scale, color="k", ls=":", lw=0.8, label="overall mean")
-        ax.set_xlabel(lab)
+        ax.set_xlabel(lab, fontsize=8)
+    mb = w.get("mass_balance")
+    if mb and mb.get("orifice_flow_rate") is not None:
+        axs[1].axvline(mb["orifice_flow_rate"] * 1e3, color="C2", lw=0.8, label="orifice flow rate")
     axs[0].set_ylabel("height above the orifice z [m]")
     axs[0].legend(fontsize=7)
+    axs[1].legend(fontsize=7)
     fig.suptitle(f"Axial profiles, {label} (cf. thesis Fig. 5.25)", fontsize=10)
     return _save(fig, path)
 
 
 def spacetime(w: Dict, label: str, path: str) -> str:
-    """Space–time diagram of the slab packing fraction."""
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    t, z = w["time"], w["z"]
-    im = ax.pcolormesh(t, z, np.asarray(w["phi"]).T, shading="nearest", cmap="viridis")
+    """Space–time diagrams of the slab packing fraction and of the local flow rate."""
+    two = w.get("flow_source") == "crossings"
+    fig, axs = plt.subplots(1, 2 if two else 1, figsize=(12 if two else 8, 4.5), squeeze=False)
+    ax = axs[0, 0]
+    im = ax.pcolormesh(w["time"], w["z"], np.asarray(w["phi"]).T, shading="nearest", cmap="viridis")
     fig.colorbar(im, ax=ax, label="packing fraction phi")
     sp = w["speed"]
-    ttl = f"Space–time packing fraction, {label}"
+    ttl = "packing fraction"
     if sp.get("speed") is not None:
         ttl += f": wave speed {sp['speed']:+.3g} ± {sp['speed_ci95']:.2g} m/s ({sp['direction']})"
     ax.set_title(ttl, fontsize=9)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("height z [m]")
+    if two:
+        ax = axs[0, 1]
+        q = np.asarray(w["flow"]) * 1e3
+        im = ax.pcolormesh(w["flow_time"], w["flow_z"], q.T, shading="nearest", cmap="magma",
+                           vmin=0, vmax=float(np.percentile(q, 99.5)) if q.size else None)
+        fig.colorbar(im, ax=ax, label=f"local flow rate q [g/s] per {w['flow_interval'] * 1e3:.3g} ms")
+        fsp = w["flow_speed"]
+        ttl = "local flow rate (boundary crossings)"
+        if fsp.get("speed") is not None:
+            ttl += f": {fsp['speed']:+.3g} ± {fsp['speed_ci95']:.2g} m/s ({fsp['direction']})"
+        ax.set_title(ttl, fontsize=9)
+        ax.set_xlabel("time t [s]")
+    fig.suptitle(f"Space–time diagrams, {label} (cf. thesis Fig. 5.23)", fontsize=10)
     return _save(fig, path)
+
+
+def wave_noise_profiles(w: Dict, label: str, path: str) -> str:
+    """Against counting noise, per height: the Fano factor of the crossing counts (1 =
+    Poisson), max/mean of the local flow rate beside the Poisson median of the max, and the
+    fraction of empty (stagnant) intervals beside exp(-lambda)."""
+    c, z = w["counts"], w["flow_z"]
+    fig, axs = plt.subplots(1, 3, figsize=(11, 4.5), sharey=True)
+    axs[0].plot(c["fano"], z, "k.-", ms=3)
+    axs[0].axvline(1.0, color="C0", ls="--", lw=0.8, label="Poisson (counting noise)")
+    axs[0].set_xlabel("Fano factor var(n)/mean(n)")
+    axs[1].plot(c["max_over_mean"], z, "k.-", ms=3, label="measured")
+    axs[1].plot(c["max_over_mean_poisson"], z, "C0--", lw=0.8, label="Poisson, median of the max")
+    axs[1].set_xlabel("max / mean of q")
+    axs[2].plot(c["zero_fraction"], z, "k.-", ms=3, label="measured")
+    axs[2].plot(c["zero_fraction_poisson"], z, "C0--", lw=0.8, label="Poisson exp(-lambda)")
+    axs[2].set_xlabel("fraction of intervals without flow")
+    axs[0].set_ylabel("height z [m]")
+    for ax in axs:
+        ax.legend(fontsize=7)
+    fig.suptitle(f"Local flow fluctuations against counting noise, {label} "
+                 f"(intervals of {w['flow_interval'] * 1e3:.3g} ms)", fontsize=10)
+    return _save(fig, path)
+
+
+def wave_frames(w: Dict, label: str, folder: str, n_frames: int = 60) -> list:
+    """A movie-ready sequence (``frame_0000.png`` ...): the axial phi(z) and q(z) profiles at
+    successive times beside the space–time diagram with a moving time cursor. Join them with
+    e.g. ``ffmpeg -framerate 15 -i frame_%04d.png -pix_fmt yuv420p waves.mp4``."""
+    import os
+    os.makedirs(folder, exist_ok=True)
+    t, z, phi = np.asarray(w["time"]), np.asarray(w["z"]), np.asarray(w["phi"])
+    qt, qz, q = np.asarray(w["flow_time"]), np.asarray(w["flow_z"]), np.asarray(w["flow"]) * 1e3
+    picks = np.linspace(0, t.size - 1, min(n_frames, t.size)).astype(int)
+    paths = []
+    qmax = float(np.percentile(q, 99.5)) if q.size else 1.0
+    for k, i in enumerate(picks):
+        fig, axs = plt.subplots(1, 3, figsize=(12, 4.5), gridspec_kw=dict(width_ratios=[1, 1, 2.2]))
+        axs[0].plot(phi[i], z, "k-", lw=1)
+        axs[0].set_xlim(float(np.percentile(phi, 0.5)), float(np.percentile(phi, 99.5)))
+        axs[0].set_xlabel("phi")
+        axs[0].set_ylabel("height z [m]")
+        j = int(np.argmin(np.abs(qt - t[i]))) if qt.size else 0
+        if q.size:
+            axs[1].plot(q[j], qz, "C3-", lw=1)
+            axs[1].set_xlim(0, qmax)
+        axs[1].set_xlabel("q [g/s]")
+        axs[2].pcolormesh(t, z, phi.T, shading="nearest", cmap="viridis")
+        axs[2].axvline(t[i], color="w", lw=1.2)
+        axs[2].set_xlabel("time t [s]")
+        fig.suptitle(f"{label}: t = {t[i]:.3f} s", fontsize=10)
+        paths.append(_save(fig, os.path.join(folder, f"frame_{k:04d}.png")))
+    return paths

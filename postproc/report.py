@@ -39,7 +39,7 @@ from .rheology import rheology_summary, run_rheology
 from .trends import trends_vs_flow_rate
 from .velocity import analyse_velocity_profile, ring_edges
 from .walls import analyse_walls
-from .waves import analyse_waves
+from .waves import analyse_waves, wave_record
 
 ANALYSES = ("flowrate", "beverloo", "profiles", "walls", "rheology", "contacts", "waves")
 # per-run steps each analysis needs
@@ -242,19 +242,11 @@ def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] =
         if c is not None:
             rec["contacts"] = c
     if "waves" in steps:
-        wv = _attempt(rec, "waves", lambda: analyse_waves(s, window))
+        wv = _attempt(rec, "waves", lambda: analyse_waves(s, window, orifice_flow_rate=rec["mass_flow_rate"],
+                                                          orifice_flow_rate_ci95=rec["mass_flow_rate_ci95"]))
         if wv is not None:
             res.raw["waves"] = wv
-            rec["waves"] = dict(long_tube=wv["long_tube"], aspect_ratio=wv["aspect_ratio"],
-                                speed=wv["speed"].get("speed"), speed_ci95=wv["speed"].get("speed_ci95"),
-                                direction=wv["speed"].get("direction"), speed_note=wv["speed"].get("reason"),
-                                phi_growth_rate=wv["phi_growth"].get("growth_rate"),
-                                phi_growth_rate_ci95=wv["phi_growth"].get("growth_rate_ci95"),
-                                phi_amplitude_ratio=wv["phi_growth"].get("amplitude_ratio"),
-                                flow_growth_rate=wv["flow_growth"].get("growth_rate"),
-                                flow_growth_rate_ci95=wv["flow_growth"].get("growth_rate_ci95"),
-                                phi_variation=wv["phi_variation"], flow_max_over_mean=wv["flow_max_over_mean"],
-                                flow_min=wv["flow_min"], n_samples=int(wv["time"].size))
+            rec["waves"] = wave_record(wv)
     return res
 
 
@@ -559,6 +551,8 @@ def build_report(paths: Sequence[str], out_dir: str, analyses: Sequence[str] = A
                 w, lab = r.raw["waves"], _run_label(r)
                 figures.append(plots.waves_axial(w, lab, os.path.join(out_dir, f"waves_axial_{_safe(lab)}.png")))
                 figures.append(plots.spacetime(w, lab, os.path.join(out_dir, f"spacetime_{_safe(lab)}.png")))
+                if w.get("flow_source") == "crossings":
+                    figures.append(plots.wave_noise_profiles(w, lab, os.path.join(out_dir, f"waves_noise_{_safe(lab)}.png")))
                 cols = {"z": w["z"]}
                 for key in ("phi", "flow"):
                     for stat in ("mean", "std", "min", "max"):

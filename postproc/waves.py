@@ -369,7 +369,11 @@ def analyse_waves(samples, window: Optional[Sequence[float]] = None, long_tube_r
         out.update(flow_source="crossings", flow_z=flux["z"], flow_time=flux["time"], flow=flux["flow"],
                    flow_interval=flux["interval"], counts=cs)
         out["mass_balance"] = mass_balance(flux, orifice_flow_rate, orifice_flow_rate_ci95)
-        q_field, q_t, q_z = flux["flow"], flux["time"], flux["z"]
+        # speed, spectrum and growth from the finest flux (one sample interval): averaging over
+        # flow_average_time would blur waves whose period is shorter
+        fine = boundary_flux(samples, window, 0.0)
+        q_field, q_t, q_z = fine["flow"], fine["time"], fine["z"]
+        out["flow_fine_interval"] = fine["interval"]
     else:
         q_field = fld["flow"]
         q_s = axial_statistics(q_field)
@@ -390,3 +394,42 @@ def analyse_waves(samples, window: Optional[Sequence[float]] = None, long_tube_r
     out["flow_max_over_mean"] = float(np.nanmax(q_s["max"]) / mean_q) if mean_q else None
     out["flow_min"] = float(np.nanmin(q_s["min"]))
     return out
+
+
+def wave_record(w: Dict[str, object]) -> Dict[str, object]:
+    """The compact (JSON) summary of :func:`analyse_waves`: the wave-table row of one run."""
+    sp, fsp, fr = w["speed"], w["flow_speed"], w["frequency"]
+    rec = dict(long_tube=w["long_tube"], aspect_ratio=w["aspect_ratio"], flow_source=w["flow_source"],
+               flow_interval=w.get("flow_interval"), n_samples=int(np.size(w["time"])),
+               speed=sp.get("speed"), speed_ci95=sp.get("speed_ci95"), direction=sp.get("direction"),
+               speed_note=sp.get("reason"),
+               flow_speed=fsp.get("speed"), flow_speed_ci95=fsp.get("speed_ci95"), flow_direction=fsp.get("direction"),
+               flow_speed_note=fsp.get("reason"),
+               frequency=fr.get("frequency"), frequency_ci95=fr.get("frequency_ci95"),
+               frequency_peak_to_median=fr.get("peak_to_median"), frequency_note=fr.get("reason"),
+               frequency_resolution=fr.get("resolution"),
+               phi_frequency=w["phi_frequency"].get("frequency"), phi_frequency_ci95=w["phi_frequency"].get("frequency_ci95"),
+               phi_growth_rate=w["phi_growth"].get("growth_rate"), phi_growth_rate_ci95=w["phi_growth"].get("growth_rate_ci95"),
+               phi_amplitude_ratio=w["phi_growth"].get("amplitude_ratio"),
+               phi_growth_distinguishable=w["phi_growth"].get("distinguishable_from_zero"),
+               flow_growth_rate=w["flow_growth"].get("growth_rate"), flow_growth_rate_ci95=w["flow_growth"].get("growth_rate_ci95"),
+               flow_amplitude_ratio=w["flow_growth"].get("amplitude_ratio"),
+               flow_growth_distinguishable=w["flow_growth"].get("distinguishable_from_zero"),
+               phi_mean=w["phi_stats"]["overall_mean"], phi_variation=w["phi_variation"],
+               phi_std_relative=w["phi_std_relative"], flow_max_over_mean=w["flow_max_over_mean"], flow_min=w["flow_min"])
+    if "counts" in w:
+        c = w["counts"]
+        j = int(np.nanargmax(c["max_over_mean"]))
+        rec.update(flow_max_over_mean_poisson=float(c["max_over_mean_poisson"][j]),
+                   fano_bottom=float(np.nanmean(c["fano"][: max(1, c["fano"].size // 5)])),
+                   fano_top=float(np.nanmean(c["fano"][-max(1, c["fano"].size // 5):])),
+                   zero_fraction_max=float(np.nanmax(c["zero_fraction"])),
+                   zero_fraction_poisson_at_max=float(c["zero_fraction_poisson"][int(np.nanargmax(c["zero_fraction"]))]))
+    if "mass_balance" in w:
+        mb = w["mass_balance"]
+        rec.update(mass_balance=mb.get("balanced"), mass_balance_fraction_within=mb.get("fraction_within"),
+                   mass_balance_max_relative_difference=mb.get("max_abs_relative_difference"),
+                   plate_flow_rate=float(mb["flow_mean"][0]) if "flow_mean" in mb else None,
+                   plate_flow_rate_ci95=float(mb["flow_mean_ci95"][0]) if "flow_mean_ci95" in mb else None,
+                   plate_minus_orifice=mb.get("plate_minus_orifice"))
+    return rec

@@ -94,3 +94,24 @@ def test_straight_head_domain_has_tube_radius_everywhere_and_its_volume():
 def test_feed_parameters_are_checked(over, needle):
     with pytest.raises(P.ParameterError, match=needle):
         P.resolve("quick_batch", over)
+
+
+def test_boundary_crossings_counts_every_edge_passed():
+    from tubeflow.domain import boundary_crossings
+    edges = np.array([0.0, 0.002, 0.004, 0.006])
+    before = np.array([0.0050, 0.0010, 0.0030, 0.0030, 0.0020, 0.0001])
+    after = np.array([0.0010, 0.0050, 0.0030, -0.0010, 0.0019, 0.0001])
+    down, up = boundary_crossings(before, after, edges)
+    # 0.005 -> 0.001 crosses 0.004 and 0.002; 0.003 -> -0.001 crosses 0.002 and 0 (the plate
+    # convention: z >= 0 is above); 0.002 -> 0.0019 crosses 0.002 (it started on the edge)
+    assert down.tolist() == [1, 3, 1, 0]
+    assert up.tolist() == [0, 1, 1, 0]               # 0.001 -> 0.005 crosses 0.002 and 0.004
+    # random walk: the net count through an edge = (below after) - (below before)
+    rng = np.random.default_rng(3)
+    zb = rng.uniform(-0.001, 0.007, 500)
+    za = zb + rng.normal(0, 0.003, 500)
+    down, up = boundary_crossings(zb, za, edges)
+    for k, e in enumerate(edges):
+        assert down[k] - up[k] == np.count_nonzero(za < e) - np.count_nonzero(zb < e)
+    with pytest.raises(ValueError, match="shape"):
+        boundary_crossings(zb, za[:-1], edges)

@@ -62,3 +62,14 @@ def test_rule_off_and_too_early():
     assert not stop and est is not None and "stopping_rule" not in est
     with pytest.raises(ValueError, match="internal_factor"):
         StoppingRule(0.03, internal_factor=1.5)
+
+
+def test_min_window_crossings_holds_the_stop():
+    """The window must hold min_window_crossings crossings after t_open before any stop."""
+    t = S.poisson_times(RATE, 1.0, np.random.default_rng(2))
+    n_after = int(np.count_nonzero(t >= 0.4))
+    assert StoppingRule(0.5, min_window_crossings=n_after + 1).check(t, 1.0, 0.4, 1.0) == (False, None)
+    stop, est = StoppingRule(0.5, min_window_crossings=n_after).check(t, 1.0, 0.4, 1.0)
+    assert stop and est["stopping_rule"]["min_window_crossings"] == n_after
+    with pytest.raises(ValueError, match="min_window_crossings"):
+        StoppingRule(0.03, min_window_crossings=-1)

@@ -426,7 +426,9 @@ class StoppingRule:
 
     Remedy (stricter internal target + widened reported interval): the rule stops at the
     first check t >= ``min_time`` (after the opening) with at least ``min_crossings``
-    crossings where the batch-means half-width h (dof = n_batches - 1) satisfies
+    crossings in all and ``min_window_crossings`` in the window (after ``t_open``; the scene sets
+    it to ``min_window_turnovers`` x the inventory: shorter windows miss the flow's slow
+    fluctuation, docs/window_study.md) where the batch-means half-width h (dof = n_batches - 1) satisfies
 
         h <= kappa f W,   kappa = 1 / (1 + z / sqrt(2 dof))   (z = ``selection_z`` = 1;
                                                                kappa = 0.81..0.86 for 9..19 dof)
@@ -446,7 +448,7 @@ class StoppingRule:
     """
 
     def __init__(self, target_fraction: float, min_time: float = 0.0, internal_factor: Optional[float] = None,
-                 min_crossings: int = 60, selection_z: float = 1.0):
+                 min_crossings: int = 60, selection_z: float = 1.0, min_window_crossings: int = 0):
         if internal_factor is not None and not 0 < internal_factor <= 1:
             raise ValueError(f"StoppingRule: internal_factor = {internal_factor!r} must be in (0, 1]")
         self.target_fraction = float(target_fraction)
@@ -454,6 +456,9 @@ class StoppingRule:
         self.internal_factor = None if internal_factor is None else float(internal_factor)
         self.min_crossings = int(min_crossings)
         self.selection_z = float(selection_z)
+        if min_window_crossings < 0:
+            raise ValueError(f"StoppingRule: min_window_crossings = {min_window_crossings!r} must be >= 0")
+        self.min_window_crossings = int(min_window_crossings)
 
     def factor(self, dof: int) -> float:
         """The internal factor kappa: fixed if given, else 1 / (1 + z / sqrt(2 dof)) (z =
@@ -481,6 +486,7 @@ class StoppingRule:
         out["mass_flow_rate_ci95_batch_means"] = est["mass_flow_rate_ci95"]
         out["mass_flow_rate_ci95"] = max(float(est["mass_flow_rate_ci95"]), f * float(est["mass_flow_rate"]))
         out["stopping_rule"] = dict(target_fraction=f, internal_factor=self.factor(est["dof"]), min_time=self.min_time,
+                                    min_window_crossings=self.min_window_crossings,
                                     reported="max(batch-means half-width, target_fraction * rate)")
         return out
 
@@ -488,6 +494,9 @@ class StoppingRule:
         """(stop, estimate): ``stop`` True when the rule is met; ``estimate`` is then the
         reported estimate (:meth:`report`), otherwise the current raw estimate (or None)."""
         if not self.active or t_now - t_open < self.min_time or len(times) < self.min_crossings:
+            return False, None
+        if self.min_window_crossings and \
+                np.count_nonzero(np.asarray(times, dtype=float) >= t_open) < self.min_window_crossings:
             return False, None
         est = self.estimate(times, masses, t_open, t_now)
         if est is None or not est["mass_flow_rate"] > 0 or est["short_batches"]:

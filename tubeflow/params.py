@@ -110,6 +110,7 @@ SPECS: List[Spec] = [
     _s("funnel_low_fraction", 0.1, "1", "stop when particles above the tube fall below this fraction of those there at opening", lo=0, hi=1),
     _s("target_ci95_fraction", 0.03, "1", "stop when the flow rate's 95% half-width / rate <= this; 0 = off", lo=0, hi=1),
     _s("min_discharge_time", 0.25, "s", "no interval-based stop before this simulated time", lo=0),
+    _s("min_window_turnovers", 0.0, "1", "no interval-based stop before the measuring window (after the warm-up) holds this many inventory turnovers of crossings (docs/window_study.md: shorter windows under-cover)", lo=0, hi=100),
     _s("clog_time", 0.2, "s", "no orifice crossing for this long after opening = clogged", lo=0, open_lo=True),
     _s("stop_check_interval", 0.02, "s", "how often the stopping rule is evaluated", lo=0, open_lo=True),
     # --- sampling ---
@@ -146,18 +147,22 @@ PRESETS: Dict[str, Dict[str, Any]] = {
     # system d = 1 mm, D = 10 mm (D/d = 10), E = 2 MPa, no rolling friction, a 2.5 D tube under a
     # straight head (docs/reservoir_study.md: the head needed). quick: 6 orifices D_o/d = 4.5 .. 7
     # (un-choking sets in between 6.5 and 7.5 mm); standard: D_o/d = 4 .. 8.5, past un-choking.
-    # Both measure for at least 2 s after the warm-up: shorter windows miss the flow's slow
-    # fluctuation and their intervals under-cover (docs/window_study.md: at 5.5 mm, 1 s segments
-    # scatter 1.77x their own intervals, 2 s segments 1.29x, consistent with 1).
+    # Both measure for at least 2 s and 2 inventory turnovers after the warm-up: shorter windows
+    # miss the flow's slow fluctuation and their intervals under-cover (docs/window_study.md: at
+    # 5.5 mm, 1 s segments scatter 1.77x their own intervals, 2 s = 2.1 turnovers 1.29x,
+    # consistent with 1; at 7 mm the scatter settles at about 2 turnovers too). At 4.5 mm two
+    # turnovers take 4.3 s (+ 2.2 s warm-up): quick's time limit is 7 s.
     "quick": dict(
         tube_length=0.025, reservoir="tube", reservoir_height=0.005, feed="recirculate", fill_collapse_time=0.1,
         warmup_turnovers=1.0, orifice_diameters=[0.0045, 0.005, 0.0055, 0.006, 0.0065, 0.007], target_ci95_fraction=0.05,
-        discharge_time_max=5.0, min_discharge_time=2.0, checkpoint_interval=0.5, snapshot_interval=0.1,
+        discharge_time_max=7.0, min_discharge_time=2.0, min_window_turnovers=2.0, checkpoint_interval=0.5,
+        snapshot_interval=0.1,
     ),
     "standard": dict(
         tube_length=0.025, reservoir="tube", reservoir_height=0.005, feed="recirculate", fill_collapse_time=0.1,
         warmup_turnovers=1.0, orifice_diameters=[0.004, 0.0045, 0.005, 0.0055, 0.006, 0.0065, 0.007, 0.0075, 0.0085],
-        target_ci95_fraction=0.03, discharge_time_max=16.0, min_discharge_time=2.0, checkpoint_interval=0.5, snapshot_interval=0.2,
+        target_ci95_fraction=0.03, discharge_time_max=16.0, min_discharge_time=2.0, min_window_turnovers=2.0,
+        checkpoint_interval=0.5, snapshot_interval=0.2,
     ),
     # Long tubes (density waves, thesis section 5.6): D/d = 7 inside the 6 < D/d < 30 range where
     # waves are reported (Raafat et al.), L = 30 D, a recirculating feed under a head of one D, so
@@ -173,7 +178,7 @@ PRESETS: Dict[str, Dict[str, Any]] = {
     "long_tube": dict(
         tube_diameter=0.007, tube_length=0.21, reservoir="tube", reservoir_height=0.007, feed="recirculate",
         particle_diameter=0.001, orifice_diameters=[0.004, 0.0045, 0.005], wall_segments=30,
-        impact_velocity=0.45, fill_rounds=3, fill_collapse_time=0.1, settle_time_max=1.0,
+        impact_velocity=0.45, fill_rounds=5, fill_collapse_time=0.1, settle_time_max=1.0,
         warmup_time=0.3, discharge_time_max=1.6, target_ci95_fraction=0.0, min_discharge_time=0.0,
         sample_interval=0.002, snapshot_interval=0.25, checkpoint_interval=0.25, clog_time=0.2,
     ),
@@ -191,7 +196,7 @@ PRESETS: Dict[str, Dict[str, Any]] = {
         tube_diameter=0.005, tube_length=0.05, reservoir="tube", reservoir_height=0.005, feed="recirculate",
         particle_diameter=0.001, orifice_diameters=[0.004], wall_segments=5, facets_per_circle=16,
         impact_velocity=0.45, fill_rounds=4, fill_collapse_time=0.1, settle_time_max=0.4,
-        warmup_time=0.1, discharge_time_max=0.6, target_ci95_fraction=0.0, min_discharge_time=0.0,
+        warmup_time=0.1, discharge_time_max=0.5, target_ci95_fraction=0.0, min_discharge_time=0.0,
         sample_interval=0.004, snapshot_interval=0.0, checkpoint_interval=0.0, clog_time=0.15,
     ),
     # The first quick sweep (batch feed, the funnel empties): d = 1 mm (D/d = 10), E = 2 MPa, no

@@ -451,6 +451,8 @@ class TubeScene(SceneCore):
         return self._discharge_loop(timer)
 
     def _discharge_engines(self, iter_last: Optional[Dict[str, int]] = None) -> None:
+        self.stopping_rule = StoppingRule(self.p.target_ci95_fraction, min_time=self.p.min_discharge_time,
+                                          min_window_crossings=int(math.ceil(self.p.min_window_turnovers * self.n_inserted)))
         self.ke_limit = self._energy_limit(with_drop=True)
         self.wall_sampler = sampling.WallSampler(self.walls)
         self.wall_sampler.set_bottom(self.walls["plate"])
