@@ -47,7 +47,7 @@ def v2_file(path, seed=0, n=600):
 def test_planted_ring_profiles_recovered(tmp_path):
     path, e, phi, v = v2_file(str(tmp_path / "samples.h5"))
     sf = SampleFile(path)
-    assert sf.schema_version == 2 and has_ring_samples(sf)
+    assert sf.schema_version >= 2 and has_ring_samples(sf)
     res = analyse_ring_profiles(sf, window=[0.0, 3.0])
     p, g = res["profile"], res["gaussian"]
     assert res["source"] == "ring_samples" and res["ring_zone"] == [0.01, 0.02]

@@ -187,8 +187,8 @@ PRESETS: Dict[str, Dict[str, Any]] = {
     "long_tube_thesis": dict(
         THESIS_MATERIAL, young_modulus=2.0e6, rolling_friction_pp=0.0, rolling_friction_pw=0.0,
         tube_diameter=0.007747, tube_length=0.3, reservoir="tube", reservoir_height=0.007747, feed="recirculate",
-        orifice_diameters=[0.0030, 0.0035, 0.0045, 0.0055], wall_segments=40, facets_per_circle=48,
-        warmup_time=0.3, discharge_time_max=2.0, target_ci95_fraction=0.0, min_discharge_time=0.0,
+        orifice_diameters=[0.0030, 0.0035, 0.0045, 0.0055], wall_segments=40, facets_per_circle=48, impact_velocity=0.45,
+        warmup_time=0.3, discharge_time_max=1.6, target_ci95_fraction=0.0, min_discharge_time=0.0,
         sample_interval=0.001, snapshot_interval=0.1, checkpoint_interval=0.1,
     ),
     # A tiny long tube for the tests: L/D = 10 at D/d = 5, a few hundred particles.
