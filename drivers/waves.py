@@ -78,7 +78,8 @@ def analyse(runs_dir: str) -> List[Dict]:
                     n_particles=run.summary.get("n_inserted"), t_simulated=t_sim,
                     particle_steps_per_second=run.summary.get("particle_steps_per_second"),
                     bytes_per_simulated_second=os.path.getsize(h5) / t_sim if os.path.isfile(h5) and t_sim > 0 else None,
-                    status=run.summary.get("status"), max_overlap_fraction=run.summary.get("max_overlap_fraction"))
+                    status=run.summary.get("status"), max_overlap_fraction=run.summary.get("max_overlap_fraction"),
+                    max_pending=run.summary.get("max_pending"))
         out.append(dict(folder=run.folder, orifice_diameter=float(run.summary["orifice_diameter"]),
                         mass_flow_rate=s.get("mass_flow_rate"), mass_flow_rate_ci95=s.get("mass_flow_rate_ci95"),
                         steady_window=s.get("steady_window"), waves=s.get("waves"), cost=cost, raw=res.raw["waves"],
@@ -105,7 +106,8 @@ def table_rows(entries: List[Dict]) -> List[Dict]:
                 "phi_growth_rate", "phi_growth_rate_ci95", "phi_growth_distinguishable", "phi_amplitude_ratio",
                 "flow_growth_rate", "flow_growth_rate_ci95", "flow_growth_distinguishable", "flow_amplitude_ratio",
                 "flow_interval", "flow_max_over_mean", "flow_max_over_mean_poisson", "flow_min", "fano_bottom", "fano_top",
-                "zero_fraction_max", "zero_fraction_poisson_at_max", "phi_mean", "phi_variation", "phi_std_relative",
+                "zero_fraction_max", "zero_fraction_poisson_at_max", "phi_mean", "phi_variation", "phi_variation_max",
+                "phi_std_relative", "free_surface_min", "free_surface_max", "tube_full",
                 "mass_balance", "mass_balance_fraction_within", "mass_balance_max_relative_difference",
                 "plate_flow_rate", "plate_flow_rate_ci95", "plate_minus_orifice")},
             **{f"cost_{k}": v for k, v in e["cost"].items()}))
@@ -125,8 +127,8 @@ def markdown(rows: List[Dict], entries: List[Dict]) -> str:
         f"lower edge per {rows[0]['flow_interval'] * 1e3:.3g} ms interval.", "",
         "| D_o [mm] | W [g/s] | wave speed (phi) [m/s] | wave speed (q) [m/s] | dominant frequency (q) [Hz] | "
         "growth of std(q) with z [1/m] | growth of std(phi) [1/m] | max/mean q (Poisson) | Fano bottom → top | "
-        "phi mean, spread (max-min)/mean | mass balance |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "phi mean, spread (max-min)/mean (median height; largest) | stagnant intervals (Poisson) | mass balance |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         sp = _pm(r["speed"], r["speed_ci95"]) + (f" {r['direction']}" if r["direction"] else f" ({r['speed_note']})")
@@ -141,14 +143,20 @@ def markdown(rows: List[Dict], entries: List[Dict]) -> str:
         lines.append(f"| {r['orifice_diameter_mm']:.2f} | {_pm(r['mass_flow_rate_g_s'], r['mass_flow_rate_ci95_g_s'])} | "
                      f"{sp} | {fsp} | {fr} | {g} | {gp} | {_f(r['flow_max_over_mean'])} ({_f(r['flow_max_over_mean_poisson'])}) | "
                      f"{_f(r['fano_bottom'])} → {_f(r['fano_top'])} | {_f(r['phi_mean'], '{:.3f}')}, "
-                     f"{_f(100 * r['phi_variation'] if r['phi_variation'] is not None else None, '{:.0f}')} % | {mb} |")
+                     f"{_f(100 * r['phi_variation'] if r['phi_variation'] is not None else None, '{:.0f}')} %; "
+                     f"{_f(100 * r['phi_variation_max'] if r['phi_variation_max'] is not None else None, '{:.0f}')} % | "
+                     f"{_f(100 * r['zero_fraction_max'] if r['zero_fraction_max'] is not None else None, '{:.0f}')} % "
+                     f"({_f(100 * r['zero_fraction_poisson_at_max'] if r['zero_fraction_poisson_at_max'] is not None else None, '{:.2g}')} %) | {mb} |")
     lines += ["", "Cost per case (one core each, two cases at a time):", "",
-              "| D_o [mm] | particles | simulated [s] | CPU [s] | particle-steps/s | bytes per simulated s | max overlap / d |",
-              "|---|---|---|---|---|---|---|"]
+              "| D_o [mm] | particles | simulated [s] | CPU [s] | particle-steps/s | bytes per simulated s | max overlap / d | free surface min–max [mm] (tube top) | largest wait for re-insertion |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['orifice_diameter_mm']:.2f} | {r['cost_n_particles']} | {_f(r['cost_t_simulated'])} | "
                      f"{_f(r['cost_cpu_seconds'], '{:.0f}')} | {_f(r['cost_particle_steps_per_second'])} | "
-                     f"{_f(r['cost_bytes_per_simulated_second'])} | {_f(r['cost_max_overlap_fraction'])} |")
+                     f"{_f(r['cost_bytes_per_simulated_second'])} | {_f(r['cost_max_overlap_fraction'])} | "
+                     f"{_f(r['free_surface_min'] * 1e3 if r['free_surface_min'] is not None else None, '{:.1f}')}–"
+                     f"{_f(r['free_surface_max'] * 1e3 if r['free_surface_max'] is not None else None, '{:.1f}')} "
+                     f"({L * 1e3:.0f}; {'full' if r['tube_full'] else 'NOT full'}) | {r['cost_max_pending']} particles |")
     lines += ["", "Thesis (section 5.6, Fig. 5.22-5.27; 0.3 m tube, D = 7.747 mm, d = 300 um, 2.6-7.8 g/s):", ""]
     lines += [f"- {k.replace('_', ' ')}: {v}" for k, v in THESIS.items()]
     lines += ["", "Reading the columns: 'n.s.' = the interval includes zero (no trend claimed). max/mean q in brackets: "

@@ -26,6 +26,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
+from tubeflow.domain import free_surface_height
 from tubeflow.stats import batch_means_ci95, linear_fit, t975
 
 
@@ -42,6 +43,27 @@ def slab_fields(samples, window: Optional[Sequence[float]] = None) -> Dict[str, 
     return dict(time=t[sel], z=0.5 * (zl[:n] + zu[:n])[tube],
                 phi=ss["solid_volume"][sel][:, :n][:, tube] / vol[:n][tube][None, :],
                 flow=samples.density * ss["downward_volume_flow_rate"][sel][:, :n][:, tube])
+
+
+def free_surface(samples, window: Optional[Sequence[float]] = None) -> Dict[str, object]:
+    """The bed's free surface (tubeflow.domain.free_surface_height, half the median tube
+    packing fraction) at every slab sample of the window: min, max and whether it stayed at or
+    above the tube top (``tube_full``: the feed kept the whole tube filled)."""
+    cols = ["time", "solid_volume"]
+    samples.require("slab_samples", cols, min_rows=1, analysis="waves")
+    ss = samples.read("slab_samples", cols)
+    zl, zu, vol = samples.geo_array("slab_z_lower"), samples.geo_array("slab_z_upper"), samples.geo_array("slab_volume")
+    n = min(zl.size, ss["solid_volume"].shape[1])
+    t = ss["time"]
+    sel = np.ones(t.size, bool) if window is None else (t >= window[0]) & (t <= window[1])
+    sv = ss["solid_volume"][sel][:, :n]
+    tube = zu[:n] <= samples.tube_length * (1 + 1e-9)
+    phi_ref = float(np.median(sv[:, tube] / vol[:n][tube][None, :])) if sv.size and tube.any() else float("nan")
+    h = np.array([free_surface_height(zl[:n], zu[:n], row, vol[:n], phi_ref) for row in sv])
+    if not h.size or not np.isfinite(h).any():
+        return dict(min=None, max=None, tube_full=None)
+    return dict(min=float(np.nanmin(h)), max=float(np.nanmax(h)), mean=float(np.nanmean(h)),
+                tube_full=bool(np.nanmin(h) >= samples.tube_length - 0.5 * samples.particle_diameter))
 
 
 def axial_statistics(field) -> Dict[str, np.ndarray]:
@@ -314,9 +336,13 @@ def dominant_frequency(time, field, n_blocks: int = 4, min_periods: float = 3.0)
     f_all, ratio = peak(f)
     if f_all is None:
         return dict(frequency=None, frequency_ci95=None, reason="field does not fluctuate")
-    blocks = [peak(f[idx])[0] for idx in np.array_split(np.arange(t.size), n_blocks)]
+    split = np.array_split(np.arange(t.size), n_blocks)
+    blocks = [peak(f[idx])[0] for idx in split]
     blocks = [b for b in blocks if b is not None]
     ci = t975(len(blocks) - 1) * float(np.std(blocks, ddof=1)) / math.sqrt(len(blocks)) if len(blocks) >= 2 else float("nan")
+    # blocks that agree to the bin cannot give an interval narrower than the bin: floor at half
+    # the block spectrum's frequency spacing
+    ci = max(ci, 0.5 / (min(len(i) for i in split) * dt))
     out = dict(frequency=f_all, frequency_ci95=ci, block_frequencies=blocks, peak_to_median=ratio,
                resolution=1.0 / (t.size * dt))
     if ratio < 2.0 or not (ci <= 0.5 * f_all):
@@ -381,6 +407,7 @@ def analyse_waves(samples, window: Optional[Sequence[float]] = None, long_tube_r
                    flow_interval=float(np.median(np.diff(fld["time"]))) if fld["time"].size > 1 else None)
         q_t, q_z = fld["time"], fld["z"]
     out["flow_stats"] = q_s
+    out["free_surface"] = free_surface(samples, window)
     out["speed"] = wave_speed(fld["time"], fld["z"], fld["phi"])
     out["flow_speed"] = wave_speed(q_t, q_z, q_field) if np.shape(q_field)[0] >= 20 else \
         dict(speed=None, speed_ci95=None, direction=None, reason="too few flux intervals")
@@ -389,8 +416,14 @@ def analyse_waves(samples, window: Optional[Sequence[float]] = None, long_tube_r
     out["frequency"] = dominant_frequency(q_t, q_field, n_blocks=n_blocks)
     out["phi_frequency"] = dominant_frequency(fld["time"], fld["phi"], n_blocks=n_blocks)
     mean_q = q_s["overall_mean"]
-    out["phi_variation"] = float(np.nanmax(phi_s["max"] - phi_s["min"]) / phi_s["overall_mean"]) if phi_s["overall_mean"] else None
-    out["phi_std_relative"] = float(np.nanmax(phi_s["std"]) / phi_s["overall_mean"]) if phi_s["overall_mean"] else None
+    # phi spread per height, (max - min) / mean over time: the median height (the slab at the plate
+    # and the one at the free surface are extremes of their own) and the largest
+    with np.errstate(invalid="ignore", divide="ignore"):
+        spread = (phi_s["max"] - phi_s["min"]) / phi_s["mean"]
+        rel_std = phi_s["std"] / phi_s["mean"]
+    out["phi_variation"] = float(np.nanmedian(spread)) if np.isfinite(spread).any() else None
+    out["phi_variation_max"] = float(np.nanmax(spread)) if np.isfinite(spread).any() else None
+    out["phi_std_relative"] = float(np.nanmedian(rel_std)) if np.isfinite(rel_std).any() else None
     out["flow_max_over_mean"] = float(np.nanmax(q_s["max"]) / mean_q) if mean_q else None
     out["flow_min"] = float(np.nanmin(q_s["min"]))
     return out
@@ -416,6 +449,9 @@ def wave_record(w: Dict[str, object]) -> Dict[str, object]:
                flow_amplitude_ratio=w["flow_growth"].get("amplitude_ratio"),
                flow_growth_distinguishable=w["flow_growth"].get("distinguishable_from_zero"),
                phi_mean=w["phi_stats"]["overall_mean"], phi_variation=w["phi_variation"],
+               phi_variation_max=w["phi_variation_max"],
+               free_surface_min=w["free_surface"].get("min"), free_surface_max=w["free_surface"].get("max"),
+               tube_full=w["free_surface"].get("tube_full"),
                phi_std_relative=w["phi_std_relative"], flow_max_over_mean=w["flow_max_over_mean"], flow_min=w["flow_min"])
     if "counts" in w:
         c = w["counts"]
