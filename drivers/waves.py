@@ -105,7 +105,7 @@ def table_rows(entries: List[Dict]) -> List[Dict]:
                 "frequency_resolution", "phi_frequency", "phi_frequency_ci95",
                 "phi_growth_rate", "phi_growth_rate_ci95", "phi_growth_distinguishable", "phi_amplitude_ratio",
                 "flow_growth_rate", "flow_growth_rate_ci95", "flow_growth_distinguishable", "flow_amplitude_ratio",
-                "flow_interval", "flow_max_over_mean", "flow_max_over_mean_poisson", "flow_min", "fano_bottom", "fano_top",
+                "flow_interval", "flow_max_over_mean", "flow_max_over_mean_poisson", "flow_min", "fano_bottom", "fano_bottom_ci95", "fano_top", "fano_top_ci95",
                 "zero_fraction_max", "zero_fraction_poisson_at_max", "phi_mean", "phi_variation", "phi_variation_max",
                 "phi_std_relative", "free_surface_min", "free_surface_max", "tube_full",
                 "mass_balance", "mass_balance_fraction_within", "mass_balance_max_relative_difference",
@@ -114,7 +114,34 @@ def table_rows(entries: List[Dict]) -> List[Dict]:
     return rows
 
 
-def markdown(rows: List[Dict], entries: List[Dict]) -> str:
+#: wave quantities whose change with the flow rate the table tests (value key, interval key, what)
+TREND_KEYS = (("fano_top", "fano_top_ci95", "Fano factor high in the tube"),
+              ("speed", "speed_ci95", "wave speed (phi) [m/s]"),
+              ("frequency", "frequency_ci95", "dominant frequency [Hz]"),
+              ("flow_growth_rate", "flow_growth_rate_ci95", "growth rate of std(q) [1/m]"))
+
+
+def trends(rows: List[Dict]) -> List[Dict]:
+    """Slope of each wave quantity against the flow rate (postproc.trends.weighted_slope: each
+    point weighted by its interval, 4-block intervals = 3 dof), with whether it is
+    distinguishable from zero; fewer than 3 flow rates with a value give no trend."""
+    from postproc.trends import weighted_slope
+    out = []
+    for key, ci_key, what in TREND_KEYS:
+        x = [r["mass_flow_rate_g_s"] for r in rows]
+        y = [r[key] if r[key] is not None else float("nan") for r in rows]
+        ci = [r[ci_key] if r[ci_key] is not None else float("nan") for r in rows]
+        try:
+            t = weighted_slope(x, y, ci, y_dof=3)
+        except ValueError as exc:
+            out.append(dict(quantity=what, key=key, slope=None, reason=str(exc)))
+            continue
+        out.append(dict(quantity=what, key=key, slope=t["slope"], slope_ci95=t["slope_ci95"],
+                        distinguishable=t["distinguishable"], n=t["n"], verdict=t["verdict"]))
+    return out
+
+
+def markdown(rows: List[Dict], entries: List[Dict], trend_rows: Optional[List[Dict]] = None) -> str:
     if not entries:
         return "# Density waves\n\nNo finished long-tube run found.\n"
     e0 = entries[0]
@@ -142,11 +169,17 @@ def markdown(rows: List[Dict], entries: List[Dict]) -> str:
               f"within their interval; max |Δq|/q = {100 * r['mass_balance_max_relative_difference']:.1f} %)")
         lines.append(f"| {r['orifice_diameter_mm']:.2f} | {_pm(r['mass_flow_rate_g_s'], r['mass_flow_rate_ci95_g_s'])} | "
                      f"{sp} | {fsp} | {fr} | {g} | {gp} | {_f(r['flow_max_over_mean'])} ({_f(r['flow_max_over_mean_poisson'])}) | "
-                     f"{_f(r['fano_bottom'])} → {_f(r['fano_top'])} | {_f(r['phi_mean'], '{:.3f}')}, "
+                     f"{_pm(r['fano_bottom'], r['fano_bottom_ci95'])} → {_pm(r['fano_top'], r['fano_top_ci95'])} | {_f(r['phi_mean'], '{:.3f}')}, "
                      f"{_f(100 * r['phi_variation'] if r['phi_variation'] is not None else None, '{:.0f}')} %; "
                      f"{_f(100 * r['phi_variation_max'] if r['phi_variation_max'] is not None else None, '{:.0f}')} % | "
                      f"{_f(100 * r['zero_fraction_max'] if r['zero_fraction_max'] is not None else None, '{:.0f}')} % "
                      f"({_f(100 * r['zero_fraction_poisson_at_max'] if r['zero_fraction_poisson_at_max'] is not None else None, '{:.2g}')} %) | {mb} |")
+    if trend_rows:
+        lines += ["", "Against the flow rate (slope per g/s, 95 %; 'n.s.' = not distinguishable from zero):", ""]
+        for t in trend_rows:
+            lines.append(f"- {t['quantity']}: " + (f"{_pm(t['slope'], t['slope_ci95'])} per g/s"
+                                                   f"{'' if t['distinguishable'] else ' (n.s.)'} over {t['n']} flow rates"
+                                                   if t.get("slope") is not None else f"no trend ({t['reason']})"))
     lines += ["", "Cost per case (one core each, two cases at a time):", "",
               "| D_o [mm] | particles | simulated [s] | CPU [s] | particle-steps/s | bytes per simulated s | max overlap / d | free surface min–max [mm] (tube top) | largest wait for re-insertion |",
               "|---|---|---|---|---|---|---|---|---|"]
@@ -216,11 +249,12 @@ def main(argv: Optional[List[str]] = None) -> int:
         shutil.copy(paths[len(paths) // 2], os.path.join(a.docs, "frame_example.png"))
         print(f"[waves] {len(paths)} frames in {folder} (ffmpeg -framerate 15 -i {folder}/frame_%04d.png "
               f"-pix_fmt yuv420p waves.mp4)")
+    trend_rows = trends(rows)
     with open(os.path.join(a.docs, "wave_table.json"), "w") as fh:
-        json.dump(to_jsonable(dict(rows=rows, thesis=THESIS)), fh, indent=1, allow_nan=False)
+        json.dump(to_jsonable(dict(rows=rows, trends=trend_rows, thesis=THESIS)), fh, indent=1, allow_nan=False)
     write_csv(os.path.join(a.docs, "wave_table.csv"),
               {k: [r[k] if not isinstance(r[k], (list, dict)) else json.dumps(r[k]) for r in rows] for k in rows[0]})
-    md = markdown(rows, entries)
+    md = markdown(rows, entries, trend_rows)
     with open(os.path.join(a.docs, "wave_table.md"), "w") as fh:
         fh.write(md)
     print(md)

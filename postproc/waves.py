@@ -394,6 +394,19 @@ def analyse_waves(samples, window: Optional[Sequence[float]] = None, long_tube_r
                    overall_mean=float(np.mean(cs["flow_mean"])))
         out.update(flow_source="crossings", flow_z=flux["z"], flow_time=flux["time"], flow=flux["flow"],
                    flow_interval=flux["interval"], counts=cs)
+        # Fano factor low and high in the tube (lowest / highest fifth of the heights), with a
+        # Student-t interval over time blocks (the counts are correlated in time)
+        nz = flux["counts"].shape[1]
+        fifth = max(1, nz // 5)
+        for name, cols in (("fano_bottom", slice(0, fifth)), ("fano_top", slice(nz - fifth, nz))):
+            vals = []
+            for idx in np.array_split(np.arange(flux["counts"].shape[0]), n_blocks):
+                if idx.size >= 2:
+                    vals.append(float(np.nanmean(count_statistics(flux["counts"][idx], flux["interval"],
+                                                                  flux["mass"])["fano"][cols])))
+            out[name] = float(np.nanmean(cs["fano"][cols]))
+            out[name + "_ci95"] = (t975(len(vals) - 1) * float(np.std(vals, ddof=1)) / math.sqrt(len(vals))
+                                   if len(vals) >= 2 else None)
         out["mass_balance"] = mass_balance(flux, orifice_flow_rate, orifice_flow_rate_ci95)
         # speed, spectrum and growth from the finest flux (one sample interval): averaging over
         # flow_average_time would blur waves whose period is shorter
@@ -457,8 +470,8 @@ def wave_record(w: Dict[str, object]) -> Dict[str, object]:
         c = w["counts"]
         j = int(np.nanargmax(c["max_over_mean"]))
         rec.update(flow_max_over_mean_poisson=float(c["max_over_mean_poisson"][j]),
-                   fano_bottom=float(np.nanmean(c["fano"][: max(1, c["fano"].size // 5)])),
-                   fano_top=float(np.nanmean(c["fano"][-max(1, c["fano"].size // 5):])),
+                   fano_bottom=w["fano_bottom"], fano_bottom_ci95=w["fano_bottom_ci95"],
+                   fano_top=w["fano_top"], fano_top_ci95=w["fano_top_ci95"],
                    zero_fraction_max=float(np.nanmax(c["zero_fraction"])),
                    zero_fraction_poisson_at_max=float(c["zero_fraction_poisson"][int(np.nanargmax(c["zero_fraction"]))]))
     if "mass_balance" in w:
