@@ -165,8 +165,9 @@ PRESETS: Dict[str, Dict[str, Any]] = {
         checkpoint_interval=0.5, snapshot_interval=0.2,
     ),
     # Long tubes (density waves, thesis section 5.6): D/d = 7 inside the 6 < D/d < 30 range where
-    # waves are reported (Raafat et al.), L = 30 D, a recirculating feed under a head of one D, so
-    # the tube stays full and the inflow steady for the whole run (a turnover of the 0.21 m tube
+    # waves are reported (Raafat et al.), L = 30 D, a recirculating feed under a head of 3 D, so
+    # the tube stays full and the inflow steady for the whole run (a first run under a 1 D head:
+    # the flowing bed compacted ~5 % and its free surface sank 6 mm into the tube) (a turnover of the 0.21 m tube
     # takes ~8 s, longer than the run: the window starts after warmup_time, once the opening's
     # dilation front has crossed the tube). Three orifices, D_o/D = 0.57 / 0.64 / 0.71 (choked).
     # Axial sampling (docs/waves.md derives it): slabs 2 d = 2 mm; expected wave speed
@@ -176,10 +177,10 @@ PRESETS: Dict[str, Dict[str, Any]] = {
     # low-density "bubble", the insertion lattice's accumulated gaps); the default 0.35 x fill height
     # (0.076 m -> 1.2 m/s) would cut dt 2.7x for speeds no particle reaches (the overlap guard checks).
     "long_tube": dict(
-        tube_diameter=0.007, tube_length=0.21, reservoir="tube", reservoir_height=0.007, feed="recirculate",
+        tube_diameter=0.007, tube_length=0.21, reservoir="tube", reservoir_height=0.021, feed="recirculate",
         particle_diameter=0.001, orifice_diameters=[0.004, 0.0045, 0.005], wall_segments=30,
-        impact_velocity=0.45, fill_rounds=5, fill_collapse_time=0.1, settle_time_max=1.0,
-        warmup_time=0.3, discharge_time_max=1.6, target_ci95_fraction=0.0, min_discharge_time=0.0,
+        impact_velocity=0.45, fill_rounds=6, fill_collapse_time=0.1, settle_time_max=1.0,
+        warmup_time=0.3, discharge_time_max=1.3, target_ci95_fraction=0.0, min_discharge_time=0.0,
         sample_interval=0.002, snapshot_interval=0.25, checkpoint_interval=0.25, clog_time=0.2,
     ),
     # The thesis' long tube (0.3 m, D = 7.747 mm, d = 300 um, Table 4.1 material but E as the
