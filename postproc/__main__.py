@@ -28,7 +28,7 @@ def _parser() -> argparse.ArgumentParser:
                  walls="wall stresses vs depth, Janssen fit (eq. 24), mu_eff (eq. 23)",
                  rheology="inertial number and mu_eff(I) across runs",
                  contacts="particle-wall contacts per wall area, area per contact",
-                 waves="axial profiles, space-time diagram, wave speed and growth",
+                 waves="axial profiles, space-time diagrams, wave speed, growth, frequency, counting-noise baselines, mass balance",
                  info="what a sample file / folder holds and how complete it is")
     for name in ("report",) + ANALYSES + ("info",):
         sp = sub.add_parser(name, help=helps[name].replace("%", "%%"), description=helps[name])
@@ -67,6 +67,14 @@ def _print_summary(rep: dict, out: str) -> None:
               f" ± {_fmt(r.get('mass_flow_rate_ci95'), '', 1e3, 2)}, phi = {_fmt(r.get('packing_fraction'))},"
               f" band = {_fmt(r.get('shear_band_thickness_d'), ' d', 1, 3)}, mu_eff(eq.23) = {_fmt(r.get('mu_eff'), '', 1, 3)},"
               f" Janssen mu_eff = {_fmt(j.get('mu_eff'), '', 1, 3)}, I = {_fmt(r.get('inertial_number'), '', 1, 3)}")
+        wv = r.get("waves")
+        if wv:
+            sp = (f"{wv['speed']:+.3g} ± {wv['speed_ci95']:.2g} m/s ({wv['direction']})" if wv.get("speed") is not None
+                  else f"none ({wv.get('speed_note')})")
+            fr = (f"{wv['frequency']:.3g} ± {wv['frequency_ci95']:.2g} Hz" if wv.get("frequency") is not None else "none")
+            print(f"    waves: speed {sp}, frequency {fr}, Fano bottom/top {_fmt(wv.get('fano_bottom'), '', 1, 3)}/"
+                  f"{_fmt(wv.get('fano_top'), '', 1, 3)}, max/mean q {_fmt(wv.get('flow_max_over_mean'), '', 1, 3)}, "
+                  f"mass balance {wv.get('mass_balance')}, tube full {wv.get('tube_full')}")
         note = (r.get("data") or {}).get("note")
         if note:
             print(f"    note: {note}")
