@@ -99,6 +99,8 @@ def table_rows(entries: List[Dict]) -> List[Dict]:
             mass_flow_rate_g_s=e["mass_flow_rate"] * 1e3 if e["mass_flow_rate"] else None,
             mass_flow_rate_ci95_g_s=e["mass_flow_rate_ci95"] * 1e3 if e["mass_flow_rate_ci95"] else None,
             window_s=e["steady_window"],
+            flow_std_top_g_s=e["waves"]["flow_std_top"] * 1e3 if e["waves"].get("flow_std_top") is not None else None,
+            flow_std_top_ci95_g_s=e["waves"]["flow_std_top_ci95"] * 1e3 if e["waves"].get("flow_std_top_ci95") is not None else None,
             **{k: w.get(k) for k in (
                 "speed", "speed_ci95", "direction", "speed_note", "flow_speed", "flow_speed_ci95", "flow_direction",
                 "flow_speed_note", "frequency", "frequency_ci95", "frequency_peak_to_median", "frequency_note",
@@ -106,6 +108,7 @@ def table_rows(entries: List[Dict]) -> List[Dict]:
                 "phi_growth_rate", "phi_growth_rate_ci95", "phi_growth_distinguishable", "phi_amplitude_ratio",
                 "flow_growth_rate", "flow_growth_rate_ci95", "flow_growth_distinguishable", "flow_amplitude_ratio",
                 "flow_interval", "flow_max_over_mean", "flow_max_over_mean_poisson", "flow_min", "fano_bottom", "fano_bottom_ci95", "fano_top", "fano_top_ci95",
+                "flow_std_top", "flow_std_top_ci95",
                 "zero_fraction_max", "zero_fraction_poisson_at_max", "phi_mean", "phi_variation", "phi_variation_max",
                 "phi_std_relative", "free_surface_min", "free_surface_max", "tube_full",
                 "mass_balance", "mass_balance_fraction_within", "mass_balance_max_relative_difference",
@@ -116,6 +119,7 @@ def table_rows(entries: List[Dict]) -> List[Dict]:
 
 #: wave quantities whose change with the flow rate the table tests (value key, interval key, what)
 TREND_KEYS = (("fano_top", "fano_top_ci95", "Fano factor high in the tube"),
+              ("flow_std_top_g_s", "flow_std_top_ci95_g_s", "std of q high in the tube [g/s] (absolute amplitude)"),
               ("speed", "speed_ci95", "wave speed (phi) [m/s]"),
               ("frequency", "frequency_ci95", "dominant frequency [Hz]"),
               ("flow_growth_rate", "flow_growth_rate_ci95", "growth rate of std(q) [1/m]"))
@@ -153,9 +157,9 @@ def markdown(rows: List[Dict], entries: List[Dict], trend_rows: Optional[List[Di
         "(after `warmup_time`). Intervals are 95 %. Local flow rate q = net boundary crossings of each slab's "
         f"lower edge per {rows[0]['flow_interval'] * 1e3:.3g} ms interval.", "",
         "| D_o [mm] | W [g/s] | wave speed (phi) [m/s] | wave speed (q) [m/s] | dominant frequency (q) [Hz] | "
-        "growth of std(q) with z [1/m] | growth of std(phi) [1/m] | max/mean q (Poisson) | Fano bottom → top | "
+        "growth of std(q) with z [1/m] | growth of std(phi) [1/m] | std q top [g/s] | max/mean q (Poisson) | Fano bottom → top | "
         "phi mean, spread (max-min)/mean (median height; largest) | stagnant intervals (Poisson) | mass balance |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         sp = _pm(r["speed"], r["speed_ci95"]) + (f" {r['direction']}" if r["direction"] else f" ({r['speed_note']})")
@@ -168,7 +172,7 @@ def markdown(rows: List[Dict], entries: List[Dict], trend_rows: Optional[List[Di
               f"{'holds' if r['mass_balance'] else 'VIOLATED'} ({100 * r['mass_balance_fraction_within']:.0f} % of heights "
               f"within their interval; max |Δq|/q = {100 * r['mass_balance_max_relative_difference']:.1f} %)")
         lines.append(f"| {r['orifice_diameter_mm']:.2f} | {_pm(r['mass_flow_rate_g_s'], r['mass_flow_rate_ci95_g_s'])} | "
-                     f"{sp} | {fsp} | {fr} | {g} | {gp} | {_f(r['flow_max_over_mean'])} ({_f(r['flow_max_over_mean_poisson'])}) | "
+                     f"{sp} | {fsp} | {fr} | {g} | {gp} | {_pm(r['flow_std_top_g_s'], r['flow_std_top_ci95_g_s'])} | {_f(r['flow_max_over_mean'])} ({_f(r['flow_max_over_mean_poisson'])}) | "
                      f"{_pm(r['fano_bottom'], r['fano_bottom_ci95'])} → {_pm(r['fano_top'], r['fano_top_ci95'])} | {_f(r['phi_mean'], '{:.3f}')}, "
                      f"{_f(100 * r['phi_variation'] if r['phi_variation'] is not None else None, '{:.0f}')} %; "
                      f"{_f(100 * r['phi_variation_max'] if r['phi_variation_max'] is not None else None, '{:.0f}')} % | "

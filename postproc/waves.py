@@ -398,13 +398,16 @@ def analyse_waves(samples, window: Optional[Sequence[float]] = None, long_tube_r
         # Student-t interval over time blocks (the counts are correlated in time)
         nz = flux["counts"].shape[1]
         fifth = max(1, nz // 5)
-        for name, cols in (("fano_bottom", slice(0, fifth)), ("fano_top", slice(nz - fifth, nz))):
+        # and the absolute fluctuation of q high in the tube (std of q, kg/s: the thesis'
+        # "intensity of the amplitudes")
+        for name, key, cols in (("fano_bottom", "fano", slice(0, fifth)), ("fano_top", "fano", slice(nz - fifth, nz)),
+                                ("flow_std_top", "flow_std", slice(nz - fifth, nz))):
             vals = []
             for idx in np.array_split(np.arange(flux["counts"].shape[0]), n_blocks):
                 if idx.size >= 2:
                     vals.append(float(np.nanmean(count_statistics(flux["counts"][idx], flux["interval"],
-                                                                  flux["mass"])["fano"][cols])))
-            out[name] = float(np.nanmean(cs["fano"][cols]))
+                                                                  flux["mass"])[key][cols])))
+            out[name] = float(np.nanmean(cs[key][cols]))
             out[name + "_ci95"] = (t975(len(vals) - 1) * float(np.std(vals, ddof=1)) / math.sqrt(len(vals))
                                    if len(vals) >= 2 else None)
         out["mass_balance"] = mass_balance(flux, orifice_flow_rate, orifice_flow_rate_ci95)
@@ -472,6 +475,7 @@ def wave_record(w: Dict[str, object]) -> Dict[str, object]:
         rec.update(flow_max_over_mean_poisson=float(c["max_over_mean_poisson"][j]),
                    fano_bottom=w["fano_bottom"], fano_bottom_ci95=w["fano_bottom_ci95"],
                    fano_top=w["fano_top"], fano_top_ci95=w["fano_top_ci95"],
+                   flow_std_top=w["flow_std_top"], flow_std_top_ci95=w["flow_std_top_ci95"],
                    zero_fraction_max=float(np.nanmax(c["zero_fraction"])),
                    zero_fraction_poisson_at_max=float(c["zero_fraction_poisson"][int(np.nanargmax(c["zero_fraction"]))]))
     if "mass_balance" in w:
