@@ -243,8 +243,12 @@ def main(argv: Optional[List[str]] = None) -> int:
                         balance_difference_ci95=r["mass_balance"]["difference_ci95"])
             write_csv(os.path.join(a.docs, f"axial_flow_{tag}.csv"), cols)
         p = e["raw"]["phi_stats"]
+        va, vc = e["raw"]["axial_velocity_stats"], e["raw"]["centreline_velocity_stats"]
         write_csv(os.path.join(a.docs, f"axial_phi_{tag}.csv"), dict(z=e["raw"]["z"], phi_mean=p["mean"], phi_std=p["std"],
-                                                                    phi_min=p["min"], phi_max=p["max"]))
+                                                                    phi_min=p["min"], phi_max=p["max"],
+                                                                    axial_velocity_mean=va["mean"], axial_velocity_std=va["std"],
+                                                                    centreline_velocity_mean=vc["mean"],
+                                                                    centreline_velocity_std=vc["std"]))
     if a.frames and entries[-1]["raw"].get("flow_source") == "crossings":
         e = entries[-1]
         folder = os.path.join(a.runs, "frames")

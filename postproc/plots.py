@@ -229,7 +229,7 @@ def contacts(rows: Sequence[Dict], path: str) -> str:
 
 def waves_axial(w: Dict, label: str, path: str) -> str:
     """Thesis Fig. 5.25–5.27: axial profiles of phi and local flow rate: mean, ±std, min/max."""
-    fig, axs = plt.subplots(1, 2, figsize=(9, 5), sharey=True)
+    fig, axs = plt.subplots(1, 3, figsize=(13, 5), sharey=True)
     flow_lab = ("local mass flow rate q [g/s] (boundary crossings per "
                 f"{w['flow_interval'] * 1e3:.3g} ms)" if w.get("flow_source") == "crossings" else
                 "local mass flow rate q [g/s] (volume flux)")
@@ -244,9 +244,17 @@ def waves_axial(w: Dict, label: str, path: str) -> str:
     mb = w.get("mass_balance")
     if mb and mb.get("orifice_flow_rate") is not None:
         axs[1].axvline(mb["orifice_flow_rate"] * 1e3, color="C2", lw=0.8, label="orifice flow rate")
+    for key, style, lab in (("axial_velocity_stats", "k.-", "slab mean (volume-weighted)"),
+                            ("centreline_velocity_stats", "C1.-", "centre line (r < d)")):
+        st = w.get(key)
+        if st is not None and np.isfinite(st["mean"]).any():
+            axs[2].plot(-st["mean"] * 1e3, w["z"], style, ms=3, label=lab)
+            axs[2].fill_betweenx(w["z"], -(st["mean"] - st["std"]) * 1e3, -(st["mean"] + st["std"]) * 1e3,
+                                 color=style[:2] if style[0] == "C" else "0.7", alpha=0.25, lw=0)
+    axs[2].set_xlabel("downward axial velocity -v_z [mm/s] (mean, ± std)", fontsize=8)
     axs[0].set_ylabel("height above the orifice z [m]")
-    axs[0].legend(fontsize=7)
-    axs[1].legend(fontsize=7)
+    for ax in axs:
+        ax.legend(fontsize=7)
     fig.suptitle(f"Axial profiles, {label} (cf. thesis Fig. 5.25)", fontsize=10)
     return _save(fig, path)
 

@@ -22,6 +22,7 @@ line's residuals. Amplitude growth: ln std(z) = ln a_0 + gamma z, gamma (1/m) wi
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Dict, Optional, Sequence
 
 import numpy as np
@@ -31,18 +32,32 @@ from tubeflow.stats import batch_means_ci95, linear_fit, t975
 
 
 def slab_fields(samples, window: Optional[Sequence[float]] = None) -> Dict[str, np.ndarray]:
-    """phi(t, z) and q(t, z) on the tube slabs within ``window``: time, z (mid-heights), phi, flow."""
+    """phi(t, z) and q(t, z) on the tube slabs within ``window``: time, z (mid-heights), phi, flow,
+    and the axial velocities (m/s, + upward): ``axial_velocity`` = the slab's volume-weighted
+    mean, -(volume flux x slab height) / solid volume, and (schema >= 3) ``centreline_velocity``,
+    the mean of the centres within one d of the axis (NaN where the file has none)."""
     cols = ["time", "solid_volume", "downward_volume_flow_rate"]
     samples.require("slab_samples", cols, min_rows=1, analysis="waves")
+    has_cl = True
+    try:
+        samples.require("slab_samples", cols + ["centreline_axial_velocity"], min_rows=1, analysis="waves")
+        cols = cols + ["centreline_axial_velocity"]
+    except Exception:
+        has_cl = False
     ss = samples.read("slab_samples", cols)
     zl, zu, vol = samples.geo_array("slab_z_lower"), samples.geo_array("slab_z_upper"), samples.geo_array("slab_volume")
     n = min(zl.size, ss["solid_volume"].shape[1])
     tube = zu[:n] <= samples.tube_length * (1 + 1e-9) + 1e-12
     t = ss["time"]
     sel = np.ones(t.size, bool) if window is None else (t >= window[0]) & (t <= window[1])
-    return dict(time=t[sel], z=0.5 * (zl[:n] + zu[:n])[tube],
-                phi=ss["solid_volume"][sel][:, :n][:, tube] / vol[:n][tube][None, :],
-                flow=samples.density * ss["downward_volume_flow_rate"][sel][:, :n][:, tube])
+    solid = ss["solid_volume"][sel][:, :n][:, tube]
+    flux = ss["downward_volume_flow_rate"][sel][:, :n][:, tube]
+    h = (zu[:n] - zl[:n])[tube][None, :]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v_axial = np.where(solid > 0, -flux * h / solid, np.nan)
+    v_cl = ss["centreline_axial_velocity"][sel][:, :n][:, tube] if has_cl else np.full(solid.shape, np.nan)
+    return dict(time=t[sel], z=0.5 * (zl[:n] + zu[:n])[tube], phi=solid / vol[:n][tube][None, :],
+                flow=samples.density * flux, axial_velocity=v_axial, centreline_velocity=v_cl)
 
 
 def free_surface(samples, window: Optional[Sequence[float]] = None) -> Dict[str, object]:
@@ -423,6 +438,10 @@ def analyse_waves(samples, window: Optional[Sequence[float]] = None, long_tube_r
                    flow_interval=float(np.median(np.diff(fld["time"]))) if fld["time"].size > 1 else None)
         q_t, q_z = fld["time"], fld["z"]
     out["flow_stats"] = q_s
+    with warnings.catch_warnings():        # all-NaN centre-line columns (old files) give NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        out["axial_velocity_stats"] = axial_statistics(fld["axial_velocity"])
+        out["centreline_velocity_stats"] = axial_statistics(fld["centreline_velocity"])
     out["free_surface"] = free_surface(samples, window)
     out["speed"] = wave_speed(fld["time"], fld["z"], fld["phi"])
     out["flow_speed"] = wave_speed(q_t, q_z, q_field) if np.shape(q_field)[0] >= 20 else \
