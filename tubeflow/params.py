@@ -169,7 +169,7 @@ PRESETS: Dict[str, Dict[str, Any]] = {
     # the tube stays full and the inflow steady for the whole run (a first run under a 1 D head:
     # the flowing bed compacted ~5 % and its free surface sank 6 mm into the tube) (a turnover of the 0.21 m tube
     # takes ~8 s, longer than the run: the window starts after warmup_time, once the opening's
-    # dilation front has crossed the tube). Three orifices, D_o/D = 0.57 / 0.64 / 0.71 (choked).
+    # dilation front has crossed the tube). Four orifices, D_o/D = 0.57 / 0.64 / 0.71 / 0.79.
     # Axial sampling (docs/waves.md derives it): slabs 2 d = 2 mm; expected wave speed
     # c ~ 4 sqrt(g D) ~ 1 m/s (the thesis' short-tube waves crossed 0.06 m in ~0.06 s at D = 7.7 mm),
     # so a sample every 2 ms lets a wave move at most one slab between samples.
@@ -178,7 +178,7 @@ PRESETS: Dict[str, Dict[str, Any]] = {
     # (0.076 m -> 1.2 m/s) would cut dt 2.7x for speeds no particle reaches (the overlap guard checks).
     "long_tube": dict(
         tube_diameter=0.007, tube_length=0.21, reservoir="tube", reservoir_height=0.021, feed="recirculate",
-        particle_diameter=0.001, orifice_diameters=[0.004, 0.0045, 0.005], wall_segments=30,
+        particle_diameter=0.001, orifice_diameters=[0.004, 0.0045, 0.005, 0.0055], wall_segments=30,
         impact_velocity=0.45, fill_rounds=6, fill_collapse_time=0.1, settle_time_max=1.0,
         warmup_time=0.3, discharge_time_max=1.3, target_ci95_fraction=0.0, min_discharge_time=0.0,
         sample_interval=0.002, snapshot_interval=0.25, checkpoint_interval=0.25, clog_time=0.2,
