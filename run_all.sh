@@ -14,7 +14,7 @@
 #   ./run_all.sh scaling    thread / MPI / campaign-jobs scaling (idle machine!) -> runs/scaling/scaling.json
 #   ./run_all.sh verify     contact-law verification against theory -> docs/verification.md
 #   ./run_all.sh waves      density waves: the long-tube campaign (campaigns/long_tube.table, 4 flow
-#                           rates, resumable, ~70 min on 2 cores) + wave table and figures -> docs/waves/
+#                           rates, resumable, ~55 min on 2 cores) + wave table and figures -> docs/waves/
 #
 #   ./run_all.sh calibrate  angle of repose -> p-p friction, p-w friction tuning, sensitivity;
 #                           writes runs/calibration/material.json, which later sweeps then use
