@@ -227,6 +227,13 @@ def boundary_flux(samples, window: Optional[Sequence[float]] = None, average_tim
     (boundary heights), counts [n_int, n_z] (net downward crossings per interval), flow,
     interval (s), mass (kg); None when the file has no crossing counts (schema < 3, or all
     zero)."""
+    rec = _crossing_record(samples, window)
+    return None if rec is None else _flux_from(rec, average_time)
+
+
+def _crossing_record(samples, window: Optional[Sequence[float]]) -> Optional[Dict[str, object]]:
+    """The cumulative net (down - up) crossings of the tube's slab boundaries in ``window``,
+    read once: time, z, net [n_t, n_z], mass; None without crossing counts."""
     cols = ["time", "down_crossings", "up_crossings"]
     if not samples.has("slab_samples", 2):
         return None
@@ -244,13 +251,19 @@ def boundary_flux(samples, window: Optional[Sequence[float]] = None, average_tim
     t = t[sel]
     if t.size < 2 or not np.any(net[-1] - net[0]):
         return None
+    mass = samples.density * math.pi * samples.particle_diameter ** 3 / 6.0
+    return dict(time=t, z=zl[:n][tube], net=net, mass=mass)
+
+
+def _flux_from(rec: Dict[str, object], average_time: float) -> Dict[str, np.ndarray]:
+    """:func:`boundary_flux` of a :func:`_crossing_record` on intervals of ``average_time``."""
+    t, net, mass = rec["time"], rec["net"], rec["mass"]
     dt_s = float(np.median(np.diff(t)))
     k = max(1, int(round(average_time / dt_s)))
     idx = np.arange(0, t.size, k)
     counts = np.diff(net[idx], axis=0)
     tau = np.diff(t[idx])
-    mass = samples.density * math.pi * samples.particle_diameter ** 3 / 6.0
-    return dict(time=0.5 * (t[idx][1:] + t[idx][:-1]), z=zl[:n][tube], counts=counts,
+    return dict(time=0.5 * (t[idx][1:] + t[idx][:-1]), z=rec["z"], counts=counts,
                 flow=mass * counts / tau[:, None], interval=float(k * dt_s), mass=mass)
 
 
@@ -398,7 +411,8 @@ def analyse_waves(samples, window: Optional[Sequence[float]] = None, long_tube_r
     fld = slab_fields(samples, window)
     if fld["time"].size < 2:
         raise ValueError(f"{samples.path}: /slab_samples has {fld['time'].size} rows in the window (need >= 2)")
-    flux = boundary_flux(samples, window, flow_average_time)
+    crossings = _crossing_record(samples, window)
+    flux = None if crossings is None else _flux_from(crossings, flow_average_time)
     phi_s = axial_statistics(fld["phi"])
     out = dict(z=fld["z"], time=fld["time"], phi=fld["phi"], phi_stats=phi_s,
                long_tube=bool(samples.tube_length / samples.tube_diameter >= long_tube_ratio),
@@ -415,20 +429,18 @@ def analyse_waves(samples, window: Optional[Sequence[float]] = None, long_tube_r
         fifth = max(1, nz // 5)
         # and the absolute fluctuation of q high in the tube (std of q, kg/s: the thesis'
         # "intensity of the amplitudes")
+        blocks = [count_statistics(flux["counts"][idx], flux["interval"], flux["mass"])
+                  for idx in np.array_split(np.arange(flux["counts"].shape[0]), n_blocks) if idx.size >= 2]
         for name, key, cols in (("fano_bottom", "fano", slice(0, fifth)), ("fano_top", "fano", slice(nz - fifth, nz)),
                                 ("flow_std_top", "flow_std", slice(nz - fifth, nz))):
-            vals = []
-            for idx in np.array_split(np.arange(flux["counts"].shape[0]), n_blocks):
-                if idx.size >= 2:
-                    vals.append(float(np.nanmean(count_statistics(flux["counts"][idx], flux["interval"],
-                                                                  flux["mass"])[key][cols])))
+            vals = [float(np.nanmean(b[key][cols])) for b in blocks]
             out[name] = float(np.nanmean(cs[key][cols]))
             out[name + "_ci95"] = (t975(len(vals) - 1) * float(np.std(vals, ddof=1)) / math.sqrt(len(vals))
                                    if len(vals) >= 2 else None)
         out["mass_balance"] = mass_balance(flux, orifice_flow_rate, orifice_flow_rate_ci95)
         # speed, spectrum and growth from the finest flux (one sample interval): averaging over
         # flow_average_time would blur waves whose period is shorter
-        fine = boundary_flux(samples, window, 0.0)
+        fine = _flux_from(crossings, 0.0)
         q_field, q_t, q_z = fine["flow"], fine["time"], fine["z"]
         out["flow_fine_interval"] = fine["interval"]
     else:

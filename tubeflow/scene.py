@@ -75,7 +75,7 @@ class TubeScene(SceneCore):
         self.checkpoint_due = False
         self.run_dir = out_dir
         self.material_changed: List[str] = []
-        self.stopping_rule = StoppingRule(self.p.target_ci95_fraction, min_time=self.p.min_discharge_time)
+        self.stopping_rule: Optional[StoppingRule] = None     # set per discharge (_discharge_engines)
         self.t_estimate_start: Optional[float] = 0.0     # None: still warming up (recirculating feed)
         self.slab_boundaries = self.domain.slab_edges()[:-1]   # lower edge of every slab
         self._reset_boundary_counts()
