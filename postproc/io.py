@@ -127,6 +127,12 @@ class SampleFile:
         return self.geo("tube_length")
 
     @property
+    def polygon_sides(self) -> int:
+        """Sides of the polygon the walls were built with (schema >= 4: the file's volumes and
+        areas are that polygon's); 0 for older files, whose volumes and areas are the circle's."""
+        return int(self.geometry["polygon_sides"]) if "polygon_sides" in self.geometry else 0
+
+    @property
     def particle_diameter(self) -> float:
         return self.geo("particle_diameter")
 

@@ -36,8 +36,13 @@ def centroid_annulus_volumes(centre_distance, sphere_radius, edges) -> np.ndarra
 
 
 def packing_fraction_profile(frames: Sequence[Dict[str, np.ndarray]], edges, z_range: Sequence[float],
-                             method: str = "exact") -> Dict[str, np.ndarray]:
+                             method: str = "exact", polygon_sides: int = 0,
+                             wall_radius: Optional[float] = None) -> Dict[str, np.ndarray]:
     """Radial packing-fraction profile averaged over particle snapshots.
+
+    Ring volumes are those of the container the scene built: with ``polygon_sides`` = n > 0 the
+    outermost rings are cut by the regular n-gon with vertices on ``wall_radius`` (default: the
+    last edge), :func:`tubeflow.coarse.ring_volumes`.
 
     frames: dicts with x, y, z, radius (m); edges: ring edges (m); z_range: [z_lo, z_hi] (m),
     spheres selected by centre. ``method`` "exact" (sphere–shell volumes) or "centroid".
@@ -50,7 +55,7 @@ def packing_fraction_profile(frames: Sequence[Dict[str, np.ndarray]], edges, z_r
     if not z_hi > z_lo:
         raise ValueError(f"packing_fraction_profile: empty z_range [{z_lo}, {z_hi}]")
     edges = np.asarray(edges, float)
-    vol_rings = ring_volumes(edges, z_hi - z_lo)
+    vol_rings = ring_volumes(edges, z_hi - z_lo, polygon_sides, float(edges[-1]) if wall_radius is None else wall_radius)
     func = sphere_annulus_volumes if method == "exact" else centroid_annulus_volumes
     phis = []
     for fr in frames:
@@ -63,7 +68,7 @@ def packing_fraction_profile(frames: Sequence[Dict[str, np.ndarray]], edges, z_r
         raise ValueError("packing_fraction_profile: no snapshots")
     phis = np.array(phis)
     ta = time_average(phis, n_batches=min(10, len(phis)))
-    area = np.pi * (edges[1:] ** 2 - edges[:-1] ** 2)
+    area = vol_rings / (z_hi - z_lo)
     aa = phis @ area / area.sum()
     taa = time_average(aa, n_batches=min(10, len(phis)))
     return dict(r_lower=edges[:-1], r_upper=edges[1:], r_mid=0.5 * (edges[1:] + edges[:-1]), phi=ta["mean"],
@@ -152,6 +157,7 @@ def analyse_packing_profile(samples, edges, window: Optional[Sequence[float]] = 
     if z_range is None:
         L = samples.tube_length
         z_range = (0.2 * L, 0.9 * L)
-    exact = packing_fraction_profile(frames, edges, z_range, method="exact")
-    centroid = packing_fraction_profile(frames, edges, z_range, method="centroid")
+    poly = dict(polygon_sides=samples.polygon_sides, wall_radius=samples.tube_radius)
+    exact = packing_fraction_profile(frames, edges, z_range, method="exact", **poly)
+    centroid = packing_fraction_profile(frames, edges, z_range, method="centroid", **poly)
     return dict(exact=exact, centroid=centroid, snapshot_times=[float(x) for x in times])

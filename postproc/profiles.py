@@ -138,8 +138,8 @@ def analyse_ring_profiles(samples, window: Optional[Sequence[float]] = None, mas
     R, d = samples.tube_radius, samples.particle_diameter
     fit = fit_gaussian_profile(r_mid, prof["velocity"], prof["velocity_ci95"], tube_radius=R, ring_bounds=(r_lo, r_hi),
                                batch_velocities=prof["velocity_batches"])
-    ch = profile_characteristics(fit, R, d, mass_flow_rate, bulk_density)
-    area = np.pi * (r_hi ** 2 - r_lo ** 2)
+    ch = profile_characteristics(fit, R, d, mass_flow_rate, bulk_density, polygon_sides=samples.polygon_sides)
+    area = np.asarray(rs["ring_volume"], dtype=float)     # the container rings (polygon-cut at the wall)
     aa_b = prof["phi_batches"] @ area / area.sum()
     nb = prof["n_batches"]
     packing = dict(area_averaged=float(prof["phi"] @ area / area.sum()),

@@ -24,6 +24,7 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 from tubeflow.coarse import ring_edges  # noqa: F401  (one definition of the rings)
+from tubeflow.domain import polygon_area_fraction
 from tubeflow.stats import Z975, batch_indices, fit_curve, propagate, t975
 
 
@@ -245,7 +246,7 @@ def _band_thickness(p, r_slip: float, level: float) -> float:
 
 def profile_characteristics(fit: Dict[str, object], tube_radius: float, particle_diameter: float,
                             mass_flow_rate: Optional[float] = None, bulk_density: Optional[float] = None,
-                            band_level: float = 0.9) -> Dict[str, object]:
+                            band_level: float = 0.9, polygon_sides: int = 0) -> Dict[str, object]:
     """Slip velocity, centre velocity, shear band and wall shear rate from an eq. 22 fit.
 
     * v_slip = v(r_s), r_s = R - d/2: speed of the particles touching the wall;
@@ -256,7 +257,8 @@ def profile_characteristics(fit: Dict[str, object], tube_radius: float, particle
       profile (v - v_slip)/(v_c - v_slip) rises from 0 to ``band_level``; reported in m and
       in particle diameters;
     * wall shear rate gamma_w = |dv/dr| at r_s = |2 A (r_s - B) / Y² exp(-((r_s - B)/Y)²)| (1/s);
-    * mean velocity from the flow rate v_mean = W / (rho_b pi R²) if W and rho_b are given.
+    * mean velocity from the flow rate v_mean = W / (rho_b A) if W and rho_b are given, A the
+      cross-section actually built (pi R² for ``polygon_sides`` = 0, else the n-gon's).
     Intervals by Monte Carlo over the fit covariance.
     """
     p = np.asarray(fit["popt"] if "popt" in fit else [fit[k] for k in "ABYZ"], dtype=float)
@@ -281,7 +283,8 @@ def profile_characteristics(fit: Dict[str, object], tube_radius: float, particle
     out["band_level"] = band_level
     out["slip_radius"] = rs
     if mass_flow_rate is not None and bulk_density:
-        out["mean_velocity_from_flow_rate"] = mass_flow_rate / (bulk_density * math.pi * tube_radius ** 2)
+        area = math.pi * tube_radius ** 2 * polygon_area_fraction(polygon_sides)
+        out["mean_velocity_from_flow_rate"] = mass_flow_rate / (bulk_density * area)
     else:
         out["mean_velocity_from_flow_rate"] = None
     return out
@@ -307,7 +310,7 @@ def analyse_velocity_profile(samples, window: Optional[Sequence[float]] = None, 
     prof = ring_velocity_profile(pc["r"][sel], pc["vz"][sel], pc["time"][sel], edges, window=window, average=average)
     n_used = int(np.sum(prof["count"]))
     fit = fit_gaussian_profile(prof["r"], prof["velocity"], prof["velocity_ci95"], tube_radius=R)
-    ch = profile_characteristics(fit, R, d, mass_flow_rate, bulk_density)
+    ch = profile_characteristics(fit, R, d, mass_flow_rate, bulk_density, polygon_sides=samples.polygon_sides)
     prof["normalised"] = normalised_profile(prof["velocity"], ch["slip_velocity"], ch["centre_velocity"])
     return dict(profile=prof, gaussian=fit, characteristics=ch, n_crossings=n_used, plane=plane,
                 edges=edges.tolist())

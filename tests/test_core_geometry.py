@@ -115,3 +115,50 @@ def test_boundary_crossings_counts_every_edge_passed():
         assert down[k] - up[k] == np.count_nonzero(za < e) - np.count_nonzero(zb < e)
     with pytest.raises(ValueError, match="shape"):
         boundary_crossings(zb, za[:-1], edges)
+
+
+# ---------------------------------------------------------------- polygon container volumes
+def test_polygon_disc_area_limits_and_monte_carlo():
+    """The n-gon ∩ disc area: pi rho^2 inside the apothem, the polygon's area beyond the
+    vertices, and in between the fraction of uniform points of the polygon inside the disc."""
+    from tubeflow.domain import polygon_area_fraction, polygon_disc_area
+    R = 0.004
+    for n in (12, 16, 24, 48):
+        An = polygon_area_fraction(n) * math.pi * R * R
+        assert An == pytest.approx(0.5 * n * R * R * math.sin(2 * math.pi / n), rel=1e-12)
+        h = R * math.cos(math.pi / n)
+        assert polygon_disc_area(n, R, 0.999 * h) == pytest.approx(math.pi * (0.999 * h) ** 2, rel=1e-12)
+        assert polygon_disc_area(n, R, 1.2 * R) == pytest.approx(An, rel=1e-12)
+        assert polygon_disc_area(n, R, h * (1 + 1e-9)) == pytest.approx(math.pi * h * h, rel=1e-6)  # continuous
+        rng = np.random.default_rng(n)
+        pts = rng.uniform(-R, R, size=(400_000, 2))
+        ang = np.arctan2(pts[:, 1], pts[:, 0]) % (2 * math.pi / n) - math.pi / n
+        r = np.hypot(pts[:, 0], pts[:, 1])
+        inside_poly = r * np.cos(ang) <= h          # distance to the nearest side's line
+        rho = 0.5 * (h + R)
+        frac = np.mean(inside_poly & (r < rho)) * (2 * R) ** 2
+        assert float(polygon_disc_area(n, R, rho)) == pytest.approx(frac, rel=0.01)
+    assert polygon_area_fraction(24) == pytest.approx(0.98862, abs=1e-5)
+    with pytest.raises(ValueError, match="polygon_sides"):
+        polygon_area_fraction(2)
+
+
+def test_domain_and_ring_volumes_are_the_polygons():
+    from tubeflow.coarse import ring_edges, ring_volumes
+    from tubeflow.domain import Domain, polygon_area_fraction, polygon_perimeter_fraction
+    R, L, n = 0.004, 0.012, 16
+    dom = Domain(tube_radius=R, tube_length=L, funnel_radius=R, funnel_height=0.0, wall_segments=3,
+                 slab_height=0.002, head_height=0.004, polygon_sides=n)
+    circle = Domain(tube_radius=R, tube_length=L, funnel_radius=R, funnel_height=0.0, wall_segments=3,
+                    slab_height=0.002, head_height=0.004)
+    assert dom.slab_volumes().sum() == pytest.approx(polygon_area_fraction(n) * math.pi * R * R * (L + 0.004), rel=1e-12)
+    assert dom.slab_volumes().sum() / circle.slab_volumes().sum() == pytest.approx(0.97450, abs=1e-5)
+    assert dom.segment_areas().sum() == pytest.approx(2 * n * R * math.sin(math.pi / n) * L, rel=1e-12)
+    assert polygon_perimeter_fraction(24) == pytest.approx(0.99715, abs=1e-5)
+    e = ring_edges(R, 0.001)
+    v = ring_volumes(e, 0.003, n, R)
+    v0 = ring_volumes(e, 0.003)
+    assert v.sum() == pytest.approx(polygon_area_fraction(n) * math.pi * R * R * 0.003, rel=1e-12)
+    cut = e[1:] > R * math.cos(math.pi / n)
+    np.testing.assert_allclose(v[~cut], v0[~cut], rtol=1e-12)   # rings inside the apothem are annuli
+    assert np.all(v[cut] < v0[cut])

@@ -35,7 +35,7 @@ def test_conservation_and_boundary_counts(long_tube):
     assert s["n_remaining"] - s["n_pending"] + s["n_discharged"] - s["n_reinserted"] == s["n_inserted"]
     assert s["estimate_start_time"] >= s["parameters"]["warmup_time"] - 1e-9
     with h5py.File(long_tube / ORIFICE / "samples.h5", "r", swmr=True) as f:
-        assert int(f.attrs["schema_version"]) == 3
+        assert int(f.attrs["schema_version"]) >= 3
         dn, up = f["slab_samples/down_crossings"][:], f["slab_samples/up_crossings"][:]
         n_orifice = f["orifice_crossings/id"].shape[0]
         zl = f["geometry/slab_z_lower"][:]

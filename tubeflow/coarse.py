@@ -23,6 +23,9 @@ import math  # noqa: F401
 
 import numpy as np
 
+from .domain import polygon_disc_area
+
+
 def ring_edges(tube_radius: float, particle_diameter: float, core_width: float = 0.5,
                wall_width: float = 0.25, wall_zone: float = 2.0) -> np.ndarray:
     """Ring edges (m) from the axis to the wall: rings ``core_width`` particle diameters wide
@@ -100,9 +103,18 @@ def sphere_annulus_volumes(centre_distance, sphere_radius, edges) -> np.ndarray:
     return np.diff(V, axis=1)
 
 
-def ring_volumes(edges, height: float) -> np.ndarray:
+def ring_volumes(edges, height: float, polygon_sides: int = 0, wall_radius: float = 0.0) -> np.ndarray:
+    """Container volume (m^3) of each ring edges[j] <= r < edges[j+1] over ``height``: the
+    annulus, or with ``polygon_sides`` = n > 0 the annulus inside the regular n-gon whose
+    vertices lie on ``wall_radius`` (the tube the scene builds; only rings reaching beyond the
+    polygon's apothem differ, :func:`tubeflow.domain.polygon_disc_area`)."""
+
     e = np.asarray(edges, float)
-    return np.pi * (e[1:] ** 2 - e[:-1] ** 2) * height
+    if polygon_sides == 0:
+        return np.pi * (e[1:] ** 2 - e[:-1] ** 2) * height
+    if not wall_radius > 0:
+        raise ValueError(f"ring_volumes: wall_radius = {wall_radius!r} must be > 0 with polygon_sides = {polygon_sides}")
+    return np.diff(polygon_disc_area(polygon_sides, wall_radius, e)) * height
 
 
 def ring_sample(pos: np.ndarray, vel: np.ndarray, radii: np.ndarray, edges: np.ndarray, z_lower: float,

@@ -6,6 +6,14 @@ tube's radius may continue it up to L + H_h, and a conical funnel may span
 L + H_h <= z <= L + H_h + H_f with its radius growing from R_t to R_f. The batch scene uses
 tube + funnel (H_h = 0), the recirculating short tube tube + head (H_f = 0). Used by the
 scene (facets, leak checks, sampling bins, volumes, areas) and by the tests.
+
+Polygon walls: the scene builds tube, head and funnel as regular polygons with
+``polygon_sides`` = n sides whose vertices lie on the nominal radius R (``facetCylinder``,
+``facetCone``). Every container volume and wall area here is the one of that polygon, not of the
+circle: cross-section A_n = (n/2) R^2 sin(2 pi / n) (24 sides: 0.98862 pi R^2, 12: 0.95493),
+perimeter P_n = 2 n R sin(pi / n) (24: 0.99715 x 2 pi R). ``polygon_sides = 0`` is the exact
+circle (for analytic checks). Packing fractions and wall stresses divided by these are those of
+the walls actually simulated.
 """
 from __future__ import annotations
 
@@ -14,6 +22,45 @@ from dataclasses import dataclass
 from typing import Dict, Tuple
 
 import numpy as np
+
+
+def polygon_area_fraction(n: int) -> float:
+    """A_n / (pi R^2) of a regular n-gon inscribed in the circle of radius R: n sin(2 pi/n) / (2 pi)
+    (1 for n = 0, the circle)."""
+    if n == 0:
+        return 1.0
+    if n < 3:
+        raise ValueError(f"polygon_area_fraction: polygon_sides = {n!r}, allowed 0 (circle) or >= 3")
+    return n * math.sin(2.0 * math.pi / n) / (2.0 * math.pi)
+
+
+def polygon_perimeter_fraction(n: int) -> float:
+    """P_n / (2 pi R) of the inscribed regular n-gon: n sin(pi/n) / pi (1 for n = 0)."""
+    if n == 0:
+        return 1.0
+    if n < 3:
+        raise ValueError(f"polygon_perimeter_fraction: polygon_sides = {n!r}, allowed 0 (circle) or >= 3")
+    return n * math.sin(math.pi / n) / math.pi
+
+
+def polygon_disc_area(n: int, circumradius: float, rho):
+    """Area (m^2) of the regular n-gon with vertices on ``circumradius`` intersected with the
+    coaxial disc of radius ``rho`` (array). With apothem h = R cos(pi/n): pi rho^2 for rho <= h,
+    A_n for rho >= R, and in between, per half-sector of angle alpha = pi/n, with the circle
+    meeting the side at beta = arccos(h / rho):
+        a = h^2 tan(beta) / 2 + rho^2 (alpha - beta) / 2,   area = 2 n a.
+    n = 0: the circle, pi min(rho, R)^2."""
+    rho = np.asarray(rho, dtype=float)
+    if n == 0:
+        return math.pi * np.minimum(rho, circumradius) ** 2
+    if n < 3:
+        raise ValueError(f"polygon_disc_area: polygon_sides = {n!r}, allowed 0 (circle) or >= 3")
+    alpha = math.pi / n
+    h = circumradius * math.cos(alpha)
+    r = np.clip(rho, 0.0, circumradius)
+    beta = np.arccos(np.clip(h / np.maximum(r, 1e-300), -1.0, 1.0))
+    partial = 2 * n * (0.5 * h * h * np.tan(beta) + 0.5 * r * r * (alpha - beta))
+    return np.where(r <= h, math.pi * r * r, partial)
 
 
 @dataclass(frozen=True)
@@ -25,13 +72,14 @@ class Domain:
     wall_segments: int
     slab_height: float
     head_height: float = 0.0
+    polygon_sides: int = 0
 
     @classmethod
     def from_params(cls, p: Dict, d: Dict) -> "Domain":
         return cls(tube_radius=d["tube_radius"], tube_length=p["tube_length"],
                    funnel_radius=d["funnel_radius"], funnel_height=d["funnel_height"],
                    wall_segments=p["wall_segments"], slab_height=d["slab_height"],
-                   head_height=d.get("head_height", 0.0))
+                   head_height=d.get("head_height", 0.0), polygon_sides=int(p["facets_per_circle"]))
 
     @property
     def top(self) -> float:
@@ -56,8 +104,9 @@ class Domain:
         return e[:-1], e[1:]
 
     def segment_areas(self) -> np.ndarray:
+        """Inner wall area of each tube segment: the polygon's perimeter x height (m^2)."""
         lo, hi = self.segment_edges()
-        return 2.0 * math.pi * self.tube_radius * (hi - lo)
+        return 2.0 * math.pi * self.tube_radius * polygon_perimeter_fraction(self.polygon_sides) * (hi - lo)
 
     def slab_edges(self) -> np.ndarray:
         """Edges of the axial sampling slabs from z = 0 to the funnel top (last slab may be thinner)."""
@@ -67,7 +116,8 @@ class Domain:
         return e
 
     def slab_volumes(self) -> np.ndarray:
-        """Container volume of each slab: cylinder in the tube, cone frustum in the funnel (m^3)."""
+        """Container volume of each slab: the polygon prism in the tube, the polygon frustum in
+        the funnel (m^3)."""
         e = self.slab_edges()
         return np.array([self._container_volume(a, b) for a, b in zip(e[:-1], e[1:])])
 
@@ -80,7 +130,7 @@ class Domain:
             z0, z1 = max(a, lt), b
             r0, r1 = float(self.wall_radius(z0)), float(self.wall_radius(z1))
             vol += math.pi * (z1 - z0) * (r0 * r0 + r0 * r1 + r1 * r1) / 3.0
-        return vol
+        return vol * polygon_area_fraction(self.polygon_sides)    # similar polygons: one factor
 
     def volume(self, z_top: float) -> float:
         """Container volume from the plate up to z_top (m^3)."""

@@ -108,13 +108,15 @@ class TubeScene(SceneCore):
                     tube_inclination=p.tube_inclination, particle_diameter=p.particle_diameter,
                     density=p.density, gravity_x=self.gravity[0], gravity_y=self.gravity[1],
                     gravity_z=self.gravity[2], ring_zone_z_lower=self.ring_zone[0],
-                    ring_zone_z_upper=self.ring_zone[1], feed=p.feed)
+                    ring_zone_z_upper=self.ring_zone[1], feed=p.feed,
+                    polygon_sides=self.domain.polygon_sides)
 
     def _geometry_arrays(self) -> Dict[str, np.ndarray]:
         arrays = self.geometry.arrays()
         e = self.ring_edges
         arrays.update(measuring_plane_heights=np.array(self.d["measuring_plane_heights"]), ring_r_inner=e[:-1],
-                      ring_r_outer=e[1:], ring_volume=coarse.ring_volumes(e, self.ring_zone[1] - self.ring_zone[0]))
+                      ring_r_outer=e[1:], ring_volume=coarse.ring_volumes(
+                          e, self.ring_zone[1] - self.ring_zone[0], self.domain.polygon_sides, self.domain.tube_radius))
         return arrays
 
     def _open_writer(self, path: str, stage: str, orifice_diameter: float) -> None:

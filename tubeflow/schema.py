@@ -11,7 +11,7 @@ killed run leaves equal-length columns up to its last flush.
 """
 from __future__ import annotations
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 # version history
 #   1  first layout
 #   2  adds /ring_samples (coarse-grained radial profiles from the particles, every sample),
@@ -21,6 +21,10 @@ SCHEMA_VERSION = 3
 #      slab's lower boundary, the local flow rate of the density-wave analysis) and
 #      centreline_axial_velocity; version-1/2 files stay readable (the wave analysis then falls
 #      back to the volume-flux estimate downward_volume_flow_rate)
+#   4  container volumes and wall areas (slab_volume, ring_volume, wall_segment_area) are those of
+#      the polygon the walls are built with (/geometry attribute polygon_sides), no longer the
+#      circle's (24 sides: volumes -1.14 %, areas -0.29 %); older files keep their circle
+#      volumes and are read as written (SampleFile.polygon_sides = 0)
 FILE_KIND = "tubeflow.samples"
 
 # column: (dtype, unit, meaning). "per_segment" / "per_slab" / "per_wall" mark 2-D columns
@@ -324,6 +328,7 @@ GEOMETRY_ATTRS = {
     "gravity_x": "m/s^2", "gravity_y": "m/s^2", "gravity_z": "m/s^2",
     "ring_zone_z_lower": "m (axial measuring zone of /ring_samples)", "ring_zone_z_upper": "m",
     "feed": "- (batch | recirculate)",
+    "polygon_sides": "1 (sides of the wall polygons; volumes and areas are the polygon's; version >= 4)",
 }
 # attributes of /provenance
 PROVENANCE_ATTRS = (
