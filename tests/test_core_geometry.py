@@ -78,7 +78,9 @@ def test_straight_head_domain_has_tube_radius_everywhere_and_its_volume():
     dom = Domain.from_params(p, d)
     assert d["funnel_height"] == 0 and dom.top == pytest.approx(d["domain_top"])
     assert np.allclose(dom.wall_radius(np.linspace(0, dom.top, 20)), 0.004)
-    assert dom.volume(dom.top) == pytest.approx(math.pi * 0.004 ** 2 * dom.top)
+    from tubeflow.domain import polygon_area_fraction
+    assert dom.polygon_sides == 16
+    assert dom.volume(dom.top) == pytest.approx(polygon_area_fraction(16) * math.pi * 0.004 ** 2 * dom.top)
     pts = lattice_points(dom, 0.001, d["fill_top"], 1.04, 0.01, 16, 60.0, np.random.RandomState(1))
     assert len(pts) and np.all(np.hypot(pts[:, 0], pts[:, 1]) <= 0.004 * math.cos(math.pi / 16) - 0.0005)
     assert pts[:, 2].max() <= d["fill_top"]
