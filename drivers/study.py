@@ -50,12 +50,21 @@ def cases() -> List[Dict[str, object]]:
     def add(factor, value, threads=1, **over):
         out.append(dict(factor=factor, value=value, overrides=over, threads=threads))
 
+    # the numerical choices first (issue 10 section 2), the costliest first so that two
+    # yade-batch jobs finish together
+    add("young_modulus", 2e7, young_modulus=2e7)
     for seed in (1, 2, 3):
         add("reference", seed, seed=seed)
-    for e in (2e7, 6e6, 6e5, 2e5, 6e4):
+    add("dt_safety", 0.125, dt_safety=0.125)
+    add("young_modulus", 6e6, young_modulus=6e6)
+    for n in (96, 48, 12):
+        add("facets_per_circle", n, facets_per_circle=n)
+    for e in (6e5, 2e5):
         add("young_modulus", e, young_modulus=e)
-    for f in (0.1, 0.5, 1.0, 2.0, 4.0):
+    for f in (0.5, 1.0):
         add("dt_safety", f, dt_safety=f)
+    for seed in (4, 5):      # five seeds: the seed effect's upper bound (stats.pooled_replicates) tightens
+        add("reference", seed, seed=seed)
     D, do = ref["tube_diameter"], ref["orifice_diameters"][0]
     for ratio in (4.0, 6.0, 10.0):
         d = D / ratio
@@ -63,10 +72,8 @@ def cases() -> List[Dict[str, object]]:
         # D_o/d < 3 (ratio 4) is expected to clog: allowed explicitly (issue 13's input checks)
         small = dict(allow_small_orifice=True) if do < 3 * d else {}
         add("tube_to_particle_ratio", ratio, particle_diameter=d, orifice_diameters=[do], **small)
-    for lrel in (1.0, 2.0, 5.0):
+    for lrel in (1.0, 3.0, 5.0):       # the reference is 2 D
         add("tube_length_over_diameter", lrel, tube_length=lrel * D, wall_segments=max(2, int(round(3 * lrel))))
-    for n in (12, 48):
-        add("facets_per_circle", n, facets_per_circle=n)
     add("rolling_friction", 0.0, rolling_friction_pp=0.0, rolling_friction_pw=0.0)
     add("restitution", 0.9, restitution_pp=0.9, restitution_pw=0.9, tangential_restitution_pp=0.9,
         tangential_restitution_pw=0.9)

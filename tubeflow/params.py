@@ -212,12 +212,17 @@ PRESETS: Dict[str, Dict[str, Any]] = {
         wall_segments=25, facets_per_circle=48, sample_interval=0.002, snapshot_interval=0.02,
         discharge_time_max=5.0, settle_time_max=2.0,
     ),
-    # The speed/accuracy study's reference (drivers.study): D/d = 8, one orifice, fixed-length runs.
+    # The speed/accuracy study's reference (drivers.study): D/d = 8, one orifice D_o/d = 5, the
+    # precision machinery (recirculating feed under a 0.5 D straight head, one-turnover warm-up,
+    # >= 2 s and >= 2 turnovers of window, stop at +-3 %), so that every case's effect is resolved.
+    # L = 2 D: the flow rate needs L >= 2 D (the batch study: 1 D +10.5 %); rolling friction 0.001
+    # (Table 4.1) so that "rolling friction off" is a case.
     "study": dict(
-        tube_diameter=0.008, tube_length=0.024, funnel_diameter=0.014, funnel_wall_angle=60.0,
-        particle_diameter=0.001, orifice_diameters=[0.005], wall_segments=6, discharge_time_max=0.45,
-        target_ci95_fraction=0.0, funnel_low_fraction=0.0, snapshot_interval=0.1, checkpoint_interval=0.0,
-        rolling_friction_pp=0.001, rolling_friction_pw=0.001,   # the reference as first run (Table 4.1)
+        tube_diameter=0.008, tube_length=0.016, reservoir="tube", reservoir_height=0.004, feed="recirculate",
+        particle_diameter=0.001, orifice_diameters=[0.005], wall_segments=4, fill_collapse_time=0.1,
+        warmup_turnovers=1.0, target_ci95_fraction=0.03, min_discharge_time=2.0, min_window_turnovers=2.0,
+        discharge_time_max=14.0, snapshot_interval=0.1, checkpoint_interval=0.5,
+        rolling_friction_pp=0.001, rolling_friction_pw=0.001,
     ),
     # A recirculating short tube (no funnel): a straight head of one diameter keeps the tube
     # full; particles leaving the orifice are put back on top. Small enough for a test.

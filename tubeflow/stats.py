@@ -302,3 +302,65 @@ def batch_means_ci95(values, n_batches: Optional[int] = None, tau_int: Optional[
         mean = np.nanmean(a, axis=0)
     return dict(mean=mean, ci95=ci, batch_means=blocks, n_batches=nb, dof=nb - 1, tau_int=float(tau_int),
                 batch_length=plan["batch_length"], short_batches=plan["short_batches"])
+
+
+def pooled_replicates(values: Sequence[float], ci95: Sequence[float], dofs: Optional[Sequence[float]] = None,
+                      tau_bound_level: float = 0.8) -> Dict[str, float]:
+    """Mean of replicate runs of one configuration (seeds), each with its own 95 % half-width,
+    under the random-effects model v_i = mu + s_i + e_i (s_i: the seed's effect, variance
+    tau^2; e_i: the run's own error, standard error se_i = half-width / t_{0.975, dof_i}).
+
+    * consistency: Q = sum ((v_i - mean) / se_i)^2 against chi^2_{n-1} (``p_consistent``);
+    * seed variance, method of moments: tau^2 = max(0, s^2 - mean(se_i^2)) (s: sample sd);
+    * its upper bound at ``tau_bound_level`` (one-sided): tau_up^2 = max(0, (n-1) s^2 /
+      chi^2_{1-level, n-1} - mean(se_i^2)): what a *single-seed* run carries beyond its own
+      interval (:func:`relative_difference`'s ``extra_sd``). A plug-in of tau itself
+      under-covers when a real seed effect is estimated from few seeds (3 seeds, tau = 2 se:
+      91 %); the bound keeps the coverage >= 95 % for tau = 0 .. 3 se (tests/test_coverage_study.py);
+    * interval of the (unweighted) mean: the larger of the runs' own errors,
+      1.96 sqrt(sum se_i^2) / n, and the seed scatter, t_{0.975, n-1} s / sqrt(n).
+    Returns mean, ci95, tau, tau_upper, q, p_consistent, n, se_run (rms of the se_i)."""
+    from scipy.stats import chi2
+    v = np.asarray(values, dtype=float)
+    h = np.asarray(ci95, dtype=float)
+    if v.size != h.size or v.size < 2:
+        raise ValueError(f"pooled_replicates: need >= 2 values with one half-width each (got {v.size}, {h.size})")
+    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(h)) and np.all(h > 0)):
+        raise ValueError(f"pooled_replicates: values {v.tolist()} / half-widths {h.tolist()} must be finite, widths > 0")
+    if not 0 < tau_bound_level < 1:
+        raise ValueError(f"pooled_replicates: tau_bound_level = {tau_bound_level!r}, allowed (0, 1)")
+    se = np.array([sigma_from_ci95(hi, None if dofs is None else dofs[i]) for i, hi in enumerate(h)])
+    n = v.size
+    m = float(v.mean())
+    s2 = float(v.var(ddof=1))
+    mse = float(np.mean(se ** 2))
+    q = float(np.sum(((v - m) / se) ** 2))
+    tau2 = max(0.0, s2 - mse)
+    tau2_up = max(0.0, (n - 1) * s2 / float(chi2.ppf(1.0 - tau_bound_level, n - 1)) - mse)
+    half = max(Z975 * math.sqrt(float(np.sum(se ** 2))) / n, t975(n - 1) * math.sqrt(s2 / n))
+    return dict(mean=m, ci95=float(half), tau=math.sqrt(tau2), tau_upper=math.sqrt(tau2_up), q=q,
+                p_consistent=float(chi2.sf(q, n - 1)), n=int(n), se_run=float(math.sqrt(mse)))
+
+
+def relative_difference(value: float, ci95: float, reference: float, reference_ci95: float,
+                        extra_sd: float = 0.0) -> Dict[str, float]:
+    """Relative difference r = value / reference - 1 of two independent estimates with their 95 %
+    half-widths, and its 95 % half-width by the delta method:
+        half_r = 1.96 (value / reference) sqrt((se / value)^2 + (se_ref / reference)^2),
+    se = sqrt((ci95 / 1.96)^2 + extra_sd^2) (``extra_sd``: a seed standard deviation that a
+    single-seed value carries beyond its own interval, :func:`pooled_replicates`' tau_upper).
+    ``distinguishable``: the interval excludes 0. Coverage tested in tests/test_coverage_study.py."""
+    for name, x in (("value", value), ("ci95", ci95), ("reference", reference), ("reference_ci95", reference_ci95)):
+        if x is None or not math.isfinite(float(x)):
+            raise ValueError(f"relative_difference: {name} = {x!r} must be finite")
+    if reference == 0:
+        raise ValueError("relative_difference: reference = 0 has no relative difference")
+    se = math.sqrt((ci95 / Z975) ** 2 + extra_sd ** 2)
+    se_ref = reference_ci95 / Z975
+    ratio = value / reference
+    if value == 0:
+        half = Z975 * abs(se / reference)
+    else:
+        half = Z975 * abs(ratio) * math.sqrt((se / value) ** 2 + (se_ref / reference) ** 2)
+    r = ratio - 1.0
+    return dict(difference=float(r), ci95=float(half), distinguishable=bool(abs(r) > half))

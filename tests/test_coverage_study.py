@@ -1,0 +1,71 @@
+"""Coverage of the study's intervals (planted answers): the seed-pooled reference mean
+(:func:`tubeflow.stats.pooled_replicates`) and a single-seed case's relative difference to it
+(:func:`tubeflow.stats.relative_difference` with ``extra_sd = tau_upper``).
+
+Synthetic runs: each run's value is the mean of 10 batch means (its interval a Student-t one with
+9 dof, as a scene's batch-means flow rate), relative standard error 1.5 % (a +-3 % run), shifted
+by a seed effect of standard deviation tau = 0, 1, 2, 3 x se (the fill remembered by the steady
+flow: none, or as large as the run's own error and more). The reference pools 3 or 5 seeds, the
+case is one seed with a planted +5 % effect. Measured (3000 replicates): reference 0.95-0.99,
+difference 0.955-0.987 for 3 and 5 seeds; with tau itself as the extra sd the difference covered
+only 0.91 at tau = 2-3 se, which is why the upper bound is used.
+"""
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(__file__)))
+from tubeflow.stats import pooled_replicates, relative_difference, t975  # noqa: E402
+
+N_REPLICATES = 1000
+
+
+def _run(rng, mu, se, tau, n_batches=10):
+    b = rng.normal(mu + rng.normal(0.0, tau), se * math.sqrt(n_batches), size=n_batches)
+    return float(b.mean()), float(t975(n_batches - 1) * b.std(ddof=1) / math.sqrt(n_batches))
+
+
+@pytest.mark.parametrize("n_seeds", [3, 5])
+@pytest.mark.parametrize("tau_over_se", [0.0, 1.0, 3.0])
+def test_reference_and_difference_cover(n_seeds, tau_over_se):
+    rng = np.random.default_rng(100 * n_seeds + int(10 * tau_over_se))
+    mu, se, effect = 2.7e-3, 2.7e-3 * 0.015, 0.05
+    cover_ref = cover_diff = 0
+    for _ in range(N_REPLICATES):
+        reps = [_run(rng, mu, se, tau_over_se * se) for _ in range(n_seeds)]
+        pr = pooled_replicates([r[0] for r in reps], [r[1] for r in reps], dofs=[9] * n_seeds)
+        cover_ref += abs(pr["mean"] - mu) <= pr["ci95"]
+        v, h = _run(rng, mu * (1 + effect), se, tau_over_se * se)
+        d = relative_difference(v, h, pr["mean"], pr["ci95"], extra_sd=pr["tau_upper"])
+        cover_diff += abs(d["difference"] - effect) <= d["ci95"]
+    assert 0.94 <= cover_ref / N_REPLICATES <= 0.999
+    assert 0.94 <= cover_diff / N_REPLICATES <= 0.999
+
+
+def test_no_effect_is_rarely_called_distinguishable_and_a_large_one_is_found():
+    rng = np.random.default_rng(7)
+    mu, se = 1.0, 0.015
+    false = found = 0
+    for _ in range(500):
+        reps = [_run(rng, mu, se, 0.0) for _ in range(5)]
+        pr = pooled_replicates([r[0] for r in reps], [r[1] for r in reps], dofs=[9] * 5)
+        v0, h0 = _run(rng, mu, se, 0.0)
+        false += relative_difference(v0, h0, pr["mean"], pr["ci95"], pr["tau_upper"])["distinguishable"]
+        v1, h1 = _run(rng, 1.12 * mu, se, 0.0)
+        found += relative_difference(v1, h1, pr["mean"], pr["ci95"], pr["tau_upper"])["distinguishable"]
+    assert false / 500 <= 0.05
+    assert found / 500 >= 0.95
+
+
+def test_pooled_replicates_and_difference_reject_bad_input():
+    with pytest.raises(ValueError, match="need >= 2"):
+        pooled_replicates([1.0], [0.1])
+    with pytest.raises(ValueError, match="must be finite"):
+        pooled_replicates([1.0, float("nan")], [0.1, 0.1])
+    with pytest.raises(ValueError, match="reference = 0"):
+        relative_difference(1.0, 0.1, 0.0, 0.1)
+    d = relative_difference(1.1, 0.0, 1.0, 0.0)
+    assert d["difference"] == pytest.approx(0.1) and d["ci95"] == 0.0 and d["distinguishable"]
