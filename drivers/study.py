@@ -1,23 +1,31 @@
-"""Speed against accuracy: one-factor-at-a-time study of the discharge scene.
+"""Speed against accuracy: one-factor-at-a-time study of the discharge scene, with every
+difference resolved (issue 10 section 2).
 
     /usr/bin/python3 -m drivers.study [--out runs/study] [--jobs 2] [--analyse-only] [--docs docs]
+                                      [--only FACTOR,...]
 
-Takes the ``study`` preset as the converged reference (run with three seeds to measure the
-seed-to-seed noise), varies one factor at a time (Young's modulus, time-step safety factor,
-particle scale D/d with the orifice scaled alike, tube length vs the Janssen length, facet
-resolution, rolling friction and restitution on/off, the contact law, the collider's Verlet
-distance and the thread count), runs every case through ``yade-batch`` (2 jobs in parallel)
-and measures for each case
+Takes the ``study`` preset (D = 8 mm, L = 2 D under a 0.5 D head, d = 1 mm, D_o = 5 mm,
+recirculating feed, each run stopped when its flow-rate interval reaches +-3 %) as the
+reference, run with five seeds, and varies one factor at a time: the numerical choices first
+(facets per circle 12 / 48 / 96, time-step factor 0.125 / 0.5 / 1, Young's modulus 0.2 - 20 MPa),
+then the model choices (D/d with the orifice fixed, tube length, rolling friction, restitution,
+the contact law, the Verlet distance). Every case runs through ``yade-batch`` (resumable: finished
+cases are skipped) and is measured with :mod:`postproc`'s own functions and windows (flow rate,
+tube packing fraction, the profile's centre and slip velocities, the wall normal stress of the
+deepest/saturated segments), each with its 95 % interval. Then
 
-* cost: CPU seconds per simulated second, and CPU seconds to reach a flow-rate 95 %
-  half-width of 3 % (from the measured interval, which shrinks as 1/sqrt(time));
-* accuracy against the reference: mass flow rate, packing fraction, slip and centre velocity
-  at the measuring plane, saturated wall normal stress, maximum overlap;
-* the run's status from the scene's guards (a failing run must say so, never give garbage).
+* the reference is the seed pool (:func:`tubeflow.stats.pooled_replicates`: random-effects mean,
+  the seeds' consistency with their own intervals, the seed effect's upper bound);
+* each case's error is a relative difference with its 95 % interval
+  (:func:`tubeflow.stats.relative_difference`) and says whether it is distinguishable from 0;
+* each numerical choice is compared with its most resolved value (:func:`convergence`): the
+  cheapest value at which no quantity is distinguishable is the converged choice;
+* cost: CPU seconds per simulated second, and CPU seconds to a +-3 % flow-rate interval.
 
-It writes ``study.csv`` (one row per case), ``study.json`` (reference, noise, stability
-limits, conclusions) and the Pareto chart ``study_pareto.png`` (error vs cost, one marker per
-factor, failed cases drawn distinctly), and copies them to ``--docs``.
+It writes ``study.csv`` (one row per case, every error with its interval), ``study.json``,
+``study.md`` (the tables) and the Pareto chart ``study_pareto.png`` (errors with error bars vs
+cost), and copies them to ``--docs``. The batch-feed study before the recirculating feed is kept as
+``docs/study_batch.*``.
 """
 from __future__ import annotations
 
@@ -120,7 +128,8 @@ def measure(run_dir: str) -> Dict[str, float]:
                                cpu_seconds_per_simulated_second=s.get("cpu_seconds_per_simulated_second"),
                                particle_steps_per_second=s.get("particle_steps_per_second"), dt=s.get("dt"),
                                n_particles=s.get("n_inserted"), status=s["status"], stop_reason=s.get("stop_reason"),
-                               t_simulated=s.get("t_simulated"), message=s.get("message", ""))
+                               t_simulated=s.get("t_simulated"), message=s.get("message", ""),
+                               mass_flow_rate_dof=s.get("mass_flow_rate_dof"))
     if s["status"] != "ok" or not s.get("steady_window"):
         return m
     rec = run_record(run_dir, ("flowrate", "tube_packing", "velocity", "walls"))
@@ -135,9 +144,29 @@ def measure(run_dir: str) -> Dict[str, float]:
 
 
 METRICS = ("mass_flow_rate", "packing_fraction", "centre_velocity", "slip_velocity", "wall_normal_stress")
+#: the quantities a numerical choice must not move (issue 10 section 2): flow rate, phi, wall stress
+CONVERGENCE_METRICS = ("mass_flow_rate", "packing_fraction", "wall_normal_stress")
+#: the numerical choices and their most resolved value (the one the others are compared with)
+NUMERICAL_FACTORS = {"facets_per_circle": 96, "dt_safety": 0.125, "young_modulus": 2e7}
+
+
+def _finite(x) -> bool:
+    return x is not None and not isinstance(x, str) and math.isfinite(float(x))
+
+
+def _has(r: Dict[str, object], k: str) -> bool:
+    return r.get("status") == "ok" and _finite(r.get(k)) and _finite(r.get(f"{k}_ci95")) and float(r[f"{k}_ci95"]) > 0
 
 
 def analyse(out_dir: str, case_list: List[Dict[str, object]]) -> Dict[str, object]:
+    """Every case's metrics (postproc's numbers), the seed-pooled reference, every case's relative
+    error with its 95 % interval, and the convergence of each numerical choice.
+
+    Reference: the ``reference`` seeds pooled by :func:`tubeflow.stats.pooled_replicates`
+    (random-effects mean; the seed effect's upper bound ``tau_upper`` is what a single-seed case
+    carries beyond its own interval). Error of a case: :func:`tubeflow.stats.relative_difference`
+    against the pooled mean, ``distinguishable`` when its interval excludes 0."""
+    from tubeflow.stats import pooled_replicates, relative_difference
     rows = []
     for c in case_list:
         run = os.path.join(out_dir, c["name"], orifice_run_name(P.resolve("study", c["overrides"])["orifice_diameters"][0]))
@@ -150,55 +179,112 @@ def analyse(out_dir: str, case_list: List[Dict[str, object]]) -> Dict[str, objec
             row.update(status=fs["status"] if fs["status"] != "ok" else "no_discharge", message=fs.get("message", ""),
                        max_overlap_fraction=fs.get("max_overlap_fraction"), dt=fs.get("dt"), n_particles=fs.get("n_inserted"))
         else:
-            row.update(status="no_output", message="the job wrote nothing (see its log)")
+            row.update(status="not_run", message="no output (not run, or the job wrote nothing: see its log)")
         if os.path.exists(fill_s):
-            fs = json.load(open(fill_s))
-            row["fill_cpu_seconds"] = fs.get("wall_seconds")
+            row["fill_cpu_seconds"] = json.load(open(fill_s)).get("wall_seconds")
         rows.append(row)
     refs = [r for r in rows if r["factor"] == "reference" and r.get("status") == "ok"]
-    reference, noise = {}, {}
+    reference: Dict[str, Dict[str, float]] = {}
     for k in METRICS:
-        vals = [r[k] for r in refs if r.get(k) is not None and not (isinstance(r[k], float) and math.isnan(r[k]))]
-        if vals:
-            reference[k] = float(np.mean(vals))
-            noise[k] = float(np.std(vals, ddof=1)) / abs(reference[k]) if len(vals) > 1 and reference[k] else float("nan")
+        ok = [r for r in refs if _has(r, k)]
+        if len(ok) >= 2:
+            dofs = [r.get("mass_flow_rate_dof") if k == "mass_flow_rate" else None for r in ok]
+            reference[k] = pooled_replicates([r[k] for r in ok], [r[f"{k}_ci95"] for r in ok],
+                                             dofs=[d if _finite(d) and d >= 1 else None for d in dofs])
     for r in rows:
-        worst = 0.0
+        if r["factor"] == "reference":
+            continue      # a seed against a pool that holds it is not an independent difference
         for k in METRICS:
-            if r.get(k) is not None and k in reference and not (isinstance(r[k], float) and math.isnan(r[k])):
-                r[f"error_{k}"] = (r[k] - reference[k]) / reference[k]
-                worst = max(worst, abs(r[f"error_{k}"]))
-        r["max_relative_error"] = worst if r.get("status") == "ok" else None
+            if k in reference and _has(r, k):
+                ref = reference[k]
+                d = relative_difference(float(r[k]), float(r[f"{k}_ci95"]), ref["mean"], ref["ci95"], ref["tau_upper"])
+                r[f"error_{k}"], r[f"error_{k}_ci95"], r[f"error_{k}_distinguishable"] = \
+                    d["difference"], d["ci95"], d["distinguishable"]
+        errs = [abs(r[f"error_{k}"]) for k in METRICS if f"error_{k}" in r]
+        r["max_relative_error"] = max(errs) if errs and r.get("status") == "ok" else None
+    for r in rows:
         ci, w = r.get("mass_flow_rate_ci95"), r.get("mass_flow_rate")
         cps = r.get("cpu_seconds_per_simulated_second")
         if r.get("status") == "ok" and ci and w and cps:
             window = r.get("t_simulated") or 0.0
             r["cpu_seconds_to_3pct"] = cps * window * (ci / (0.03 * w)) ** 2
-        within = [abs(r.get(f"error_{k}", 0.0)) <= max(2.0 * noise.get(k, 0.0), 0.03) for k in ("mass_flow_rate",)]
-        r["flow_rate_within_3pct_or_noise"] = bool(all(within)) if r.get("status") == "ok" else False
-    limits = stability_limits(rows, reference)
-    return dict(rows=rows, reference=reference, noise=noise, limits=limits)
+    seeds = sorted(r["value"] for r in refs)
+    return dict(rows=rows, reference=reference, reference_seeds=seeds,
+                convergence=convergence(rows, reference), limits=stability_limits(rows))
 
 
-def stability_limits(rows: List[Dict[str, object]], reference: Dict[str, float]) -> Dict[str, object]:
+def convergence(rows: List[Dict[str, object]], reference: Dict[str, Dict[str, float]]) -> Dict[str, object]:
+    """Per numerical factor (:data:`NUMERICAL_FACTORS`): every value's relative difference to the
+    most resolved value (flow rate, phi, wall stress, each with its 95 % interval; single-seed
+    runs carry the seed effect's upper bound), whether any is distinguishable from zero, and the
+    cheapest value at which none is (the converged choice). The preset's own value is the
+    seed-pooled reference."""
+    from tubeflow.stats import relative_difference
+    preset = P.resolve("study")
+    out: Dict[str, object] = {}
+    for factor, finest_value in NUMERICAL_FACTORS.items():
+        cand = [r for r in rows if r["factor"] == factor]
+        pooled = dict(name="reference (pooled seeds)", factor=factor, value=preset[factor], status="ok",
+                      cpu_seconds_per_simulated_second=float(np.mean([r["cpu_seconds_per_simulated_second"] for r in rows
+                                                                      if r["factor"] == "reference" and r.get("status") == "ok"
+                                                                      and r.get("cpu_seconds_per_simulated_second")] or [float("nan")])),
+                      pooled=True)
+        for k, ref in reference.items():
+            pooled[k], pooled[f"{k}_ci95"] = ref["mean"], ref["ci95"]
+        cand.append(pooled)
+        finest = [r for r in cand if float(r["value"]) == float(finest_value)]
+        if not finest or finest[0].get("status") != "ok":
+            out[factor] = dict(finest_value=finest_value, preset_value=preset[factor], values=[],
+                               note="the most resolved case did not finish ok")
+            continue
+        fr = finest[0]
+        tau = {k: reference[k]["tau_upper"] if k in reference else 0.0 for k in CONVERGENCE_METRICS}
+        table = []
+        for r in sorted(cand, key=lambda r: float(r["value"])):
+            e = dict(value=r["value"], status=r.get("status"), pooled=bool(r.get("pooled")),
+                     cpu_seconds_per_simulated_second=r.get("cpu_seconds_per_simulated_second"),
+                     max_overlap_fraction=r.get("max_overlap_fraction"))
+            moved = []
+            if r is not fr and r.get("status") == "ok":
+                for k in CONVERGENCE_METRICS:
+                    if _has(r, k) and _has(fr, k):
+                        # the finest case is one seed; the case is one seed unless it is the pool
+                        se_case_extra = 0.0 if r.get("pooled") else tau[k]
+                        v, h = float(r[k]), float(r[f"{k}_ci95"])
+                        h_eff = math.sqrt(h * h + (1.959963984540054 * se_case_extra) ** 2)
+                        d = relative_difference(v, h_eff, float(fr[k]), float(fr[f"{k}_ci95"]), tau[k])
+                        e[f"difference_{k}"], e[f"difference_{k}_ci95"] = d["difference"], d["ci95"]
+                        if d["distinguishable"]:
+                            moved.append(k)
+                    else:
+                        moved.append(f"{k} (not measured)")
+            e["distinguishable"] = moved
+            e["converged"] = (r is fr) or (r.get("status") == "ok" and not moved)
+            table.append(e)
+        conv = [e for e in table if e["converged"] and _finite(e.get("cpu_seconds_per_simulated_second"))]
+        cheapest = min(conv, key=lambda e: e["cpu_seconds_per_simulated_second"]) if conv else None
+        out[factor] = dict(finest_value=finest_value, preset_value=preset[factor], values=table,
+                           cheapest_converged=None if cheapest is None else cheapest["value"],
+                           preset_converged=any(e["converged"] for e in table if e["pooled"]))
+    return out
+
+
+def stability_limits(rows: List[Dict[str, object]]) -> Dict[str, object]:
+    """Where each method fails: the guards' statuses per factor, and 'ok but far off' runs."""
     def of(factor):
         return sorted([r for r in rows if r["factor"] == factor], key=lambda r: float(r["value"]))
     out: Dict[str, object] = {}
-    dts = of("dt_safety")
-    bad = [r for r in dts if r.get("status") != "ok" or not r.get("flow_rate_within_3pct_or_noise")]
-    out["dt_safety_first_failure"] = (dict(value=bad[0]["value"], status=bad[0].get("status"),
-                                           message=bad[0].get("message")) if bad else None)
-    es = of("young_modulus")
-    soft_bad = [r for r in es if r.get("status") != "ok" or (r.get("max_overlap_fraction") or 0) > 0.01
-                or not r.get("flow_rate_within_3pct_or_noise")]
+    bad = [r for r in of("dt_safety") if r.get("status") not in ("ok", "not_run")]
+    out["dt_safety_failures"] = [dict(value=r["value"], status=r.get("status"), message=r.get("message")) for r in bad]
     out["young_modulus_failures"] = [dict(value=r["value"], status=r.get("status"),
-                                          max_overlap_fraction=r.get("max_overlap_fraction"),
-                                          error_mass_flow_rate=r.get("error_mass_flow_rate")) for r in soft_bad]
-    sc = of("tube_to_particle_ratio")
-    out["scale_clogged"] = [dict(value=r["value"], status=r.get("status")) for r in sc if r.get("status") == "clogged"]
+                                          max_overlap_fraction=r.get("max_overlap_fraction"))
+                                     for r in of("young_modulus") if r.get("status") not in ("ok", "not_run")]
+    out["scale_clogged"] = [dict(value=r["value"], status=r.get("status")) for r in of("tube_to_particle_ratio")
+                            if r.get("status") == "clogged"]
     # a run that reports ok but is far off the reference would be silent garbage
     out["silent_garbage"] = [r["name"] for r in rows if r.get("status") == "ok" and r["factor"] in ("dt_safety",)
                              and abs(r.get("error_mass_flow_rate", 0.0)) > 0.25]
+    out["not_run"] = [r["name"] for r in rows if r.get("status") == "not_run"]
     return out
 
 
@@ -233,10 +319,12 @@ def write_outputs(result: Dict[str, object], out_dir: str, docs: Optional[str]) 
     rows = result["rows"]
     cols = ["name", "factor", "value", "status", "stop_reason", "n_particles", "dt", "t_simulated",
             "particle_steps_per_second", "cpu_seconds_per_simulated_second", "cpu_seconds_to_3pct",
-            "fill_cpu_seconds", "mass_flow_rate", "mass_flow_rate_ci95", "packing_fraction", "centre_velocity",
-            "slip_velocity", "wall_normal_stress", "max_overlap_fraction"] + \
-        [f"{k}_ci95" for k in METRICS if k != "mass_flow_rate"] + \
-        [f"error_{k}" for k in METRICS] + ["max_relative_error", "flow_rate_within_3pct_or_noise", "message"]
+            "fill_cpu_seconds", "max_overlap_fraction"]
+    for k in METRICS:
+        cols += [k, f"{k}_ci95"]
+    for k in METRICS:
+        cols += [f"error_{k}", f"error_{k}_ci95", f"error_{k}_distinguishable"]
+    cols += ["max_relative_error", "message"]
     csv_path = os.path.join(out_dir, "study.csv")
     with open(csv_path, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
@@ -244,39 +332,118 @@ def write_outputs(result: Dict[str, object], out_dir: str, docs: Optional[str]) 
         for r in rows:
             w.writerow({k: (f"{r[k]:.6g}" if isinstance(r.get(k), float) else r.get(k, "")) for k in cols})
     write_json(os.path.join(out_dir, "study.json"), {k: v for k, v in result.items()})
-    pareto(rows, os.path.join(out_dir, "study_pareto.png"))
-    publish(out_dir, docs, ("study.csv", "study.json", "study_pareto.png"))
+    pareto(rows, result.get("reference", {}), os.path.join(out_dir, "study_pareto.png"))
+    write_markdown(result, os.path.join(out_dir, "study.md"))
+    publish(out_dir, docs, ("study.csv", "study.json", "study_pareto.png", "study.md"))
 
 
-def pareto(rows: List[Dict[str, object]], path: str) -> None:
-    """Error vs cost, one marker per factor; failed cases listed beside the chart with their status."""
+def _pct(x, h=None, dist=None) -> str:
+    if not _finite(x):
+        return "–"
+    s = f"{100 * x:+.1f}"
+    if _finite(h):
+        s += f" ± {100 * h:.1f}"
+    s += " %"
+    return f"**{s}**" if dist else s
+
+
+def write_markdown(result: Dict[str, object], path: str) -> None:
+    """docs/study.md: the reference, every case's errors with intervals, the convergence tables."""
+    ref = result.get("reference", {})
+    L = ["# Speed against accuracy (generated by `python3 -m drivers.study`)", "",
+         "Reference: the `study` preset (recirculating feed, each run stopped at a ±3 % flow-rate interval), seeds "
+         f"{', '.join(str(s) for s in result.get('reference_seeds', []))}, pooled with `tubeflow.stats.pooled_replicates`. "
+         "Every ± is a 95 % interval; **bold** = distinguishable from zero. A single-seed case's error carries the seed "
+         "effect's 80 % upper bound (coverage: tests/test_coverage_study.py).", "",
+         "| quantity | pooled reference | seed consistency Q (p) | seed sd (upper bound) |", "|---|---|---|---|"]
+    for k, r in ref.items():
+        L.append(f"| {k} | {r['mean']:.5g} ± {r['ci95']:.2g} ({100 * r['ci95'] / abs(r['mean']):.1f} %) | "
+                 f"{r['q']:.2f} ({r['p_consistent']:.2f}) | {r['tau']:.2g} ({r['tau_upper']:.2g}) |")
+    L += ["", "## Every case against the reference", "",
+          "| case | status | W error | φ error | wall σ error | centre v error | CPU s / sim s | max overlap (d) |",
+          "|---|---|---|---|---|---|---|---|"]
+    for r in result["rows"]:
+        if r["factor"] == "reference":
+            L.append(f"| {r['name']} | {r.get('status')} | seed: W {r.get('mass_flow_rate') or float('nan'):.4g} ± "
+                     f"{r.get('mass_flow_rate_ci95') or float('nan'):.2g} kg/s | | | | "
+                     f"{r.get('cpu_seconds_per_simulated_second') or float('nan'):.0f} | {r.get('max_overlap_fraction') or float('nan'):.3f} |")
+            continue
+        cells = [_pct(r.get(f"error_{k}"), r.get(f"error_{k}_ci95"), r.get(f"error_{k}_distinguishable"))
+                 for k in ("mass_flow_rate", "packing_fraction", "wall_normal_stress", "centre_velocity")]
+        cps = r.get("cpu_seconds_per_simulated_second")
+        ov = r.get("max_overlap_fraction")
+        L.append(f"| {r['name']} | {r.get('status')} | " + " | ".join(cells) +
+                 f" | {cps:.0f} |" if _finite(cps) else f"| {r['name']} | {r.get('status')} | " + " | ".join(cells) + " | – |")
+        L[-1] += f" {ov:.3f} |" if _finite(ov) else " – |"
+    L += ["", "## Convergence of the numerical choices (difference to the most resolved value)", ""]
+    for factor, c in result.get("convergence", {}).items():
+        L += [f"### {factor} (most resolved: {c.get('finest_value')}; preset: {c.get('preset_value')})", ""]
+        if not c.get("values"):
+            L += [c.get("note", "no data"), ""]
+            continue
+        L += ["| value | status | ΔW | Δφ | Δσ_w | CPU s / sim s | converged |", "|---|---|---|---|---|---|---|"]
+        for e in c["values"]:
+            tag = " (pooled seeds)" if e["pooled"] else ""
+            cps = e.get("cpu_seconds_per_simulated_second")
+            L.append(f"| {e['value']}{tag} | {e['status']} | " +
+                     " | ".join(_pct(e.get(f"difference_{k}"), e.get(f"difference_{k}_ci95"),
+                                     k in e.get("distinguishable", [])) for k in CONVERGENCE_METRICS) +
+                     f" | {cps:.0f} | {'yes' if e['converged'] else 'no: ' + ', '.join(e['distinguishable'])} |"
+                     if _finite(cps) else f"| {e['value']}{tag} | {e['status']} | – | – | – | – | no |")
+        L += ["", f"Cheapest converged value: **{c.get('cheapest_converged')}**; the preset's value converged: "
+              f"{'yes' if c.get('preset_converged') else 'no'}.", ""]
+    lim = result.get("limits", {})
+    L += ["## Failures (the guards' statuses)", "", "```", json.dumps(lim, indent=1), "```", ""]
+    with open(path, "w") as fh:
+        fh.write("\n".join(L))
+
+
+def pareto(rows: List[Dict[str, object]], reference: Dict[str, object], path: str) -> None:
+    """Error vs cost with 95 % error bars, one marker per factor (filled: distinguishable from
+    zero); failed cases listed beside the chart with their status."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    factors = sorted({r["factor"] for r in rows if r.get("status") == "ok"})
+    factors = sorted({r["factor"] for r in rows if r.get("status") == "ok" and r["factor"] != "reference"})
     markers = "osD^v<>ph*XP"
-    fig, (ax, side) = plt.subplots(1, 2, figsize=(12, 5.5), gridspec_kw=dict(width_ratios=[2.4, 1.6]))
+    fig, (ax, ax2, side) = plt.subplots(1, 3, figsize=(15, 5.5), gridspec_kw=dict(width_ratios=[2.2, 2.2, 1.4]))
     for k, fac in enumerate(factors):
-        ok = [r for r in rows if r["factor"] == fac and r.get("status") == "ok" and r.get("cpu_seconds_to_3pct")]
-        if not ok:
-            continue
-        x = [r["cpu_seconds_to_3pct"] for r in ok]
-        y = [100 * abs(r.get("error_mass_flow_rate", 0.0)) for r in ok]
-        ax.scatter(x, y, marker=markers[k % len(markers)], label=fac, s=45)
-        for r, xi, yi in zip(ok, x, y):
-            ax.annotate(f"{r['value']:g}" if isinstance(r["value"], (int, float)) else str(r["value"]), (xi, yi),
-                        fontsize=7, xytext=(3, 3), textcoords="offset points")
-    ax.axhline(3.0, color="grey", ls="--", lw=0.8, label="3 %")
-    ax.set_xscale("log")
-    ax.set_xlabel("CPU seconds to a ±3 % flow-rate interval (one core)")
-    ax.set_ylabel("|flow-rate error| vs the 3-seed reference (%)")
-    ax.set_title("speed vs accuracy, one factor at a time")
-    ax.legend(fontsize=7, loc="upper right", ncol=2)
+        ok = [r for r in rows if r["factor"] == fac and r.get("status") == "ok" and r.get("cpu_seconds_per_simulated_second")]
+        for a, key in ((ax, "mass_flow_rate"), (ax2, "packing_fraction")):
+            pts = [r for r in ok if _finite(r.get(f"error_{key}"))]
+            if not pts:
+                continue
+            x = [r["cpu_seconds_per_simulated_second"] for r in pts]
+            y = [100 * r[f"error_{key}"] for r in pts]
+            e = [100 * r[f"error_{key}_ci95"] for r in pts]
+            col = f"C{k % 10}"
+            a.errorbar(x, y, yerr=e, fmt="none", ecolor=col, elinewidth=1, capsize=2)
+            for r, xi, yi in zip(pts, x, y):
+                a.scatter([xi], [yi], marker=markers[k % len(markers)], s=45, edgecolors=col,
+                          facecolors=col if r.get(f"error_{key}_distinguishable") else "none",
+                          label=fac if r is pts[0] else None)
+                a.annotate(f"{r['value']:g}" if isinstance(r["value"], (int, float)) else str(r["value"]), (xi, yi),
+                           fontsize=7, xytext=(3, 3), textcoords="offset points")
+    for a, key, name in ((ax, "mass_flow_rate", "flow rate"), (ax2, "packing_fraction", "packing fraction")):
+        ref = reference.get(key)
+        if ref:
+            band = 100 * ref["ci95"] / abs(ref["mean"])
+            a.axhspan(-band, band, color="grey", alpha=0.2, label="reference ±95 %")
+        a.axhline(0.0, color="grey", lw=0.8)
+        a.set_xscale("log")
+        a.set_xlabel("CPU seconds per simulated second (one core)")
+        a.set_ylabel(f"{name} error vs the pooled reference (%)")
+    ax.set_title("flow rate (filled: distinguishable from 0)")
+    ax2.set_title("packing fraction")
+    ax.legend(fontsize=7, loc="best", ncol=2)
     side.axis("off")
-    failed = [r for r in rows if r.get("status") not in ("ok", "cost_only")]
+    failed = [r for r in rows if r.get("status") not in ("ok", "cost_only", "not_run")]
     lines = ["failed runs (status from the guards):"] + \
         [f"  x {r['factor']} = {r['value']:g}: {r.get('status')}" if isinstance(r["value"], (int, float))
          else f"  x {r['factor']} = {r['value']}: {r.get('status')}" for r in failed]
+    notrun = [r for r in rows if r.get("status") == "not_run"]
+    if notrun:
+        lines += ["", f"not run at this resolution: {len(notrun)} case(s)"]
     costly = [r for r in rows if r.get("status") == "cost_only"]
     if costly:
         lines += ["", "cost only (dry run, CPU s per simulated s):"] + \
@@ -320,7 +487,10 @@ def main(argv=None) -> int:
         print(f"cost {r.get('cpu_seconds_per_simulated_second') or float('nan'):8.1f} CPU s/s  "
               f"to3% {r.get('cpu_seconds_to_3pct') or float('nan'):8.1f} s  overlap {r.get('max_overlap_fraction') or float('nan'):.4f}")
     print(f"[study] limits: {json.dumps(result['limits'])}")
-    print(f"[study] wrote {out}/study.csv, study.json, study_pareto.png")
+    for factor, c in result["convergence"].items():
+        print(f"[study] {factor}: cheapest converged {c.get('cheapest_converged')} "
+              f"(most resolved {c.get('finest_value')}, preset {c.get('preset_value')})")
+    print(f"[study] wrote {out}/study.csv, study.json, study_pareto.png, study.md")
     return 0
 
 
