@@ -158,7 +158,56 @@ def _has(r: Dict[str, object], k: str) -> bool:
     return r.get("status") == "ok" and _finite(r.get(k)) and _finite(r.get(f"{k}_ci95")) and float(r[f"{k}_ci95"]) > 0
 
 
-def analyse(out_dir: str, case_list: List[Dict[str, object]]) -> Dict[str, object]:
+RECORDS = os.path.join(ROOT, "docs", "study_cases")
+
+
+def case_params_hash(case: Dict[str, object]) -> str:
+    """Hash of every parameter of a case (the ``study`` preset with its overrides): a stored
+    record is reused only for exactly these parameters."""
+    import hashlib
+    p = P.resolve("study", case["overrides"])
+    return hashlib.sha256(json.dumps(p, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _case_finished(out_dir: str, case: Dict[str, object]) -> bool:
+    """The case's folder holds a final answer: its sweep summary, or a fill that failed."""
+    d = os.path.join(out_dir, case["name"])
+    if os.path.exists(os.path.join(d, "summary.json")):
+        return True
+    fs = os.path.join(d, "fill", "summary.json")
+    return os.path.exists(fs) and json.load(open(fs)).get("status") != "ok"
+
+
+def load_record(records: Optional[str], case: Dict[str, object]) -> Optional[Dict[str, object]]:
+    """The committed compact result of a case (``docs/study_cases/NAME.json``) if it was made with
+    the same parameters, else None."""
+    if not records:
+        return None
+    path = os.path.join(records, f"{case['name']}.json")
+    if not os.path.exists(path):
+        return None
+    rec = json.load(open(path))
+    return rec.get("row") if rec.get("params_hash") == case_params_hash(case) else None
+
+
+def save_record(records: Optional[str], case: Dict[str, object], row: Dict[str, object]) -> None:
+    if not records or row.get("status") in ("not_run", None):
+        return
+    os.makedirs(records, exist_ok=True)
+    write_json(os.path.join(records, f"{case['name']}.json"),
+               dict(name=case["name"], factor=case["factor"], value=case["value"], overrides=case["overrides"],
+                    params_hash=case_params_hash(case), git_commit=_git_commit(), row=row))
+
+
+def _git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def analyse(out_dir: str, case_list: List[Dict[str, object]], records: Optional[str] = None) -> Dict[str, object]:
     """Every case's metrics (postproc's numbers), the seed-pooled reference, every case's relative
     error with its 95 % interval, and the convergence of each numerical choice.
 
@@ -172,6 +221,11 @@ def analyse(out_dir: str, case_list: List[Dict[str, object]]) -> Dict[str, objec
         run = os.path.join(out_dir, c["name"], orifice_run_name(P.resolve("study", c["overrides"])["orifice_diameters"][0]))
         fill_s = os.path.join(out_dir, c["name"], "fill", "summary.json")
         row = dict(name=c["name"], factor=c["factor"], value=c["value"])
+        stored = None if _case_finished(out_dir, c) else load_record(records, c)
+        if stored is not None:
+            row.update(stored, source="stored record")
+            rows.append(row)
+            continue
         if os.path.exists(os.path.join(run, "summary.json")):
             row.update(measure(run))
         elif os.path.exists(fill_s):
@@ -182,6 +236,8 @@ def analyse(out_dir: str, case_list: List[Dict[str, object]]) -> Dict[str, objec
             row.update(status="not_run", message="no output (not run, or the job wrote nothing: see its log)")
         if os.path.exists(fill_s):
             row["fill_cpu_seconds"] = json.load(open(fill_s)).get("wall_seconds")
+        if _case_finished(out_dir, c):
+            save_record(records, c, row)
         rows.append(row)
     refs = [r for r in rows if r["factor"] == "reference" and r.get("status") == "ok"]
     reference: Dict[str, Dict[str, float]] = {}
@@ -462,6 +518,8 @@ def main(argv=None) -> int:
     ap.add_argument("--analyse-only", action="store_true", help="only analyse existing case folders")
     ap.add_argument("--docs", default=os.path.join(ROOT, "docs"), help="copy study.csv/json/png here ('' = no)")
     ap.add_argument("--only", default="", help="comma-separated factors to run (default: all)")
+    ap.add_argument("--records", default=RECORDS,
+                    help="compact per-case results, committed: finished cases are not re-run ('' = off)")
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
     out = os.path.abspath(args.out)
@@ -470,14 +528,13 @@ def main(argv=None) -> int:
         keep = set(args.only.split(",")) | {"reference"}
         case_list = [c for c in case_list if c["factor"] in keep]
     if not args.analyse_only:
-        todo = [c for c in case_list if not os.path.exists(os.path.join(out, c["name"], "summary.json"))
-                and not os.path.exists(os.path.join(out, c["name"], "fill", "summary.json"))]
+        todo = [c for c in case_list if not _case_finished(out, c) and load_record(args.records or None, c) is None]
         if todo:
             table = os.path.join(out, "study.table")
             write_table(todo, out, table)
             print(f"[study] running {len(todo)} case(s) with yade-batch -j {args.jobs} (logs in {out})", flush=True)
             run_batch(table, out, args.jobs)
-    result = analyse(out, case_list)
+    result = analyse(out, cases() if args.only else case_list, records=args.records or None)
     result["rows"].extend(cost_only(out))
     write_outputs(result, out, args.docs or None)
     for r in result["rows"]:

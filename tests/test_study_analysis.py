@@ -60,3 +60,16 @@ def test_a_missing_finest_case_is_said_not_guessed():
     rows = [_row("reference", s) for s in (1, 2, 3)] + [_row("facets_per_circle", 96, status="unstable_energy")]
     conv = study.convergence(rows, _reference(rows))
     assert conv["facets_per_circle"]["values"] == [] and "did not finish" in conv["facets_per_circle"]["note"]
+
+
+def test_a_stored_case_record_is_reused_only_for_the_same_parameters(tmp_path):
+    case = [c for c in study.cases() if c["factor"] == "facets_per_circle"][0]
+    row = _row("facets_per_circle", case["value"])
+    study.save_record(str(tmp_path), case, row)
+    assert study.load_record(str(tmp_path), case)["mass_flow_rate"] == row["mass_flow_rate"]
+    other = dict(case, overrides=dict(case["overrides"], seed=7))
+    assert study.load_record(str(tmp_path), other) is None
+    res = study.analyse(str(tmp_path / "runs"), [case], records=str(tmp_path))
+    assert res["rows"][0]["source"] == "stored record" and res["rows"][0]["status"] == "ok"
+    res = study.analyse(str(tmp_path / "runs"), [case], records=None)
+    assert res["rows"][0]["status"] == "not_run"
