@@ -267,6 +267,53 @@ def _flux_from(rec: Dict[str, object], average_time: float) -> Dict[str, np.ndar
                 flow=mass * counts / tau[:, None], interval=float(k * dt_s), mass=mass)
 
 
+#: quantile of the block-jackknife interval of the count statistics, calibrated on planted
+#: correlated streams (tests/test_coverage_waves.py): with t_{0.975} the log-jackknife covered only
+#: 0.87 at a 50 ms correlation time in a 1 s window; t_{0.99, n-1} covers >= 0.955 up to 20 ms and
+#: ~0.94 at 50 ms (the long tube's waves: 10-25 Hz)
+COUNT_INTERVAL_QUANTILE = 0.99
+
+
+def count_block_statistics(counts, interval: float, mass: float, n_blocks: int = 4) -> Dict[str, Optional[float]]:
+    """Fano factor low and high in the tube (mean over the lowest / highest fifth of the heights)
+    and the absolute fluctuation of q high in the tube (std of q, kg/s: the thesis' "intensity of
+    the amplitudes"): fano_bottom, fano_top, flow_std_top, each the full-window value with a
+    95 % interval [_ci95_low, _ci95_high] and _ci95 = half its width.
+
+    The interval: delete-one-block jackknife over ``n_blocks`` consecutive time blocks on the log
+    of the statistic (a variance is skewed and its spread grows with it; per-block values miss
+    the variance between blocks: a t-interval over per-block Fano factors covered only 0.75-0.84
+    at 20-50 ms correlation times), pseudo-values p_i = n ln(theta) - (n-1) ln(theta_(-i)),
+    ln-interval mean(p) +- t_{q, n-1} sd(p)/sqrt(n), q = :data:`COUNT_INTERVAL_QUANTILE`
+    (calibrated), back-transformed."""
+    from tubeflow.stats import t_quantile
+    c = np.asarray(counts, float)
+    nz = c.shape[1]
+    fifth = max(1, nz // 5)
+    parts = [idx for idx in np.array_split(np.arange(c.shape[0]), n_blocks) if idx.size >= 2]
+    out: Dict[str, Optional[float]] = {}
+    for name, key, cols in (("fano_bottom", "fano", slice(0, fifth)), ("fano_top", "fano", slice(nz - fifth, nz)),
+                            ("flow_std_top", "flow_std", slice(nz - fifth, nz))):
+        def stat(rows):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                return float(np.nanmean(count_statistics(c[rows], interval, mass)[key][cols]))
+        full = stat(np.arange(c.shape[0]))
+        out[name] = full
+        out[name + "_ci95"] = out[name + "_ci95_low"] = out[name + "_ci95_high"] = None
+        n = len(parts)
+        if n < 2 or not (math.isfinite(full) and full > 0):
+            continue
+        loo = [stat(np.concatenate([parts[j] for j in range(n) if j != i])) for i in range(n)]
+        if not all(math.isfinite(x) and x > 0 for x in loo):
+            continue
+        ps = n * math.log(full) - (n - 1) * np.log(loo)
+        half = t_quantile(COUNT_INTERVAL_QUANTILE, n - 1) * float(np.std(ps, ddof=1)) / math.sqrt(n)
+        lo, hi = math.exp(float(ps.mean()) - half), math.exp(float(ps.mean()) + half)
+        out[name + "_ci95_low"], out[name + "_ci95_high"], out[name + "_ci95"] = lo, hi, 0.5 * (hi - lo)
+    return out
+
+
 def count_statistics(counts, interval: float, mass: float) -> Dict[str, np.ndarray]:
     """Per height, from net crossings per interval n_j(z): the flow statistics (kg/s) and what
     counting noise alone would give. Fano factor F = var(n) / mean(n) (1 for a Poisson stream,
@@ -423,20 +470,7 @@ def analyse_waves(samples, window: Optional[Sequence[float]] = None, long_tube_r
                    overall_mean=float(np.mean(cs["flow_mean"])))
         out.update(flow_source="crossings", flow_z=flux["z"], flow_time=flux["time"], flow=flux["flow"],
                    flow_interval=flux["interval"], counts=cs)
-        # Fano factor low and high in the tube (lowest / highest fifth of the heights), with a
-        # Student-t interval over time blocks (the counts are correlated in time)
-        nz = flux["counts"].shape[1]
-        fifth = max(1, nz // 5)
-        # and the absolute fluctuation of q high in the tube (std of q, kg/s: the thesis'
-        # "intensity of the amplitudes")
-        blocks = [count_statistics(flux["counts"][idx], flux["interval"], flux["mass"])
-                  for idx in np.array_split(np.arange(flux["counts"].shape[0]), n_blocks) if idx.size >= 2]
-        for name, key, cols in (("fano_bottom", "fano", slice(0, fifth)), ("fano_top", "fano", slice(nz - fifth, nz)),
-                                ("flow_std_top", "flow_std", slice(nz - fifth, nz))):
-            vals = [float(np.nanmean(b[key][cols])) for b in blocks]
-            out[name] = float(np.nanmean(cs[key][cols]))
-            out[name + "_ci95"] = (t975(len(vals) - 1) * float(np.std(vals, ddof=1)) / math.sqrt(len(vals))
-                                   if len(vals) >= 2 else None)
+        out.update(count_block_statistics(flux["counts"], flux["interval"], flux["mass"], n_blocks))
         out["mass_balance"] = mass_balance(flux, orifice_flow_rate, orifice_flow_rate_ci95)
         # speed, spectrum and growth from the finest flux (one sample interval): averaging over
         # flow_average_time would blur waves whose period is shorter
