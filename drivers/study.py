@@ -14,10 +14,11 @@ cases are skipped) and is measured with :mod:`postproc`'s own functions and wind
 tube packing fraction, the profile's centre and slip velocities, the wall normal stress of the
 deepest/saturated segments), each with its 95 % interval. Then
 
-* the reference is the seed pool (:func:`tubeflow.stats.pooled_replicates`: random-effects mean,
-  the seeds' consistency with their own intervals, the seed effect's upper bound);
-* each case's error is a relative difference with its 95 % interval
-  (:func:`tubeflow.stats.relative_difference`) and says whether it is distinguishable from 0;
+* the reference seeds are tested against their own intervals (:func:`tubeflow.stats.pooled_replicates`):
+  they scatter more (the steady flow remembers its fill), so each configuration is the mean
+  over its seeds and each difference takes its interval from the seed-to-seed variance pooled
+  over all replicated configurations (:func:`tubeflow.stats.one_way_pool`,
+  :func:`tubeflow.stats.group_relative_difference`), and says whether it is distinguishable from 0;
 * each numerical choice is compared with its most resolved value (:func:`convergence`): the
   cheapest value at which no quantity is distinguishable is the converged choice;
 * cost: CPU seconds per simulated second, and CPU seconds to a +-3 % flow-rate interval.
@@ -90,10 +91,19 @@ def cases() -> List[Dict[str, object]]:
     add("contact_law", "linear", contact_law="linear")
     for v in (0.03, 0.3):
         add("verlet_distance_fraction", v, verlet_distance_fraction=v)
+    # seeds 2 and 3 of the numerical choices: the steady flow remembers its fill (the seed-to-seed
+    # spread of the reference exceeds the runs' own intervals), so a value's effect is resolved
+    # only against the scatter of several fills (:func:`convergence`: one-way random-effects pool)
+    for seed in (2, 3):
+        for factor, values in (("facets_per_circle", (96, 48, 12)), ("dt_safety", (0.125,)),
+                               ("young_modulus", (2e7, 6e6, 6e5))):
+            for v in values:
+                add(factor, v, seed=seed, **{factor: v})
     # the thread count is measured by the benchmark (./run_all.sh bench): a 2-thread job next to
     # other jobs on a 2-core machine only measures contention
     for k, c in enumerate(out):
-        c["name"] = f"c{k:02d}_{c['factor']}_{c['value']}"
+        seed = c["overrides"].get("seed") if c["factor"] != "reference" else None
+        c["name"] = f"c{k:02d}_{c['factor']}_{c['value']}" + (f"_s{seed}" if seed else "")
     return out
 
 
@@ -208,14 +218,10 @@ def _git_commit() -> str:
 
 
 def analyse(out_dir: str, case_list: List[Dict[str, object]], records: Optional[str] = None) -> Dict[str, object]:
-    """Every case's metrics (postproc's numbers), the seed-pooled reference, every case's relative
-    error with its 95 % interval, and the convergence of each numerical choice.
-
-    Reference: the ``reference`` seeds pooled by :func:`tubeflow.stats.pooled_replicates`
-    (random-effects mean; the seed effect's upper bound ``tau_upper`` is what a single-seed case
-    carries beyond its own interval). Error of a case: :func:`tubeflow.stats.relative_difference`
-    against the pooled mean, ``distinguishable`` when its interval excludes 0."""
-    from tubeflow.stats import pooled_replicates, relative_difference
+    """Every case's metrics (postproc's numbers), the reference seeds' consistency with their
+    own intervals, every configuration's relative error (mean over its seeds) with its 95 %
+    interval from the pooled seed variance, and the convergence of each numerical choice."""
+    from tubeflow.stats import group_relative_difference, pooled_replicates
     rows = []
     for c in case_list:
         run = os.path.join(out_dir, c["name"], orifice_run_name(P.resolve("study", c["overrides"])["orifice_diameters"][0]))
@@ -230,7 +236,8 @@ def analyse(out_dir: str, case_list: List[Dict[str, object]], records: Optional[
             row.update(measure(run))
         elif os.path.exists(fill_s):
             fs = json.load(open(fill_s))
-            row.update(status=fs["status"] if fs["status"] != "ok" else "no_discharge", message=fs.get("message", ""),
+            row.update(status=fs["status"] if fs["status"] != "ok" else "incomplete", message=fs.get("message", "") or
+                       ("" if fs["status"] != "ok" else "the fill is done, the discharge has not finished (running or killed)"),
                        max_overlap_fraction=fs.get("max_overlap_fraction"), dt=fs.get("dt"), n_particles=fs.get("n_inserted"))
         else:
             row.update(status="not_run", message="no output (not run, or the job wrote nothing: see its log)")
@@ -241,23 +248,26 @@ def analyse(out_dir: str, case_list: List[Dict[str, object]], records: Optional[
         rows.append(row)
     refs = [r for r in rows if r["factor"] == "reference" and r.get("status") == "ok"]
     reference: Dict[str, Dict[str, float]] = {}
-    for k in METRICS:
+    for k in METRICS:      # the seeds against their own intervals: is there a seed effect?
         ok = [r for r in refs if _has(r, k)]
         if len(ok) >= 2:
             dofs = [r.get("mass_flow_rate_dof") if k == "mass_flow_rate" else None for r in ok]
             reference[k] = pooled_replicates([r[k] for r in ok], [r[f"{k}_ci95"] for r in ok],
                                              dofs=[d if _finite(d) and d >= 1 else None for d in dofs])
+    pools = group_pools(rows)
     for r in rows:
-        if r["factor"] == "reference":
-            continue      # a seed against a pool that holds it is not an independent difference
+        if r["factor"] == "reference" or r.get("status") != "ok":
+            continue
+        g = group_key(r)
         for k in METRICS:
-            if k in reference and _has(r, k):
-                ref = reference[k]
-                d = relative_difference(float(r[k]), float(r[f"{k}_ci95"]), ref["mean"], ref["ci95"], ref["tau_upper"])
+            pool = pools.get(k)
+            if pool and pool["dof"] >= 1 and g in pool["means"] and REFERENCE_GROUP in pool["means"]:
+                d = group_relative_difference(pool, g, REFERENCE_GROUP)
                 r[f"error_{k}"], r[f"error_{k}_ci95"], r[f"error_{k}_distinguishable"] = \
                     d["difference"], d["ci95"], d["distinguishable"]
+                r["n_seeds"] = d["n_group"]
         errs = [abs(r[f"error_{k}"]) for k in METRICS if f"error_{k}" in r]
-        r["max_relative_error"] = max(errs) if errs and r.get("status") == "ok" else None
+        r["max_relative_error"] = max(errs) if errs else None
     for r in rows:
         ci, w = r.get("mass_flow_rate_ci95"), r.get("mass_flow_rate")
         cps = r.get("cpu_seconds_per_simulated_second")
@@ -266,62 +276,119 @@ def analyse(out_dir: str, case_list: List[Dict[str, object]], records: Optional[
             r["cpu_seconds_to_3pct"] = cps * window * (ci / (0.03 * w)) ** 2
     seeds = sorted(r["value"] for r in refs)
     return dict(rows=rows, reference=reference, reference_seeds=seeds,
-                convergence=convergence(rows, reference), limits=stability_limits(rows))
+                seed_variance={k: dict(sd=math.sqrt(p["s2"]) if p["dof"] else None, dof=p["dof"],
+                                       sd_relative=(math.sqrt(p["s2"]) / abs(p["means"][REFERENCE_GROUP])
+                                                    if p["dof"] and p["means"].get(REFERENCE_GROUP) else None))
+                               for k, p in pools.items()},
+                groups=group_table(rows, pools), convergence=convergence(rows, pools), limits=stability_limits(rows))
 
 
-def convergence(rows: List[Dict[str, object]], reference: Dict[str, Dict[str, float]]) -> Dict[str, object]:
+REFERENCE_GROUP = ("reference", None)
+
+
+def group_key(r: Dict[str, object]):
+    """A configuration: (factor, value) for a case, :data:`REFERENCE_GROUP` for the preset's seeds."""
+    return REFERENCE_GROUP if r["factor"] == "reference" else (r["factor"], r["value"])
+
+
+def group_pools(rows: List[Dict[str, object]]) -> Dict[str, Dict[str, object]]:
+    """Per metric, :func:`tubeflow.stats.one_way_pool` over every configuration's ok seeds: the
+    seed-to-seed variance pooled over all replicated configurations (it holds the fill's memory
+    and the runs' own errors)."""
+    from tubeflow.stats import one_way_pool
+    out = {}
+    for k in METRICS:
+        groups: Dict[object, List[float]] = {}
+        for r in rows:
+            if r.get("status") == "ok" and _finite(r.get(k)):
+                groups.setdefault(group_key(r), []).append(float(r[k]))
+        out[k] = one_way_pool(groups)
+    return out
+
+
+def group_table(rows: List[Dict[str, object]], pools: Dict[str, Dict[str, object]]) -> List[Dict[str, object]]:
+    """One entry per configuration: seeds, mean of every metric, error vs the reference with its interval."""
+    from tubeflow.stats import group_relative_difference
+    out = []
+    keys = []
+    for r in rows:
+        g = group_key(r)
+        if g not in keys:
+            keys.append(g)
+    for g in keys:
+        members = [r for r in rows if group_key(r) == g]
+        ok = [r for r in members if r.get("status") == "ok"]
+        e = dict(factor=g[0], value=g[1], n_runs=len(members), n_ok=len(ok),
+                 statuses=sorted({str(r.get("status")) for r in members}),
+                 cpu_seconds_per_simulated_second=float(np.mean([r["cpu_seconds_per_simulated_second"] for r in ok]))
+                 if ok and all(_finite(r.get("cpu_seconds_per_simulated_second")) for r in ok) else None,
+                 max_overlap_fraction=max([r["max_overlap_fraction"] for r in members if _finite(r.get("max_overlap_fraction"))],
+                                          default=None))
+        for k, pool in pools.items():
+            if g in pool["means"]:
+                e[k] = pool["means"][g]
+                if g != REFERENCE_GROUP and pool["dof"] >= 1 and REFERENCE_GROUP in pool["means"]:
+                    d = group_relative_difference(pool, g, REFERENCE_GROUP)
+                    e[f"error_{k}"], e[f"error_{k}_ci95"], e[f"error_{k}_distinguishable"] = \
+                        d["difference"], d["ci95"], d["distinguishable"]
+        out.append(e)
+    return out
+
+
+def convergence(rows: List[Dict[str, object]], pools: Dict[str, Dict[str, object]]) -> Dict[str, object]:
     """Per numerical factor (:data:`NUMERICAL_FACTORS`): every value's relative difference to the
-    most resolved value (flow rate, phi, wall stress, each with its 95 % interval; single-seed
-    runs carry the seed effect's upper bound), whether any is distinguishable from zero, and the
-    cheapest value at which none is (the converged choice). The preset's own value is the
-    seed-pooled reference."""
-    from tubeflow.stats import relative_difference
+    most resolved value (flow rate, phi, wall stress; means over the value's seeds, intervals
+    from the pooled seed variance, :func:`tubeflow.stats.group_relative_difference`), whether
+    any is distinguishable from zero, and the cheapest value at which none is (the converged
+    choice). The preset's own value is the reference seeds."""
+    from tubeflow.stats import group_relative_difference
     preset = P.resolve("study")
     out: Dict[str, object] = {}
     for factor, finest_value in NUMERICAL_FACTORS.items():
-        cand = [r for r in rows if r["factor"] == factor]
-        pooled = dict(name="reference (pooled seeds)", factor=factor, value=preset[factor], status="ok",
-                      cpu_seconds_per_simulated_second=float(np.mean([r["cpu_seconds_per_simulated_second"] for r in rows
-                                                                      if r["factor"] == "reference" and r.get("status") == "ok"
-                                                                      and r.get("cpu_seconds_per_simulated_second")] or [float("nan")])),
-                      pooled=True)
-        for k, ref in reference.items():
-            pooled[k], pooled[f"{k}_ci95"] = ref["mean"], ref["ci95"]
-        cand.append(pooled)
-        finest = [r for r in cand if float(r["value"]) == float(finest_value)]
-        if not finest or finest[0].get("status") != "ok":
+        values = sorted({float(r["value"]) for r in rows if r["factor"] == factor} | {float(preset[factor])})
+        finest_g = (factor, finest_value)
+        finest_ok = all(finest_g in pools[k]["means"] for k in CONVERGENCE_METRICS)
+        if not finest_ok:
             out[factor] = dict(finest_value=finest_value, preset_value=preset[factor], values=[],
                                note="the most resolved case did not finish ok")
             continue
-        fr = finest[0]
-        tau = {k: reference[k]["tau_upper"] if k in reference else 0.0 for k in CONVERGENCE_METRICS}
         table = []
-        for r in sorted(cand, key=lambda r: float(r["value"])):
-            e = dict(value=r["value"], status=r.get("status"), pooled=bool(r.get("pooled")),
-                     cpu_seconds_per_simulated_second=r.get("cpu_seconds_per_simulated_second"),
-                     max_overlap_fraction=r.get("max_overlap_fraction"))
+        for v in values:
+            is_preset = v == float(preset[factor])
+            g = REFERENCE_GROUP if is_preset else next((group_key(r) for r in rows if r["factor"] == factor
+                                                         and float(r["value"]) == v), (factor, v))
+            members = [r for r in rows if group_key(r) == g]
+            ok = [r for r in members if r.get("status") == "ok"]
+            e = dict(value=g[1] if not is_preset else preset[factor], pooled=is_preset, n_seeds=len(ok),
+                     status="ok" if ok else (str(members[0].get("status")) if members else "not_run"),
+                     statuses=sorted({str(r.get("status")) for r in members}),
+                     cpu_seconds_per_simulated_second=float(np.mean([r["cpu_seconds_per_simulated_second"] for r in ok]))
+                     if ok and all(_finite(r.get("cpu_seconds_per_simulated_second")) for r in ok) else None,
+                     max_overlap_fraction=max([r["max_overlap_fraction"] for r in members
+                                               if _finite(r.get("max_overlap_fraction"))], default=None))
             moved = []
-            if r is not fr and r.get("status") == "ok":
+            if g != finest_g:
+                if not ok or any(s != "ok" for s in e["statuses"]):
+                    moved.append("a run failed")
                 for k in CONVERGENCE_METRICS:
-                    if _has(r, k) and _has(fr, k):
-                        # the finest case is one seed; the case is one seed unless it is the pool
-                        se_case_extra = 0.0 if r.get("pooled") else tau[k]
-                        v, h = float(r[k]), float(r[f"{k}_ci95"])
-                        h_eff = math.sqrt(h * h + (1.959963984540054 * se_case_extra) ** 2)
-                        d = relative_difference(v, h_eff, float(fr[k]), float(fr[f"{k}_ci95"]), tau[k])
+                    pool = pools[k]
+                    if ok and g in pool["means"] and pool["dof"] >= 1:
+                        d = group_relative_difference(pool, g, finest_g)
                         e[f"difference_{k}"], e[f"difference_{k}_ci95"] = d["difference"], d["ci95"]
                         if d["distinguishable"]:
                             moved.append(k)
-                    else:
+                    elif ok:
                         moved.append(f"{k} (not measured)")
             e["distinguishable"] = moved
-            e["converged"] = (r is fr) or (r.get("status") == "ok" and not moved)
+            e["converged"] = g == finest_g or (bool(ok) and not moved)
             table.append(e)
         conv = [e for e in table if e["converged"] and _finite(e.get("cpu_seconds_per_simulated_second"))]
         cheapest = min(conv, key=lambda e: e["cpu_seconds_per_simulated_second"]) if conv else None
         out[factor] = dict(finest_value=finest_value, preset_value=preset[factor], values=table,
                            cheapest_converged=None if cheapest is None else cheapest["value"],
-                           preset_converged=any(e["converged"] for e in table if e["pooled"]))
+                           preset_converged=any(e["converged"] for e in table if e["pooled"]),
+                           resolution={k: max([e.get(f"difference_{k}_ci95") or 0.0 for e in table], default=None)
+                                       for k in CONVERGENCE_METRICS})
     return out
 
 
@@ -330,17 +397,17 @@ def stability_limits(rows: List[Dict[str, object]]) -> Dict[str, object]:
     def of(factor):
         return sorted([r for r in rows if r["factor"] == factor], key=lambda r: float(r["value"]))
     out: Dict[str, object] = {}
-    bad = [r for r in of("dt_safety") if r.get("status") not in ("ok", "not_run")]
+    bad = [r for r in of("dt_safety") if r.get("status") not in ("ok", "not_run", "incomplete")]
     out["dt_safety_failures"] = [dict(value=r["value"], status=r.get("status"), message=r.get("message")) for r in bad]
     out["young_modulus_failures"] = [dict(value=r["value"], status=r.get("status"),
                                           max_overlap_fraction=r.get("max_overlap_fraction"))
-                                     for r in of("young_modulus") if r.get("status") not in ("ok", "not_run")]
+                                     for r in of("young_modulus") if r.get("status") not in ("ok", "not_run", "incomplete")]
     out["scale_clogged"] = [dict(value=r["value"], status=r.get("status")) for r in of("tube_to_particle_ratio")
                             if r.get("status") == "clogged"]
     # a run that reports ok but is far off the reference would be silent garbage
     out["silent_garbage"] = [r["name"] for r in rows if r.get("status") == "ok" and r["factor"] in ("dt_safety",)
                              and abs(r.get("error_mass_flow_rate", 0.0)) > 0.25]
-    out["not_run"] = [r["name"] for r in rows if r.get("status") == "not_run"]
+    out["not_run"] = [r["name"] for r in rows if r.get("status") in ("not_run", "incomplete")]
     return out
 
 
@@ -404,32 +471,41 @@ def _pct(x, h=None, dist=None) -> str:
 
 
 def write_markdown(result: Dict[str, object], path: str) -> None:
-    """docs/study.md: the reference, every case's errors with intervals, the convergence tables."""
+    """docs/study.md: the seed effect, every configuration's errors with intervals, the
+    convergence tables, the failures."""
     ref = result.get("reference", {})
+    sv = result.get("seed_variance", {})
     L = ["# Speed against accuracy (generated by `python3 -m drivers.study`)", "",
-         "Reference: the `study` preset (recirculating feed, each run stopped at a ±3 % flow-rate interval), seeds "
-         f"{', '.join(str(s) for s in result.get('reference_seeds', []))}, pooled with `tubeflow.stats.pooled_replicates`. "
-         "Every ± is a 95 % interval; **bold** = distinguishable from zero. A single-seed case's error carries the seed "
-         "effect's 80 % upper bound (coverage: tests/test_coverage_study.py).", "",
-         "| quantity | pooled reference | seed consistency Q (p) | seed sd (upper bound) |", "|---|---|---|---|"]
+         "Reference: the `study` preset (D = 8 mm, L = 2 D under a 0.5 D head, d = 1 mm, D_o = 5 mm, recirculating "
+         "feed, every run stopped at a ±3 % flow-rate interval), seeds "
+         f"{', '.join(str(s) for s in result.get('reference_seeds', []))}. Every ± is a 95 % interval; **bold** = "
+         "distinguishable from zero.", "",
+         "**The steady flow remembers its fill.** The reference seeds scatter more than their own intervals allow "
+         "(Q against χ²_{n−1}, `tubeflow.stats.pooled_replicates`), so a configuration is the mean over its seeds "
+         "and every difference takes its interval from the seed-to-seed variance pooled over all replicated "
+         "configurations (`tubeflow.stats.one_way_pool`, `group_relative_difference`; coverage: "
+         "tests/test_coverage_study.py).", "",
+         "| quantity | reference mean (seeds) | seeds vs own intervals: Q (p) | seed-to-seed sd, pooled (dof) |",
+         "|---|---|---|---|"]
     for k, r in ref.items():
-        L.append(f"| {k} | {r['mean']:.5g} ± {r['ci95']:.2g} ({100 * r['ci95'] / abs(r['mean']):.1f} %) | "
-                 f"{r['q']:.2f} ({r['p_consistent']:.2f}) | {r['tau']:.2g} ({r['tau_upper']:.2g}) |")
-    L += ["", "## Every case against the reference", "",
-          "| case | status | W error | φ error | wall σ error | centre v error | CPU s / sim s | max overlap (d) |",
-          "|---|---|---|---|---|---|---|---|"]
-    for r in result["rows"]:
-        if r["factor"] == "reference":
-            L.append(f"| {r['name']} | {r.get('status')} | seed: W {r.get('mass_flow_rate') or float('nan'):.4g} ± "
-                     f"{r.get('mass_flow_rate_ci95') or float('nan'):.2g} kg/s | | | | "
-                     f"{r.get('cpu_seconds_per_simulated_second') or float('nan'):.0f} | {r.get('max_overlap_fraction') or float('nan'):.3f} |")
+        v = sv.get(k, {})
+        sd = f"{100 * v['sd_relative']:.1f} % ({v['dof']})" if v.get("sd_relative") is not None else "–"
+        L.append(f"| {k} | {r['mean']:.5g} | {r['q']:.1f} ({r['p_consistent']:.3f}) | {sd} |")
+    L += ["", "## Every configuration against the reference (mean over its seeds)", "",
+          "| factor | value | seeds ok / run | W error | φ error | wall σ error | centre v error | CPU s / sim s | max overlap (d) |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for e in result.get("groups", []):
+        if e["factor"] == "reference":
+            L.append(f"| reference | preset | {e['n_ok']} / {e['n_runs']} | W = {1e3 * (e.get('mass_flow_rate') or float('nan')):.3f} g/s "
+                     f"| φ = {e.get('packing_fraction') or float('nan'):.4f} | σ_w = {e.get('wall_normal_stress') or float('nan'):.1f} Pa | | "
+                     f"{e.get('cpu_seconds_per_simulated_second') or float('nan'):.0f} | {e.get('max_overlap_fraction') or float('nan'):.3f} |")
             continue
-        cells = [_pct(r.get(f"error_{k}"), r.get(f"error_{k}_ci95"), r.get(f"error_{k}_distinguishable"))
+        cells = [_pct(e.get(f"error_{k}"), e.get(f"error_{k}_ci95"), e.get(f"error_{k}_distinguishable"))
                  for k in ("mass_flow_rate", "packing_fraction", "wall_normal_stress", "centre_velocity")]
-        cps = r.get("cpu_seconds_per_simulated_second")
-        ov = r.get("max_overlap_fraction")
-        L.append(f"| {r['name']} | {r.get('status')} | " + " | ".join(cells) +
-                 f" | {cps:.0f} |" if _finite(cps) else f"| {r['name']} | {r.get('status')} | " + " | ".join(cells) + " | – |")
+        cps, ov = e.get("cpu_seconds_per_simulated_second"), e.get("max_overlap_fraction")
+        status = "" if e["statuses"] == ["ok"] else f" ({', '.join(e['statuses'])})"
+        L.append(f"| {e['factor']} | {e['value']} | {e['n_ok']} / {e['n_runs']}{status} | " + " | ".join(cells) +
+                 f" | {cps:.0f} |" if _finite(cps) else f"| {e['factor']} | {e['value']} | {e['n_ok']} / {e['n_runs']}{status} | " + " | ".join(cells) + " | – |")
         L[-1] += f" {ov:.3f} |" if _finite(ov) else " – |"
     L += ["", "## Convergence of the numerical choices (difference to the most resolved value)", ""]
     for factor, c in result.get("convergence", {}).items():
@@ -437,19 +513,22 @@ def write_markdown(result: Dict[str, object], path: str) -> None:
         if not c.get("values"):
             L += [c.get("note", "no data"), ""]
             continue
-        L += ["| value | status | ΔW | Δφ | Δσ_w | CPU s / sim s | converged |", "|---|---|---|---|---|---|---|"]
+        L += ["| value | seeds | ΔW | Δφ | Δσ_w | CPU s / sim s | max overlap (d) | converged |", "|---|---|---|---|---|---|---|---|"]
         for e in c["values"]:
-            tag = " (pooled seeds)" if e["pooled"] else ""
-            cps = e.get("cpu_seconds_per_simulated_second")
-            L.append(f"| {e['value']}{tag} | {e['status']} | " +
+            tag = " (preset)" if e["pooled"] else ""
+            cps, ov = e.get("cpu_seconds_per_simulated_second"), e.get("max_overlap_fraction")
+            L.append(f"| {e['value']}{tag} | {e['n_seeds']} ({', '.join(e['statuses'])}) | " +
                      " | ".join(_pct(e.get(f"difference_{k}"), e.get(f"difference_{k}_ci95"),
                                      k in e.get("distinguishable", [])) for k in CONVERGENCE_METRICS) +
-                     f" | {cps:.0f} | {'yes' if e['converged'] else 'no: ' + ', '.join(e['distinguishable'])} |"
-                     if _finite(cps) else f"| {e['value']}{tag} | {e['status']} | – | – | – | – | no |")
+                     f" | {cps:.0f} |" if _finite(cps) else f"| {e['value']}{tag} | {e['n_seeds']} ({', '.join(e['statuses'])}) | – | – | – | – |")
+            L[-1] += (f" {ov:.3f} |" if _finite(ov) else " – |") + \
+                (" yes |" if e["converged"] else f" no: {', '.join(e['distinguishable'])} |")
+        res = c.get("resolution") or {}
         L += ["", f"Cheapest converged value: **{c.get('cheapest_converged')}**; the preset's value converged: "
-              f"{'yes' if c.get('preset_converged') else 'no'}.", ""]
+              f"{'yes' if c.get('preset_converged') else 'no'}; resolution (largest half-width): " +
+              ", ".join(f"{k} ±{100 * v:.1f} %" for k, v in res.items() if v) + ".", ""]
     lim = result.get("limits", {})
-    L += ["## Failures (the guards' statuses)", "", "```", json.dumps(lim, indent=1), "```", ""]
+    L += ["## Failures (the guards' statuses) and cases not run", "", "```", json.dumps(lim, indent=1), "```", ""]
     with open(path, "w") as fh:
         fh.write("\n".join(L))
 
@@ -493,11 +572,11 @@ def pareto(rows: List[Dict[str, object]], reference: Dict[str, object], path: st
     ax2.set_title("packing fraction")
     ax.legend(fontsize=7, loc="best", ncol=2)
     side.axis("off")
-    failed = [r for r in rows if r.get("status") not in ("ok", "cost_only", "not_run")]
+    failed = [r for r in rows if r.get("status") not in ("ok", "cost_only", "not_run", "incomplete")]
     lines = ["failed runs (status from the guards):"] + \
         [f"  x {r['factor']} = {r['value']:g}: {r.get('status')}" if isinstance(r["value"], (int, float))
          else f"  x {r['factor']} = {r['value']}: {r.get('status')}" for r in failed]
-    notrun = [r for r in rows if r.get("status") == "not_run"]
+    notrun = [r for r in rows if r.get("status") in ("not_run", "incomplete")]
     if notrun:
         lines += ["", f"not run at this resolution: {len(notrun)} case(s)"]
     costly = [r for r in rows if r.get("status") == "cost_only"]

@@ -69,3 +69,31 @@ def test_pooled_replicates_and_difference_reject_bad_input():
         relative_difference(1.0, 0.1, 0.0, 0.1)
     d = relative_difference(1.1, 0.0, 1.0, 0.0)
     assert d["difference"] == pytest.approx(0.1) and d["ci95"] == 0.0 and d["distinguishable"]
+
+
+@pytest.mark.parametrize("tau_over_se", [0.0, 2.0])
+def test_one_way_pool_difference_covers(tau_over_se):
+    """Five configurations with 3 seeds and a reference with 5, a planted +5 % effect on one:
+    the group difference covers it >= 94 % (measured 0.95-0.96) whatever the seed effect."""
+    from tubeflow.stats import group_relative_difference, one_way_pool
+    rng = np.random.default_rng(int(10 * tau_over_se) + 3)
+    mu, se = 2.9e-3, 2.9e-3 * 0.015
+    cover = 0
+    for _ in range(N_REPLICATES):
+        groups = {"ref": [_run(rng, mu, se, tau_over_se * se)[0] for _ in range(5)]}
+        for g in range(4):
+            groups[g] = [_run(rng, mu, se, tau_over_se * se)[0] for _ in range(3)]
+        groups["case"] = [_run(rng, 1.05 * mu, se, tau_over_se * se)[0] for _ in range(3)]
+        d = group_relative_difference(one_way_pool(groups), "case", "ref")
+        cover += abs(d["difference"] - 0.05) <= d["ci95"]
+    assert 0.94 <= cover / N_REPLICATES <= 0.99
+
+
+def test_one_way_pool_needs_replicates():
+    from tubeflow.stats import group_relative_difference, one_way_pool
+    pool = one_way_pool({"a": [1.0], "b": [2.0]})
+    assert pool["dof"] == 0
+    with pytest.raises(ValueError, match="no replicated configuration"):
+        group_relative_difference(pool, "a", "b")
+    pool = one_way_pool({"a": [1.0, 1.1], "b": [2.0, None]})
+    assert pool["counts"]["b"] == 1 and pool["dof"] == 1

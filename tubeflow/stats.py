@@ -364,3 +364,42 @@ def relative_difference(value: float, ci95: float, reference: float, reference_c
         half = Z975 * abs(ratio) * math.sqrt((se / value) ** 2 + (se_ref / reference) ** 2)
     r = ratio - 1.0
     return dict(difference=float(r), ci95=float(half), distinguishable=bool(abs(r) > half))
+
+
+def one_way_pool(groups: Dict[object, Sequence[float]]) -> Dict[str, object]:
+    """Seed replicates of several configurations (one-way random-effects layout): the pooled
+    within-group variance s_p^2 = sum_g (n_g - 1) s_g^2 / sum_g (n_g - 1) over the groups with
+    >= 2 values, dof = sum_g (n_g - 1). It holds the seed effect and each run's own error
+    together, assuming both are alike across configurations (the usual one-way ANOVA
+    assumption); a configuration's mean then has standard error s_p / sqrt(n_g), a single run
+    s_p. Returns s2 (NaN without replicates), dof, means {g: mean}, counts {g: n}."""
+    means, counts, ss, dof = {}, {}, 0.0, 0
+    for g, vals in groups.items():
+        v = np.asarray([x for x in vals if x is not None and math.isfinite(float(x))], dtype=float)
+        if v.size == 0:
+            continue
+        means[g], counts[g] = float(v.mean()), int(v.size)
+        if v.size >= 2:
+            ss += float(np.sum((v - v.mean()) ** 2))
+            dof += v.size - 1
+    return dict(s2=ss / dof if dof else float("nan"), dof=int(dof), means=means, counts=counts)
+
+
+def group_relative_difference(pool: Dict[str, object], group, reference) -> Dict[str, float]:
+    """Relative difference mean_group / mean_reference - 1 of two configurations of a
+    :func:`one_way_pool`, with the 95 % half-width t_{0.975, dof} (m_g / m_r)
+    sqrt(s_p^2 / (n_g m_g^2) + s_p^2 / (n_r m_r^2)) (delta method); ``distinguishable`` when the
+    interval excludes 0. Coverage tested in tests/test_coverage_study.py."""
+    if pool["dof"] < 1 or not math.isfinite(pool["s2"]):
+        raise ValueError("group_relative_difference: no replicated configuration to pool the seed variance from")
+    for g in (group, reference):
+        if g not in pool["means"]:
+            raise ValueError(f"group_relative_difference: configuration {g!r} has no value")
+    mg, mr = pool["means"][group], pool["means"][reference]
+    ng, nr = pool["counts"][group], pool["counts"][reference]
+    if mr == 0 or mg == 0:
+        raise ValueError("group_relative_difference: a mean of 0 has no relative difference")
+    ratio = mg / mr
+    half = t975(pool["dof"]) * abs(ratio) * math.sqrt(pool["s2"] / (ng * mg * mg) + pool["s2"] / (nr * mr * mr))
+    return dict(difference=float(ratio - 1.0), ci95=float(half), distinguishable=bool(abs(ratio - 1.0) > half),
+                n_group=ng, n_reference=nr, dof=pool["dof"])
