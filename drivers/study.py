@@ -306,6 +306,17 @@ def group_pools(rows: List[Dict[str, object]]) -> Dict[str, Dict[str, object]]:
     return out
 
 
+def _members(rows: List[Dict[str, object]], g) -> Dict[str, object]:
+    """The runs of one configuration: all, the ok ones, their statuses, mean cost, largest overlap."""
+    members = [r for r in rows if group_key(r) == g]
+    ok = [r for r in members if r.get("status") == "ok"]
+    cps = [r.get("cpu_seconds_per_simulated_second") for r in ok]
+    return dict(members=members, ok=ok, statuses=sorted({str(r.get("status")) for r in members}),
+                cpu_seconds_per_simulated_second=float(np.mean(cps)) if cps and all(_finite(x) for x in cps) else None,
+                max_overlap_fraction=max([r["max_overlap_fraction"] for r in members if _finite(r.get("max_overlap_fraction"))],
+                                         default=None))
+
+
 def group_table(rows: List[Dict[str, object]], pools: Dict[str, Dict[str, object]]) -> List[Dict[str, object]]:
     """One entry per configuration: seeds, mean of every metric, error vs the reference with its interval."""
     from tubeflow.stats import group_relative_difference
@@ -316,14 +327,10 @@ def group_table(rows: List[Dict[str, object]], pools: Dict[str, Dict[str, object
         if g not in keys:
             keys.append(g)
     for g in keys:
-        members = [r for r in rows if group_key(r) == g]
-        ok = [r for r in members if r.get("status") == "ok"]
-        e = dict(factor=g[0], value=g[1], n_runs=len(members), n_ok=len(ok),
-                 statuses=sorted({str(r.get("status")) for r in members}),
-                 cpu_seconds_per_simulated_second=float(np.mean([r["cpu_seconds_per_simulated_second"] for r in ok]))
-                 if ok and all(_finite(r.get("cpu_seconds_per_simulated_second")) for r in ok) else None,
-                 max_overlap_fraction=max([r["max_overlap_fraction"] for r in members if _finite(r.get("max_overlap_fraction"))],
-                                          default=None))
+        m = _members(rows, g)
+        e = dict(factor=g[0], value=g[1], n_runs=len(m["members"]), n_ok=len(m["ok"]), statuses=m["statuses"],
+                 cpu_seconds_per_simulated_second=m["cpu_seconds_per_simulated_second"],
+                 max_overlap_fraction=m["max_overlap_fraction"])
         for k, pool in pools.items():
             if g in pool["means"]:
                 e[k] = pool["means"][g]
@@ -357,15 +364,12 @@ def convergence(rows: List[Dict[str, object]], pools: Dict[str, Dict[str, object
             is_preset = v == float(preset[factor])
             g = REFERENCE_GROUP if is_preset else next((group_key(r) for r in rows if r["factor"] == factor
                                                          and float(r["value"]) == v), (factor, v))
-            members = [r for r in rows if group_key(r) == g]
-            ok = [r for r in members if r.get("status") == "ok"]
+            m = _members(rows, g)
+            ok = m["ok"]
             e = dict(value=g[1] if not is_preset else preset[factor], pooled=is_preset, n_seeds=len(ok),
-                     status="ok" if ok else (str(members[0].get("status")) if members else "not_run"),
-                     statuses=sorted({str(r.get("status")) for r in members}),
-                     cpu_seconds_per_simulated_second=float(np.mean([r["cpu_seconds_per_simulated_second"] for r in ok]))
-                     if ok and all(_finite(r.get("cpu_seconds_per_simulated_second")) for r in ok) else None,
-                     max_overlap_fraction=max([r["max_overlap_fraction"] for r in members
-                                               if _finite(r.get("max_overlap_fraction"))], default=None))
+                     statuses=m["statuses"] or ["not_run"],
+                     cpu_seconds_per_simulated_second=m["cpu_seconds_per_simulated_second"],
+                     max_overlap_fraction=m["max_overlap_fraction"])
             moved = []
             if g != finest_g:
                 if not ok or any(s != "ok" for s in e["statuses"]):
