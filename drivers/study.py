@@ -372,8 +372,11 @@ def convergence(rows: List[Dict[str, object]], pools: Dict[str, Dict[str, object
                      max_overlap_fraction=m["max_overlap_fraction"])
             moved = []
             if g != finest_g:
-                if not ok or any(s != "ok" for s in e["statuses"]):
-                    moved.append("a run failed")
+                failed = [s for s in e["statuses"] if s not in ("ok", "not_run", "incomplete")]
+                if failed:
+                    moved.append(f"a run failed ({', '.join(failed)})")
+                elif not ok:
+                    moved.append("not run")
                 for k in CONVERGENCE_METRICS:
                     pool = pools[k]
                     if ok and g in pool["means"] and pool["dof"] >= 1:
