@@ -158,6 +158,8 @@ METRICS = ("mass_flow_rate", "packing_fraction", "centre_velocity", "slip_veloci
 CONVERGENCE_METRICS = ("mass_flow_rate", "packing_fraction", "wall_normal_stress")
 #: the numerical choices and their most resolved value (the one the others are compared with)
 NUMERICAL_FACTORS = {"facets_per_circle": 96, "dt_safety": 0.125, "young_modulus": 2e7}
+#: which way a numerical choice is more resolved: +1 larger values, -1 smaller values
+FINER = {"facets_per_circle": +1, "dt_safety": -1, "young_modulus": +1}
 
 
 def _finite(x) -> bool:
@@ -345,9 +347,10 @@ def group_table(rows: List[Dict[str, object]], pools: Dict[str, Dict[str, object
 def convergence(rows: List[Dict[str, object]], pools: Dict[str, Dict[str, object]]) -> Dict[str, object]:
     """Per numerical factor (:data:`NUMERICAL_FACTORS`): every value's relative difference to the
     most resolved value (flow rate, phi, wall stress; means over the value's seeds, intervals
-    from the pooled seed variance, :func:`tubeflow.stats.group_relative_difference`), whether
-    any is distinguishable from zero, and the cheapest value at which none is (the converged
-    choice). The preset's own value is the reference seeds."""
+    from the pooled seed variance, :func:`tubeflow.stats.group_relative_difference`); a value is
+    converged when it ran ok and no quantity is distinguishable from any finer value that ran ok
+    (:data:`FINER`); the cheapest converged value is the converged choice. The preset's own value
+    is the reference seeds."""
     from tubeflow.stats import group_relative_difference
     preset = P.resolve("study")
     out: Dict[str, object] = {}
@@ -387,8 +390,27 @@ def convergence(rows: List[Dict[str, object]], pools: Dict[str, Dict[str, object
                     elif ok:
                         moved.append(f"{k} (not measured)")
             e["distinguishable"] = moved
-            e["converged"] = g == finest_g or (bool(ok) and not moved)
+            e["_group"], e["_ok"] = g, bool(ok) and not any(m.startswith(("a run failed", "not run")) for m in moved)
             table.append(e)
+        # converged = the answer has stopped moving: no quantity distinguishable from any finer
+        # value that ran ok (not only from the finest: a coarse value can sit inside the finest
+        # one's wide interval and still differ from a better-resolved intermediate value)
+        sign = FINER[factor]
+        for e in table:
+            against = []
+            for f in table:
+                if f is e or not f["_ok"] or sign * (float(f["value"]) - float(e["value"])) <= 0:
+                    continue
+                for k in CONVERGENCE_METRICS:
+                    pool = pools[k]
+                    if e["_ok"] and e["_group"] in pool["means"] and f["_group"] in pool["means"] and pool["dof"] >= 1:
+                        if group_relative_difference(pool, e["_group"], f["_group"])["distinguishable"]:
+                            against.append(f"{k} vs {f['value']}")
+            e["distinguishable_from_finer"] = against
+            e["converged"] = e["_ok"] and not against and not [m for m in e["distinguishable"] if m not in CONVERGENCE_METRICS]
+        for e in table:
+            e.pop("_group")
+            e.pop("_ok")
         conv = [e for e in table if e["converged"] and _finite(e.get("cpu_seconds_per_simulated_second"))]
         cheapest = min(conv, key=lambda e: e["cpu_seconds_per_simulated_second"]) if conv else None
         out[factor] = dict(finest_value=finest_value, preset_value=preset[factor], values=table,
@@ -529,7 +551,7 @@ def write_markdown(result: Dict[str, object], path: str) -> None:
                                      k in e.get("distinguishable", [])) for k in CONVERGENCE_METRICS) +
                      f" | {cps:.0f} |" if _finite(cps) else f"| {e['value']}{tag} | {e['n_seeds']} ({', '.join(e['statuses'])}) | – | – | – | – |")
             L[-1] += (f" {ov:.3f} |" if _finite(ov) else " – |") + \
-                (" yes |" if e["converged"] else f" no: {', '.join(e['distinguishable'])} |")
+                (" yes |" if e["converged"] else f" no: {', '.join(e['distinguishable'] + e.get('distinguishable_from_finer', []))} |")
         res = c.get("resolution") or {}
         L += ["", f"Cheapest converged value: **{c.get('cheapest_converged')}**; the preset's value converged: "
               f"{'yes' if c.get('preset_converged') else 'no'}; resolution (largest half-width): " +

@@ -93,3 +93,20 @@ def test_a_stored_case_record_is_reused_only_for_the_same_parameters(tmp_path):
     assert res["rows"][0]["source"] == "stored record" and res["rows"][0]["status"] == "ok"
     res = study.analyse(str(tmp_path / "runs"), [case], records=None)
     assert res["rows"][0]["status"] == "not_run"
+
+
+def test_a_coarse_value_that_differs_from_a_finer_intermediate_is_not_converged():
+    """12 facets sits inside the single-seed finest case's wide interval but differs from the
+    well-replicated 24 and 48: the answer has not stopped moving at 12."""
+    rows = _seeded("reference", None, n=5, spread=0.02)
+    rows += _seeded("facets_per_circle", 48, n=5, spread=0.02)
+    rows += _seeded("facets_per_circle", 12, n=5, spread=0.02, w=1.08 * W)
+    rows += [_row("facets_per_circle", 96, w=1.04 * W)]
+    for i, r in enumerate(rows):
+        r["packing_fraction"] *= 1 + 0.002 * ((i % 3) - 1)
+        r["wall_normal_stress"] *= 1 + 0.02 * ((i % 3) - 1)
+    conv = study.convergence(rows, study.group_pools(rows))["facets_per_circle"]
+    by = {e["value"]: e for e in conv["values"]}
+    assert "mass_flow_rate" not in by[12]["distinguishable"]          # not vs the finest alone
+    assert any(a.startswith("mass_flow_rate vs") for a in by[12]["distinguishable_from_finer"])
+    assert not by[12]["converged"] and by[24]["converged"] and conv["cheapest_converged"] == 24
