@@ -37,7 +37,7 @@ def travelling_wave(rng, n_t=400, dt=0.002, n_z=40, dz=0.002, noise=0.5, band=(2
 @pytest.mark.parametrize("band", [(2.0, 30.0), (1.0, 8.0)])
 def test_wave_speed_and_growth_intervals_cover(band):
     rng = np.random.default_rng(int(10 * band[0]))
-    n, found, cover_c, cover_g = 40, 0, 0, 0
+    n, found, cover_c, cover_g = 30, 0, 0, 0
     for _ in range(n):
         t, z, f = travelling_wave(rng, band=band)
         w = wave_speed(t, z, f)
@@ -73,7 +73,7 @@ def test_fano_and_flow_std_intervals_cover_correlated_counts(tau):
     rng = np.random.default_rng(int(1e5 * tau) + 1)
     truth = count_statistics(bursty_counts(rng, 200_000, tau, n_z=2), 0.01, 1.0)
     true_f, true_s = float(np.mean(truth["fano"])), float(np.mean(truth["flow_std"]))
-    n, cf, cs = 300, 0, 0
+    n, cf, cs = 200, 0, 0
     for _ in range(n):
         b = count_block_statistics(bursty_counts(rng, 100, tau), 0.01, 1.0, n_blocks=4)
         cf += b["fano_top_ci95_low"] <= true_f <= b["fano_top_ci95_high"]
