@@ -44,6 +44,8 @@ import numpy as np
 
 from drivers.batch import publish, run_batch
 from tubeflow import params as P
+from tubeflow.provenance import git_commit
+from tubeflow.stats import group_relative_difference, one_way_pool, pooled_replicates
 from tubeflow.runfiles import orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -208,22 +210,13 @@ def save_record(records: Optional[str], case: Dict[str, object], row: Dict[str, 
     os.makedirs(records, exist_ok=True)
     write_json(os.path.join(records, f"{case['name']}.json"),
                dict(name=case["name"], factor=case["factor"], value=case["value"], overrides=case["overrides"],
-                    params_hash=case_params_hash(case), git_commit=_git_commit(), row=row))
-
-
-def _git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+                    params_hash=case_params_hash(case), git_commit=git_commit(), row=row))
 
 
 def analyse(out_dir: str, case_list: List[Dict[str, object]], records: Optional[str] = None) -> Dict[str, object]:
     """Every case's metrics (postproc's numbers), the reference seeds' consistency with their
     own intervals, every configuration's relative error (mean over its seeds) with its 95 %
     interval from the pooled seed variance, and the convergence of each numerical choice."""
-    from tubeflow.stats import group_relative_difference, pooled_replicates
     rows = []
     for c in case_list:
         run = os.path.join(out_dir, c["name"], orifice_run_name(P.resolve("study", c["overrides"])["orifice_diameters"][0]))
@@ -257,17 +250,17 @@ def analyse(out_dir: str, case_list: List[Dict[str, object]], records: Optional[
             reference[k] = pooled_replicates([r[k] for r in ok], [r[f"{k}_ci95"] for r in ok],
                                              dofs=[d if _finite(d) and d >= 1 else None for d in dofs])
     pools = group_pools(rows)
+    groups = group_table(rows, pools)
+    by_group = {(e["factor"], e["value"]): e for e in groups}
     for r in rows:
         if r["factor"] == "reference" or r.get("status") != "ok":
             continue
-        g = group_key(r)
+        e = by_group[group_key(r)]          # a run carries its configuration's error
         for k in METRICS:
-            pool = pools.get(k)
-            if pool and pool["dof"] >= 1 and g in pool["means"] and REFERENCE_GROUP in pool["means"]:
-                d = group_relative_difference(pool, g, REFERENCE_GROUP)
-                r[f"error_{k}"], r[f"error_{k}_ci95"], r[f"error_{k}_distinguishable"] = \
-                    d["difference"], d["ci95"], d["distinguishable"]
-                r["n_seeds"] = d["n_group"]
+            if f"error_{k}" in e:
+                for suffix in ("", "_ci95", "_distinguishable"):
+                    r[f"error_{k}{suffix}"] = e[f"error_{k}{suffix}"]
+                r["n_seeds"] = e["n_ok"]
         errs = [abs(r[f"error_{k}"]) for k in METRICS if f"error_{k}" in r]
         r["max_relative_error"] = max(errs) if errs else None
     for r in rows:
@@ -282,7 +275,7 @@ def analyse(out_dir: str, case_list: List[Dict[str, object]], records: Optional[
                                        sd_relative=(math.sqrt(p["s2"]) / abs(p["means"][REFERENCE_GROUP])
                                                     if p["dof"] and p["means"].get(REFERENCE_GROUP) else None))
                                for k, p in pools.items()},
-                groups=group_table(rows, pools), convergence=convergence(rows, pools), limits=stability_limits(rows))
+                groups=groups, convergence=convergence(rows, pools), limits=stability_limits(rows))
 
 
 REFERENCE_GROUP = ("reference", None)
@@ -297,7 +290,6 @@ def group_pools(rows: List[Dict[str, object]]) -> Dict[str, Dict[str, object]]:
     """Per metric, :func:`tubeflow.stats.one_way_pool` over every configuration's ok seeds: the
     seed-to-seed variance pooled over all replicated configurations (it holds the fill's memory
     and the runs' own errors)."""
-    from tubeflow.stats import one_way_pool
     out = {}
     for k in METRICS:
         groups: Dict[object, List[float]] = {}
@@ -321,7 +313,6 @@ def _members(rows: List[Dict[str, object]], g) -> Dict[str, object]:
 
 def group_table(rows: List[Dict[str, object]], pools: Dict[str, Dict[str, object]]) -> List[Dict[str, object]]:
     """One entry per configuration: seeds, mean of every metric, error vs the reference with its interval."""
-    from tubeflow.stats import group_relative_difference
     out = []
     keys = []
     for r in rows:
@@ -351,7 +342,6 @@ def convergence(rows: List[Dict[str, object]], pools: Dict[str, Dict[str, object
     converged when it ran ok and no quantity is distinguishable from any finer value that ran ok
     (:data:`FINER`); the cheapest converged value is the converged choice. The preset's own value
     is the reference seeds."""
-    from tubeflow.stats import group_relative_difference
     preset = P.resolve("study")
     out: Dict[str, object] = {}
     for factor, finest_value in NUMERICAL_FACTORS.items():

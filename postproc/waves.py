@@ -292,19 +292,22 @@ def count_block_statistics(counts, interval: float, mass: float, n_blocks: int =
     fifth = max(1, nz // 5)
     parts = [idx for idx in np.array_split(np.arange(c.shape[0]), n_blocks) if idx.size >= 2]
     out: Dict[str, Optional[float]] = {}
+    n = len(parts)
+    # the count statistics of the full window and of each leave-one-block-out subset, once each
+    subsets = [np.arange(c.shape[0])] + [np.concatenate([parts[j] for j in range(n) if j != i]) for i in range(n)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        stats = [count_statistics(c[rows], interval, mass) for rows in subsets]
     for name, key, cols in (("fano_bottom", "fano", slice(0, fifth)), ("fano_top", "fano", slice(nz - fifth, nz)),
                             ("flow_std_top", "flow_std", slice(nz - fifth, nz))):
-        def stat(rows):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                return float(np.nanmean(count_statistics(c[rows], interval, mass)[key][cols]))
-        full = stat(np.arange(c.shape[0]))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            values = [float(np.nanmean(st[key][cols])) for st in stats]
+        full, loo = values[0], values[1:]
         out[name] = full
         out[name + "_ci95"] = out[name + "_ci95_low"] = out[name + "_ci95_high"] = None
-        n = len(parts)
         if n < 2 or not (math.isfinite(full) and full > 0):
             continue
-        loo = [stat(np.concatenate([parts[j] for j in range(n) if j != i])) for i in range(n)]
         if not all(math.isfinite(x) and x > 0 for x in loo):
             continue
         ps = n * math.log(full) - (n - 1) * np.log(loo)
