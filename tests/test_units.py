@@ -179,6 +179,34 @@ def test_writer_resume_truncates_to_checkpoint(tmp_path):
         assert f["orifice_crossings/id"][:].tolist() == [5, 6, 7]      # no gap, no duplicate
 
 
+def test_writer_flush_failing_part_way_keeps_columns_even(tmp_path):
+    """A flush that fails after some columns of a table are written is retried whole."""
+    path = tmp_path / "samples.h5"
+    w = _writer(path)
+    w.add_row("snapshot_index", step=1, time=0.1, start=0, count=3)
+    w.flush()
+    w.add_row("snapshot_index", step=2, time=0.2, start=3, count=3)
+    w._buffers["snapshot_index"]["time"][0] = "not a time"     # planted: the 2nd column's write fails
+    with pytest.raises(ValueError):
+        w.flush()
+    w._buffers["snapshot_index"]["time"][0] = 0.2
+    w.add_row("snapshot_index", step=3, time=0.3, start=6, count=3)
+    w.close({"status": "ok"})
+    with h5py.File(path, "r") as f:
+        g = f["snapshot_index"]
+        assert {c: g[c].shape[0] for c in g} == {"step": 3, "time": 3, "start": 3, "count": 3}
+        assert g["step"][:].tolist() == [1, 2, 3] and g["start"][:].tolist() == [0, 3, 6]
+
+
+def test_writer_rejects_a_bad_value_before_buffering_it(tmp_path):
+    w = _writer(tmp_path / "s.h5")
+    with pytest.raises(TypeError, match="snapshot_index, column step"):
+        w.add_row("snapshot_index", step=None, time=0.1, start=0, count=3)
+    assert w.pending("snapshot_index") == 0          # nothing of the bad row kept
+    w.add_row("snapshot_index", step=1, time=0.1, start=0, count=3)
+    w.close()
+
+
 def test_writer_rejects_wrong_columns(tmp_path):
     w = _writer(tmp_path / "s.h5")
     with pytest.raises(KeyError):

@@ -48,6 +48,7 @@ class SampleWriter:
             self.tables = [t for t in self.tables if t != "ring_samples"]
         self._buffers: Dict[str, Dict[str, list]] = {t: {c: [] for c in schema.TABLES[t]["columns"]}
                                                      for t in self.tables}
+        self._committed: Dict[str, int] = {}
         if _resume_file is not None:
             self.f = _resume_file
             return
@@ -128,11 +129,14 @@ class SampleWriter:
 
     # -- appending --------------------------------------------------------------------------
     def add_row(self, table: str, **values) -> None:
+        """Buffer one row; every value is checked against its column's type before any is kept."""
         buf = self._buffers[table]
         if set(values) != set(buf):
             missing = set(buf) - set(values)
             extra = set(values) - set(buf)
             raise KeyError(f"table {table}: missing columns {sorted(missing)}, unknown {sorted(extra)}")
+        for c, v in values.items():
+            _check_value(table, c, v)
         for c, v in values.items():
             buf[c].append(v)
 
@@ -155,20 +159,39 @@ class SampleWriter:
         return {t: int(self.f[t][next(iter(schema.TABLES[t]["columns"]))].shape[0]) for t in self.tables}
 
     def flush(self) -> None:
+        """Append every table's buffered rows to disk, one table at a time, all-or-nothing.
+
+        Each table's columns are written to the rows ``[n_disk, n_disk + n_new)`` where
+        ``n_disk`` is the table's committed length; the buffers are cleared only after every
+        column of the table is written. A flush that fails part-way (an HDF5 error, a bad value)
+        therefore leaves the buffers intact, and the next flush rewrites the same rows: the
+        columns of a table never end up with different lengths.
+        """
         for t, buf in self._buffers.items():
-            n_new = len(next(iter(buf.values())))
+            lengths = {c: len(rows) for c, rows in buf.items()}
+            n_new = max(lengths.values()) if lengths else 0
             if n_new == 0:
                 continue
+            if len(set(lengths.values())) > 1:
+                raise RuntimeError(f"table {t}: buffered columns of unequal length {lengths}")
+            n_disk = self._committed_rows(t)
             for c, rows in buf.items():
                 ds = self.f[t][c]
-                n0 = ds.shape[0]
-                ds.resize((n0 + n_new,) + ds.shape[1:])
+                ds.resize((n_disk + n_new,) + ds.shape[1:])
                 if ds.dtype.kind == "O":
-                    ds[n0:] = np.array(rows, dtype=object)
+                    ds[n_disk:n_disk + n_new] = np.array(rows, dtype=object)
                 else:
-                    ds[n0:] = np.asarray(rows, dtype=ds.dtype)
+                    ds[n_disk:n_disk + n_new] = np.asarray(rows, dtype=ds.dtype)
+            for rows in buf.values():
                 rows.clear()
+            self._committed[t] = n_disk + n_new
         self.f.flush()
+
+    def _committed_rows(self, table: str) -> int:
+        """Rows of ``table`` fully written (every column); the shortest column on first use."""
+        if table not in self._committed:
+            self._committed[table] = min(int(self.f[table][c].shape[0]) for c in schema.TABLES[table]["columns"])
+        return self._committed[table]
 
     def close(self, final_provenance: Optional[Dict[str, object]] = None) -> None:
         """Flush, leave SWMR mode, write the final status attributes, close."""
@@ -181,6 +204,19 @@ class SampleWriter:
             with h5py.File(self.path, "r+") as f:
                 for k, v in final_provenance.items():
                     f["provenance"].attrs[k] = v if v is not None else "null"
+
+
+def _check_value(table: str, column: str, value) -> None:
+    """Raise a clear error if ``value`` cannot be stored in ``table/column``."""
+    dt = schema.TABLES[table]["columns"][column][0]
+    if dt == "str":
+        if not isinstance(value, (str, bytes)):
+            raise TypeError(f"table {table}, column {column}: expected a string, got {type(value).__name__} {value!r}")
+        return
+    try:
+        np.asarray(value, dtype=np.dtype(dt))
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"table {table}, column {column}: value {value!r} is not {dt}: {exc}") from None
 
 
 def _rewrite_after_crash(path: str) -> None:
