@@ -16,6 +16,12 @@
 #   ./run_all.sh waves      density waves: the long-tube campaign (campaigns/long_tube.table, 4 flow
 #                           rates, resumable, ~55 min on 2 cores) + wave table and figures -> docs/waves/
 #
+#   ./run_all.sh thesis [FIGURE ...]
+#                           the thesis' run cases at scaled cost (drivers/thesis.py): resumable groups of
+#                           <= ~1 CPU-h cases, records + figure map in docs/thesis/ (all figures: ~40 CPU-h;
+#                           FIGURE: stiffness friction_pp friction_pw beverloo_tube_diameter profiles
+#                           beverloo_particle_size contacts janssen)
+#
 #   ./run_all.sh calibrate  angle of repose -> p-p friction, p-w friction tuning, sensitivity;
 #                           writes runs/calibration/material.json, which later sweeps then use
 #
@@ -107,6 +113,9 @@ case "$mode" in
     calibrate)
         # both calibrations at the reduced scale (<= 30 min here); docs/calibration.md: full scale
         check_deps; calibration/run_calibration.sh "${OUT:-runs/calibration}" ;;
+    thesis)
+        # the thesis' figures at scaled cost -> docs/thesis/ (README.md: the figure map)
+        shift; check_deps; "$PY" -m drivers.thesis run "$@" --jobs "$JOBS" --out "${OUT:-runs/thesis}" ;;
     study)
         # speed against accuracy: one factor at a time, 2 parallel yade-batch jobs; -> docs/study.*
         check_deps; "$PY" -m drivers.study --out "${OUT:-runs/study}" --jobs "$JOBS" --docs docs ;;
@@ -137,5 +146,5 @@ case "$mode" in
     sweep)
         check_deps; preset=${2:?usage: ./run_all.sh sweep PRESET [OUT]}; sweep "$preset" "${3:-runs/$preset}" ;;
     *)
-        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], campaign TABLE, calibrate, study, bench, reservoir, scaling, verify, waves, check" >&2; exit 2 ;;
+        echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], campaign TABLE, calibrate, thesis [FIGURE], study, bench, reservoir, scaling, verify, waves, check" >&2; exit 2 ;;
 esac

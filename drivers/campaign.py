@@ -427,19 +427,25 @@ def collect(table: str, state: Optional[str] = None) -> int:
 
 
 # ------------------------------------------------------------------------------ SLURM
-def cost_estimate(case: Case) -> Dict[str, float]:
-    """Rough particle count and CPU seconds of one line (fill + discharge) for --time/--mem."""
+def particles_and_time_step(p: Dict[str, object]) -> Dict[str, float]:
+    """Expected particle count (phi = 0.6 of the filled volume) and time step of a parameter set."""
     from tubeflow.domain import Domain
     from tubeflow.timestep import choose_time_step, free_fall_velocity
-    p = case.params
     d = P.derived(p)
     dom = Domain.from_params(p, d)
     n = 0.6 * dom.volume(d["fill_top"]) / (math.pi * p["particle_diameter"] ** 3 / 6)
     dt = choose_time_step(0.5 * p["particle_diameter"], p["young_modulus"], p["poisson_ratio"], p["density"],
                           p["impact_velocity"] or free_fall_velocity(d["characteristic_fall_height"]),
                           p["dt_safety"])["dt"]
-    steps = (p["fill_rounds"] * 0.15 + p["discharge_time_max"]) / dt
-    return dict(particles=n, cpu_seconds=n * steps / 1.5e5 + 60.0)   # 1.5e5 particle-steps/s: slow node
+    return dict(particles=n, dt=dt)
+
+
+def cost_estimate(case: Case) -> Dict[str, float]:
+    """Rough particle count and CPU seconds of one line (fill + discharge) for --time/--mem."""
+    p = case.params
+    e = particles_and_time_step(p)
+    steps = (p["fill_rounds"] * 0.15 + p["discharge_time_max"]) / e["dt"]
+    return dict(particles=e["particles"], cpu_seconds=e["particles"] * steps / 1.5e5 + 60.0)   # 1.5e5 particle-steps/s: slow node
 
 
 def write_slurm(table: str, state: Optional[str] = None, time_limit: Optional[str] = None,

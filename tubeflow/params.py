@@ -212,6 +212,21 @@ PRESETS: Dict[str, Dict[str, Any]] = {
         wall_segments=25, facets_per_circle=48, sample_interval=0.002, snapshot_interval=0.02,
         discharge_time_max=5.0, settle_time_max=2.0,
     ),
+    # The thesis' run cases at scaled cost (issue 11, drivers/thesis.py): Table 4.1's material
+    # (rolling friction 0.001) with E softened to 2 MPa (docs/study.md: the flow rate converged
+    # at 2 MPa at D/d = 8; the campaign's 'stiffness' figure checks it at d = 600 um), the
+    # study's recirculating short tube (L = 2 D under a 0.5 D head: the flow rate needs L >= 2 D).
+    # Base: d = 600 um (the thesis' largest and cheapest size) in the 7.747 mm tube; the groups
+    # of drivers.thesis set d, D, L, the facets, the friction and the orifice, and each case's
+    # time budget (discharge_time_max, warm-up and window turnovers from the CPU-hour budget).
+    # One turnover of warm-up, >= 2 turnovers of window where the budget allows, +-3 %.
+    "thesis_scaled": dict(
+        THESIS_MATERIAL, particle_diameter=0.0006, young_modulus=2.0e6,
+        tube_diameter=0.007747, tube_length=0.015494, reservoir="tube", reservoir_height=0.0038735,
+        feed="recirculate", fill_collapse_time=0.1, facets_per_circle=32, wall_segments=4,
+        orifice_diameters=[0.0036], warmup_turnovers=1.0, target_ci95_fraction=0.03, min_discharge_time=0.5,
+        min_window_turnovers=2.0, discharge_time_max=3.0, snapshot_interval=0.1, checkpoint_interval=0.25,
+    ),
     # The speed/accuracy study's reference (drivers.study): D/d = 8, one orifice D_o/d = 5, the
     # precision machinery (recirculating feed under a 0.5 D straight head, one-turnover warm-up,
     # >= 2 s and >= 2 turnovers of window, stop at +-3 %), so that every case's effect is resolved.

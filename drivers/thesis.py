@@ -1,0 +1,412 @@
+"""The thesis' own regime at scaled cost (issue 11): its run cases as resumable groups, each
+thesis figure one command, compact results committed under ``docs/thesis/``.
+
+    /usr/bin/python3 -m drivers.thesis run [FIGURE ...] [--jobs 2] [--out runs/thesis]
+                                           [--docs docs/thesis] [--scale thesis|tiny] [--groups G,...]
+    /usr/bin/python3 -m drivers.thesis plan [FIGURE ...]     (cases, budgets, cost estimates; runs nothing)
+    /usr/bin/python3 -m drivers.thesis map                   (the figure map from the stored records only)
+    (./run_all.sh thesis [FIGURE] calls ``run``)
+
+The system is the thesis' (section 4.2.3): d = 600 / 475 / 300 um in the 7.747 mm tube, tubes of
+5 / 7.747 / 10.922 mm at d = 600 um, Table 4.1's material with E softened (the ``thesis_scaled``
+preset), the recirculating short tube for the flow rate and the profiles, the thesis' 75 mm tube
+for the wall stress. A *group* is one filled state and its orifices (one table for
+:mod:`drivers.campaign`, which fills once, skips finished cases and resumes killed ones); a
+*case* is one orifice's discharge, given a time budget of ``case_cpu_hours`` (default 1) at the
+measured speed (:data:`SPEED_PARTICLE_STEPS`): the budget sets ``discharge_time_max``, and the
+warm-up and minimum window are one and two inventory turnovers where the budget holds them,
+less where it does not (the record says how many turnovers its window held).
+
+Each finished case leaves a compact record ``docs/thesis/cases/GROUP/orifice_X.json``: postproc's
+per-run record (:func:`postproc.report.run_record`: flow rate, packing, profile fit, shear band,
+wall stress / Janssen, contacts), the run's cost, and the hash of its parameters; a record is
+reused (the case not re-run) only for the same parameters, so the campaign can be completed
+piecewise on fresh machines. :mod:`drivers.thesis_map` builds the figure map
+(``docs/thesis/README.md``) from the records alone.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import os
+import shutil
+import sys
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Sequence
+
+os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")   # as drivers.campaign: SWMR readers need no locks
+
+from drivers import campaign  # noqa: E402
+from tubeflow import params as P  # noqa: E402
+from tubeflow.provenance import git_commit  # noqa: E402
+from tubeflow.runfiles import orifice_run_name, write_json  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DOCS = os.path.join(ROOT, "docs", "thesis")
+PRESET = "thesis_scaled"
+#: particle-steps per CPU second of one job of the discharge scene on this machine (the study's
+#: reference runs, 864 particles, 2.17e5 beside other jobs on 2026-12-17): sets the time budgets
+SPEED_PARTICLE_STEPS = 2.0e5
+#: every run's per-run analyses (postproc.report.run_record steps)
+RECORD_STEPS = ("flowrate", "tube_packing", "velocity", "walls", "contacts")
+#: Table 4.1's Young's modulus: the thesis-faithful cost comparison
+THESIS_YOUNG_MODULUS = 75.8e9
+#: Beverloo estimate for planning only (C, k of the quick sweep): the expected flow rate of a case
+PLAN_C, PLAN_K = 0.6, 1.5
+SCALES = ("thesis", "tiny")
+
+
+class ThesisError(ValueError):
+    """Bad input to the thesis driver (unknown figure or group, bad budget)."""
+
+
+def facets_for(tube_diameter: float, particle_diameter: float, max_sagitta: float = 0.035) -> int:
+    """Facets per circle so that a facet's flat lies at most ``max_sagitta`` d inside the circle:
+    R (1 - cos(pi / n)) <= max_sagitta d, rounded up to a multiple of 8. The study converged at
+    24 facets for D/d = 8 (sagitta 0.034 d) and not at 12 (0.136 d: wall stress -17 %); the
+    thesis' smaller particles need more facets for the same wall smoothness."""
+    R = 0.5 * tube_diameter
+    n = math.pi / math.acos(1.0 - max_sagitta * particle_diameter / R)
+    return int(8 * math.ceil(n / 8.0 - 1e-9))
+
+
+def orifice_set(tube_diameter: float, particle_diameter: float, n: int, lo_d: float = 4.0,
+                hi_fraction: float = 0.93) -> List[float]:
+    """``n`` orifices from D_o = lo_d d up to hi_fraction D (past un-choking: the thesis saw it at
+    D_o / D = 0.90 and 0.92), rounded to 0.1 mm."""
+    lo, hi = lo_d * particle_diameter, hi_fraction * tube_diameter
+    return [round((lo + (hi - lo) * k / (n - 1)) * 1e4) / 1e4 for k in range(n)]
+
+
+def short_tube(D: float, d: float) -> Dict[str, object]:
+    """The short recirculating tube of a flow-rate group: L = 2 D under a 0.5 D head."""
+    return dict(tube_diameter=D, tube_length=2.0 * D, reservoir_height=0.5 * D, particle_diameter=d,
+                facets_per_circle=facets_for(D, d))
+
+
+@dataclass
+class Group:
+    """One filled state (overrides on the ``thesis_scaled`` preset) and its orifices."""
+    name: str
+    label: str
+    overrides: Dict[str, object]
+    orifices: List[float]
+    case_cpu_hours: float = 1.0
+    long_tube: bool = False          # Janssen tube: warm-up by time (a turnover is longer than the run)
+    notes: str = ""
+
+    def params(self, orifice: float, scale: str = "thesis") -> Dict[str, object]:
+        over = dict(self.overrides)
+        if scale == "tiny":
+            over.update(TINY)
+        over["orifice_diameters"] = [orifice]
+        return P.resolve(PRESET, over)
+
+
+#: the tiny scale of every group (tests): d = 1 mm in a 6 mm tube, seconds per case
+TINY = dict(particle_diameter=0.001, tube_diameter=0.006, tube_length=0.008, reservoir_height=0.003,
+            facets_per_circle=12, wall_segments=2, young_modulus=5e6, fill_rounds=2, settle_time_max=0.3,
+            warmup_turnovers=0.0, warmup_time=0.05, min_window_turnovers=0.0, min_discharge_time=0.1,
+            target_ci95_fraction=0.0, sample_interval=0.01, snapshot_interval=0.0, checkpoint_interval=0.0,
+            clog_time=0.15, rolling_friction_pp=0.0, rolling_friction_pw=0.0)
+TINY_ORIFICES = [0.0032, 0.0038, 0.0044]
+TINY_DISCHARGE_TIME = 0.25
+
+
+def _groups() -> Dict[str, Group]:
+    g: Dict[str, Group] = {}
+
+    def add(grp: Group) -> None:
+        g[grp.name] = grp
+
+    # Beverloo curves: three tubes at d = 600 um, three particle sizes in the 7.747 mm tube
+    for D, n in ((0.005, 8), (0.007747, 9), (0.010922, 10)):
+        add(Group(f"D{D * 1e6:.0f}_d600", f"D = {D * 1e3:g} mm, d = 600 um", short_tube(D, 0.0006),
+                  orifice_set(D, 0.0006, n)))
+    for d in (0.000475, 0.0003):
+        add(Group(f"D7747_d{d * 1e6:.0f}", f"D = 7.747 mm, d = {d * 1e6:.0f} um", short_tube(0.007747, d),
+                  orifice_set(0.007747, d, 9)))
+    # friction sweeps at the cheapest system (d = 600 um in the 5 mm tube, D/d = 8.3): three
+    # choked orifices each, C with k held at the base group's free-fit k
+    base = short_tube(0.005, 0.0006)
+    fr_orifices = [0.0027, 0.0034, 0.004]          # three of the base group's choked orifices
+    for mu in (0.1, 0.3, 0.7, 0.9):
+        add(Group(f"D5000_d600_fpw{mu:g}", f"mu_pw = {mu:g} (mu_pp 0.8)", dict(base, friction_pw=mu), fr_orifices))
+    for mu in (0.3, 0.55):
+        add(Group(f"D5000_d600_fpp{mu:g}", f"mu_pp = {mu:g} (mu_pw 0.5)", dict(base, friction_pp=mu), fr_orifices))
+    # the stiffness check at this scale: 2 vs 20 MPa, one orifice, three fills each
+    for E in (2e6, 2e7):
+        for seed in (1, 2, 3):
+            add(Group(f"D5000_d600_E{E:.0e}_s{seed}".replace("+0", ""), f"E = {E / 1e6:g} MPa, seed {seed}",
+                      dict(base, young_modulus=E, seed=seed), [0.0034]))
+    # the wall stress along the thesis' 75 mm tube (Janssen), d = 600 um, two flow rates
+    jan = dict(short_tube(0.007747, 0.0006), tube_length=0.075, wall_segments=25)
+    add(Group("D7747_d600_L75", "D = 7.747 mm, L = 75 mm, d = 600 um", jan, [0.0036, 0.0054], long_tube=True,
+              case_cpu_hours=2.0, notes="2 CPU-h per case (checkpointed every 0.25 s, so a killed case resumes): "
+                                        "1 CPU-h holds 0.37 s, too short a window after the 0.25 s warm-up"))
+    return g
+
+
+GROUPS: Dict[str, Group] = _groups()
+
+#: thesis figure -> the groups it needs (``./run_all.sh thesis FIGURE``)
+FIGURES: Dict[str, List[str]] = {
+    "stiffness": [n for n in GROUPS if "_E" in n],
+    "beverloo_tube_diameter": ["D5000_d600", "D7747_d600", "D10922_d600"],
+    "beverloo_particle_size": ["D7747_d600", "D7747_d475", "D7747_d300"],
+    "friction_pw": ["D5000_d600"] + [n for n in GROUPS if "_fpw" in n],
+    "friction_pp": ["D5000_d600"] + [n for n in GROUPS if "_fpp" in n],
+    "janssen": ["D7747_d600_L75"],
+    "profiles": ["D5000_d600", "D7747_d600", "D10922_d600"],
+    "contacts": ["D7747_d600", "D7747_d475", "D7747_d300"],
+}
+#: the order ``./run_all.sh thesis`` runs the figures in (cheapest first)
+FIGURE_ORDER = ("stiffness", "friction_pp", "friction_pw", "beverloo_tube_diameter", "profiles",
+                "beverloo_particle_size", "contacts", "janssen")
+
+
+def figure_groups(figures: Sequence[str]) -> List[str]:
+    """The groups of ``figures`` (in order, each once); raises ThesisError for an unknown figure."""
+    out: List[str] = []
+    for f in figures:
+        if f not in FIGURES:
+            raise ThesisError(f"unknown figure {f!r}; allowed: {', '.join(FIGURES)}")
+        out += [g for g in FIGURES[f] if g not in out]
+    return out
+
+
+# ---------------------------------------------------------------------------------- budgets
+def plan_case(group: Group, orifice: float, scale: str = "thesis") -> Dict[str, object]:
+    """The case's parameters with its time budget, and its cost estimate.
+
+    Budget: t_max = case_cpu_hours * 3600 s * SPEED / (N / dt) simulated seconds. The expected
+    turnover T = M / W (inventory M = N m, W from Beverloo with C = 0.6, k = 1.5) sets the
+    warm-up (one turnover, at most 30 % of t_max) and the minimum window (two turnovers, at most
+    60 % of t_max); the long tube warms up for a fixed 0.25 s instead (its turnover is longer
+    than any affordable run; the opening's dilation front has crossed 75 mm by then).
+    """
+    p = group.params(orifice, scale)
+    est = campaign.particles_and_time_step(p)
+    n, dt = est["particles"], est["dt"]
+    d = p["particle_diameter"]
+    m = p["density"] * math.pi * d ** 3 / 6.0
+    rho_b = 0.6 * p["density"]
+    w_plan = PLAN_C * rho_b * math.sqrt(9.81) * max(orifice - PLAN_K * d, 0.5 * d) ** 2.5
+    turnover = n * m / w_plan
+    over = {}
+    if scale == "tiny":
+        over.update(discharge_time_max=TINY_DISCHARGE_TIME)
+        t_max = TINY_DISCHARGE_TIME
+    else:
+        t_max = group.case_cpu_hours * 3600.0 * SPEED_PARTICLE_STEPS * dt / n
+        t_max = float(min(t_max, 12.0))
+        if group.long_tube:
+            over.update(warmup_turnovers=0.0, warmup_time=0.25, min_window_turnovers=0.0, target_ci95_fraction=0.0,
+                        min_discharge_time=0.0)
+        else:
+            over.update(warmup_turnovers=round(min(1.0, 0.3 * t_max / turnover), 3),
+                        min_window_turnovers=round(min(2.0, 0.6 * t_max / turnover), 3))
+        over["discharge_time_max"] = round(t_max, 3)
+    params = group.params(orifice, scale)
+    params.update(over)
+    params = P.resolve(PRESET, {k: v for k, v in params.items()})
+    # expected simulated time: the warm-up and the minimum window (the +-3 % target is usually met by
+    # then), at least min_discharge_time, at most the budget
+    if scale == "tiny" or group.long_tube:
+        t_expected = t_max
+    else:
+        t_expected = min(t_max, max(p["min_discharge_time"],
+                                    (over["warmup_turnovers"] + over["min_window_turnovers"]) * turnover))
+    cpu = n * (t_expected / dt) / SPEED_PARTICLE_STEPS
+    return dict(group=group.name, orifice_diameter=orifice, params=params, explicit=dict(group.overrides,
+                **(TINY if scale == "tiny" else {}), orifice_diameters=[orifice], **over),
+                particles=n, dt=dt, t_max=t_max, t_expected=t_expected, expected_turnover=turnover, cpu_seconds_estimate=cpu,
+                thesis_stiffness_cpu_seconds_estimate=cpu * math.sqrt(THESIS_YOUNG_MODULUS / p["young_modulus"]))
+
+
+def params_hash(params: Dict[str, object]) -> str:
+    """Hash of every parameter of a case: a stored record is reused only for exactly these."""
+    return hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+# ---------------------------------------------------------------------------------- records
+def record_path(records: str, group: str, orifice: float) -> str:
+    return os.path.join(records, group, orifice_run_name(orifice) + ".json")
+
+
+def load_record(records: Optional[str], plan: Dict[str, object]) -> Optional[Dict[str, object]]:
+    """The committed record of a case if it was made with the same parameters, else None."""
+    if not records:
+        return None
+    path = record_path(records, plan["group"], plan["orifice_diameter"])
+    if not os.path.exists(path):
+        return None
+    with open(path) as fh:
+        rec = json.load(fh)
+    return rec if rec.get("params_hash") == params_hash(plan["params"]) else None
+
+
+def _compact(record: Dict[str, object]) -> Dict[str, object]:
+    """postproc's run record without machine paths and raw data tables."""
+    return {k: v for k, v in record.items() if k not in ("folder", "sweep", "data")}
+
+
+def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
+    """The compact record of one finished run folder: summary, postproc's run record, cost."""
+    from postproc.report import run_record
+    with open(os.path.join(run_dir, "summary.json")) as fh:
+        s = json.load(fh)
+    rec: Dict[str, object] = dict(group=plan["group"], orifice_diameter=plan["orifice_diameter"],
+                                  params_hash=params_hash(plan["params"]), git_commit=git_commit(),
+                                  status=s["status"], stop_reason=s.get("stop_reason"), message=s.get("message", ""))
+    cost = {k: s.get(k) for k in ("n_inserted", "dt", "t_simulated", "cpu_seconds_per_simulated_second",
+                                  "particle_steps_per_second", "max_overlap_fraction", "wall_seconds")}
+    cps, t = cost.get("cpu_seconds_per_simulated_second"), cost.get("t_simulated")
+    cost["cpu_seconds"] = cps * t if cps is not None and t is not None else None
+    if cost["cpu_seconds"] is not None:
+        # like for like: the same particles and simulated time at Table 4.1's stiffness, where the
+        # Rayleigh step (eq. 18) is sqrt(E_thesis / E) shorter
+        cost["thesis_stiffness_cpu_seconds"] = cost["cpu_seconds"] * math.sqrt(THESIS_YOUNG_MODULUS /
+                                                                              plan["params"]["young_modulus"])
+    fill = os.path.join(os.path.dirname(run_dir), "fill", "summary.json")
+    if os.path.exists(fill):
+        with open(fill) as fh:
+            cost["fill_wall_seconds"] = json.load(fh).get("wall_seconds")
+    rec["cost"] = cost
+    rec["plan"] = {k: plan[k] for k in ("particles", "dt", "t_max", "t_expected", "expected_turnover",
+                                        "cpu_seconds_estimate")}
+    rec["young_modulus"] = plan["params"]["young_modulus"]
+    rec["friction_pp"], rec["friction_pw"] = plan["params"]["friction_pp"], plan["params"]["friction_pw"]
+    rec["seed"] = plan["params"]["seed"]
+    if s["status"] == "ok" and s.get("steady_window"):
+        rec["run"] = _compact(run_record(run_dir, RECORD_STEPS))
+        win = rec["run"].get("steady_window") or [0.0, 0.0]
+        w = rec["run"].get("mass_flow_rate")
+        inventory = (s.get("n_inserted") or 0) * plan["params"]["density"] * math.pi * plan["params"]["particle_diameter"] ** 3 / 6
+        rec["window_turnovers"] = (w * (win[1] - win[0]) / inventory) if w and inventory else None
+    return rec
+
+
+# ---------------------------------------------------------------------------------- running
+def write_group_table(plans: List[Dict[str, object]], out: str, path: str) -> None:
+    """A campaign table (yade-batch format) with one line per case of one group."""
+    keys = sorted({k for pl in plans for k in pl["explicit"]})
+    with open(path, "w") as fh:
+        fh.write("# generated by drivers.thesis: one group, one fill, one line per orifice\n")
+        fh.write(" ".join(["description", "preset", "out", "stage"] + keys) + "\n")
+        for pl in plans:
+            row = [f"{pl['group']}_{orifice_run_name(pl['orifice_diameter'])}", repr(PRESET), repr(out), "'discharge'"]
+            for k in keys:
+                v = pl["explicit"].get(k, pl["params"][k])
+                row.append(repr(v).replace(" ", ""))
+            fh.write(" ".join(row) + "\n")
+
+
+def run(figures: Sequence[str], out_root: str, jobs: int = 2, records: Optional[str] = DOCS + "/cases",
+        scale: str = "thesis", only_groups: Optional[Sequence[str]] = None) -> int:
+    """Run the groups of ``figures`` (skipping cases with a stored record), record every finished
+    case. Returns 0 when every case has a record, 1 otherwise."""
+    names = figure_groups(figures)
+    if only_groups:
+        unknown = [g for g in only_groups if g not in GROUPS]
+        if unknown:
+            raise ThesisError(f"unknown group(s) {unknown}; allowed: {', '.join(GROUPS)}")
+        names = [g for g in names if g in only_groups] or list(only_groups)
+    missing = 0
+    for name in names:
+        grp = GROUPS[name]
+        plans = [plan_case(grp, o, scale) for o in (TINY_ORIFICES if scale == "tiny" else grp.orifices)]
+        out = os.path.join(out_root, name)
+        todo = [pl for pl in plans if load_record(records, pl) is None]
+        if not todo:
+            print(f"[thesis] {name}: every case has a stored record", flush=True)
+            continue
+        os.makedirs(out, exist_ok=True)
+        table = os.path.join(out, "cases.table")
+        write_group_table(todo, out, table)
+        est = sum(pl["cpu_seconds_estimate"] for pl in todo)
+        print(f"[thesis] {name}: {len(todo)} case(s), ~{len(todo) and todo[0]['particles']:.0f} particles, "
+              f"estimate {est / 3600:.2f} CPU-h", flush=True)
+        campaign.run(table, jobs=jobs, state=os.path.join(out, "campaign"))
+        for pl in todo:
+            run_dir = os.path.join(out, orifice_run_name(pl["orifice_diameter"]))
+            if not os.path.exists(os.path.join(run_dir, "summary.json")):
+                missing += 1
+                print(f"[thesis] {name} {orifice_run_name(pl['orifice_diameter'])}: no summary (see the campaign logs)",
+                      flush=True)
+                continue
+            rec = make_record(run_dir, pl)
+            if records:
+                path = record_path(records, name, pl["orifice_diameter"])
+                os.makedirs(os.path.dirname(path), exist_ok=True)
+                write_json(path, rec)
+            print(f"[thesis] {name} {orifice_run_name(pl['orifice_diameter'])}: {rec['status']}"
+                  + (f", W = {rec['run']['mass_flow_rate'] * 1e3:.4g} +- {rec['run']['mass_flow_rate_ci95'] * 1e3:.2g} g/s"
+                     if rec.get("run") and rec["run"].get("mass_flow_rate") else ""), flush=True)
+    return 1 if missing else 0
+
+
+def plan_table(figures: Sequence[str], scale: str = "thesis", records: Optional[str] = DOCS + "/cases") -> List[Dict[str, object]]:
+    """One row per case of ``figures``: budget, estimate, and whether a record is stored."""
+    rows = []
+    for name in figure_groups(figures):
+        grp = GROUPS[name]
+        for o in (TINY_ORIFICES if scale == "tiny" else grp.orifices):
+            pl = plan_case(grp, o, scale)
+            rows.append(dict(group=name, orifice_diameter=o, particles=round(pl["particles"]), dt=pl["dt"],
+                             t_max=pl["t_max"], expected_turnover=pl["expected_turnover"],
+                             warmup_turnovers=pl["params"]["warmup_turnovers"],
+                             min_window_turnovers=pl["params"]["min_window_turnovers"],
+                             cpu_hours_estimate=pl["cpu_seconds_estimate"] / 3600,
+                             thesis_stiffness_cpu_hours_estimate=pl["thesis_stiffness_cpu_seconds_estimate"] / 3600,
+                             stored=load_record(records, pl) is not None))
+    return rows
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="python3 -m drivers.thesis", description=__doc__.splitlines()[0])
+    ap.add_argument("command", choices=("run", "plan", "map"))
+    ap.add_argument("figures", nargs="*", help=f"figures (default: all): {', '.join(FIGURE_ORDER)}")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--out", default=os.path.join(ROOT, "runs", "thesis"))
+    ap.add_argument("--docs", default=None, help="where records, the figure map and figures go "
+                    "(default docs/thesis; with --scale tiny OUT/docs, so test-size records never mix with the campaign's)")
+    ap.add_argument("--scale", default="thesis", choices=SCALES, help="'tiny': every group at test size (seconds)")
+    ap.add_argument("--groups", default="", help="comma-separated groups to run (default: the figures' groups)")
+    args = ap.parse_args(argv)
+    figures = args.figures or list(FIGURE_ORDER)
+    if args.docs is None:
+        args.docs = DOCS if args.scale == "thesis" else os.path.join(args.out, "docs")
+    if args.jobs < 1:
+        print(f"[thesis] --jobs {args.jobs}: allowed range [1, +inf)", file=sys.stderr)
+        return 2
+    records = os.path.join(args.docs, "cases") if args.docs else None
+    try:
+        if args.command == "plan":
+            rows = plan_table(figures, args.scale, records)
+            for r in rows:
+                print(f"{r['group']:<24s} D_o {r['orifice_diameter'] * 1e3:5.2f} mm  N {r['particles']:6d}  "
+                      f"t_max {r['t_max']:5.2f} s  turnover {r['expected_turnover']:5.2f} s  "
+                      f"warm-up {r['warmup_turnovers']:.2f}  window >= {r['min_window_turnovers']:.2f} turnovers  "
+                      f"{r['cpu_hours_estimate']:5.2f} CPU-h (E 75.8 GPa: {r['thesis_stiffness_cpu_hours_estimate']:7.1f})"
+                      f"  {'stored' if r['stored'] else ''}")
+            todo = [r for r in rows if not r["stored"]]
+            print(f"[thesis] {len(rows)} case(s), {len(todo)} to run, estimate "
+                  f"{sum(r['cpu_hours_estimate'] for r in todo):.1f} CPU-h")
+            return 0
+        status = 0
+        if args.command == "run":
+            status = run(figures, args.out, args.jobs, records, args.scale,
+                         [g for g in args.groups.split(",") if g] or None)
+        from drivers.thesis_map import write_map
+        write_map(records, args.docs, scale=args.scale)
+        return status
+    except ThesisError as exc:
+        print(f"[thesis] {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

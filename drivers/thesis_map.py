@@ -1,0 +1,577 @@
+"""The figure map of the thesis campaign (issue 11): every thesis result beside the package's
+number with its 95 % interval and a verdict, built from the stored case records alone.
+
+    /usr/bin/python3 -m drivers.thesis map        (docs/thesis/README.md, results.json, figures)
+
+Inputs: ``docs/thesis/cases/GROUP/orifice_X.json`` (written by :mod:`drivers.thesis`). Every
+number in the table is computed here from those records with postproc's pure functions
+(:func:`postproc.beverloo.beverloo_analysis`, :func:`postproc.beverloo.fit_beverloo_k_fixed`,
+:func:`postproc.trends.weighted_slope`, :func:`tubeflow.stats.one_way_pool`) and stored in
+``results.json`` with the record files it came from; the test suite recomputes it.
+
+Verdicts. A thesis number is quoted to its last digit (C = 0.75 means 0.745 - 0.755): its
+*tolerance* is half that digit. ``reproduced``: the package's 95 % interval overlaps the thesis
+value +- tolerance; ``not reproduced``: it does not (the difference is given); for a trend
+("widens with flow rate"): ``reproduced`` when the slope is distinguishable from 0 with the
+thesis' sign, ``not reproduced`` when distinguishable with the other sign, ``not resolved`` when
+the interval holds 0 (the noise can produce either sign); ``not run`` when a group's records are
+missing (the command and the CPU estimate say what would fill the row); ``not comparable`` when
+the package's setup cannot measure the quantity (the reason is given).
+"""
+from __future__ import annotations
+
+import glob
+import json
+import math
+import os
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+from drivers.thesis import FIGURES, GROUPS, THESIS_YOUNG_MODULUS, plan_table
+from tubeflow.runfiles import write_json
+from tubeflow.stats import one_way_pool, t975
+
+VERDICTS = ("reproduced", "not reproduced", "not resolved", "not run", "not comparable")
+
+
+# ------------------------------------------------------------------------------ loading
+def load_records(records: Optional[str]) -> Dict[str, List[Dict[str, object]]]:
+    """group -> its records (sorted by orifice), each with ``_file`` (path relative to ``records``)."""
+    out: Dict[str, List[Dict[str, object]]] = {}
+    if not records or not os.path.isdir(records):
+        return out
+    for path in sorted(glob.glob(os.path.join(records, "*", "orifice_*.json"))):
+        with open(path) as fh:
+            rec = json.load(fh)
+        rec["_file"] = os.path.relpath(path, records)
+        out.setdefault(rec["group"], []).append(rec)
+    for g in out.values():
+        g.sort(key=lambda r: r["orifice_diameter"])
+    return out
+
+
+def _ok(rec: Dict[str, object]) -> bool:
+    return rec.get("status") == "ok" and bool(rec.get("run")) and rec["run"].get("mass_flow_rate") is not None
+
+
+def _num(x) -> Optional[float]:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+# ------------------------------------------------------------------------------ per group
+def group_beverloo(recs: Sequence[Dict[str, object]], k_fixed: float = 1.5) -> Dict[str, object]:
+    """Eq. 1 fitted to one group's runs (free C, k; C at k = ``k_fixed``; un-choking)."""
+    from postproc.beverloo import beverloo_analysis
+    ok = [r for r in recs if _ok(r)]
+    pts = [dict(orifice_diameter=r["orifice_diameter"], mass_flow_rate=r["run"]["mass_flow_rate"],
+                mass_flow_rate_ci95=r["run"].get("mass_flow_rate_ci95") or float("nan"),
+                mass_flow_rate_dof=r["run"].get("mass_flow_rate_dof"),
+                particle_diameter=r["run"]["particle_diameter"], tube_diameter=r["run"]["tube_diameter"],
+                density=r["run"]["density"],
+                packing_fraction=_num(r["run"].get("packing_fraction")) or float("nan")) for r in ok]
+    files = [r["_file"] for r in ok]
+    if len(pts) < 3:
+        return dict(available=False, reason=f"{len(pts)} ok run(s); the fit needs 3", files=files)
+    try:
+        bev = beverloo_analysis(pts, k_fixed=k_fixed)
+    except ValueError as exc:
+        return dict(available=False, reason=str(exc), files=files)
+    inc = [p["orifice_diameter"] for p in bev["points"] if p["included"]]
+    exc_ = [p["orifice_diameter"] for p in bev["points"] if not p["included"]]
+    keep = ("C", "C_ci95", "k", "k_ci95", "C_k_correlation", "C_k_fixed", "C_k_fixed_ci95", "k_fixed",
+            "chi2_reduced", "dof", "r2", "n_points", "bulk_density", "packing_fraction", "unchoked_orifice_diameter")
+    out = {k: bev.get(k) for k in keep}
+    out.update(available=True, files=files, included_orifices=inc, excluded_orifices=exc_,
+               excluded=bev.get("excluded"),
+               unchoking_bracket=[max(inc) if inc else None, min(exc_) if exc_ else None],
+               points=[{k: p.get(k) for k in ("orifice_diameter", "mass_flow_rate", "mass_flow_rate_ci95",
+                                               "included", "beverloo_prediction", "beverloo_prediction_k_fixed")}
+                       for p in bev["points"]])
+    return out
+
+
+def c_at_k(recs: Sequence[Dict[str, object]], k: float, bulk_density: Optional[float] = None) -> Dict[str, object]:
+    """C of eq. 1 with k held (the friction sweeps: k at the base group's free-fit value)."""
+    from postproc.beverloo import fit_beverloo_k_fixed
+    ok = [r for r in recs if _ok(r)]
+    if len(ok) < 2:
+        return dict(available=False, reason=f"{len(ok)} ok run(s); C at fixed k needs 2")
+    phi = [_num(r["run"].get("packing_fraction")) for r in ok]
+    rho_p = ok[0]["run"]["density"]
+    rho_b = bulk_density or (float(np.mean([x for x in phi if x is not None])) * rho_p if any(phi) else 0.6 * rho_p)
+    try:
+        f = fit_beverloo_k_fixed([r["orifice_diameter"] for r in ok], [r["run"]["mass_flow_rate"] for r in ok],
+                                 [r["run"].get("mass_flow_rate_ci95") or float("nan") for r in ok],
+                                 [r["run"]["particle_diameter"] for r in ok], rho_b, k_fixed=k,
+                                 mass_flow_rate_dof=[r["run"].get("mass_flow_rate_dof") for r in ok])
+    except ValueError as exc:
+        return dict(available=False, reason=str(exc))
+    return dict(available=True, C=f["C"], C_ci95=f["C_ci95"], k=k, n_points=f["n_points"], bulk_density=rho_b,
+                files=[r["_file"] for r in ok])
+
+
+def run_means(recs: Sequence[Dict[str, object]], path: Sequence[str], only: Optional[Sequence[float]] = None) -> Dict[str, object]:
+    """Mean over a group's ok runs of one per-run quantity, 95 % interval from their scatter
+    (t_{0.975, n-1} s / sqrt(n)); with one run, that run's own interval."""
+    vals, cis, files = [], [], []
+    for r in recs:
+        if not _ok(r) or (only is not None and r["orifice_diameter"] not in only):
+            continue
+        v, ci = r["run"], r["run"]
+        for k in path[:-1]:
+            v = (v or {}).get(k)
+            ci = (ci or {}).get(k)
+        x = _num((v or {}).get(path[-1]))
+        if x is None:
+            continue
+        vals.append(x)
+        cis.append(_num((ci or {}).get(path[-1] + "_ci95")))
+        files.append(r["_file"])
+    if not vals:
+        return dict(available=False, reason="no run with this quantity")
+    n = len(vals)
+    if n == 1:
+        return dict(available=cis[0] is not None, value=vals[0], ci95=cis[0], n=1, files=files,
+                    reason=None if cis[0] is not None else "one run, no interval")
+    return dict(available=True, value=float(np.mean(vals)), ci95=float(t975(n - 1) * np.std(vals, ddof=1) / math.sqrt(n)),
+                n=n, files=files, min=float(min(vals)), max=float(max(vals)))
+
+
+def trend(recs: Sequence[Dict[str, object]], y_path: Sequence[str], x_path: Sequence[str] = ("mass_flow_rate",),
+          only: Optional[Sequence[float]] = None) -> Dict[str, object]:
+    """Weighted slope of a per-run quantity against another (postproc.trends.weighted_slope)."""
+    from postproc.trends import weighted_slope
+    xs, ys, cis, files = [], [], [], []
+    for r in recs:
+        if not _ok(r) or (only is not None and r["orifice_diameter"] not in only):
+            continue
+        def get(path, suffix=""):
+            v = r["run"]
+            for k in path[:-1]:
+                v = (v or {}).get(k)
+            return _num((v or {}).get(path[-1] + suffix))
+        x, y, ci = get(x_path), get(y_path), get(y_path, "_ci95")
+        if x is None or y is None:
+            continue
+        xs.append(x)
+        ys.append(y)
+        cis.append(ci if ci is not None else float("nan"))
+        files.append(r["_file"])
+    if len(xs) < 3:
+        return dict(available=False, reason=f"{len(xs)} run(s) with the quantity; a slope needs 3")
+    s = weighted_slope(xs, ys, cis if all(math.isfinite(c) for c in cis) else None)
+    return dict(available=True, slope=s["slope"], slope_ci95=s["slope_ci95"], n=len(xs), files=files)
+
+
+# ------------------------------------------------------------------------------ verdicts
+def value_verdict(value, ci95, thesis, tolerance) -> Dict[str, object]:
+    """Package value +- ci95 against thesis +- tolerance (module docstring)."""
+    diff = value - thesis
+    overlap = abs(diff) <= ci95 + tolerance
+    return dict(verdict="reproduced" if overlap else "not reproduced", difference=diff, difference_ci95=ci95)
+
+
+def range_verdict(value, ci95, lo, hi) -> Dict[str, object]:
+    """Package value +- ci95 against a quoted range [lo, hi]."""
+    overlap = value + ci95 >= lo and value - ci95 <= hi
+    diff = 0.0 if overlap else (value - hi if value > hi else value - lo)
+    return dict(verdict="reproduced" if overlap else "not reproduced", difference=diff, difference_ci95=ci95)
+
+
+def sign_verdict(slope, ci95, thesis_sign: int) -> Dict[str, object]:
+    if abs(slope) <= ci95:
+        return dict(verdict="not resolved")
+    return dict(verdict="reproduced" if np.sign(slope) == thesis_sign else "not reproduced")
+
+
+def bracket_verdict(bracket: Sequence[Optional[float]], thesis: float, tolerance: float) -> Dict[str, object]:
+    """Un-choking lies between the largest choked and the smallest un-choked orifice."""
+    lo, hi = bracket
+    if hi is None:
+        return dict(verdict="not reproduced" if lo is not None and lo > thesis + tolerance else "not resolved",
+                    note="no orifice left the Beverloo curve")
+    lo = lo if lo is not None else 0.0
+    ok = lo - tolerance <= thesis <= hi + tolerance
+    return dict(verdict="reproduced" if ok else "not reproduced",
+                difference=0.0 if ok else (thesis - hi if thesis > hi else thesis - lo))
+
+
+# ------------------------------------------------------------------------------ the rows
+def _missing_note(groups: Sequence[str], plans: Dict[str, float]) -> str:
+    groups = list(dict.fromkeys(groups))
+    est = sum(plans.get(g, 0.0) for g in groups)
+    return f"needs group(s) {', '.join(groups)} (~{est:.1f} CPU-h estimated)"
+
+
+def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]) -> Dict[str, object]:
+    """Every group's analysis and one row per thesis result."""
+    groups: Dict[str, Dict[str, object]] = {}
+    for name, rs in recs.items():
+        groups[name] = dict(beverloo=group_beverloo(rs), n_records=len(rs), n_ok=sum(1 for r in rs if _ok(r)),
+                            cpu_seconds=sum((r.get("cost") or {}).get("cpu_seconds") or 0.0 for r in rs),
+                            thesis_stiffness_cpu_seconds=sum((r.get("cost") or {}).get("thesis_stiffness_cpu_seconds") or 0.0
+                                                             for r in rs))
+    rows: List[Dict[str, object]] = []
+
+    def row(rid, figure, quantity, thesis_text, unit="", **kw):
+        r = dict(id=rid, figure=figure, command=f"./run_all.sh thesis {figure}", quantity=quantity,
+                 thesis=thesis_text, unit=unit)
+        r.update(kw)
+        rows.append(r)
+        return r
+
+    def need(*names):
+        miss = [g for g in names if g not in groups or groups[g]["n_ok"] == 0]
+        return miss
+
+    # --- Beverloo C and k per system -------------------------------------------------
+    for fig, names in (("beverloo_tube_diameter", FIGURES["beverloo_tube_diameter"]),
+                       ("beverloo_particle_size", ["D7747_d475", "D7747_d300"])):
+        for g in names:
+            lab = GROUPS[g].label
+            b = groups.get(g, {}).get("beverloo", {})
+            for key, thesis, tol in (("C", 0.75, 0.005), ("k", 1.5, 0.05)):
+                if b.get("available"):
+                    row(f"beverloo_{key}_{g}", fig, f"Beverloo {key} (free fit), {lab}", f"{thesis}",
+                        value=b[key], ci95=b[f"{key}_ci95"], files=b["files"],
+                        **value_verdict(b[key], b[f"{key}_ci95"], thesis, tol),
+                        note=f"C-k correlation {b['C_k_correlation']:+.2f}; {b['n_points']} choked orifices")
+                else:
+                    row(f"beverloo_{key}_{g}", fig, f"Beverloo {key} (free fit), {lab}", f"{thesis}", verdict="not run",
+                        note=b.get("reason") or _missing_note([g], plans))
+            if b.get("available"):
+                row(f"beverloo_Ck15_{g}", fig, f"Beverloo C at k = 1.5, {lab}", "0.75", value=b["C_k_fixed"],
+                    ci95=b["C_k_fixed_ci95"], files=b["files"],
+                    **value_verdict(b["C_k_fixed"], b["C_k_fixed_ci95"], 0.75, 0.005))
+            else:
+                row(f"beverloo_Ck15_{g}", fig, f"Beverloo C at k = 1.5, {lab}", "0.75", verdict="not run",
+                    note=b.get("reason") or _missing_note([g], plans))
+    # --- one curve for all tube diameters / sizes: C(k=1.5) differences -----------------
+    for fig, a, b_, what in (("beverloo_tube_diameter", "D5000_d600", "D10922_d600", "tube diameters 5 vs 10.922 mm"),
+                             ("beverloo_particle_size", "D7747_d300", "D7747_d600", "particle sizes 300 vs 600 um")):
+        ba, bb = groups.get(a, {}).get("beverloo", {}), groups.get(b_, {}).get("beverloo", {})
+        rid = f"one_curve_{fig}"
+        if ba.get("available") and bb.get("available"):
+            d = ba["C_k_fixed"] - bb["C_k_fixed"]
+            h = math.hypot(ba["C_k_fixed_ci95"], bb["C_k_fixed_ci95"])
+            row(rid, fig, f"one Beverloo curve: C(k = 1.5) difference, {what}", "0 (one curve)", value=d, ci95=h,
+                files=ba["files"] + bb["files"], **value_verdict(d, h, 0.0, 0.0))
+        else:
+            row(rid, fig, f"one Beverloo curve: C(k = 1.5) difference, {what}", "0 (one curve)", verdict="not run",
+                note=_missing_note([g for g in (a, b_) if not groups.get(g, {}).get("beverloo", {}).get("available")], plans))
+    # --- un-choking ---------------------------------------------------------------------
+    for g, thesis in (("D7747_d600", 0.007), ("D10922_d600", 0.010), ("D5000_d600", None)):
+        b = groups.get(g, {}).get("beverloo", {})
+        q = f"un-choking orifice, {GROUPS[g].label} (between the largest choked and the smallest un-choked orifice)"
+        ttext = f"{thesis * 1e3:g} mm" if thesis else "(not reported)"
+        if not b.get("available"):
+            row(f"unchoking_{g}", "beverloo_tube_diameter", q, ttext, unit="m", verdict="not run",
+                note=b.get("reason") or _missing_note([g], plans))
+            continue
+        br = b["unchoking_bracket"]
+        r = row(f"unchoking_{g}", "beverloo_tube_diameter", q, ttext, unit="m", bracket=br, files=b["files"],
+                value=br[1], ci95=None)
+        if thesis:
+            r.update(bracket_verdict(br, thesis, 0.0005))
+        else:
+            r.update(verdict="not comparable", note="the thesis gives no un-choking orifice for this tube")
+    # --- C vs friction --------------------------------------------------------------------
+    base = groups.get("D5000_d600", {}).get("beverloo", {})
+    for fig, key, values, thesis_ends, fixed in (
+            ("friction_pw", "fpw", (0.1, 0.3, 0.5, 0.7, 0.9), (1.15, 0.69), "mu_pp = 0.8"),
+            ("friction_pp", "fpp", (0.3, 0.55, 0.8), (0.95, 0.77), "mu_pw = 0.5")):
+        curve = []
+        k_ref = base.get("k") if base.get("available") else None
+        for mu in values:
+            g = "D5000_d600" if mu == (0.5 if key == "fpw" else 0.8) else f"D5000_d600_{key}{mu:g}"
+            if k_ref is None or g not in recs:
+                curve.append(dict(mu=mu, group=g, available=False))
+                continue
+            # like for like: the base group at the sweep's orifices only
+            sweep_orifices = GROUPS[f"D5000_d600_{key}0.3"].orifices
+            c = c_at_k([r for r in recs[g] if r["orifice_diameter"] in sweep_orifices], k_ref)
+            curve.append(dict(c, mu=mu, group=g))
+        groups[f"C_vs_{fig}"] = dict(k_ref=k_ref, curve=curve)
+        lo, hi = curve[0], curve[-1]
+        label = "mu_pw" if key == "fpw" else "mu_pp"
+        for end, thesis in ((lo, thesis_ends[0]), (hi, thesis_ends[1])):
+            rid = f"C_{key}{end['mu']:g}"
+            q = f"C (k held at the 5 mm tube's free-fit k) at {label} = {end['mu']:g} ({fixed}), D = 5 mm, d = 600 um"
+            if end.get("available"):
+                row(rid, fig, q, f"{thesis}", value=end["C"], ci95=end["C_ci95"], files=end["files"],
+                    **value_verdict(end["C"], end["C_ci95"], thesis, 0.005))
+            else:
+                row(rid, fig, q, f"{thesis}", verdict="not run",
+                    note=end.get("reason") or _missing_note([end["group"], "D5000_d600"], plans))
+        rid = f"C_ratio_{key}"
+        q = f"fall of C over the sweep: C({label} = {hi['mu']:g}) / C({label} = {lo['mu']:g})"
+        ratio_t = thesis_ends[1] / thesis_ends[0]
+        if lo.get("available") and hi.get("available"):
+            ratio = hi["C"] / lo["C"]
+            h = abs(ratio) * math.hypot(hi["C_ci95"] / hi["C"], lo["C_ci95"] / lo["C"])
+            row(rid, fig, q, f"{ratio_t:.2f} ({thesis_ends[1]} / {thesis_ends[0]})", value=ratio, ci95=h,
+                files=lo["files"] + hi["files"], **value_verdict(ratio, h, ratio_t, 0.005))
+        else:
+            row(rid, fig, q, f"{ratio_t:.2f}", verdict="not run",
+                note=_missing_note([c["group"] for c in (lo, hi) if not c.get("available")], plans))
+    # --- packing, profiles ------------------------------------------------------------
+    g = "D7747_d600"
+    choked = groups.get(g, {}).get("beverloo", {}).get("included_orifices")
+    m = run_means(recs.get(g, []), ("packing_fraction",), only=choked)
+    _mean_row(row, "phi_mean", "profiles", "mean tube packing fraction of the choked runs, D = 7.747 mm, d = 600 um",
+              "0.60", m, lambda v, h: value_verdict(v, h, 0.60, 0.005), [g], plans)
+    m = run_means(recs.get(g, []), ("shear_band_thickness_d",), only=choked)
+    _mean_row(row, "band_width", "profiles", "shear band thickness (d), mean of the choked runs, D = 7.747 mm",
+              "1-2 d", m, lambda v, h: range_verdict(v, h, 1.0, 2.0), [g], plans)
+    t = trend(recs.get(g, []), ("shear_band_thickness_d",), only=choked)
+    _trend_row(row, "band_vs_W", "profiles", "slope of the shear band thickness with the flow rate, D = 7.747 mm",
+               "widens (> 0)", t, +1, [g], plans, unit="d s/kg")
+    bands = {x: run_means(recs.get(x, []), ("shear_band_thickness_d",),
+                          only=groups.get(x, {}).get("beverloo", {}).get("included_orifices")) for x in ("D5000_d600", "D10922_d600")}
+    if all(b.get("available") and b.get("ci95") is not None for b in bands.values()):
+        a, b = bands["D5000_d600"], bands["D10922_d600"]
+        d, h = a["value"] - b["value"], math.hypot(a["ci95"], b["ci95"])
+        row("band_vs_D", "profiles", "shear band thickness difference (d), D = 5 vs 10.922 mm", "0 (independent of D)",
+            value=d, ci95=h, files=a["files"] + b["files"], **value_verdict(d, h, 0.0, 0.0))
+    else:
+        row("band_vs_D", "profiles", "shear band thickness difference (d), D = 5 vs 10.922 mm", "0 (independent of D)",
+            verdict="not run", note=_missing_note(["D5000_d600", "D10922_d600"], plans))
+    m = run_means(recs.get(g, []), ("gaussian", "r2"), only=choked)
+    if m.get("value") is not None:
+        row("gaussian_r2", "profiles", "Gaussian fit (eq. 22) R², lowest of the choked runs, D = 7.747 mm", "0.999",
+            value=m.get("min", m["value"]), ci95=None, files=m["files"], verdict="not comparable",
+            note="the thesis fitted ensemble-averaged boundary samples; R² depends on the number of rings and the "
+                 "noise of each, so it is reported, not judged")
+    else:
+        row("gaussian_r2", "profiles", "Gaussian fit (eq. 22) R², D = 7.747 mm", "0.999", verdict="not run",
+            note=_missing_note([g], plans))
+    # --- contacts -------------------------------------------------------------------------
+    t = trend(recs.get(g, []), ("contacts", "contacts_per_area"), only=choked)
+    _trend_row(row, "contacts_vs_W", "contacts", "slope of the wall contacts per area with the flow rate, D = 7.747 mm",
+               "fewer at higher flow (< 0)", t, -1, [g], plans, unit="m^-2 s/kg")
+    cpa = {x: run_means(recs.get(x, []), ("contacts", "contacts_per_area")) for x in ("D7747_d300", "D7747_d600")}
+    if all(c.get("available") and c.get("ci95") is not None for c in cpa.values()):
+        a, b = cpa["D7747_d600"], cpa["D7747_d300"]
+        d, h = a["value"] - b["value"], math.hypot(a["ci95"], b["ci95"])
+        row("contacts_vs_d", "contacts", "wall contacts per area, d = 600 minus 300 um (m^-2)", "fewer for larger particles (< 0)",
+            value=d, ci95=h, files=a["files"] + b["files"], **sign_verdict(d, h, -1))
+    else:
+        row("contacts_vs_d", "contacts", "wall contacts per area, d = 600 minus 300 um (m^-2)", "fewer for larger particles (< 0)",
+            verdict="not run", note=_missing_note(["D7747_d300", "D7747_d600"], plans))
+    areas = {}
+    for x, thesis in (("D7747_d300", 1.10e-8), ("D7747_d600", 2.01e-8)):
+        m = run_means(recs.get(x, []), ("contacts", "area_per_contact"))
+        areas[x] = m
+        q = f"area per particle-wall contact, {GROUPS[x].label}, rescaled to E = 75.8 GPa at the same force (Hertz)"
+        if m.get("available") and m.get("ci95") is not None:
+            E = recs[x][0]["young_modulus"]
+            f = (E / THESIS_YOUNG_MODULUS) ** (2.0 / 3.0)
+            row(f"area_per_contact_{x}", "contacts", q, f"{thesis:.3g}", unit="m^2", value=m["value"] * f, ci95=m["ci95"] * f,
+                measured=m["value"], measured_ci95=m["ci95"], files=m["files"],
+                **value_verdict(m["value"] * f, m["ci95"] * f, thesis, 0.005e-8),
+                note=f"measured at E = {E / 1e6:g} MPa: {m['value']:.3g} m²; Hertz a ~ (F R / E*)^(1/3), area x (E / 75.8 GPa)^(2/3)")
+        else:
+            row(f"area_per_contact_{x}", "contacts", q, f"{thesis:.3g}", unit="m^2", verdict="not run",
+                note=_missing_note([x], plans))
+    if all(a.get("available") and a.get("ci95") is not None for a in areas.values()):
+        a, b = areas["D7747_d600"], areas["D7747_d300"]
+        ratio = a["value"] / b["value"]
+        h = ratio * math.hypot(a["ci95"] / a["value"], b["ci95"] / b["value"])
+        row("area_ratio", "contacts", "area per contact, d = 600 / 300 um (the stiffness cancels)", "1.83 (2.01e-8 / 1.10e-8)",
+            value=ratio, ci95=h, files=a["files"] + b["files"], **value_verdict(ratio, h, 2.01 / 1.10, 0.005))
+    else:
+        row("area_ratio", "contacts", "area per contact, d = 600 / 300 um (the stiffness cancels)", "1.83",
+            verdict="not run", note=_missing_note(["D7747_d300", "D7747_d600"], plans))
+    # --- Janssen ---------------------------------------------------------------------------
+    g = "D7747_d600_L75"
+    m = run_means(recs.get(g, []), ("janssen", "saturation_length"))
+    _mean_row(row, "janssen_saturation", "janssen", "Janssen saturation length (eq. 24), D = 7.747 mm, L = 75 mm",
+              "0.03 m", m, lambda v, h: value_verdict(v, h, 0.03, 0.005), [g], plans, unit="m")
+    rs = [r for r in recs.get(g, []) if _ok(r) and (r["run"].get("janssen") or {}).get("mu_eff") is not None]
+    if len(rs) >= 2:
+        a, b = sorted(rs, key=lambda r: r["run"]["mass_flow_rate"])[::len(rs) - 1]
+        ja, jb = a["run"]["janssen"], b["run"]["janssen"]
+        d = jb["mu_eff"] - ja["mu_eff"]
+        h = math.hypot(ja.get("mu_eff_ci95") or float("nan"), jb.get("mu_eff_ci95") or float("nan"))
+        row("mu_eff_vs_W", "janssen", "mu_eff (Janssen fit), highest minus lowest flow rate, L = 75 mm", "rises (> 0)",
+            value=d, ci95=h, files=[a["_file"], b["_file"]], **sign_verdict(d, h, +1))
+    else:
+        row("mu_eff_vs_W", "janssen", "mu_eff (Janssen fit), highest minus lowest flow rate, L = 75 mm", "rises (> 0)",
+            verdict="not run", note=_missing_note([g], plans))
+    # --- the package's own check: stiffness at this scale -------------------------------
+    pool = one_way_pool({E: [r["run"]["mass_flow_rate"] for n, rs in recs.items() if "_E" in n for r in rs
+                             if _ok(r) and r["young_modulus"] == E] for E in (2e6, 2e7)})
+    files = [r["_file"] for n, rs in recs.items() if "_E" in n for r in rs if _ok(r)]
+    if pool["dof"] >= 1 and 2e6 in pool["means"] and 2e7 in pool["means"]:
+        from tubeflow.stats import group_relative_difference
+        d = group_relative_difference(pool, 2e6, 2e7)
+        row("stiffness_W", "stiffness", "flow rate at E = 2 MPa relative to 20 MPa, D = 5 mm, d = 600 um, D_o = 3.4 mm "
+            "(seed means, pooled seed variance)", "(package check: 0 = converged)", value=d["difference"], ci95=d["ci95"],
+            files=files, verdict="converged" if not d["distinguishable"] else "not converged",
+            note=f"{d['n_group']} + {d['n_reference']} fills, {d['dof']} dof")
+    else:
+        row("stiffness_W", "stiffness", "flow rate at E = 2 MPa relative to 20 MPa, D = 5 mm, d = 600 um",
+            "(package check)", verdict="not run", note=_missing_note(FIGURES["stiffness"], plans))
+    # --- not comparable by construction -------------------------------------------------------
+    row("batch_constant", "beverloo_tube_diameter", "flow rate constant while the funnel empties", "constant",
+        verdict="not comparable", note="the campaign's feed is recirculating (constant head by construction); the "
+        "batch feed is the quick_batch preset's (docs/study_batch.md)")
+    return dict(groups=groups, rows=rows)
+
+
+def _mean_row(row, rid, fig, q, thesis_text, m, judge, names, plans, unit=""):
+    if m.get("available") and m.get("ci95") is not None:
+        row(rid, fig, q, thesis_text, unit=unit, value=m["value"], ci95=m["ci95"], files=m["files"],
+            **judge(m["value"], m["ci95"]), note=f"{m['n']} run(s)")
+    else:
+        row(rid, fig, q, thesis_text, unit=unit, verdict="not run", note=m.get("reason") if m.get("files") else
+            _missing_note(names, plans))
+
+
+def _trend_row(row, rid, fig, q, thesis_text, t, sign, names, plans, unit=""):
+    if t.get("available"):
+        row(rid, fig, q, thesis_text, unit=unit, value=t["slope"], ci95=t["slope_ci95"], files=t["files"],
+            **sign_verdict(t["slope"], t["slope_ci95"], sign), note=f"{t['n']} runs")
+    else:
+        have = t.get("reason") and not t["reason"].startswith("0 ")
+        row(rid, fig, q, thesis_text, unit=unit, verdict="not run", note=t["reason"] if have else _missing_note(names, plans))
+
+
+# ------------------------------------------------------------------------------ output
+def _fmt(v, h=None) -> str:
+    if v is None:
+        return "-"
+    def one(x):
+        return f"{x:.3g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.3g}"
+    return one(v) + (f" ± {one(h)}" if h is not None and math.isfinite(h) else "")
+
+
+def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> str:
+    rows = result["rows"]
+    lines = ["# The thesis' results at scaled cost: the figure map", "",
+             "Generated by `/usr/bin/python3 -m drivers.thesis map` from the case records in `cases/` "
+             "(every number below is in `results.json` with the record files it came from). "
+             "System: Table 4.1's material with E = 2 MPa (the `stiffness` row checks it at this scale), "
+             "recirculating short tubes (L = 2 D under a 0.5 D head) for the flow rate and the profiles, the "
+             "thesis' 75 mm tube for the wall stress. Intervals are 95 %. Verdicts: see `drivers/thesis_map.py`.", "",
+             "| result | command | package (95 %) | thesis | verdict | note |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        val = _fmt(r.get("value"), r.get("ci95"))
+        if r.get("bracket"):
+            b = r["bracket"]
+            val = f"between {_fmt(b[0])} and {_fmt(b[1])}"
+        if r.get("difference") is not None and r.get("verdict") == "not reproduced":
+            note = f"difference {_fmt(r['difference'], r.get('difference_ci95'))}" + (f"; {r['note']}" if r.get("note") else "")
+        else:
+            note = r.get("note", "")
+        unit = f" {r['unit']}" if r.get("unit") and val != "-" else ""
+        lines.append(f"| {r['quantity']} | `{r['command']}` | {val}{unit} | {r['thesis']} | {r['verdict']} | {note} |")
+    g = result["groups"]
+    lines += ["", "## Groups and their cost", "",
+              "CPU seconds of the discharges as measured (CPU s per simulated s × simulated s; fills not included), "
+              "and the same particles and simulated time at Table 4.1's E = 75.8 GPa (Rayleigh step √(E_T/E) "
+              "shorter): like for like.", "",
+              "| group | records (ok) | CPU-h measured | CPU-h at 75.8 GPa | estimate of the missing cases (CPU-h) |", "|---|---|---|---|---|"]
+    est: Dict[str, float] = {}
+    for p in plans_rows:
+        if not p["stored"]:
+            est[p["group"]] = est.get(p["group"], 0.0) + p["cpu_hours_estimate"]
+    for name in GROUPS:
+        e = g.get(name)
+        lines.append(f"| {name} | {e['n_records'] if e else 0} ({e['n_ok'] if e else 0}) | "
+                     f"{(e['cpu_seconds'] / 3600) if e else 0:.2f} | {(e['thesis_stiffness_cpu_seconds'] / 3600) if e else 0:.1f} | "
+                     f"{est.get(name, 0.0):.2f} |")
+    tot = sum(e.get("cpu_seconds", 0.0) for e in g.values() if isinstance(e, dict) and "cpu_seconds" in e) / 3600
+    lines += ["", f"Total measured: {tot:.2f} CPU-h; still to run: {sum(est.values()):.1f} CPU-h (estimate).", ""]
+    return "\n".join(lines) + "\n"
+
+
+def figure_beverloo(result: Dict[str, object], path: str) -> Optional[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    any_ = False
+    for name, e in result["groups"].items():
+        b = e.get("beverloo") if isinstance(e, dict) else None
+        if not b or not b.get("available") or "_f" in name or "_E" in name:
+            continue
+        pts = b["points"]
+        x = np.array([p["orifice_diameter"] for p in pts]) * 1e3
+        y = np.array([p["mass_flow_rate"] for p in pts]) * 1e3
+        h = np.array([p["mass_flow_rate_ci95"] for p in pts]) * 1e3
+        line = ax.errorbar(x, y, yerr=h, fmt="o", ms=4, capsize=2, label=GROUPS[name].label if name in GROUPS else name)
+        inc = [p["included"] for p in pts]
+        ax.plot(x[inc], np.array([p["beverloo_prediction"] for p in pts])[inc] * 1e3, "-", color=line[0].get_color(), lw=1)
+        any_ = True
+    if not any_:
+        plt.close(fig)
+        return None
+    ax.set_xlabel("orifice diameter D_o (mm)")
+    ax.set_ylabel("mass flow rate W (g/s)")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7)
+    ax.set_title("Beverloo (eq. 1), free fits to the choked points")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def figure_friction(result: Dict[str, object], path: str) -> Optional[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    any_ = False
+    for key, label, thesis in (("C_vs_friction_pw", "mu_pw (mu_pp 0.8)", [(0.1, 1.15), (0.9, 0.69)]),
+                               ("C_vs_friction_pp", "mu_pp (mu_pw 0.5)", [(0.3, 0.95), (0.8, 0.77)])):
+        c = result["groups"].get(key, {}).get("curve", [])
+        pts = [p for p in c if p.get("available")]
+        if pts:
+            any_ = True
+            e = ax.errorbar([p["mu"] for p in pts], [p["C"] for p in pts], yerr=[p["C_ci95"] for p in pts], fmt="o-",
+                            capsize=2, label=f"package: {label}")
+            ax.plot(*zip(*thesis), "s--", color=e[0].get_color(), mfc="none", label=f"thesis: {label}")
+    if not any_:
+        plt.close(fig)
+        return None
+    ax.set_xlabel("friction coefficient")
+    ax.set_ylabel("Beverloo C (k held)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def compute(records: Optional[str], scale: str = "thesis") -> Dict[str, object]:
+    """The figure map's numbers from the stored records (no YADE, no HDF5)."""
+    plans_rows = plan_table(list(FIGURES), scale, records)
+    plans: Dict[str, float] = {}
+    for p in plans_rows:
+        if not p["stored"]:
+            plans[p["group"]] = plans.get(p["group"], 0.0) + p["cpu_hours_estimate"]
+    result = build_rows(load_records(records), plans)
+    result["plans"] = plans_rows
+    return result
+
+
+def write_map(records: Optional[str], docs: Optional[str], scale: str = "thesis") -> Dict[str, object]:
+    """results.json, README.md and the figures into ``docs``."""
+    result = compute(records, scale)
+    if docs:
+        os.makedirs(docs, exist_ok=True)
+        write_json(os.path.join(docs, "results.json"), dict(rows=result["rows"], groups=result["groups"]))
+        with open(os.path.join(docs, "README.md"), "w") as fh:
+            fh.write(markdown(result, result["plans"]))
+        figure_beverloo(result, os.path.join(docs, "beverloo.png"))
+        figure_friction(result, os.path.join(docs, "C_vs_friction.png"))
+    n = {v: sum(1 for r in result["rows"] if r["verdict"] == v) for v in sorted({r["verdict"] for r in result["rows"]})}
+    print(f"[thesis] figure map: {len(result['rows'])} rows, " + ", ".join(f"{k} {v}" for k, v in n.items()), flush=True)
+    return result

@@ -1,0 +1,216 @@
+"""The thesis campaign (issue 11): groups and budgets, the figure map's verdicts on planted
+records, the committed figure map against its records, and one tiny real group end to end."""
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from drivers import thesis as T  # noqa: E402
+from drivers import thesis_map as M  # noqa: E402
+from tubeflow import params as P  # noqa: E402
+
+G = 9.81
+
+
+# ----------------------------------------------------------------------------- groups
+def test_facets_keep_the_wall_as_smooth_as_the_converged_study():
+    assert T.facets_for(0.008, 0.001) == 24           # the study's converged default at D/d = 8
+    for D, d in ((0.007747, 0.0003), (0.007747, 0.0006), (0.010922, 0.0006), (0.005, 0.0006)):
+        n = T.facets_for(D, d)
+        assert n % 8 == 0
+        assert 0.5 * D * (1 - math.cos(math.pi / n)) <= 0.035 * d + 1e-15
+
+
+def test_orifice_sets_span_four_diameters_to_past_unchoking():
+    for name in ("D5000_d600", "D7747_d600", "D10922_d600", "D7747_d475", "D7747_d300"):
+        g = T.GROUPS[name]
+        d, D = g.overrides["particle_diameter"], g.overrides["tube_diameter"]
+        assert g.orifices[0] == pytest.approx(4 * d, abs=1e-4)
+        assert g.orifices[-1] >= 0.9 * D                  # past the thesis' un-choking (0.90-0.92 D)
+        assert g.orifices == sorted(g.orifices) and len(g.orifices) >= 8
+
+
+@pytest.mark.parametrize("scale", T.SCALES)
+def test_every_case_of_every_figure_is_a_valid_parameter_set(scale):
+    for fig in T.FIGURES:
+        for name in T.figure_groups([fig]):
+            for o in (T.TINY_ORIFICES if scale == "tiny" else T.GROUPS[name].orifices):
+                plan = T.plan_case(T.GROUPS[name], o, scale)
+                assert plan["params"]["orifice_diameters"] == [o]
+                if scale == "thesis":
+                    # the budget: at most case_cpu_hours at the planning speed
+                    cpu = plan["particles"] * plan["t_max"] / plan["dt"] / T.SPEED_PARTICLE_STEPS
+                    assert cpu <= 3600 * T.GROUPS[name].case_cpu_hours * 1.001
+                    assert plan["params"]["young_modulus"] == T.GROUPS[name].overrides.get("young_modulus", 2e6)
+
+
+def test_groups_of_a_figure_share_nothing_but_what_they_vary():
+    base = T.GROUPS["D5000_d600"].params(0.0034)
+    for name in T.FIGURES["friction_pw"][1:]:
+        p = T.GROUPS[name].params(0.0034)
+        differ = {k for k in p if p[k] != base[k]}
+        assert differ == {"friction_pw"}, (name, differ)
+    for name in T.FIGURES["friction_pp"][1:]:
+        p = T.GROUPS[name].params(0.0034)
+        assert {k for k in p if p[k] != base[k]} == {"friction_pp"}
+    assert set(T.GROUPS["D5000_d600_fpw0.1"].orifices) <= set(T.GROUPS["D5000_d600"].orifices)
+
+
+def test_unknown_figure_is_a_clear_error():
+    with pytest.raises(T.ThesisError, match="unknown figure 'nope'; allowed: stiffness"):
+        T.figure_groups(["nope"])
+    r = subprocess.run([sys.executable, "-m", "drivers.thesis", "plan", "nope"], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 2 and "unknown figure 'nope'" in r.stderr
+
+
+# ----------------------------------------------------------------------------- verdicts
+def test_value_verdict_uses_interval_and_quoted_precision():
+    assert M.value_verdict(0.70, 0.04, 0.75, 0.005)["verdict"] == "not reproduced"
+    assert M.value_verdict(0.71, 0.04, 0.75, 0.005)["verdict"] == "reproduced"      # 0.75 - 0.71 <= 0.045
+    r = M.value_verdict(0.60, 0.02, 0.75, 0.005)
+    assert r["difference"] == pytest.approx(-0.15)
+    assert M.range_verdict(2.3, 0.2, 1.0, 2.0)["verdict"] == "not reproduced"
+    assert M.range_verdict(2.15, 0.2, 1.0, 2.0)["verdict"] == "reproduced"
+    assert M.sign_verdict(0.5, 0.6, +1)["verdict"] == "not resolved"
+    assert M.sign_verdict(-0.5, 0.4, +1)["verdict"] == "not reproduced"
+    assert M.sign_verdict(0.5, 0.4, +1)["verdict"] == "reproduced"
+    assert M.bracket_verdict([0.0066, 0.0072], 0.007, 0.0005)["verdict"] == "reproduced"
+    assert M.bracket_verdict([0.0048, 0.0054], 0.007, 0.0005)["verdict"] == "not reproduced"
+
+
+# ----------------------------------------------------------------------------- planted records
+def _beverloo(Do, C, k, d, phi=0.6, rho=3934.06):
+    return C * phi * rho * math.sqrt(G) * (Do - k * d) ** 2.5
+
+
+def _record(group, Do, W, ci, d, D, phi=0.6, band=1.5, cpa=4e5, apc=3e-9, E=2e6, jan=None):
+    run = dict(mass_flow_rate=W, mass_flow_rate_ci95=ci, mass_flow_rate_dof=19, particle_diameter=d, tube_diameter=D,
+               density=3934.06, packing_fraction=phi, packing_fraction_ci95=0.002, shear_band_thickness_d=band,
+               shear_band_thickness_d_ci95=0.05, gaussian=dict(r2=0.99),
+               contacts=dict(contacts_per_area=cpa, contacts_per_area_ci95=0.01 * cpa, area_per_contact=apc,
+                             area_per_contact_ci95=0.01 * apc), janssen=jan or {})
+    return dict(group=group, orifice_diameter=Do, status="ok", run=run, young_modulus=E, friction_pp=0.8,
+                friction_pw=0.5, seed=1, cost=dict(cpu_seconds=100.0, thesis_stiffness_cpu_seconds=100.0 * 195))
+
+
+def _write(records_dir, recs):
+    for r in recs:
+        path = T.record_path(str(records_dir), r["group"], r["orifice_diameter"])
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        with open(path, "w") as fh:
+            json.dump(r, fh)
+
+
+def _planted_campaign(records_dir, C=0.6, k=1.5, rng=None):
+    """D = 5 mm and 7.747 mm groups at C, k with 2 % noise, un-choked above 0.85 D (flow capped);
+    friction groups with C falling linearly in mu_pw; band widening with W."""
+    rng = rng or np.random.default_rng(4)
+    recs = []
+    d = 0.0006
+    for name in ("D5000_d600", "D7747_d600"):
+        g = T.GROUPS[name]
+        D = g.overrides["tube_diameter"]
+        for Do in g.orifices:
+            W = _beverloo(min(Do, 0.8 * D), C, k, d)
+            phi = 0.6 if Do <= 0.85 * D else 0.5
+            W = W * (1 + 0.01 * rng.standard_normal())
+            recs.append(_record(name, Do, W, 0.02 * W, d, D, phi=phi, band=1.2 + 200 * W, cpa=5e5 - 2e7 * W))
+    for mu, Cmu in ((0.1, 0.8), (0.3, 0.7), (0.7, 0.5), (0.9, 0.4)):
+        name = f"D5000_d600_fpw{mu:g}"
+        for Do in T.GROUPS[name].orifices:
+            W = _beverloo(Do, Cmu, k, d) * (1 + 0.005 * rng.standard_normal())
+            recs.append(_record(name, Do, W, 0.02 * W, d, 0.005))
+    _write(records_dir, recs)
+    return recs
+
+
+def test_planted_beverloo_is_recovered_and_judged(tmp_path):
+    _planted_campaign(tmp_path)
+    res = M.compute(str(tmp_path))
+    rows = {r["id"]: r for r in res["rows"]}
+    c = rows["beverloo_Ck15_D7747_d600"]
+    assert abs(c["value"] - 0.6) <= c["ci95"] + 0.01
+    assert c["verdict"] == "not reproduced"                    # 0.6 against the thesis' 0.75
+    assert rows["beverloo_k_D7747_d600"]["verdict"] in ("reproduced", "not reproduced")
+    # un-choking: the capped points above 0.8 D are excluded, the bracket brackets 0.8 D
+    br = rows["unchoking_D7747_d600"]["bracket"]
+    assert br[0] <= 0.85 * 0.007747 and br[1] >= 0.8 * 0.007747
+    # the friction sweep: C falls 0.8 -> 0.4 in the planted data, k held at the base's k
+    ratio = rows["C_ratio_fpw"]
+    assert abs(ratio["value"] - 0.5) <= ratio["ci95"] + 0.02
+    assert ratio["verdict"] == "not reproduced" or abs(0.5 - 0.69 / 1.15) <= ratio["ci95"] + 0.005
+    # the band widens with W (planted slope 200 d s/kg) and contacts fall (planted -2e7)
+    assert rows["band_vs_W"]["verdict"] == "reproduced"
+    assert rows["contacts_vs_W"]["verdict"] == "reproduced"
+    # groups without records say so, with the command
+    assert rows["beverloo_C_D10922_d600"]["verdict"] == "not run"
+    assert "D10922_d600" in rows["beverloo_C_D10922_d600"]["note"]
+    for r in res["rows"]:
+        assert r["verdict"] in M.VERDICTS + ("converged", "not converged")
+
+
+def test_a_planted_zero_trend_is_not_called(tmp_path):
+    rng = np.random.default_rng(11)
+    recs = []
+    g = T.GROUPS["D7747_d600"]
+    for Do in g.orifices:
+        W = _beverloo(Do, 0.6, 1.5, 0.0006) * (1 + 0.01 * rng.standard_normal())
+        recs.append(_record("D7747_d600", Do, W, 0.02 * W, 0.0006, 0.007747,
+                            band=1.5 + 0.05 * rng.standard_normal()))
+    _write(tmp_path, recs)
+    rows = {r["id"]: r for r in M.compute(str(tmp_path))["rows"]}
+    assert rows["band_vs_W"]["verdict"] == "not resolved"
+
+
+# ----------------------------------------------------------------------------- the committed map
+def test_committed_figure_map_comes_from_its_records():
+    docs = os.path.join(ROOT, "docs", "thesis")
+    with open(os.path.join(docs, "results.json")) as fh:
+        stored = json.load(fh)
+    text = open(os.path.join(docs, "README.md")).read()
+    runall = open(os.path.join(ROOT, "run_all.sh")).read()
+    assert re.search(r"^\s+thesis\)", runall, re.M), "run_all.sh has no 'thesis' mode"
+    fresh = {r["id"]: r for r in M.compute(os.path.join(docs, "cases"))["rows"]}
+    assert set(fresh) == {r["id"] for r in stored["rows"]}
+    for r in stored["rows"]:
+        fig = r["command"].split()[-1]
+        assert r["command"] == f"./run_all.sh thesis {fig}" and fig in T.FIGURES
+        f = fresh[r["id"]]
+        assert f["verdict"] == r["verdict"], r["id"]
+        for key in ("value", "ci95"):
+            if r.get(key) is not None:
+                assert f[key] == pytest.approx(r[key], rel=1e-9), (r["id"], key)
+                assert M._fmt(r[key]) in text
+        for path in r.get("files", []):
+            assert os.path.exists(os.path.join(docs, "cases", path)), path
+        assert r["quantity"] in text
+
+
+# ----------------------------------------------------------------------------- a tiny real group
+def test_tiny_group_runs_records_and_resumes(tmp_path):
+    out = tmp_path / "thesis"
+    cmd = [sys.executable, "-m", "drivers.thesis", "run", "friction_pp", "--scale", "tiny",
+           "--groups", "D5000_d600_fpp0.3", "--out", str(out), "--jobs", "2"]
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    docs = out / "docs"
+    recs = M.load_records(str(docs / "cases"))["D5000_d600_fpp0.3"]
+    assert [x["orifice_diameter"] for x in recs] == T.TINY_ORIFICES
+    for x in recs:
+        assert x["status"] == "ok" and x["friction_pp"] == 0.3
+        assert x["run"]["mass_flow_rate"] > 0 and x["run"]["mass_flow_rate_ci95"] > 0
+        assert x["cost"]["cpu_seconds"] > 0 and x["cost"]["max_overlap_fraction"] < 0.05
+        assert x["params_hash"] == T.params_hash(T.plan_case(T.GROUPS["D5000_d600_fpp0.3"], x["orifice_diameter"],
+                                                             "tiny")["params"])
+    assert (docs / "README.md").exists() and (docs / "results.json").exists()
+    # a second run finds every record and runs nothing
+    r2 = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    assert r2.returncode == 0 and "every case has a stored record" in r2.stdout
