@@ -125,9 +125,13 @@ def _groups() -> Dict[str, Group]:
     for D, n in ((0.005, 8), (0.007747, 9), (0.010922, 10)):
         add(Group(f"D{D * 1e6:.0f}_d600", f"D = {D * 1e3:g} mm, d = 600 um", short_tube(D, 0.0006),
                   orifice_set(D, 0.0006, n)))
-    for d in (0.000475, 0.0003):
+    # the smaller particles cost (600/d)^4: within 1 CPU-h a d = 300 um case holds 0.17 s (less than
+    # the opening transient), so these two groups take 2 and 4 CPU-h per case (checkpointed every
+    # 0.25 s: a killed case resumes on the same machine) and d = 300 um six orifices
+    for d, n, hours in ((0.000475, 9, 2.0), (0.0003, 6, 4.0)):
         add(Group(f"D7747_d{d * 1e6:.0f}", f"D = 7.747 mm, d = {d * 1e6:.0f} um", short_tube(0.007747, d),
-                  orifice_set(0.007747, d, 9)))
+                  orifice_set(0.007747, d, n), case_cpu_hours=hours,
+                  notes=f"{hours:g} CPU-h per case: 1 CPU-h would hold too short a window"))
     # friction sweeps at the cheapest system (d = 600 um in the 5 mm tube, D/d = 8.3): three
     # choked orifices each, C with k held at the base group's free-fit k
     base = short_tube(0.005, 0.0006)
