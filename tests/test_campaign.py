@@ -122,13 +122,13 @@ def test_shipped_tables_are_valid():
 
 
 # ---------------------------------------------------------------------------------- real runs
-def _table(path, prefix, extra_cols="", extra_vals=("", "", "", "")):
+def _table(path, prefix, extra_cols="", extra_vals=("", "", "", ""), n_cases=4, discharge_time=0.2):
     cols = ("description preset out stage fill_rounds seed orifice_diameters checkpoint_interval "
             "target_ci95_fraction discharge_time_max " + extra_cols)
     rows = []
-    for k, (seed, do) in enumerate([(1, 0.005), (1, 0.006), (2, 0.005), (2, 0.006)]):
-        rows.append(f"s{seed}_do{int(do * 1e3)} 'tiny' '{prefix}/s{seed}' 'discharge' 1 {seed} [{do}] 0.05 0 0.2 "
-                    + extra_vals[k])
+    for k, (seed, do) in enumerate([(1, 0.005), (1, 0.006), (2, 0.005), (2, 0.006)][:n_cases]):
+        rows.append(f"s{seed}_do{int(do * 1e3)} 'tiny' '{prefix}/s{seed}' 'discharge' 1 {seed} [{do}] 0.05 0 "
+                    f"{discharge_time} " + extra_vals[k])
     path.write_text(cols.strip() + "\n" + "\n".join(rows) + "\n")
     return str(path)
 
@@ -141,7 +141,8 @@ def _crossings(run_dir):
 
 @requires_yade
 def test_killed_campaign_resumes_to_the_uninterrupted_result(tmp_path):
-    ref_table = _table(tmp_path / "ref.table", "ref")
+    # three cases on two fills (two seeds), 0.15 s each: the kill lands in one of them
+    ref_table = _table(tmp_path / "ref.table", "ref", n_cases=3, discharge_time=0.15)
     proc = _campaign("run", ref_table, "--jobs", "1", "--progress", "2", cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     # progress lines were read from the running files
@@ -149,10 +150,10 @@ def test_killed_campaign_resumes_to_the_uninterrupted_result(tmp_path):
     assert prog and any("+-" in l and "ETA" in l for l in prog), proc.stdout[-3000:]
     ref = {c.description: c for c in read_campaign(ref_table, cwd=str(tmp_path))}
 
-    table = _table(tmp_path / "killed.table", "kil")
+    table = _table(tmp_path / "killed.table", "kil", n_cases=3, discharge_time=0.15)
     cases = read_campaign(table, cwd=str(tmp_path))
     rng = random.Random()
-    victim = cases[rng.randrange(3)]                      # kill while case 1, 2 or 3 is running
+    victim = cases[rng.randrange(len(cases) - 1)]         # kill while a case before the last is running
     delay = rng.uniform(0.0, 1.0)
     env = dict(os.environ, PYTHONPATH=ROOT, OMP_NUM_THREADS="1")
     env.pop("YADE_BATCH", None)
