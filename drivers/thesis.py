@@ -5,6 +5,7 @@ thesis figure one command, compact results committed under ``docs/thesis/``.
                                            [--docs docs/thesis] [--scale thesis|tiny] [--groups G,...]
     /usr/bin/python3 -m drivers.thesis plan [FIGURE ...]     (cases, budgets, cost estimates; runs nothing)
     /usr/bin/python3 -m drivers.thesis map                   (the figure map from the stored records only)
+    /usr/bin/python3 -m drivers.thesis records [FIGURE ...]  (rewrite the records of finished run folders)
     (./run_all.sh thesis [FIGURE] calls ``run``)
 
 The system is the thesis' (section 4.2.3): d = 600 / 475 / 300 um in the 7.747 mm tube, tubes of
@@ -257,9 +258,27 @@ def _compact(record: Dict[str, object]) -> Dict[str, object]:
     return {k: v for k, v in record.items() if k not in ("folder", "sweep", "data")}
 
 
+#: the profile arrays kept in a record (for the figure map's figures): ring velocity / packing, wall stress
+PROFILE_COLUMNS = {"velocity": ("r", "r_lower", "r_upper", "velocity", "velocity_ci95", "phi", "phi_ci95", "fitted"),
+                   "walls": ("z", "depth", "normal_stress", "normal_stress_ci95", "shear_stress", "shear_stress_ci95",
+                             "used_in_fit")}
+
+
+def _profiles(raw: Dict[str, object]) -> Dict[str, Dict[str, list]]:
+    out: Dict[str, Dict[str, list]] = {}
+    for key, cols in PROFILE_COLUMNS.items():
+        prof = (raw.get(key) or {}).get("profile")
+        if prof:
+            out[key] = {c: [None if (isinstance(x, float) and not math.isfinite(x)) else x
+                            for x in (v.tolist() if hasattr(v, "tolist") else list(v))]
+                        for c, v in ((c, prof[c]) for c in cols if c in prof)}
+    return out
+
+
 def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
     """The compact record of one finished run folder: summary, postproc's run record, cost."""
-    from postproc.report import run_record
+    from postproc.io import load_run
+    from postproc.report import Options, analyse_run
     with open(os.path.join(run_dir, "summary.json")) as fh:
         s = json.load(fh)
     rec: Dict[str, object] = dict(group=plan["group"], orifice_diameter=plan["orifice_diameter"],
@@ -285,7 +304,9 @@ def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
     rec["friction_pp"], rec["friction_pw"] = plan["params"]["friction_pp"], plan["params"]["friction_pw"]
     rec["seed"] = plan["params"]["seed"]
     if s["status"] == "ok" and s.get("steady_window"):
-        rec["run"] = _compact(run_record(run_dir, RECORD_STEPS))
+        res = analyse_run(load_run(run_dir), set(RECORD_STEPS), Options())
+        rec["run"] = _compact(res.record)
+        rec["profiles"] = _profiles(res.raw)
         win = rec["run"].get("steady_window") or [0.0, 0.0]
         w = rec["run"].get("mass_flow_rate")
         inventory = (s.get("n_inserted") or 0) * plan["params"]["density"] * math.pi * plan["params"]["particle_diameter"] ** 3 / 6
@@ -352,6 +373,31 @@ def run(figures: Sequence[str], out_root: str, jobs: int = 2, records: Optional[
     return 1 if missing else 0
 
 
+def rerecord(figures: Sequence[str], out_root: str, records: str, scale: str = "thesis") -> int:
+    """(Re)write the record of every finished case of ``figures`` found under ``out_root`` (after a
+    driver was killed once its runs had finished, or to add what a newer record holds)."""
+    n = 0
+    for name in figure_groups(figures):
+        grp = GROUPS[name]
+        for o in (TINY_ORIFICES if scale == "tiny" else grp.orifices):
+            pl = plan_case(grp, o, scale)
+            run_dir = os.path.join(out_root, name, orifice_run_name(o))
+            if not os.path.exists(os.path.join(run_dir, "summary.json")):
+                continue
+            meta = os.path.join(out_root, name, "fill", "fill_meta.json")
+            if os.path.exists(meta):
+                with open(meta) as fh:
+                    if json.load(fh).get("fill_hash") != P.fill_hash(pl["params"]):
+                        print(f"[thesis] {name} {orifice_run_name(o)}: made with other fill parameters, skipped", flush=True)
+                        continue
+            path = record_path(records, name, o)
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            write_json(path, make_record(run_dir, pl))
+            n += 1
+    print(f"[thesis] {n} record(s) written", flush=True)
+    return 0
+
+
 def plan_table(figures: Sequence[str], scale: str = "thesis", records: Optional[str] = DOCS + "/cases") -> List[Dict[str, object]]:
     """One row per case of ``figures``: budget, estimate, and whether a record is stored."""
     rows = []
@@ -371,7 +417,9 @@ def plan_table(figures: Sequence[str], scale: str = "thesis", records: Optional[
 
 def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="python3 -m drivers.thesis", description=__doc__.splitlines()[0])
-    ap.add_argument("command", choices=("run", "plan", "map"))
+    ap.add_argument("command", choices=("run", "plan", "map", "records"),
+                    help="run: run and record; plan: list the cases; map: the figure map from the records; "
+                         "records: (re)write the records of finished run folders")
     ap.add_argument("figures", nargs="*", help=f"figures (default: all): {', '.join(FIGURE_ORDER)}")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", default=os.path.join(ROOT, "runs", "thesis"))
@@ -401,6 +449,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                   f"{sum(r['cpu_hours_estimate'] for r in todo):.1f} CPU-h")
             return 0
         status = 0
+        if args.command == "records":
+            status = rerecord(figures, args.out, records, args.scale)
         if args.command == "run":
             status = run(figures, args.out, args.jobs, records, args.scale,
                          [g for g in args.groups.split(",") if g] or None)

@@ -486,6 +486,12 @@ def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> 
         lines.append(f"| {name} | {e['n_records'] if e else 0} ({e['n_ok'] if e else 0}) | "
                      f"{(e['cpu_seconds'] / 3600) if e else 0:.2f} | {(e['thesis_stiffness_cpu_seconds'] / 3600) if e else 0:.1f} | "
                      f"{est.get(name, 0.0):.2f} |")
+    lines += ["", "Per figure (a group shared by several figures counts in each):", "",
+              "| figure | groups | CPU-h measured | CPU-h at 75.8 GPa | still to run (CPU-h, estimate) |", "|---|---|---|---|---|"]
+    for fig, names in FIGURES.items():
+        meas = sum(g[n]["cpu_seconds"] for n in names if n in g) / 3600
+        thes = sum(g[n]["thesis_stiffness_cpu_seconds"] for n in names if n in g) / 3600
+        lines.append(f"| `{fig}` | {len(names)} | {meas:.2f} | {thes:.1f} | {sum(est.get(n, 0.0) for n in names):.2f} |")
     tot = sum(e.get("cpu_seconds", 0.0) for e in g.values() if isinstance(e, dict) and "cpu_seconds" in e) / 3600
     lines += ["", f"Total measured: {tot:.2f} CPU-h; still to run: {sum(est.values()):.1f} CPU-h (estimate).", ""]
     return "\n".join(lines) + "\n"
@@ -550,6 +556,108 @@ def figure_friction(result: Dict[str, object], path: str) -> Optional[str]:
     return path
 
 
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def figure_profiles(recs: Dict[str, List[Dict[str, object]]], path: str,
+                    groups: Sequence[str] = ("D5000_d600", "D7747_d600", "D10922_d600")) -> Optional[str]:
+    """Normalised ring velocity profiles (v / v_centre vs distance from the wall in d) of each
+    group's runs, one panel per group (the thesis' Fig. 5.x: plug core, shear band, slip)."""
+    have = [g for g in groups if any((r.get("profiles") or {}).get("velocity") for r in recs.get(g, []))]
+    if not have:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(have), figsize=(4.2 * len(have), 3.6), squeeze=False)
+    for ax, g in zip(axes[0], have):
+        for r in recs[g]:
+            v = (r.get("profiles") or {}).get("velocity")
+            if not v or not _ok(r):
+                continue
+            R = 0.5 * r["run"]["tube_diameter"]
+            d = r["run"]["particle_diameter"]
+            vel = np.array([np.nan if x is None else x for x in v["velocity"]], float)
+            ci = np.array([np.nan if x is None else x for x in v["velocity_ci95"]], float)
+            vc = np.nanmax(vel)
+            if not np.isfinite(vc) or vc <= 0:
+                continue
+            x = (R - np.asarray(v["r"], float)) / d
+            ax.errorbar(x, vel / vc, yerr=ci / vc, fmt=".-", ms=3, lw=0.8, capsize=1,
+                        label=f"D_o {r['orifice_diameter'] * 1e3:.1f} mm, W {r['run']['mass_flow_rate'] * 1e3:.2g} g/s")
+        ax.set_xlabel("distance from the wall (R - r) / d")
+        ax.set_ylabel("v / v_max")
+        ax.set_title(GROUPS[g].label if g in GROUPS else g, fontsize=9)
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def figure_janssen(recs: Dict[str, List[Dict[str, object]]], path: str, group: str = "D7747_d600_L75") -> Optional[str]:
+    """Wall normal stress vs depth along the 75 mm tube with the fitted eq. 24 per run."""
+    from postproc.walls import janssen_wall_stress
+    rs = [r for r in recs.get(group, []) if _ok(r) and (r.get("profiles") or {}).get("walls")]
+    if not rs:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for r in rs:
+        w = r["profiles"]["walls"]
+        z = np.asarray(w["depth"], float)
+        s = np.array([np.nan if x is None else x for x in w["normal_stress"]], float)
+        h = np.array([np.nan if x is None else x for x in w["normal_stress_ci95"]], float)
+        e = ax.errorbar(z * 1e3, s, yerr=h, fmt="o", ms=3, capsize=2,
+                        label=f"W {r['run']['mass_flow_rate'] * 1e3:.3g} g/s")
+        j = r["run"].get("janssen") or {}
+        if j.get("mu_eff") and j.get("saturation_length"):
+            zz = np.linspace(0, z.max(), 100)
+            ax.plot(zz * 1e3, janssen_wall_stress(zz, j["mu_eff"], j["saturation_length"], r["run"]["bulk_density"], G,
+                                                  0.5 * r["run"]["tube_diameter"], j.get("top_stress") or 0.0),
+                    "-", color=e[0].get_color(), lw=1)
+    ax.set_xlabel("depth below the tube top (mm)")
+    ax.set_ylabel("wall normal stress (Pa)")
+    ax.set_title("Janssen (eq. 24), D = 7.747 mm, L = 75 mm", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def figure_contacts(recs: Dict[str, List[Dict[str, object]]], path: str,
+                    groups: Sequence[str] = ("D7747_d600", "D7747_d475", "D7747_d300", "D5000_d600", "D10922_d600")) -> Optional[str]:
+    """Wall contacts per area and area per contact vs flow rate, per group."""
+    have = [g for g in groups if any(_ok(r) and (r["run"].get("contacts") or {}).get("contacts_per_area") for r in recs.get(g, []))]
+    if not have:
+        return None
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    for g in have:
+        rs = [r for r in recs[g] if _ok(r) and (r["run"].get("contacts") or {}).get("contacts_per_area")]
+        W = [r["run"]["mass_flow_rate"] * 1e3 for r in rs]
+        c = [r["run"]["contacts"] for r in rs]
+        a1.errorbar(W, [x["contacts_per_area"] for x in c], yerr=[x.get("contacts_per_area_ci95") or 0 for x in c],
+                    fmt="o-", ms=3, capsize=2, label=GROUPS[g].label if g in GROUPS else g)
+        a2.errorbar(W, [x["area_per_contact"] for x in c], yerr=[x.get("area_per_contact_ci95") or 0 for x in c],
+                    fmt="o-", ms=3, capsize=2, label=GROUPS[g].label if g in GROUPS else g)
+    a1.set_xlabel("W (g/s)")
+    a1.set_ylabel("wall contacts per area (1/m²)")
+    a2.set_xlabel("W (g/s)")
+    a2.set_ylabel("area per contact at E = 2 MPa (m²)")
+    a1.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+G = 9.81
+
+
 def compute(records: Optional[str], scale: str = "thesis") -> Dict[str, object]:
     """The figure map's numbers from the stored records (no YADE, no HDF5)."""
     plans_rows = plan_table(list(FIGURES), scale, records)
@@ -557,8 +665,10 @@ def compute(records: Optional[str], scale: str = "thesis") -> Dict[str, object]:
     for p in plans_rows:
         if not p["stored"]:
             plans[p["group"]] = plans.get(p["group"], 0.0) + p["cpu_hours_estimate"]
-    result = build_rows(load_records(records), plans)
+    recs = load_records(records)
+    result = build_rows(recs, plans)
     result["plans"] = plans_rows
+    result["records"] = recs
     return result
 
 
@@ -570,8 +680,15 @@ def write_map(records: Optional[str], docs: Optional[str], scale: str = "thesis"
         write_json(os.path.join(docs, "results.json"), dict(rows=result["rows"], groups=result["groups"]))
         with open(os.path.join(docs, "README.md"), "w") as fh:
             fh.write(markdown(result, result["plans"]))
-        figure_beverloo(result, os.path.join(docs, "beverloo.png"))
-        figure_friction(result, os.path.join(docs, "C_vs_friction.png"))
+        made = [figure_beverloo(result, os.path.join(docs, "beverloo.png")),
+                figure_friction(result, os.path.join(docs, "C_vs_friction.png")),
+                figure_profiles(result["records"], os.path.join(docs, "velocity_profiles.png")),
+                figure_janssen(result["records"], os.path.join(docs, "janssen.png")),
+                figure_contacts(result["records"], os.path.join(docs, "contacts.png"))]
+        result["figures"] = [os.path.basename(f) for f in made if f]
+        with open(os.path.join(docs, "README.md"), "a") as fh:
+            if result["figures"]:
+                fh.write("## Figures\n\n" + "\n".join(f"![{f}]({f})" for f in result["figures"]) + "\n")
     n = {v: sum(1 for r in result["rows"] if r["verdict"] == v) for v in sorted({r["verdict"] for r in result["rows"]})}
     print(f"[thesis] figure map: {len(result['rows'])} rows, " + ", ".join(f"{k} {v}" for k, v in n.items()), flush=True)
     return result

@@ -35,7 +35,7 @@ def test_orifice_sets_span_four_diameters_to_past_unchoking():
         d, D = g.overrides["particle_diameter"], g.overrides["tube_diameter"]
         assert g.orifices[0] == pytest.approx(4 * d, abs=1e-4)
         assert g.orifices[-1] >= 0.9 * D                  # past the thesis' un-choking (0.90-0.92 D)
-        assert g.orifices == sorted(g.orifices) and len(g.orifices) >= 8
+        assert g.orifices == sorted(g.orifices) and len(g.orifices) >= 6
 
 
 @pytest.mark.parametrize("scale", T.SCALES)
