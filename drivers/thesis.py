@@ -136,7 +136,9 @@ def _groups() -> Dict[str, Group]:
     # friction sweeps at the cheapest system (d = 600 um in the 5 mm tube, D/d = 8.3): three
     # choked orifices each, C with k held at the base group's free-fit k
     base = short_tube(0.005, 0.0006)
-    fr_orifices = [0.0027, 0.0034, 0.004]          # three of the base group's choked orifices
+    # three of the base group's choked orifices (measured: the 5 mm tube un-chokes between 3.4 and
+    # 3.7 mm, W 1.52 -> 3.3 g/s; 2.4 mm flows intermittently, +-10 % after 6 s)
+    fr_orifices = [0.0027, 0.003, 0.0034]
     for mu in (0.1, 0.3, 0.7, 0.9):
         add(Group(f"D5000_d600_fpw{mu:g}", f"mu_pw = {mu:g} (mu_pp 0.8)", dict(base, friction_pw=mu), fr_orifices))
     for mu in (0.3, 0.55):

@@ -95,10 +95,15 @@ def group_beverloo(recs: Sequence[Dict[str, object]], k_fixed: float = 1.5) -> D
     return out
 
 
-def c_at_k(recs: Sequence[Dict[str, object]], k: float, bulk_density: Optional[float] = None) -> Dict[str, object]:
-    """C of eq. 1 with k held (the friction sweeps: k at the base group's free-fit value)."""
+def c_at_k(recs: Sequence[Dict[str, object]], k: float, bulk_density: Optional[float] = None,
+           dense_packing_fraction: Optional[float] = None, dilute_drop: float = 0.05) -> Dict[str, object]:
+    """C of eq. 1 with k held (the friction sweeps: k at the base group's free-fit value). Runs
+    whose tube packing fraction lies more than ``dilute_drop`` below ``dense_packing_fraction``
+    (the base group's choked value) are un-choked and left out, as in the Beverloo analysis."""
     from postproc.beverloo import fit_beverloo_k_fixed
     ok = [r for r in recs if _ok(r)]
+    if dense_packing_fraction is not None:
+        ok = [r for r in ok if (_num(r["run"].get("packing_fraction")) or 0.0) >= dense_packing_fraction - dilute_drop]
     if len(ok) < 2:
         return dict(available=False, reason=f"{len(ok)} ok run(s); C at fixed k needs 2")
     phi = [_num(r["run"].get("packing_fraction")) for r in ok]
@@ -294,7 +299,8 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                 continue
             # like for like: the base group at the sweep's orifices only
             sweep_orifices = GROUPS[f"D5000_d600_{key}0.3"].orifices
-            c = c_at_k([r for r in recs[g] if r["orifice_diameter"] in sweep_orifices], k_ref)
+            c = c_at_k([r for r in recs[g] if r["orifice_diameter"] in sweep_orifices], k_ref,
+                       dense_packing_fraction=base.get("packing_fraction"))
             curve.append(dict(c, mu=mu, group=g))
         groups[f"C_vs_{fig}"] = dict(k_ref=k_ref, curve=curve)
         lo, hi = curve[0], curve[-1]
