@@ -68,6 +68,8 @@ def group_beverloo(recs: Sequence[Dict[str, object]], k_fixed: float = 1.5) -> D
     """Eq. 1 fitted to one group's runs (free C, k; C at k = ``k_fixed``; un-choking)."""
     from postproc.beverloo import beverloo_analysis
     ok = [r for r in recs if _ok(r)]
+    failed = [dict(orifice_diameter=r["orifice_diameter"], status=r.get("status"), message=r.get("message", ""))
+              for r in recs if not _ok(r)]
     pts = [dict(orifice_diameter=r["orifice_diameter"], mass_flow_rate=r["run"]["mass_flow_rate"],
                 mass_flow_rate_ci95=r["run"].get("mass_flow_rate_ci95") or float("nan"),
                 mass_flow_rate_dof=r["run"].get("mass_flow_rate_dof"),
@@ -76,17 +78,17 @@ def group_beverloo(recs: Sequence[Dict[str, object]], k_fixed: float = 1.5) -> D
                 packing_fraction=_num(r["run"].get("packing_fraction")) or float("nan")) for r in ok]
     files = [r["_file"] for r in ok]
     if len(pts) < 3:
-        return dict(available=False, reason=f"{len(pts)} ok run(s); the fit needs 3", files=files)
+        return dict(available=False, reason=f"{len(pts)} ok run(s); the fit needs 3", files=files, failed=failed)
     try:
         bev = beverloo_analysis(pts, k_fixed=k_fixed)
     except ValueError as exc:
-        return dict(available=False, reason=str(exc), files=files)
+        return dict(available=False, reason=str(exc), files=files, failed=failed)
     inc = [p["orifice_diameter"] for p in bev["points"] if p["included"]]
     exc_ = [p["orifice_diameter"] for p in bev["points"] if not p["included"]]
     keep = ("C", "C_ci95", "k", "k_ci95", "C_k_correlation", "C_k_fixed", "C_k_fixed_ci95", "k_fixed",
             "chi2_reduced", "dof", "r2", "n_points", "bulk_density", "packing_fraction", "unchoked_orifice_diameter")
     out = {k: bev.get(k) for k in keep}
-    out.update(available=True, files=files, included_orifices=inc, excluded_orifices=exc_,
+    out.update(available=True, files=files, failed=failed, included_orifices=inc, excluded_orifices=exc_,
                excluded=bev.get("excluded"),
                unchoking_bracket=[max(inc) if inc else None, min(exc_) if exc_ else None],
                points=[{k: p.get(k) for k in ("orifice_diameter", "mass_flow_rate", "mass_flow_rate_ci95",
@@ -174,18 +176,28 @@ def trend(recs: Sequence[Dict[str, object]], y_path: Sequence[str], x_path: Sequ
 
 
 # ------------------------------------------------------------------------------ verdicts
-def value_verdict(value, ci95, thesis, tolerance) -> Dict[str, object]:
-    """Package value +- ci95 against thesis +- tolerance (module docstring)."""
+#: the half-width above which a value comparison cannot decide (as a fraction of the thesis value)
+RESOLUTION_FRACTION = 0.25
+
+
+def value_verdict(value, ci95, thesis, tolerance, resolution: Optional[float] = None) -> Dict[str, object]:
+    """Package value +- ci95 against thesis +- tolerance (module docstring). An interval that
+    holds the thesis value but is wider than ``resolution`` (default RESOLUTION_FRACTION x
+    |thesis|) is ``not resolved``: it would hold very different values too."""
     diff = value - thesis
     overlap = abs(diff) <= ci95 + tolerance
-    return dict(verdict="reproduced" if overlap else "not reproduced", difference=diff, difference_ci95=ci95)
+    res = resolution if resolution is not None else RESOLUTION_FRACTION * abs(thesis)
+    verdict = ("not reproduced" if not overlap else "reproduced" if ci95 <= res else "not resolved")
+    return dict(verdict=verdict, difference=diff, difference_ci95=ci95, resolution=res)
 
 
-def range_verdict(value, ci95, lo, hi) -> Dict[str, object]:
-    """Package value +- ci95 against a quoted range [lo, hi]."""
+def range_verdict(value, ci95, lo, hi, resolution: Optional[float] = None) -> Dict[str, object]:
+    """Package value +- ci95 against a quoted range [lo, hi] (resolution default: the range's width)."""
     overlap = value + ci95 >= lo and value - ci95 <= hi
     diff = 0.0 if overlap else (value - hi if value > hi else value - lo)
-    return dict(verdict="reproduced" if overlap else "not reproduced", difference=diff, difference_ci95=ci95)
+    res = resolution if resolution is not None else (hi - lo)
+    verdict = "not reproduced" if not overlap else "reproduced" if ci95 <= res else "not resolved"
+    return dict(verdict=verdict, difference=diff, difference_ci95=ci95, resolution=res)
 
 
 def sign_verdict(slope, ci95, thesis_sign: int) -> Dict[str, object]:
@@ -265,7 +277,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
             d = ba["C_k_fixed"] - bb["C_k_fixed"]
             h = math.hypot(ba["C_k_fixed_ci95"], bb["C_k_fixed_ci95"])
             row(rid, fig, f"one Beverloo curve: C(k = 1.5) difference, {what}", "0 (one curve)", value=d, ci95=h,
-                files=ba["files"] + bb["files"], **value_verdict(d, h, 0.0, 0.0))
+                files=ba["files"] + bb["files"], **value_verdict(d, h, 0.0, 0.0, resolution=0.1))
         else:
             row(rid, fig, f"one Beverloo curve: C(k = 1.5) difference, {what}", "0 (one curve)", verdict="not run",
                 note=_missing_note([g for g in (a, b_) if not groups.get(g, {}).get("beverloo", {}).get("available")], plans))
@@ -281,17 +293,25 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         br = b["unchoking_bracket"]
         r = row(f"unchoking_{g}", "beverloo_tube_diameter", q, ttext, unit="m", bracket=br, files=b["files"],
                 value=br[1], ci95=None)
+        fails = "; ".join(f"{f['orifice_diameter'] * 1e3:g} mm {f['status']}" for f in b.get("failed", []))
         if thesis:
             r.update(bracket_verdict(br, thesis, 0.0005))
         else:
             r.update(verdict="not comparable", note="the thesis gives no un-choking orifice for this tube")
+        if fails:
+            r["note"] = (r.get("note", "") + "; " if r.get("note") else "") + f"runs without a result: {fails}"
+            if br[1] is None:
+                r["verdict"] = "not resolved" if thesis else r["verdict"]
     # --- C vs friction --------------------------------------------------------------------
     base = groups.get("D5000_d600", {}).get("beverloo", {})
     for fig, key, values, thesis_ends, fixed in (
             ("friction_pw", "fpw", (0.1, 0.3, 0.5, 0.7, 0.9), (1.15, 0.69), "mu_pp = 0.8"),
             ("friction_pp", "fpp", (0.3, 0.55, 0.8), (0.95, 0.77), "mu_pw = 0.5")):
         curve = []
-        k_ref = base.get("k") if base.get("available") else None
+        # k held at the base group's free-fit k where that fit resolves k (+-0.5), else at 1.5
+        k_ref = None
+        if base.get("available"):
+            k_ref = base["k"] if (base.get("k_ci95") or math.inf) <= 0.5 else 1.5
         for mu in values:
             g = "D5000_d600" if mu == (0.5 if key == "fpw" else 0.8) else f"D5000_d600_{key}{mu:g}"
             if k_ref is None or g not in recs:
@@ -307,10 +327,12 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         label = "mu_pw" if key == "fpw" else "mu_pp"
         for end, thesis in ((lo, thesis_ends[0]), (hi, thesis_ends[1])):
             rid = f"C_{key}{end['mu']:g}"
-            q = f"C (k held at the 5 mm tube's free-fit k) at {label} = {end['mu']:g} ({fixed}), D = 5 mm, d = 600 um"
+            q = (f"C (k held at the 5 mm tube's free-fit k if resolved, else 1.5) at {label} = {end['mu']:g} ({fixed}), "
+                 f"D = 5 mm, d = 600 um")
             if end.get("available"):
                 row(rid, fig, q, f"{thesis}", value=end["C"], ci95=end["C_ci95"], files=end["files"],
-                    **value_verdict(end["C"], end["C_ci95"], thesis, 0.005))
+                    **value_verdict(end["C"], end["C_ci95"], thesis, 0.005),
+                    note=f"k = {end['k']:.3g}; {end['n_points']} orifices")
             else:
                 row(rid, fig, q, f"{thesis}", verdict="not run",
                     note=end.get("reason") or _missing_note([end["group"], "D5000_d600"], plans))
@@ -343,7 +365,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         a, b = bands["D5000_d600"], bands["D10922_d600"]
         d, h = a["value"] - b["value"], math.hypot(a["ci95"], b["ci95"])
         row("band_vs_D", "profiles", "shear band thickness difference (d), D = 5 vs 10.922 mm", "0 (independent of D)",
-            value=d, ci95=h, files=a["files"] + b["files"], **value_verdict(d, h, 0.0, 0.0))
+            value=d, ci95=h, files=a["files"] + b["files"], **value_verdict(d, h, 0.0, 0.0, resolution=0.5))
     else:
         row("band_vs_D", "profiles", "shear band thickness difference (d), D = 5 vs 10.922 mm", "0 (independent of D)",
             verdict="not run", note=_missing_note(["D5000_d600", "D10922_d600"], plans))
