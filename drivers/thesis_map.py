@@ -525,10 +525,22 @@ def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> 
     return "\n".join(lines) + "\n"
 
 
-def figure_beverloo(result: Dict[str, object], path: str) -> Optional[str]:
+def _plt():
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    return plt
+
+
+def _save(plt, fig, path: str) -> str:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def figure_beverloo(result: Dict[str, object], path: str) -> Optional[str]:
+    plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 4.2))
     any_ = False
     for name, e in result["groups"].items():
@@ -551,16 +563,11 @@ def figure_beverloo(result: Dict[str, object], path: str) -> Optional[str]:
     ax.set_yscale("log")
     ax.legend(fontsize=7)
     ax.set_title("Beverloo (eq. 1), free fits to the choked points")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def figure_friction(result: Dict[str, object], path: str) -> Optional[str]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _plt()
     fig, ax = plt.subplots(figsize=(5.5, 4))
     any_ = False
     for key, label, thesis in (("C_vs_friction_pw", "mu_pw (mu_pp 0.8)", [(0.1, 1.15), (0.9, 0.69)]),
@@ -578,17 +585,7 @@ def figure_friction(result: Dict[str, object], path: str) -> Optional[str]:
     ax.set_xlabel("friction coefficient")
     ax.set_ylabel("Beverloo C (k held)")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
-
-
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
+    return _save(plt, fig, path)
 
 
 def figure_profiles(recs: Dict[str, List[Dict[str, object]]], path: str,
@@ -619,10 +616,7 @@ def figure_profiles(recs: Dict[str, List[Dict[str, object]]], path: str,
         ax.set_ylabel("v / v_max")
         ax.set_title(GROUPS[g].label if g in GROUPS else g, fontsize=9)
         ax.legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def figure_janssen(recs: Dict[str, List[Dict[str, object]]], path: str, group: str = "D7747_d600_L75") -> Optional[str]:
@@ -650,10 +644,7 @@ def figure_janssen(recs: Dict[str, List[Dict[str, object]]], path: str, group: s
     ax.set_ylabel("wall normal stress (Pa)")
     ax.set_title("Janssen (eq. 24), D = 7.747 mm, L = 75 mm", fontsize=9)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def figure_contacts(recs: Dict[str, List[Dict[str, object]]], path: str,
@@ -677,10 +668,7 @@ def figure_contacts(recs: Dict[str, List[Dict[str, object]]], path: str,
     a2.set_xlabel("W (g/s)")
     a2.set_ylabel("area per contact at E = 2 MPa (m²)")
     a1.legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 G = 9.81
