@@ -16,7 +16,11 @@ value +- tolerance; ``not reproduced``: it does not (the difference is given); f
 thesis' sign, ``not reproduced`` when distinguishable with the other sign, ``not resolved`` when
 the interval holds 0 (the noise can produce either sign); ``not run`` when a group's records are
 missing (the command and the CPU estimate say what would fill the row); ``not comparable`` when
-the package's setup cannot measure the quantity (the reason is given).
+the package's setup cannot measure the quantity (the reason is given). An interval that holds
+the thesis value but is wider than the row's resolution (25 % of the thesis value unless the
+row says otherwise) is ``not resolved`` too: it would hold very different values as well. The
+package's own stiffness check says ``converged`` / ``not converged`` / ``not resolved``
+(interval wider than :data:`STIFFNESS_RESOLUTION`).
 """
 from __future__ import annotations
 
@@ -178,6 +182,8 @@ def trend(recs: Sequence[Dict[str, object]], y_path: Sequence[str], x_path: Sequ
 # ------------------------------------------------------------------------------ verdicts
 #: the half-width above which a value comparison cannot decide (as a fraction of the thesis value)
 RESOLUTION_FRACTION = 0.25
+#: the stiffness check is 'converged' only when its interval is this tight (relative difference)
+STIFFNESS_RESOLUTION = {"mass_flow_rate": 0.05, "packing_fraction": 0.01}
 
 
 def value_verdict(value, ci95, thesis, tolerance, resolution: Optional[float] = None) -> Dict[str, object]:
@@ -432,19 +438,24 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         row("mu_eff_vs_W", "janssen", "mu_eff (Janssen fit), highest minus lowest flow rate, L = 75 mm", "rises (> 0)",
             verdict="not run", note=_missing_note([g], plans))
     # --- the package's own check: stiffness at this scale -------------------------------
-    pool = one_way_pool({E: [r["run"]["mass_flow_rate"] for n, rs in recs.items() if "_E" in n for r in rs
-                             if _ok(r) and r["young_modulus"] == E] for E in (2e6, 2e7)})
-    files = [r["_file"] for n, rs in recs.items() if "_E" in n for r in rs if _ok(r)]
-    if pool["dof"] >= 1 and 2e6 in pool["means"] and 2e7 in pool["means"]:
-        from tubeflow.stats import group_relative_difference
-        d = group_relative_difference(pool, 2e6, 2e7)
-        row("stiffness_W", "stiffness", "flow rate at E = 2 MPa relative to 20 MPa, D = 5 mm, d = 600 um, D_o = 3.4 mm "
-            "(seed means, pooled seed variance)", "(package check: 0 = converged)", value=d["difference"], ci95=d["ci95"],
-            files=files, verdict="converged" if not d["distinguishable"] else "not converged",
-            note=f"{d['n_group']} + {d['n_reference']} fills, {d['dof']} dof")
-    else:
-        row("stiffness_W", "stiffness", "flow rate at E = 2 MPa relative to 20 MPa, D = 5 mm, d = 600 um",
-            "(package check)", verdict="not run", note=_missing_note(FIGURES["stiffness"], plans))
+    from tubeflow.stats import group_relative_difference
+    stiff = [r for n, rs in recs.items() if "_E" in n for r in rs if _ok(r)]
+    files = [r["_file"] for r in stiff]
+    for key, label in (("mass_flow_rate", "flow rate"), ("packing_fraction", "tube packing fraction")):
+        pool = one_way_pool({E: [r["run"][key] for r in stiff if r["young_modulus"] == E and _num(r["run"].get(key)) is not None]
+                             for E in (2e6, 2e7)})
+        q = (f"{label} at E = 2 MPa relative to 20 MPa, D = 5 mm, d = 600 um, D_o = 3.4 mm "
+             "(seed means, pooled seed variance)")
+        if pool["dof"] >= 1 and 2e6 in pool["means"] and 2e7 in pool["means"]:
+            d = group_relative_difference(pool, 2e6, 2e7)
+            row(f"stiffness_{key}", "stiffness", q, "(package check: 0 = converged)", value=d["difference"], ci95=d["ci95"],
+                files=files, verdict=("not converged" if d["distinguishable"] else
+                                      "converged" if d["ci95"] <= STIFFNESS_RESOLUTION[key] else "not resolved"),
+                note=f"{d['n_group']} + {d['n_reference']} fills, {d['dof']} dof; resolution needed "
+                     f"±{STIFFNESS_RESOLUTION[key]:.0%}")
+        else:
+            row(f"stiffness_{key}", "stiffness", q, "(package check)", verdict="not run",
+                note=_missing_note(FIGURES["stiffness"], plans))
     # --- not comparable by construction -------------------------------------------------------
     row("batch_constant", "beverloo_tube_diameter", "flow rate constant while the funnel empties", "constant",
         verdict="not comparable", note="the campaign's feed is recirculating (constant head by construction); the "
