@@ -18,7 +18,7 @@
 #
 #   ./run_all.sh thesis [FIGURE ...]
 #                           the thesis' run cases at scaled cost (drivers/thesis.py): resumable groups of
-#                           <= ~1 CPU-h cases, records + figure map in docs/thesis/ (all figures: ~40 CPU-h;
+#                           <= ~1 CPU-h cases (2-4 for d < 600 um), records + figure map in docs/thesis/ (all: ~55 CPU-h;
 #                           FIGURE: stiffness friction_pp friction_pw beverloo_tube_diameter profiles
 #                           beverloo_particle_size contacts janssen)
 #
