@@ -32,9 +32,8 @@ import hashlib
 import json
 import math
 import os
-import shutil
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence
 
 os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")   # as drivers.campaign: SWMR readers need no locks
@@ -99,11 +98,8 @@ class Group:
     notes: str = ""
 
     def params(self, orifice: float, scale: str = "thesis") -> Dict[str, object]:
-        over = dict(self.overrides)
-        if scale == "tiny":
-            over.update(TINY)
-        over["orifice_diameters"] = [orifice]
-        return P.resolve(PRESET, over)
+        """The case's parameters before its time budget (:func:`plan_case` adds that)."""
+        return P.resolve(PRESET, dict(self.overrides, **(TINY if scale == "tiny" else {}), orifice_diameters=[orifice]))
 
 
 #: the tiny scale of every group (tests): d = 1 mm in a 6 mm tube, seconds per case
@@ -216,9 +212,8 @@ def plan_case(group: Group, orifice: float, scale: str = "thesis") -> Dict[str, 
             over.update(warmup_turnovers=round(min(1.0, 0.3 * t_max / turnover), 3),
                         min_window_turnovers=round(min(2.0, 0.6 * t_max / turnover), 3))
         over["discharge_time_max"] = round(t_max, 3)
-    params = group.params(orifice, scale)
-    params.update(over)
-    params = P.resolve(PRESET, {k: v for k, v in params.items()})
+    explicit = dict(group.overrides, **(TINY if scale == "tiny" else {}), orifice_diameters=[orifice], **over)
+    params = P.resolve(PRESET, explicit)
     # expected simulated time: the warm-up and the minimum window (the +-3 % target is usually met by
     # then), at least min_discharge_time, at most the budget
     if scale == "tiny" or group.long_tube:
@@ -227,8 +222,7 @@ def plan_case(group: Group, orifice: float, scale: str = "thesis") -> Dict[str, 
         t_expected = min(t_max, max(p["min_discharge_time"],
                                     (over["warmup_turnovers"] + over["min_window_turnovers"]) * turnover))
     cpu = n * (t_expected / dt) / SPEED_PARTICLE_STEPS
-    return dict(group=group.name, orifice_diameter=orifice, params=params, explicit=dict(group.overrides,
-                **(TINY if scale == "tiny" else {}), orifice_diameters=[orifice], **over),
+    return dict(group=group.name, orifice_diameter=orifice, params=params, explicit=explicit,
                 particles=n, dt=dt, t_max=t_max, t_expected=t_expected, expected_turnover=turnover, cpu_seconds_estimate=cpu,
                 thesis_stiffness_cpu_seconds_estimate=cpu * math.sqrt(THESIS_YOUNG_MODULUS / p["young_modulus"]))
 
@@ -253,6 +247,14 @@ def load_record(records: Optional[str], plan: Dict[str, object]) -> Optional[Dic
     with open(path) as fh:
         rec = json.load(fh)
     return rec if rec.get("params_hash") == params_hash(plan["params"]) else None
+
+
+def save_record(records: str, rec: Dict[str, object]) -> str:
+    """Write one case record to its place under ``records`` (atomically)."""
+    path = record_path(records, rec["group"], rec["orifice_diameter"])
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    write_json(path, rec)
+    return path
 
 
 def _compact(record: Dict[str, object]) -> Dict[str, object]:
@@ -366,9 +368,7 @@ def run(figures: Sequence[str], out_root: str, jobs: int = 2, records: Optional[
                 continue
             rec = make_record(run_dir, pl)
             if records:
-                path = record_path(records, name, pl["orifice_diameter"])
-                os.makedirs(os.path.dirname(path), exist_ok=True)
-                write_json(path, rec)
+                save_record(records, rec)
             print(f"[thesis] {name} {orifice_run_name(pl['orifice_diameter'])}: {rec['status']}"
                   + (f", W = {rec['run']['mass_flow_rate'] * 1e3:.4g} +- {rec['run']['mass_flow_rate_ci95'] * 1e3:.2g} g/s"
                      if rec.get("run") and rec["run"].get("mass_flow_rate") else ""), flush=True)
@@ -392,9 +392,7 @@ def rerecord(figures: Sequence[str], out_root: str, records: str, scale: str = "
                     if json.load(fh).get("fill_hash") != P.fill_hash(pl["params"]):
                         print(f"[thesis] {name} {orifice_run_name(o)}: made with other fill parameters, skipped", flush=True)
                         continue
-            path = record_path(records, name, o)
-            os.makedirs(os.path.dirname(path), exist_ok=True)
-            write_json(path, make_record(run_dir, pl))
+            save_record(records, make_record(run_dir, pl))
             n += 1
     print(f"[thesis] {n} record(s) written", flush=True)
     return 0

@@ -126,6 +126,14 @@ def c_at_k(recs: Sequence[Dict[str, object]], k: float, bulk_density: Optional[f
                 files=[r["_file"] for r in ok])
 
 
+def _at(run: Dict[str, object], path: Sequence[str], suffix: str = "") -> Optional[float]:
+    """The finite number at ``path`` (+ ``suffix`` on its last key) of a run record, else None."""
+    v = run
+    for k in path[:-1]:
+        v = (v or {}).get(k)
+    return _num((v or {}).get(path[-1] + suffix))
+
+
 def run_means(recs: Sequence[Dict[str, object]], path: Sequence[str], only: Optional[Sequence[float]] = None) -> Dict[str, object]:
     """Mean over a group's ok runs of one per-run quantity, 95 % interval from their scatter
     (t_{0.975, n-1} s / sqrt(n)); with one run, that run's own interval."""
@@ -133,15 +141,11 @@ def run_means(recs: Sequence[Dict[str, object]], path: Sequence[str], only: Opti
     for r in recs:
         if not _ok(r) or (only is not None and r["orifice_diameter"] not in only):
             continue
-        v, ci = r["run"], r["run"]
-        for k in path[:-1]:
-            v = (v or {}).get(k)
-            ci = (ci or {}).get(k)
-        x = _num((v or {}).get(path[-1]))
+        x = _at(r["run"], path)
         if x is None:
             continue
         vals.append(x)
-        cis.append(_num((ci or {}).get(path[-1] + "_ci95")))
+        cis.append(_at(r["run"], path, "_ci95"))
         files.append(r["_file"])
     if not vals:
         return dict(available=False, reason="no run with this quantity")
@@ -161,12 +165,7 @@ def trend(recs: Sequence[Dict[str, object]], y_path: Sequence[str], x_path: Sequ
     for r in recs:
         if not _ok(r) or (only is not None and r["orifice_diameter"] not in only):
             continue
-        def get(path, suffix=""):
-            v = r["run"]
-            for k in path[:-1]:
-                v = (v or {}).get(k)
-            return _num((v or {}).get(path[-1] + suffix))
-        x, y, ci = get(x_path), get(y_path), get(y_path, "_ci95")
+        x, y, ci = _at(r["run"], x_path), _at(r["run"], y_path), _at(r["run"], y_path, "_ci95")
         if x is None or y is None:
             continue
         xs.append(x)
@@ -177,6 +176,20 @@ def trend(recs: Sequence[Dict[str, object]], y_path: Sequence[str], x_path: Sequ
         return dict(available=False, reason=f"{len(xs)} run(s) with the quantity; a slope needs 3")
     s = weighted_slope(xs, ys, cis if all(math.isfinite(c) for c in cis) else None)
     return dict(available=True, slope=s["slope"], slope_ci95=s["slope_ci95"], n=len(xs), files=files)
+
+
+# ------------------------------------------------------------------------------ combining intervals
+def difference_ci95(a: float, ha: float, b: float, hb: float):
+    """a - b of two independent estimates, 95 % half-widths combined in quadrature (coverage:
+    tests/test_thesis.py, conservative for t half-widths)."""
+    return a - b, math.hypot(ha, hb)
+
+
+def ratio_ci95(a: float, ha: float, b: float, hb: float):
+    """a / b of two independent estimates, delta-method half-width |a/b| sqrt((ha/a)² + (hb/b)²)
+    (coverage: tests/test_thesis.py)."""
+    ratio = a / b
+    return ratio, abs(ratio) * math.hypot(ha / a, hb / b)
 
 
 # ------------------------------------------------------------------------------ verdicts
@@ -248,10 +261,6 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         rows.append(r)
         return r
 
-    def need(*names):
-        miss = [g for g in names if g not in groups or groups[g]["n_ok"] == 0]
-        return miss
-
     # --- Beverloo C and k per system -------------------------------------------------
     for fig, names in (("beverloo_tube_diameter", FIGURES["beverloo_tube_diameter"]),
                        ("beverloo_particle_size", ["D7747_d475", "D7747_d300"])):
@@ -280,8 +289,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         ba, bb = groups.get(a, {}).get("beverloo", {}), groups.get(b_, {}).get("beverloo", {})
         rid = f"one_curve_{fig}"
         if ba.get("available") and bb.get("available"):
-            d = ba["C_k_fixed"] - bb["C_k_fixed"]
-            h = math.hypot(ba["C_k_fixed_ci95"], bb["C_k_fixed_ci95"])
+            d, h = difference_ci95(ba["C_k_fixed"], ba["C_k_fixed_ci95"], bb["C_k_fixed"], bb["C_k_fixed_ci95"])
             row(rid, fig, f"one Beverloo curve: C(k = 1.5) difference, {what}", "0 (one curve)", value=d, ci95=h,
                 files=ba["files"] + bb["files"], **value_verdict(d, h, 0.0, 0.0, resolution=0.1))
         else:
@@ -346,8 +354,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         q = f"fall of C over the sweep: C({label} = {hi['mu']:g}) / C({label} = {lo['mu']:g})"
         ratio_t = thesis_ends[1] / thesis_ends[0]
         if lo.get("available") and hi.get("available"):
-            ratio = hi["C"] / lo["C"]
-            h = abs(ratio) * math.hypot(hi["C_ci95"] / hi["C"], lo["C_ci95"] / lo["C"])
+            ratio, h = ratio_ci95(hi["C"], hi["C_ci95"], lo["C"], lo["C_ci95"])
             row(rid, fig, q, f"{ratio_t:.2f} ({thesis_ends[1]} / {thesis_ends[0]})", value=ratio, ci95=h,
                 files=lo["files"] + hi["files"], **value_verdict(ratio, h, ratio_t, 0.005))
         else:
@@ -369,7 +376,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                           only=groups.get(x, {}).get("beverloo", {}).get("included_orifices")) for x in ("D5000_d600", "D10922_d600")}
     if all(b.get("available") and b.get("ci95") is not None for b in bands.values()):
         a, b = bands["D5000_d600"], bands["D10922_d600"]
-        d, h = a["value"] - b["value"], math.hypot(a["ci95"], b["ci95"])
+        d, h = difference_ci95(a["value"], a["ci95"], b["value"], b["ci95"])
         row("band_vs_D", "profiles", "shear band thickness difference (d), D = 5 vs 10.922 mm", "0 (independent of D)",
             value=d, ci95=h, files=a["files"] + b["files"], **value_verdict(d, h, 0.0, 0.0, resolution=0.5))
     else:
@@ -391,7 +398,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     cpa = {x: run_means(recs.get(x, []), ("contacts", "contacts_per_area")) for x in ("D7747_d300", "D7747_d600")}
     if all(c.get("available") and c.get("ci95") is not None for c in cpa.values()):
         a, b = cpa["D7747_d600"], cpa["D7747_d300"]
-        d, h = a["value"] - b["value"], math.hypot(a["ci95"], b["ci95"])
+        d, h = difference_ci95(a["value"], a["ci95"], b["value"], b["ci95"])
         row("contacts_vs_d", "contacts", "wall contacts per area, d = 600 minus 300 um (m^-2)", "fewer for larger particles (< 0)",
             value=d, ci95=h, files=a["files"] + b["files"], **sign_verdict(d, h, -1))
     else:
@@ -414,8 +421,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                 note=_missing_note([x], plans))
     if all(a.get("available") and a.get("ci95") is not None for a in areas.values()):
         a, b = areas["D7747_d600"], areas["D7747_d300"]
-        ratio = a["value"] / b["value"]
-        h = ratio * math.hypot(a["ci95"] / a["value"], b["ci95"] / b["value"])
+        ratio, h = ratio_ci95(a["value"], a["ci95"], b["value"], b["ci95"])
         row("area_ratio", "contacts", "area per contact, d = 600 / 300 um (the stiffness cancels)", "1.83 (2.01e-8 / 1.10e-8)",
             value=ratio, ci95=h, files=a["files"] + b["files"], **value_verdict(ratio, h, 2.01 / 1.10, 0.005))
     else:
@@ -430,8 +436,8 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     if len(rs) >= 2:
         a, b = sorted(rs, key=lambda r: r["run"]["mass_flow_rate"])[::len(rs) - 1]
         ja, jb = a["run"]["janssen"], b["run"]["janssen"]
-        d = jb["mu_eff"] - ja["mu_eff"]
-        h = math.hypot(ja.get("mu_eff_ci95") or float("nan"), jb.get("mu_eff_ci95") or float("nan"))
+        d, h = difference_ci95(jb["mu_eff"], jb.get("mu_eff_ci95") or float("nan"),
+                               ja["mu_eff"], ja.get("mu_eff_ci95") or float("nan"))
         row("mu_eff_vs_W", "janssen", "mu_eff (Janssen fit), highest minus lowest flow rate, L = 75 mm", "rises (> 0)",
             value=d, ci95=h, files=[a["_file"], b["_file"]], **sign_verdict(d, h, +1))
     else:
@@ -485,9 +491,7 @@ def _trend_row(row, rid, fig, q, thesis_text, t, sign, names, plans, unit=""):
 def _fmt(v, h=None) -> str:
     if v is None:
         return "-"
-    def one(x):
-        return f"{x:.3g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.3g}"
-    return one(v) + (f" ± {one(h)}" if h is not None and math.isfinite(h) else "")
+    return f"{v:.3g}" + (f" ± {h:.3g}" if h is not None and math.isfinite(h) else "")
 
 
 def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> str:

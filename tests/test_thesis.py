@@ -214,3 +214,41 @@ def test_tiny_group_runs_records_and_resumes(tmp_path):
     # a second run finds every record and runs nothing
     r2 = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     assert r2.returncode == 0 and "every case has a stored record" in r2.stdout
+
+
+# ----------------------------------------------------------------------------- interval coverage
+def _recs_with(values, path=("packing_fraction",)):
+    out = []
+    for i, v in enumerate(values):
+        run = {}
+        run[path[-1]] = float(v)
+        out.append(dict(group="g", orifice_diameter=0.001 * (i + 1), status="ok", _file=f"g/{i}.json",
+                        run=dict(run, mass_flow_rate=1e-3)))
+    return out
+
+
+@pytest.mark.parametrize("n", [3, 5])
+def test_run_mean_interval_covers_the_planted_mean(n):
+    """The mean over runs (t_{0.975, n-1} s / sqrt(n)) and the difference of two such means
+    (half-widths combined in quadrature): coverage on planted normal runs with a known answer."""
+    rng = np.random.default_rng(7 + n)
+    reps, hit, hit_d = 1000, 0, 0
+    for _ in range(reps):
+        a = M.run_means(_recs_with(0.60 + 0.01 * rng.standard_normal(n)), ("packing_fraction",))
+        b = M.run_means(_recs_with(0.58 + 0.02 * rng.standard_normal(n)), ("packing_fraction",))
+        hit += abs(a["value"] - 0.60) <= a["ci95"]
+        d, h = M.difference_ci95(a["value"], a["ci95"], b["value"], b["ci95"])
+        hit_d += abs(d - 0.02) <= h
+    assert 0.93 <= hit / reps <= 0.97
+    assert hit_d / reps >= 0.94          # quadrature of two t half-widths: conservative, never liberal
+
+
+def test_ratio_interval_of_two_fitted_constants_covers():
+    """C(hi) / C(lo) with the delta-method half-width the map uses (friction sweeps, area ratio)."""
+    rng = np.random.default_rng(3)
+    reps, hit = 2000, 0
+    for _ in range(reps):
+        c_lo, c_hi = 0.9 + 0.03 * rng.standard_normal(), 0.6 + 0.03 * rng.standard_normal()
+        ratio, h = M.ratio_ci95(c_hi, 1.96 * 0.03, c_lo, 1.96 * 0.03)
+        hit += abs(ratio - 0.6 / 0.9) <= h
+    assert 0.93 <= hit / reps <= 0.97

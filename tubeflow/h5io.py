@@ -49,6 +49,7 @@ class SampleWriter:
         self._buffers: Dict[str, Dict[str, list]] = {t: {c: [] for c in schema.TABLES[t]["columns"]}
                                                      for t in self.tables}
         self._committed: Dict[str, int] = {}
+        self._numeric = {t: {c for c, spec in schema.TABLES[t]["columns"].items() if spec[0] != "str"} for t in self.tables}
         if _resume_file is not None:
             self.f = _resume_file
             return
@@ -135,8 +136,10 @@ class SampleWriter:
             missing = set(buf) - set(values)
             extra = set(values) - set(buf)
             raise KeyError(f"table {table}: missing columns {sorted(missing)}, unknown {sorted(extra)}")
+        numeric = self._numeric[table]
         for c, v in values.items():
-            _check_value(table, c, v)
+            if not (c in numeric and type(v) in _PLAIN_NUMBERS):     # the per-crossing rows: plain floats/ints
+                _check_value(table, c, v)
         for c, v in values.items():
             buf[c].append(v)
 
@@ -204,6 +207,10 @@ class SampleWriter:
             with h5py.File(self.path, "r+") as f:
                 for k, v in final_provenance.items():
                     f["provenance"].attrs[k] = v if v is not None else "null"
+
+
+#: value types that fit every numeric column without a check (bool is an int subclass, excluded by type())
+_PLAIN_NUMBERS = (int, float, np.float64, np.int64)
 
 
 def _check_value(table: str, column: str, value) -> None:
