@@ -192,6 +192,88 @@ def ratio_ci95(a: float, ha: float, b: float, hb: float):
     return ratio, abs(ratio) * math.hypot(ha / a, hb / b)
 
 
+def _log_se(value: float, ci95: Optional[float], dof) -> Optional[float]:
+    """Standard error of log(value) from a 95 % half-width with ``dof`` degrees of freedom."""
+    if ci95 is None or not math.isfinite(ci95) or value <= 0:
+        return None
+    q = t975(int(dof)) if dof else 1.96
+    return ci95 / q / value
+
+
+def fill_scatter(recs: Dict[str, List[Dict[str, object]]]) -> Dict[str, object]:
+    """The fill-to-fill scatter of one run's flow rate at this scale: the pooled seed variance of
+    log W over the stiffness groups (same case, one fill per seed, per Young's modulus;
+    :func:`tubeflow.stats.one_way_pool`). It holds each run's own error too. Returns the relative
+    sd ``sd_rel``, its ``dof`` (0: no replicated configuration)."""
+    pool = one_way_pool({E: [math.log(r["run"]["mass_flow_rate"]) for n, rs in recs.items() if "_E" in n
+                             for r in rs if _ok(r) and r["young_modulus"] == E] for E in (2e6, 2e7)})
+    if pool["dof"] < 1:
+        return dict(available=False, sd_rel=None, dof=0)
+    return dict(available=True, sd_rel=math.sqrt(pool["s2"]), dof=pool["dof"], counts=pool["counts"])
+
+
+def paired_c_ratio(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[str, object]],
+                   orifices: Optional[Sequence[float]] = None, dense_packing_fraction: Optional[float] = None,
+                   dilute_drop: float = 0.05, fill_sd_rel: Optional[float] = None,
+                   fill_dof: int = 0) -> Dict[str, object]:
+    """C(a) / C(b) of eq. 1 with k held, paired at each orifice both groups ran.
+
+    With k the same for both groups, eq. 1 at one orifice gives C_a / C_b =
+    (W_a / phi_a) / (W_b / phi_b) exactly (rho_b = phi rho_p, same rho_p and (D_o - k d)): the
+    orifice-to-orifice departures from eq. 1 cancel, so the ratio does not inherit the scatter of
+    C between orifices. Per orifice i: y_i = log r_i with s_i² the sum of the four runs' relative
+    variances (each half-width over its t quantile). Combined (random-effects, modified
+    Knapp-Hartung): y = sum w_i y_i / sum w_i, w_i = 1 / s_i², half-width
+    t_{0.975, n-1} sqrt(max(1, Q / (n - 1)) / sum w_i), Q = sum w_i (y_i - y)²; it holds when
+    the friction effect itself differs between orifices (coverage: tests/test_thesis.py, planted
+    equal and orifice-dependent ratios). Returns exp(y) and the delta-method half-width
+    exp(y) x (half-width of y); ``per_orifice`` lists each orifice's ratio.
+
+    Each group is one fill, and the steady flow remembers its fill (:func:`fill_scatter`): a
+    fill's offset would shift all of a group's orifices alike, which the spread between orifices
+    cannot see. With ``fill_sd_rel`` (relative sd of one run between fills, ``fill_dof`` dof) the
+    half-width of y is sqrt(h_KH² + (t_{0.975, fill_dof} sqrt(2) fill_sd_rel)²): conservative
+    (the fill sd holds each run's own error, counted in h_KH already). An orifice is left out
+    when either run is dilute (packing fraction more than ``dilute_drop`` below
+    ``dense_packing_fraction``), as :func:`c_at_k` leaves it out of C.
+    """
+    def dense(r):
+        return dense_packing_fraction is None or \
+            (_num(r["run"].get("packing_fraction")) or 0.0) >= dense_packing_fraction - dilute_drop
+    by_a = {r["orifice_diameter"]: r for r in recs_a if _ok(r) and dense(r)}
+    by_b = {r["orifice_diameter"]: r for r in recs_b if _ok(r) and dense(r)}
+    common = sorted(o for o in by_a if o in by_b and (orifices is None or o in orifices))
+    ys, ses, per, files = [], [], [], []
+    for o in common:
+        ra, rb = by_a[o]["run"], by_b[o]["run"]
+        parts = []
+        for run in (ra, rb):
+            parts.append(_log_se(run["mass_flow_rate"], _num(run.get("mass_flow_rate_ci95")), run.get("mass_flow_rate_dof")))
+            phi = _num(run.get("packing_fraction"))
+            parts.append(_log_se(phi, _num(run.get("packing_fraction_ci95")), None) if phi else None)
+        phi_a, phi_b = _num(ra.get("packing_fraction")), _num(rb.get("packing_fraction"))
+        if None in (parts[0], parts[2]) or not phi_a or not phi_b:
+            continue
+        y = math.log((ra["mass_flow_rate"] / phi_a) / (rb["mass_flow_rate"] / phi_b))
+        ys.append(y)
+        ses.append(math.sqrt(sum(x * x for x in parts if x is not None)))
+        per.append(dict(orifice_diameter=o, ratio=math.exp(y), ratio_ci95=math.exp(y) * 1.96 * ses[-1]))
+        files += [by_a[o]["_file"], by_b[o]["_file"]]
+    n = len(ys)
+    if n < 2:
+        return dict(available=False, reason=f"{n} orifice(s) run by both groups; the paired ratio needs 2")
+    y, se = np.asarray(ys), np.asarray(ses)
+    w = 1.0 / se ** 2
+    mean = float(np.sum(w * y) / np.sum(w))
+    q = float(np.sum(w * (y - mean) ** 2))
+    half_kh = t975(n - 1) * math.sqrt(max(1.0, q / (n - 1)) / float(np.sum(w)))
+    half_fill = t975(fill_dof) * math.sqrt(2.0) * fill_sd_rel if fill_sd_rel and fill_dof >= 1 else 0.0
+    half_y = math.hypot(half_kh, half_fill)
+    value = math.exp(mean)
+    return dict(available=True, value=value, ci95=value * half_y, n=n, heterogeneity_q=q,
+                ci95_orifices=value * half_kh, ci95_fills=value * half_fill, per_orifice=per, files=files)
+
+
 # ------------------------------------------------------------------------------ verdicts
 #: the half-width above which a value comparison cannot decide (as a fraction of the thesis value)
 RESOLUTION_FRACTION = 0.25
@@ -322,6 +404,8 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
             ("friction_pw", "fpw", (0.1, 0.3, 0.5, 0.7, 0.9), (1.15, 0.69), "mu_pp = 0.8"),
             ("friction_pp", "fpp", (0.3, 0.55, 0.8), (0.95, 0.77), "mu_pw = 0.5")):
         curve = []
+        # like for like: the base group at the sweep's orifices only
+        sweep_orifices = GROUPS[f"D5000_d600_{key}0.3"].orifices
         # k held at the base group's free-fit k where that fit resolves k (+-0.5), else at 1.5
         k_ref = None
         if base.get("available"):
@@ -331,8 +415,6 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
             if k_ref is None or g not in recs:
                 curve.append(dict(mu=mu, group=g, available=False))
                 continue
-            # like for like: the base group at the sweep's orifices only
-            sweep_orifices = GROUPS[f"D5000_d600_{key}0.3"].orifices
             c = c_at_k([r for r in recs[g] if r["orifice_diameter"] in sweep_orifices], k_ref,
                        dense_packing_fraction=base.get("packing_fraction"))
             curve.append(dict(c, mu=mu, group=g))
@@ -353,13 +435,27 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         rid = f"C_ratio_{key}"
         q = f"fall of C over the sweep: C({label} = {hi['mu']:g}) / C({label} = {lo['mu']:g})"
         ratio_t = thesis_ends[1] / thesis_ends[0]
-        if lo.get("available") and hi.get("available"):
-            ratio, h = ratio_ci95(hi["C"], hi["C_ci95"], lo["C"], lo["C_ci95"])
-            row(rid, fig, q, f"{ratio_t:.2f} ({thesis_ends[1]} / {thesis_ends[0]})", value=ratio, ci95=h,
-                files=lo["files"] + hi["files"], **value_verdict(ratio, h, ratio_t, 0.005))
+        phi_dense = base.get("packing_fraction")
+        fills = fill_scatter(recs)
+        fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"])
+        # paired at each orifice (k held: C ratio = (W / phi) ratio), not the ratio of the two
+        # fitted C's, which would carry the orifice-to-orifice scatter of C twice
+        pr = (paired_c_ratio(recs[hi["group"]], recs[lo["group"]], sweep_orifices, phi_dense, **fill_kw)
+              if hi["group"] in recs and lo["group"] in recs else dict(available=False))
+        for c in curve:
+            c["paired_ratio_to_lowest"] = (paired_c_ratio(recs[c["group"]], recs[lo["group"]], sweep_orifices, phi_dense, **fill_kw)
+                                           if c["group"] in recs and lo["group"] in recs else dict(available=False))
+        if pr.get("available"):
+            row(rid, fig, q, f"{ratio_t:.2f} ({thesis_ends[1]} / {thesis_ends[0]})", value=pr["value"], ci95=pr["ci95"],
+                files=pr["files"], **value_verdict(pr["value"], pr["ci95"], ratio_t, 0.005),
+                note=f"paired at {pr['n']} orifices: " + ", ".join(
+                    f"{p['orifice_diameter'] * 1e3:.1f} mm {p['ratio']:.3f}" for p in pr["per_orifice"])
+                     + f"; ± {pr['ci95_orifices']:.3g} between orifices, ± {pr['ci95_fills']:.3g} fill to fill"
+                     + (f" (sd {fills['sd_rel']:.1%} of one run, {fills['dof']} dof, stiffness fills)"
+                        if fills["available"] else " (no fill replicates yet: not counted)"))
         else:
             row(rid, fig, q, f"{ratio_t:.2f}", verdict="not run",
-                note=_missing_note([c["group"] for c in (lo, hi) if not c.get("available")], plans))
+                note=pr.get("reason") or _missing_note([c["group"] for c in (lo, hi) if c["group"] not in recs], plans))
     # --- packing, profiles ------------------------------------------------------------
     g = "D7747_d600"
     choked = groups.get(g, {}).get("beverloo", {}).get("included_orifices")
@@ -582,24 +678,38 @@ def figure_beverloo(result: Dict[str, object], path: str) -> Optional[str]:
 
 
 def figure_friction(result: Dict[str, object], path: str) -> Optional[str]:
+    """Left: C with k held per friction; right: the paired C ratio to the sweep's lowest friction."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.5, 4))
+    fig, (ax, axr) = plt.subplots(1, 2, figsize=(10, 4))
     any_ = False
     for key, label, thesis in (("C_vs_friction_pw", "mu_pw (mu_pp 0.8)", [(0.1, 1.15), (0.9, 0.69)]),
                                ("C_vs_friction_pp", "mu_pp (mu_pw 0.5)", [(0.3, 0.95), (0.8, 0.77)])):
         c = result["groups"].get(key, {}).get("curve", [])
         pts = [p for p in c if p.get("available")]
-        if pts:
+        prs = [(p["mu"], p["paired_ratio_to_lowest"]) for p in c if (p.get("paired_ratio_to_lowest") or {}).get("available")]
+        if pts or prs:
             any_ = True
+        color = None
+        if pts:
             e = ax.errorbar([p["mu"] for p in pts], [p["C"] for p in pts], yerr=[p["C_ci95"] for p in pts], fmt="o-",
                             capsize=2, label=f"package: {label}")
-            ax.plot(*zip(*thesis), "s--", color=e[0].get_color(), mfc="none", label=f"thesis: {label}")
+            color = e[0].get_color()
+            ax.plot(*zip(*thesis), "s--", color=color, mfc="none", label=f"thesis: {label}")
+        if prs:
+            e = axr.errorbar([m for m, _ in prs], [r["value"] for _, r in prs], yerr=[r["ci95"] for _, r in prs],
+                             fmt="o-", capsize=2, color=color, label=f"package: {label}")
+            axr.plot([thesis[0][0], thesis[1][0]], [1.0, thesis[1][1] / thesis[0][1]], "s--", color=e[0].get_color(),
+                     mfc="none", label=f"thesis: {label}")
     if not any_:
         plt.close(fig)
         return None
     ax.set_xlabel("friction coefficient")
     ax.set_ylabel("Beverloo C (k held)")
     ax.legend(fontsize=7)
+    axr.set_xlabel("friction coefficient")
+    axr.set_ylabel("C / C(lowest friction), paired per orifice")
+    axr.axhline(1.0, color="0.7", lw=0.8)
+    axr.legend(fontsize=7)
     return _save(plt, fig, path)
 
 

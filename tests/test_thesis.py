@@ -15,6 +15,7 @@ sys.path.insert(0, ROOT)
 
 from drivers import thesis as T  # noqa: E402
 from drivers import thesis_map as M  # noqa: E402
+from tubeflow.stats import t975  # noqa: E402
 from tubeflow import params as P  # noqa: E402
 
 G = 9.81
@@ -252,3 +253,64 @@ def test_ratio_interval_of_two_fitted_constants_covers():
         ratio, h = M.ratio_ci95(c_hi, 1.96 * 0.03, c_lo, 1.96 * 0.03)
         hit += abs(ratio - 0.6 / 0.9) <= h
     assert 0.93 <= hit / reps <= 0.97
+
+
+def _paired_recs(group, orifices, W, rel, dof, rng, phi=0.6):
+    """One group's runs: W with relative noise ``rel`` and a t interval on ``dof`` dof."""
+    out = []
+    for o, w in zip(orifices, W):
+        s_hat = rel * math.sqrt(rng.chisquare(dof) / dof)
+        w_hat = w * (1 + rel * rng.standard_normal())
+        out.append(dict(group=group, orifice_diameter=o, status="ok", _file=f"{group}/{o}.json",
+                        run=dict(mass_flow_rate=w_hat, mass_flow_rate_ci95=t975(dof) * s_hat * w_hat,
+                                 mass_flow_rate_dof=dof, packing_fraction=phi * (1 + 0.002 * rng.standard_normal()),
+                                 packing_fraction_ci95=1.96 * 0.002 * phi)))
+    return out
+
+
+def _paired_coverage(reps, orifice_sd, fill_sd, fill_term, n=3, seed=1):
+    """Coverage of paired_c_ratio for a planted C ratio 0.6: each orifice's ratio scattered by
+    ``orifice_sd`` (log), each group shifted by its fill (``fill_sd``), the fill sd estimated
+    from 2 x 3 planted fills (4 dof) when ``fill_term``; runs +-1.5 % on 8 dof."""
+    rng = np.random.default_rng(seed)
+    orifices = [0.0027, 0.003, 0.0034, 0.0038, 0.0042][:n]
+    hit = 0
+    for _ in range(reps):
+        w_b = np.array([1.0, 1.3, 1.8, 2.2, 2.6][:n]) * 1e-3
+        w_a = w_b * np.exp(math.log(0.6) + orifice_sd * rng.standard_normal(n)) * math.exp(fill_sd * rng.standard_normal())
+        w_b = w_b * math.exp(fill_sd * rng.standard_normal())
+        kw = {}
+        if fill_term:
+            fills = fill_sd * rng.standard_normal((2, 3))
+            s2 = float(np.sum((fills - fills.mean(axis=1, keepdims=True)) ** 2) / 4) + 0.015 ** 2
+            kw = dict(fill_sd_rel=math.sqrt(s2), fill_dof=4)
+        r = M.paired_c_ratio(_paired_recs("a", orifices, w_a, 0.015, 8, rng),
+                             _paired_recs("b", orifices, w_b, 0.015, 8, rng), **kw)
+        hit += abs(r["value"] - 0.6) <= r["ci95"]
+    return hit / reps
+
+
+def test_paired_ratio_covers_equal_and_orifice_dependent_effects():
+    """The friction sweeps' C ratio, paired per orifice: coverage of the planted ratio when the
+    friction effect is the same at every orifice and when it differs between orifices (5 %)."""
+    assert _paired_coverage(1000, 0.0, 0.0, False) >= 0.95
+    assert _paired_coverage(1000, 0.05, 0.0, False, n=3) >= 0.94
+    assert _paired_coverage(1000, 0.05, 0.0, False, n=5, seed=2) >= 0.92
+
+
+def test_paired_ratio_needs_the_fill_term_when_groups_are_separate_fills():
+    """A fill offset shared by a group's orifices is invisible between orifices: without the fill
+    term the interval under-covers (planted 3 % fill sd), with it the coverage holds."""
+    assert _paired_coverage(1000, 0.0, 0.03, False) < 0.90
+    assert _paired_coverage(1000, 0.0, 0.03, True) >= 0.95
+    assert _paired_coverage(1000, 0.05, 0.03, True, seed=3) >= 0.95
+
+
+def test_paired_ratio_leaves_out_dilute_runs_and_needs_two_orifices():
+    rng = np.random.default_rng(5)
+    a = _paired_recs("a", [0.0027, 0.003, 0.0034], [1e-3, 1.2e-3, 1.5e-3], 0.015, 8, rng)
+    b = _paired_recs("b", [0.0027, 0.003, 0.0034], [1e-3, 1.2e-3, 1.5e-3], 0.015, 8, rng)
+    a[1]["run"]["packing_fraction"] = 0.45
+    r = M.paired_c_ratio(a, b, dense_packing_fraction=0.6)
+    assert r["n"] == 2 and [p["orifice_diameter"] for p in r["per_orifice"]] == [0.0027, 0.0034]
+    assert not M.paired_c_ratio(a[:1], b)["available"]
