@@ -3,6 +3,7 @@ thesis figure one command, compact results committed under ``docs/thesis/``.
 
     /usr/bin/python3 -m drivers.thesis run [FIGURE ...] [--jobs 2] [--out runs/thesis]
                                            [--docs docs/thesis] [--scale thesis|tiny] [--groups G,...]
+                                           [--orifices MM,...]
     /usr/bin/python3 -m drivers.thesis plan [FIGURE ...]     (cases, budgets, cost estimates; runs nothing)
     /usr/bin/python3 -m drivers.thesis map                   (the figure map from the stored records only)
     /usr/bin/python3 -m drivers.thesis records [FIGURE ...]  (rewrite the records of finished run folders)
@@ -56,6 +57,19 @@ THESIS_YOUNG_MODULUS = 75.8e9
 #: Beverloo estimate for planning only (C, k of the quick sweep): the expected flow rate of a case
 PLAN_C, PLAN_K = 0.6, 1.5
 SCALES = ("thesis", "tiny")
+#: the recirculating feed's capacity at reinsertion_velocity 0.3 m/s per unit area of the
+#: insertion zone (pi r_w², r_w = R cos(pi / n) - 0.55 d), measured in the 5 mm tube at d = 600 um
+#: (r_w = 2.158 mm): random placement saturated at D_o = 3.7 mm (W about 2.6 g/s: stopped
+#: 'feed_saturated'); lattice placement held the un-choked 4.7 mm case (W = 6.24 g/s, at most 8
+#: particles pending, runs/feedtest2 of 2026-12-18) -- a lower bound of its capacity
+FEED_CAPACITY_PER_AREA = {"random": 2.6e-3 / 1.463e-5, "lattice": 6.24e-3 / 1.463e-5}
+FEED_SPEED = 0.3           # m/s, the parameter's default
+#: largest re-insertion speed: at 0.6 m/s the rain's impacts reached 0.043 d of overlap (guard
+#: 0.05 d), at 1.0 m/s 0.059 d (stopped 'unstable_overlap'); at 0.45 m/s about 0.036 d
+FEED_SPEED_MAX = 0.45
+#: the flow rate the feed must carry, eq. 1 with this C (the largest measured in the 5 mm tube,
+#: the un-choked 4.7 mm case: 6.24 g/s) and k = 1.5 -- above the choked cases' C of 0.7-0.8
+FEED_C = 0.95
 
 
 class ThesisError(ValueError):
@@ -181,6 +195,29 @@ def figure_groups(figures: Sequence[str]) -> List[str]:
 
 
 # ---------------------------------------------------------------------------------- budgets
+def insertion_area(p: Dict[str, object]) -> float:
+    """Cross-section pi r_w² of the feed's insertion zone, r_w = R cos(pi / n) - 0.55 d."""
+    r_w = 0.5 * p["tube_diameter"] * math.cos(math.pi / p["facets_per_circle"]) - 0.55 * p["particle_diameter"]
+    return math.pi * r_w ** 2
+
+
+def feed_settings(p: Dict[str, object], orifice: float) -> Dict[str, object]:
+    """The feed's placement and speed for a case: the default (random points, 0.3 m/s: no
+    override, so the records made before the option stay valid) while its capacity
+    :data:`FEED_CAPACITY_PER_AREA` x area holds the flow rate eq. 1 gives with C = FEED_C; else
+    the lattice placement, at a speed raised in proportion to the shortfall (capacity taken
+    proportional to the speed) up to FEED_SPEED_MAX. A case the feed still cannot carry stops
+    'feed_saturated' (the scene's check), it is not reported as a flow rate."""
+    d = p["particle_diameter"]
+    w_need = FEED_C * 0.6 * p["density"] * math.sqrt(9.81) * max(min(orifice, p["tube_diameter"]) - PLAN_K * d, 0.5 * d) ** 2.5
+    area = insertion_area(p)
+    if w_need <= FEED_CAPACITY_PER_AREA["random"] * area:
+        return {}
+    speed = FEED_SPEED * max(1.0, w_need / (FEED_CAPACITY_PER_AREA["lattice"] * area))
+    speed = min(FEED_SPEED_MAX, math.ceil(speed / 0.05 - 1e-9) * 0.05)
+    return dict(reinsertion_placement="lattice", reinsertion_velocity=round(speed, 3))
+
+
 def plan_case(group: Group, orifice: float, scale: str = "thesis") -> Dict[str, object]:
     """The case's parameters with its time budget, and its cost estimate.
 
@@ -198,7 +235,7 @@ def plan_case(group: Group, orifice: float, scale: str = "thesis") -> Dict[str, 
     rho_b = 0.6 * p["density"]
     w_plan = PLAN_C * rho_b * math.sqrt(9.81) * max(orifice - PLAN_K * d, 0.5 * d) ** 2.5
     turnover = n * m / w_plan
-    over = {}
+    over = dict(feed_settings(p, orifice)) if scale != "tiny" else {}
     if scale == "tiny":
         over.update(discharge_time_max=TINY_DISCHARGE_TIME)
         t_max = TINY_DISCHARGE_TIME
@@ -227,9 +264,18 @@ def plan_case(group: Group, orifice: float, scale: str = "thesis") -> Dict[str, 
                 thesis_stiffness_cpu_seconds_estimate=cpu * math.sqrt(THESIS_YOUNG_MODULUS / p["young_modulus"]))
 
 
+#: parameters added after the first records, with the value that reproduces the code the records
+#: were made with: they enter the hash only when set to something else, so adding an option that
+#: a case does not use leaves its record valid (tests/test_thesis.py checks the values are the
+#: parameters' defaults)
+ADDED_AFTER_RECORDS: Dict[str, object] = {"reinsertion_placement": "random"}
+
+
 def params_hash(params: Dict[str, object]) -> str:
-    """Hash of every parameter of a case: a stored record is reused only for exactly these."""
-    return hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    """Hash of every parameter of a case (those of :data:`ADDED_AFTER_RECORDS` only when set away
+    from their old behaviour): a stored record is reused only for exactly these."""
+    keyed = {k: v for k, v in params.items() if not (k in ADDED_AFTER_RECORDS and v == ADDED_AFTER_RECORDS[k])}
+    return hashlib.sha256(json.dumps(keyed, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 # ---------------------------------------------------------------------------------- records
@@ -334,19 +380,33 @@ def write_group_table(plans: List[Dict[str, object]], out: str, path: str) -> No
 
 
 def run(figures: Sequence[str], out_root: str, jobs: int = 2, records: Optional[str] = DOCS + "/cases",
-        scale: str = "thesis", only_groups: Optional[Sequence[str]] = None) -> int:
+        scale: str = "thesis", only_groups: Optional[Sequence[str]] = None,
+        only_orifices: Optional[Sequence[float]] = None) -> int:
     """Run the groups of ``figures`` (skipping cases with a stored record), record every finished
-    case. Returns 0 when every case has a record, 1 otherwise."""
+    case; ``only_orifices`` (m) restricts every group to those of its orifices (each must belong
+    to at least one of the groups). Returns 0 when every case has a record, 1 otherwise."""
     names = figure_groups(figures)
     if only_groups:
         unknown = [g for g in only_groups if g not in GROUPS]
         if unknown:
             raise ThesisError(f"unknown group(s) {unknown}; allowed: {', '.join(GROUPS)}")
         names = [g for g in names if g in only_groups] or list(only_groups)
+
+    def orifices_of(grp):
+        return TINY_ORIFICES if scale == "tiny" else grp.orifices
+    if only_orifices:
+        known = {round(o, 7) for n in names for o in orifices_of(GROUPS[n])}
+        bad = [o for o in only_orifices if round(o, 7) not in known]
+        if bad:
+            raise ThesisError(f"--orifices {', '.join(f'{o * 1e3:g}' for o in bad)} mm: not an orifice of "
+                              f"{', '.join(names)}; allowed: {', '.join(f'{o * 1e3:g}' for o in sorted(known))} mm")
     missing = 0
     for name in names:
         grp = GROUPS[name]
-        plans = [plan_case(grp, o, scale) for o in (TINY_ORIFICES if scale == "tiny" else grp.orifices)]
+        plans = [plan_case(grp, o, scale) for o in orifices_of(grp)
+                 if not only_orifices or round(o, 7) in {round(x, 7) for x in only_orifices}]
+        if not plans:
+            continue
         out = os.path.join(out_root, name)
         todo = [pl for pl in plans if load_record(records, pl) is None]
         if not todo:
@@ -427,6 +487,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                     "(default docs/thesis; with --scale tiny OUT/docs, so test-size records never mix with the campaign's)")
     ap.add_argument("--scale", default="thesis", choices=SCALES, help="'tiny': every group at test size (seconds)")
     ap.add_argument("--groups", default="", help="comma-separated groups to run (default: the figures' groups)")
+    ap.add_argument("--orifices", default="", help="comma-separated orifice diameters in mm: run only these "
+                    "of each group (default: all)")
     args = ap.parse_args(argv)
     figures = args.figures or list(FIGURE_ORDER)
     if args.docs is None:
@@ -452,8 +514,12 @@ def main(argv: Optional[List[str]] = None) -> int:
         if args.command == "records":
             status = rerecord(figures, args.out, records, args.scale)
         if args.command == "run":
+            try:
+                orifices = [float(x) * 1e-3 for x in args.orifices.split(",") if x.strip()]
+            except ValueError:
+                raise ThesisError(f"--orifices {args.orifices!r}: allowed: comma-separated numbers (mm)")
             status = run(figures, args.out, args.jobs, records, args.scale,
-                         [g for g in args.groups.split(",") if g] or None)
+                         [g for g in args.groups.split(",") if g] or None, orifices or None)
         from drivers.thesis_map import write_map
         write_map(records, args.docs, scale=args.scale)
         return status

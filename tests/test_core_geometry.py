@@ -12,7 +12,7 @@ sys.path.insert(0, ROOT)
 
 from tubeflow import coarse, params as P  # noqa: E402
 from tubeflow.domain import Domain, free_surface_height  # noqa: E402
-from tubeflow.packing import free_layer_positions, lattice_points  # noqa: E402
+from tubeflow.packing import free_layer_positions, lattice_points, zone_lattice_sites  # noqa: E402
 
 
 def test_ring_sample_volumes_and_velocity_are_exact_for_planted_spheres():
@@ -70,6 +70,43 @@ def test_reinsertion_layer_positions_are_free_and_inside():
     full = np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, 0.02)])
     pts, _ = free_layer_positions(5, 0.02, 0.0006, r_wall, full, np.full(X.size, 0.0006), gap, rng)
     assert len(pts) == 0
+
+
+def test_zone_lattice_sites_are_spaced_inside_and_top_level_first():
+    d, gap = 0.0006, 0.00003
+    r_wall = 0.0025 * math.cos(math.pi / 32) - 0.55 * d
+    sites = zone_lattice_sites(0.01, 2 * d, 0.5 * d, r_wall, gap)
+    s = d + gap
+    assert np.all(np.hypot(sites[:, 0], sites[:, 1]) <= r_wall + 1e-12)
+    assert np.all((sites[:, 2] >= 0.01 - 1e-12) & (sites[:, 2] <= 0.01 + 2 * d + 1e-12))
+    assert np.all(np.diff(sites[:, 2]) <= 1e-15)                   # top level first
+    dist = np.linalg.norm(sites[:, None, :] - sites[None, :, :], axis=2) + np.eye(len(sites))
+    assert dist.min() >= s - 1e-9                                  # no two sites overlap
+    # a triangular layer: close to the area density 2 / (sqrt 3 s^2) of the disc
+    top = sites[sites[:, 2] == sites[0, 2]]
+    assert 0.8 <= len(top) / (math.pi * r_wall ** 2 * 2 / (math.sqrt(3) * s ** 2)) <= 1.05
+
+
+def test_lattice_placement_fills_an_empty_zone_denser_than_random_points():
+    """The feed's capacity is the stream's packing fraction x rho_p v A: in an empty zone of
+    height 2 d the lattice sites take about 1.5x the random points' count, without overlaps."""
+    d, gap = 0.0006, 0.00003
+    r, r_wall = 0.5 * d, 0.0025 * math.cos(math.pi / 32) - 0.55 * d
+    sites = zone_lattice_sites(0.0, 2 * d, r, r_wall, gap)
+    none = (np.zeros((0, 3)), np.zeros(0))
+    rand, _ = free_layer_positions(300, 0.0, r, r_wall, *none, gap, np.random.RandomState(1), z_span=2 * d)
+    lat, clear = free_layer_positions(300, 0.0, r, r_wall, *none, gap, np.random.RandomState(1), z_span=2 * d,
+                                      sites=sites)
+    assert len(lat) >= 1.3 * len(rand) and len(lat) >= len(sites)
+    dist = np.linalg.norm(lat[:, None, :] - lat[None, :, :], axis=2) + np.eye(len(lat))
+    assert dist.min() >= d + gap - 1e-9 and np.all(clear >= gap - 1e-12)
+    # with the zone's lower level occupied, only free sites are used
+    taken = sites[sites[:, 2] < sites[0, 2]]
+    lat2, _ = free_layer_positions(300, 0.0, r, r_wall, taken, np.full(len(taken), r), gap,
+                                   np.random.RandomState(2), z_span=2 * d, sites=sites)
+    both = np.vstack([taken, lat2])
+    dist = np.linalg.norm(both[:, None, :] - both[None, :, :], axis=2) + np.eye(len(both))
+    assert dist.min() >= d + gap - 1e-9
 
 
 def test_straight_head_domain_has_tube_radius_everywhere_and_its_volume():

@@ -72,6 +72,43 @@ def test_unknown_figure_is_a_clear_error():
     assert r.returncode == 2 and "unknown figure 'nope'" in r.stderr
 
 
+def test_feed_carries_every_case_and_leaves_the_recorded_cases_alone():
+    """The feed's placement and speed (drivers.thesis.feed_settings): the default random feed
+    where its measured capacity holds eq. 1's flow rate at C = FEED_C, the lattice feed (at
+    most FEED_SPEED_MAX) elsewhere; the choked 5 mm cases recorded before the option keep their
+    parameters (no override: same hash)."""
+    from tubeflow import params as P
+    for k, v in T.ADDED_AFTER_RECORDS.items():
+        assert P.resolve(T.PRESET, {})[k] == v              # the old behaviour is the default
+    for name, grp in T.GROUPS.items():
+        for o in grp.orifices:
+            pl = T.plan_case(grp, o)
+            p = pl["params"]
+            assert p["reinsertion_velocity"] <= T.FEED_SPEED_MAX + 1e-12
+            d = p["particle_diameter"]
+            need = T.FEED_C * 0.6 * p["density"] * G ** 0.5 * (min(o, p["tube_diameter"]) - 1.5 * d) ** 2.5
+            cap = T.FEED_CAPACITY_PER_AREA[p["reinsertion_placement"]] * T.insertion_area(p) * \
+                p["reinsertion_velocity"] / T.FEED_SPEED
+            assert cap >= need or p["reinsertion_velocity"] == pytest.approx(T.FEED_SPEED_MAX), (name, o)
+            if p["reinsertion_placement"] == "random":
+                assert "reinsertion_placement" not in pl["explicit"] and p["reinsertion_velocity"] == T.FEED_SPEED
+    base = T.GROUPS["D5000_d600"]
+    assert [T.plan_case(base, o)["params"]["reinsertion_placement"] for o in base.orifices] == \
+        ["random"] * 4 + ["lattice"] * 4              # 2.4-3.4 mm recorded with the random feed
+    p34 = T.plan_case(base, 0.0034)["params"]
+    assert T.params_hash(p34) == T.params_hash({k: v for k, v in p34.items() if k != "reinsertion_placement"})
+    assert T.params_hash(dict(p34, reinsertion_placement="lattice")) != T.params_hash(p34)
+
+
+def test_orifices_option_runs_only_known_orifices():
+    r = subprocess.run([sys.executable, "-m", "drivers.thesis", "run", "beverloo_tube_diameter", "--groups",
+                        "D5000_d600", "--orifices", "3.6", "--out", "/nonexistent/x"], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 2 and "--orifices 3.6 mm: not an orifice of D5000_d600" in r.stderr and "3.7" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "drivers.thesis", "run", "--orifices", "x"], cwd=ROOT,
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "comma-separated numbers" in r.stderr
+
+
 # ----------------------------------------------------------------------------- verdicts
 def test_value_verdict_uses_interval_and_quoted_precision():
     assert M.value_verdict(0.70, 0.04, 0.75, 0.005)["verdict"] == "not reproduced"

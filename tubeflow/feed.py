@@ -6,7 +6,9 @@ At the opening the insertion zone is fixed: z_insert = (highest particle centre)
 reached ``drop_depth`` below the plate (it was counted as discharged when it crossed the
 orifice) is moved — same body, id and mass — to a random point of that zone that keeps a gap
 of at least ``reinsertion_clearance`` d to every particle and to the walls (checked against all
-particles near the zone, :func:`tubeflow.packing.free_layer_positions`), with velocity
+particles near the zone, :func:`tubeflow.packing.free_layer_positions`; with
+``reinsertion_placement = 'lattice'`` the zone's hexagonal-layer sites are tried first,
+:func:`tubeflow.packing.zone_lattice_sites`), with velocity
 (0, 0, -``reinsertion_velocity``) and no spin; the downward speed clears the zone for the next
 ones (a zone of area A holds about A / (1.2 d^2) particles per layer and is cleared in
 d / v). A particle that finds no free point is *pending*: parked at rest beside the exit
@@ -25,7 +27,7 @@ from typing import Dict, Optional
 import numpy as np
 from yade import O
 
-from .packing import free_layer_positions
+from .packing import free_layer_positions, zone_lattice_sites
 
 # seeds the re-insertion positions apart from the lattice jitter of the fill
 _SEED_OFFSET = 104729
@@ -42,6 +44,7 @@ class RecirculatingFeed:
         self.pending: set = set()
         self.max_pending = 0
         self.min_clearance_seen = float("inf")
+        self._sites = None               # the zone's lattice sites (reinsertion_placement 'lattice'), made once
 
     @classmethod
     def at_opening(cls, scene, orifice_diameter: float) -> "RecirculatingFeed":
@@ -79,8 +82,11 @@ class RecirculatingFeed:
         near = near[~np.isin(near, rows)]
         npos = tr.read_full(near)[0] if near.size else np.zeros((0, 3))
         r_wall = float(self.scene.geometry.clearance_radius(np.array([self.z_insert]), r, 2.0 * p.reinsertion_clearance)[0])
+        if p.reinsertion_placement == "lattice" and self._sites is None:
+            self._sites = zone_lattice_sites(self.z_insert, self.z_span, r, r_wall, gap)
+        sites = self._sites if p.reinsertion_placement == "lattice" else None
         placed, clearance = free_layer_positions(len(rows), self.z_insert, r, r_wall, npos, tr.radii[near], gap,
-                                                 self.rng, z_span=self.z_span)
+                                                 self.rng, z_span=self.z_span, sites=sites)
         n = len(placed)
         if n:
             put = rows[:n]

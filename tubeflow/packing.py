@@ -61,40 +61,72 @@ def lattice_points(domain: Domain, particle_diameter: float, z_top: float, spaci
     return pts
 
 
+def zone_lattice_sites(z_layer: float, z_span: float, radius: float, r_wall: float, gap: float) -> np.ndarray:
+    """Hexagonal-layer sites of the recirculating feed's insertion zone (``reinsertion_placement
+    = 'lattice'``), top level first: levels z_layer + z_span, ... down to z_layer, spaced
+    s = 2 radius + gap; in each level a triangular lattice of spacing s (area s² sqrt(3)/2 per
+    site), alternate levels shifted by (s/2, s/(2 sqrt 3)), sites with r <= ``r_wall`` only.
+    A layer inserted at the top level and moving down at the re-insertion speed v frees the
+    level after s / v, so the feed can deliver a stream of packing fraction
+    (pi/6) d³ / (s³ sqrt(3)/2) ≈ 0.52 (d = s / 1.05): about 3x the random placement's."""
+    s = 2.0 * radius + gap + 1e-12
+    n_lev = int(math.floor(z_span / s + 1e-9)) + 1
+    out = []
+    n = int(math.ceil(r_wall / s)) + 2
+    for lev in range(n_lev):
+        z = z_layer + z_span - lev * s
+        dx, dy = (0.5 * s, 0.5 * s / math.sqrt(3.0)) if lev % 2 else (0.0, 0.0)
+        for j in range(-n, n + 1):
+            for i in range(-n, n + 1):
+                x = (i + 0.5 * (j % 2)) * s + dx
+                y = j * s * math.sqrt(3.0) / 2.0 + dy
+                if math.hypot(x, y) <= r_wall:
+                    out.append((x, y, z))
+    return np.array(out).reshape(-1, 3)
+
+
 def free_layer_positions(n_wanted: int, z_layer: float, radius: float, r_wall: float, neighbours: np.ndarray,
                          neighbour_radii: np.ndarray, gap: float, rng: np.random.RandomState,
-                         tries_per_particle: int = 40, z_span: float = 0.0):
+                         tries_per_particle: int = 40, z_span: float = 0.0, sites: Optional[np.ndarray] = None):
     """Up to ``n_wanted`` free sphere centres in the insertion zone z_layer <= z <= z_layer + z_span
     (recirculating feed; ``z_span`` = 0: one layer).
 
-    Candidates are uniform random points of the cylinder r <= ``r_wall`` (the largest centre
-    distance that clears the wall polygon); a candidate is accepted if its surface keeps at least ``gap``
-    to every sphere in ``neighbours`` (centres (n, 3), radii) and to every centre accepted
-    before it. Returns (positions (k, 3), clearances (k,)) with k <= n_wanted, the clearance
-    being the smallest surface gap to any sphere (or the wall margin if no sphere is near).
+    ``sites`` (optional, (m, 3)) are tried first, in their order (the lattice placement,
+    :func:`zone_lattice_sites`); then candidates are uniform random points of the cylinder
+    r <= ``r_wall`` (the largest centre distance that clears the wall polygon). A candidate is
+    accepted if its surface keeps at least ``gap`` to every sphere in ``neighbours`` (centres
+    (n, 3), radii) and to every centre accepted before it. Returns (positions (k, 3),
+    clearances (k,)) with k <= n_wanted, the clearance being the smallest surface gap to any
+    sphere (or the wall margin if no sphere is near).
     """
     out, gaps = [], []
     if n_wanted <= 0 or r_wall <= 0:
         return np.zeros((0, 3)), np.zeros(0)
     others = np.asarray(neighbours, float).reshape(-1, 3)
     other_r = np.asarray(neighbour_radii, float).reshape(-1)
+
+    def try_point(c):
+        cand = others if not out else np.vstack([others, np.array(out)])
+        cand_r = other_r if not out else np.concatenate([other_r, np.full(len(out), radius)])
+        if len(cand):
+            g = float((np.linalg.norm(cand - c, axis=1) - cand_r - radius).min())
+            if g < gap:
+                return
+        else:
+            g = float("inf")
+        rr = math.hypot(c[0], c[1])
+        out.append(c)
+        gaps.append(min(g, gap + (r_wall - rr)))        # the wall: r_wall already keeps ``gap`` to it
+
+    for c in (sites if sites is not None else ()):
+        if len(out) >= n_wanted:
+            break
+        try_point(np.asarray(c, float))
     for _ in range(tries_per_particle * n_wanted):
         if len(out) >= n_wanted:
             break
         rr = r_wall * math.sqrt(rng.uniform())
         phi = rng.uniform(0.0, 2.0 * math.pi)
         zc = z_layer + (rng.uniform(0.0, z_span) if z_span > 0 else 0.0)
-        c = np.array([rr * math.cos(phi), rr * math.sin(phi), zc])
-        cand = others if not out else np.vstack([others, np.array(out)])
-        cand_r = other_r if not out else np.concatenate([other_r, np.full(len(out), radius)])
-        if len(cand):
-            surface_gap = np.linalg.norm(cand - c, axis=1) - cand_r - radius
-            g = float(surface_gap.min())
-            if g < gap:
-                continue
-        else:
-            g = float("inf")
-        g = min(g, gap + (r_wall - rr))        # the wall: r_wall already keeps ``gap`` to it
-        out.append(c)
-        gaps.append(g)
+        try_point(np.array([rr * math.cos(phi), rr * math.sin(phi), zc]))
     return np.array(out).reshape(-1, 3), np.array(gaps)

@@ -105,6 +105,7 @@ SPECS: List[Spec] = [
     _s("max_pending_fraction", 0.05, "1", "feed='recirculate': abort (status feed_saturated) when more than this fraction of the inventory waits below the plate for a free insertion point", lo=0, hi=1, open_lo=True),
     _s("reuse_fill_material", False, "-", "feed='recirculate' only: discharge a filled state made with other friction, restitution, stiffness or rolling friction (the steady state forgets the fill); materials are reassigned and every contact is re-created at the opening", kind="bool"),
     _s("reinsertion_clearance", 0.05, "1", "smallest gap to any particle or wall at re-insertion, in particle diameters", lo=0, hi=2, open_lo=True),
+    _s("reinsertion_placement", "random", "-", "feed='recirculate': where re-inserted particles go in the insertion zone: 'random' (uniform random free points; the stream reaches a packing fraction of about 0.15, which caps the feed near 0.15 rho_p v A) or 'lattice' (hexagonal-layer sites first, then random points: a stream of up to about 0.5, about 3x the flow rate at the same reinsertion_velocity)", kind="str", choices=("random", "lattice")),
     # --- stopping rule of each discharge (whichever comes first) ---
     _s("discharge_time_max", 0.6, "s", "longest simulated discharge time", lo=0, open_lo=True),
     _s("funnel_low_fraction", 0.1, "1", "stop when particles above the tube fall below this fraction of those there at opening", lo=0, hi=1),
