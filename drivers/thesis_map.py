@@ -394,6 +394,15 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
             r.update(bracket_verdict(br, thesis, 0.0005))
         else:
             r.update(verdict="not comparable", note="the thesis gives no un-choking orifice for this tube")
+        # the excluded (un-choked) runs: did the bed stay above the tube top? If it sank into the
+        # tube (the constant inventory partly airborne), their low tube packing is not a dilute tube
+        sunk = [f"{rr['orifice_diameter'] * 1e3:g} mm (surface down to {fs['min'] * 1e3:.1f} mm, tube top "
+                f"{rr['run']['tube_length'] * 1e3:g} mm)"
+                for rr in recs.get(g, []) if _ok(rr) and rr["orifice_diameter"] in (b.get("excluded_orifices") or [])
+                for fs in [rr.get("free_surface") or {}] if fs.get("tube_full") is False and rr["run"].get("tube_length")]
+        if sunk:
+            r["note"] = (r.get("note", "") + "; " if r.get("note") else "") + \
+                "bed sank into the tube in " + ", ".join(sunk) + ": the low packing there is partly the feed's airborne inventory"
         if fails:
             r["note"] = (r.get("note", "") + "; " if r.get("note") else "") + f"runs without a result: {fails}"
             if br[1] is None:
