@@ -119,3 +119,35 @@ def test_a_filled_state_is_reused_for_another_wall_friction(recirculating, tmp_p
     diff = a["mass_flow_rate"] - b["mass_flow_rate"]
     ci = math.hypot(a["mass_flow_rate_ci95"], b["mass_flow_rate_ci95"])
     assert abs(diff) <= ci, f"reused {a['mass_flow_rate']:.4g} vs fresh {b['mass_flow_rate']:.4g} kg/s (±{ci:.2g})"
+
+
+def test_lattice_placement_conserves_and_keeps_the_flow_rate(recirculating, tmp_path):
+    """reinsertion_placement='lattice' on the same fill: exact conservation, no overlapping
+    re-insertion, re-inserted particles on the zone's lattice sites first, and the flow rate of
+    the random placement within the intervals (the feed must not change what it feeds)."""
+    from tubeflow.packing import zone_lattice_sites
+    out = tmp_path / "lattice"
+    proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny_recirculating", "--set",
+                    "reinsertion_placement='lattice'", "--set", "discharge_time_max=0.6", "--stage", "discharge",
+                    "--filled", str(recirculating / "fill"), "--out", str(out))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    s = load_json(out / ORIFICE / "summary.json")
+    ref = load_json(recirculating / ORIFICE / "summary.json")
+    assert s["status"] == "ok" and s["parameters"]["reinsertion_placement"] == "lattice"
+    n = s["n_inserted"]
+    assert s["n_remaining"] - s["n_pending"] + s["n_discharged"] - s["n_reinserted"] == n
+    assert s["n_reinserted"] >= 0.5 * n and s["max_overlap_fraction"] < 0.05
+    d = s["particle_diameter"]
+    gap = s["parameters"]["reinsertion_clearance"] * d
+    with h5py.File(out / ORIFICE / "samples.h5", "r", swmr=True) as f:
+        assert np.all(f["system_samples/n_present"][:] == n)
+        pos = np.column_stack([f["reinsertions/x"][:], f["reinsertions/y"][:], f["reinsertions/z"][:]])
+        c = f["reinsertions/clearance"][:]
+    assert c.size and np.all(c >= gap * (1 - 1e-9))
+    r_wall = float(np.max(np.hypot(pos[:, 0], pos[:, 1])))
+    sites = zone_lattice_sites(s["reinsertion_height"], s["reinsertion_zone_height"], 0.5 * d, r_wall + 1e-9, gap)
+    on_site = np.min(np.linalg.norm(pos[:, None, :] - sites[None, :, :], axis=2), axis=1) < 1e-9
+    assert on_site.mean() > 0.5, f"only {on_site.mean():.0%} of the re-insertions on lattice sites"
+    diff = s["mass_flow_rate"] - ref["mass_flow_rate"]
+    ci = math.hypot(s["mass_flow_rate_ci95"], ref["mass_flow_rate_ci95"])
+    assert abs(diff) <= ci, f"lattice {s['mass_flow_rate']:.4g} vs random {ref['mass_flow_rate']:.4g} kg/s (±{ci:.2g})"
