@@ -153,9 +153,10 @@ def _groups() -> Dict[str, Group]:
         add(Group(f"D5000_d600_fpw{mu:g}", f"mu_pw = {mu:g} (mu_pp 0.8)", dict(base, friction_pw=mu), fr_orifices))
     for mu in (0.3, 0.55):
         add(Group(f"D5000_d600_fpp{mu:g}", f"mu_pp = {mu:g} (mu_pw 0.5)", dict(base, friction_pp=mu), fr_orifices))
-    # the stiffness check at this scale: 2 vs 20 MPa, one orifice, three fills each
+    # the stiffness check at this scale: 2 vs 20 MPa, one orifice, six fills each (three gave W
+    # +2.4 +- 7.4 %: the fill-to-fill sd of 3.2 % needs six for the +-5 % resolution)
     for E in (2e6, 2e7):
-        for seed in (1, 2, 3):
+        for seed in (1, 2, 3, 4, 5, 6):
             add(Group(f"D5000_d600_E{E:.0e}_s{seed}".replace("+0", ""), f"E = {E / 1e6:g} MPa, seed {seed}",
                       dict(base, young_modulus=E, seed=seed), [0.0034]))
     # the wall stress along the thesis' 75 mm tube (Janssen), d = 600 um, two flow rates

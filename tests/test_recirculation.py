@@ -128,7 +128,7 @@ def test_lattice_placement_conserves_and_keeps_the_flow_rate(recirculating, tmp_
     from tubeflow.packing import zone_lattice_sites
     out = tmp_path / "lattice"
     proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny_recirculating", "--set",
-                    "reinsertion_placement='lattice'", "--set", "discharge_time_max=0.6", "--stage", "discharge",
+                    "reinsertion_placement='lattice'", "--set", "discharge_time_max=0.4", "--stage", "discharge",
                     "--filled", str(recirculating / "fill"), "--out", str(out))
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     s = load_json(out / ORIFICE / "summary.json")
