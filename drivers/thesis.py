@@ -70,6 +70,13 @@ FEED_SPEED_MAX = 0.45
 #: the flow rate the feed must carry, eq. 1 with this C (the largest measured in the 5 mm tube,
 #: the un-choked 4.7 mm case: 6.24 g/s) and k = 1.5 -- above the choked cases' C of 0.7-0.8
 FEED_C = 0.95
+#: pending re-insertions tolerated by the lattice-fed cases (the default 0.05 stops a run): the
+#: insertion zone sits 1.5 d above the bed's top at the opening, and the flowing bed dilates
+#: towards it; at D_o = 3.7 mm (W = 2.9 g/s, lattice feed) a 53-particle queue built up after
+#: 4.9 s although the feed held 6.2 g/s at 4.7 mm. A queue lowers the bed (15 % of the inventory:
+#: 0.4 D of a bed 2.5 D tall), which clears the zone again; the orifice flow does not depend on
+#: the head above ~1 D (eq. 1), and the record keeps the largest queue (``feed_max_pending``)
+FEED_PENDING_FRACTION = 0.15
 
 
 class ThesisError(ValueError):
@@ -216,7 +223,8 @@ def feed_settings(p: Dict[str, object], orifice: float) -> Dict[str, object]:
         return {}
     speed = FEED_SPEED * max(1.0, w_need / (FEED_CAPACITY_PER_AREA["lattice"] * area))
     speed = min(FEED_SPEED_MAX, math.ceil(speed / 0.05 - 1e-9) * 0.05)
-    return dict(reinsertion_placement="lattice", reinsertion_velocity=round(speed, 3))
+    return dict(reinsertion_placement="lattice", reinsertion_velocity=round(speed, 3),
+                max_pending_fraction=FEED_PENDING_FRACTION)
 
 
 def plan_case(group: Group, orifice: float, scale: str = "thesis") -> Dict[str, object]:
@@ -337,6 +345,10 @@ def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
                                   status=s["status"], stop_reason=s.get("stop_reason"), message=s.get("message", ""))
     cost = {k: s.get(k) for k in ("n_inserted", "dt", "t_simulated", "cpu_seconds_per_simulated_second",
                                   "particle_steps_per_second", "max_overlap_fraction", "wall_seconds")}
+    rec["feed"] = dict(placement=plan["params"].get("reinsertion_placement"),
+                       reinsertion_velocity=plan["params"].get("reinsertion_velocity"),
+                       max_pending_fraction=plan["params"].get("max_pending_fraction"),
+                       feed_max_pending=s.get("max_pending"), n_reinserted=s.get("n_reinserted"))
     cps, t = cost.get("cpu_seconds_per_simulated_second"), cost.get("t_simulated")
     cost["cpu_seconds"] = cps * t if cps is not None and t is not None else None
     if cost["cpu_seconds"] is not None:
