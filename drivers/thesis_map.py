@@ -663,6 +663,7 @@ def figure_beverloo(result: Dict[str, object], path: str) -> Optional[str]:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 4.2))
     any_ = False
+    thesis_drawn: Dict[float, tuple] = {}
     for name, e in result["groups"].items():
         b = e.get("beverloo") if isinstance(e, dict) else None
         if not b or not b.get("available") or "_f" in name or "_E" in name:
@@ -674,15 +675,25 @@ def figure_beverloo(result: Dict[str, object], path: str) -> Optional[str]:
         line = ax.errorbar(x, y, yerr=h, fmt="o", ms=4, capsize=2, label=GROUPS[name].label if name in GROUPS else name)
         inc = [p["included"] for p in pts]
         ax.plot(x[inc], np.array([p["beverloo_prediction"] for p in pts])[inc] * 1e3, "-", color=line[0].get_color(), lw=1)
+        ax.plot(x[[not i for i in inc]], y[[not i for i in inc]], "x", color="k", ms=7)
         any_ = True
+        rho_b, d = b.get("bulk_density"), GROUPS[name].overrides.get("particle_diameter") if name in GROUPS else None
+        if rho_b and d:
+            lo, hi, _ = thesis_drawn.get(d, (math.inf, 0.0, 0.0))
+            thesis_drawn[d] = (min(lo, x.min() * 1e-3), max(hi, x.max() * 1e-3), rho_b / (b.get("packing_fraction") or 0.6))
     if not any_:
         plt.close(fig)
         return None
+    for d, (lo, hi, rho_p) in thesis_drawn.items():
+        # the thesis' curve (C = 0.75, k = 1.5) at phi = 0.6 of the same particles
+        xs = np.linspace(max(2.0 * d, 0.95 * lo), 1.02 * hi, 80)
+        ax.plot(xs * 1e3, 0.75 * 0.6 * rho_p * math.sqrt(9.81) * (xs - 1.5 * d) ** 2.5 * 1e3, "--", color="0.5", lw=1,
+                label=f"thesis: C = 0.75, k = 1.5, phi 0.6 (d = {d * 1e6:.0f} um)")
     ax.set_xlabel("orifice diameter D_o (mm)")
     ax.set_ylabel("mass flow rate W (g/s)")
     ax.set_yscale("log")
     ax.legend(fontsize=7)
-    ax.set_title("Beverloo (eq. 1), free fits to the choked points")
+    ax.set_title("Beverloo (eq. 1), free fits to the choked points (x: left out)")
     return _save(plt, fig, path)
 
 
