@@ -452,6 +452,9 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         pr = (paired_c_ratio(recs[hi["group"]], recs[lo["group"]], sweep_orifices, phi_dense, **fill_kw)
               if hi["group"] in recs and lo["group"] in recs else dict(available=False))
         for c in curve:
+            if c is lo:          # the reference itself: 1 by definition, no interval
+                c["paired_ratio_to_lowest"] = dict(available=c["group"] in recs, value=1.0, ci95=0.0, reference=True)
+                continue
             c["paired_ratio_to_lowest"] = (paired_c_ratio(recs[c["group"]], recs[lo["group"]], sweep_orifices, phi_dense, **fill_kw)
                                            if c["group"] in recs and lo["group"] in recs else dict(available=False))
         if pr.get("available"):
