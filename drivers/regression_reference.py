@@ -26,8 +26,9 @@ sample standard deviation (ddof = 1), and the tolerance
 
     tolerance = max(3 x seed standard deviation, floor)
 
-(``floor``: :data:`QUANTITIES`, a small change that is not noise). Particle counts are compared
-exactly (``exact: true``); their seed spread is stored for information.
+(``floor``: :data:`QUANTITIES`, a small change that is not noise). The fills' particle counts are
+compared exactly (``exact: true``; their seed spread is stored for information); the heap's count
+after its collapse gets a tolerance (the collapse is chaotic: it differed by 2 between two CPUs).
 
 Flow-rate sensitivity: the recirculating flow rate is ``sensitive``: the driver refuses to
 write a reference whose tolerance for it is not below 10 % of the rate, so a change of the flow
@@ -87,7 +88,11 @@ QUANTITIES: Dict[str, Dict[str, Dict[str, object]]] = {
         "mass_flow_rate_do6": dict(W, sensitive=True), "packing_fraction_do6": PHI,
     },
     "heap": {
-        "n_particles": dict(kind="exact", unit="1"),
+        # not exact: the count is what stays in the container after the heap's collapse, and the
+        # collapse is chaotic -- the same seed gave 229 on the 2026-12-17 machine (AMD EPYC) and
+        # 231 on the 2026-12-18 one (Intel Xeon), same Debian YADE; one machine stays bitwise
+        # deterministic (tests/test_calibration_scenes.py::test_heap_is_deterministic)
+        "n_particles": dict(kind="absolute", floor=1.0, unit="1"),
         "angle_deg": dict(kind="absolute", floor=0.5, unit="deg"),
     },
 }
@@ -248,7 +253,7 @@ def main(argv=None) -> int:
     doc = dict(
         description="Pinned regression values of the tiny real scenes (tests/test_regression.py). The test runs "
                     "each scene once with reference_seed and compares every quantity with 'value': exactly for "
-                    "particle counts, within 'tolerance' otherwise.",
+                    "the fills' particle counts, within 'tolerance' otherwise.",
         regenerate="/usr/bin/python3 -m drivers.regression_reference --seeds " + str(a.seeds),
         tolerance_derivation="tolerance = max(3 x seed_sd, floor): seed_sd is the sample standard deviation "
                              "(ddof=1) over seeds 1..N of the same scene (seed = fill lattice jitter and the "
