@@ -203,6 +203,12 @@ def figure_groups(figures: Sequence[str]) -> List[str]:
 
 
 # ---------------------------------------------------------------------------------- budgets
+def planned_flow_rate(p: Dict[str, object], orifice: float, C: float) -> float:
+    """Eq. 1 for planning: C 0.6 rho_p sqrt(g) (D_o - 1.5 d)^2.5 (D_o - k d at least d / 2)."""
+    d = p["particle_diameter"]
+    return C * 0.6 * p["density"] * math.sqrt(9.81) * max(orifice - PLAN_K * d, 0.5 * d) ** 2.5
+
+
 def insertion_area(p: Dict[str, object]) -> float:
     """Cross-section pi r_w² of the feed's insertion zone, r_w = R cos(pi / n) - 0.55 d."""
     r_w = 0.5 * p["tube_diameter"] * math.cos(math.pi / p["facets_per_circle"]) - 0.55 * p["particle_diameter"]
@@ -216,8 +222,7 @@ def feed_settings(p: Dict[str, object], orifice: float) -> Dict[str, object]:
     the lattice placement, at a speed raised in proportion to the shortfall (capacity taken
     proportional to the speed) up to FEED_SPEED_MAX. A case the feed still cannot carry stops
     'feed_saturated' (the scene's check), it is not reported as a flow rate."""
-    d = p["particle_diameter"]
-    w_need = FEED_C * 0.6 * p["density"] * math.sqrt(9.81) * max(min(orifice, p["tube_diameter"]) - PLAN_K * d, 0.5 * d) ** 2.5
+    w_need = planned_flow_rate(p, min(orifice, p["tube_diameter"]), FEED_C)
     area = insertion_area(p)
     if w_need <= FEED_CAPACITY_PER_AREA["random"] * area:
         return {}
@@ -241,8 +246,7 @@ def plan_case(group: Group, orifice: float, scale: str = "thesis") -> Dict[str, 
     n, dt = est["particles"], est["dt"]
     d = p["particle_diameter"]
     m = p["density"] * math.pi * d ** 3 / 6.0
-    rho_b = 0.6 * p["density"]
-    w_plan = PLAN_C * rho_b * math.sqrt(9.81) * max(orifice - PLAN_K * d, 0.5 * d) ** 2.5
+    w_plan = planned_flow_rate(p, orifice, PLAN_C)
     turnover = n * m / w_plan
     over = dict(feed_settings(p, orifice)) if scale != "tiny" else {}
     if scale == "tiny":

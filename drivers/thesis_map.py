@@ -409,6 +409,8 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                 r["verdict"] = "not resolved" if thesis else r["verdict"]
     # --- C vs friction --------------------------------------------------------------------
     base = groups.get("D5000_d600", {}).get("beverloo", {})
+    fills = fill_scatter(recs)
+    fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"])
     for fig, key, values, thesis_ends, fixed in (
             ("friction_pw", "fpw", (0.1, 0.3, 0.5, 0.7, 0.9), (1.15, 0.69), "mu_pp = 0.8"),
             ("friction_pp", "fpp", (0.3, 0.55, 0.8), (0.95, 0.77), "mu_pw = 0.5")):
@@ -445,18 +447,15 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         q = f"fall of C over the sweep: C({label} = {hi['mu']:g}) / C({label} = {lo['mu']:g})"
         ratio_t = thesis_ends[1] / thesis_ends[0]
         phi_dense = base.get("packing_fraction")
-        fills = fill_scatter(recs)
-        fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"])
         # paired at each orifice (k held: C ratio = (W / phi) ratio), not the ratio of the two
         # fitted C's, which would carry the orifice-to-orifice scatter of C twice
-        pr = (paired_c_ratio(recs[hi["group"]], recs[lo["group"]], sweep_orifices, phi_dense, **fill_kw)
-              if hi["group"] in recs and lo["group"] in recs else dict(available=False))
         for c in curve:
             if c is lo:          # the reference itself: 1 by definition, no interval
                 c["paired_ratio_to_lowest"] = dict(available=c["group"] in recs, value=1.0, ci95=0.0, reference=True)
                 continue
             c["paired_ratio_to_lowest"] = (paired_c_ratio(recs[c["group"]], recs[lo["group"]], sweep_orifices, phi_dense, **fill_kw)
                                            if c["group"] in recs and lo["group"] in recs else dict(available=False))
+        pr = hi["paired_ratio_to_lowest"]
         if pr.get("available"):
             row(rid, fig, q, f"{ratio_t:.2f} ({thesis_ends[1]} / {thesis_ends[0]})", value=pr["value"], ci95=pr["ci95"],
                 files=pr["files"], **value_verdict(pr["value"], pr["ci95"], ratio_t, 0.005),
