@@ -93,7 +93,8 @@ def group_beverloo(recs: Sequence[Dict[str, object]], k_fixed: float = 1.5) -> D
             "chi2_reduced", "dof", "r2", "n_points", "bulk_density", "packing_fraction", "unchoked_orifice_diameter")
     out = {k: bev.get(k) for k in keep}
     out.update(available=True, files=files, failed=failed, included_orifices=inc, excluded_orifices=exc_,
-               excluded=bev.get("excluded"),
+               excluded=bev.get("excluded"), departures=bev.get("departures"),
+               dense_packing_fraction=next(iter(bev["dense_packing_fraction_per_tube_diameter"].values()), None),
                unchoking_bracket=[max(inc) if inc else None, min(exc_) if exc_ else None],
                points=[{k: p.get(k) for k in ("orifice_diameter", "mass_flow_rate", "mass_flow_rate_ci95",
                                                "included", "beverloo_prediction", "beverloo_prediction_k_fixed")}
@@ -307,6 +308,62 @@ def sign_verdict(slope, ci95, thesis_sign: int) -> Dict[str, object]:
     return dict(verdict="reproduced" if np.sign(slope) == thesis_sign else "not reproduced")
 
 
+def beverloo_fit_note(b: Dict[str, object]) -> str:
+    """The free fit's caveats: C-k correlation, points, misfit of eq. 1, dense departures kept."""
+    note = f"C-k correlation {b['C_k_correlation']:+.2f}; {b['n_points']} choked orifices"
+    chi2 = _num(b.get("chi2_reduced"))
+    if chi2 is not None and chi2 > 3.0:
+        note += (f"; chi2_red {chi2:.3g}: eq. 1 does not describe these points within their intervals "
+                 f"(the intervals carry sqrt(chi2_red))")
+    deps = b.get("departures") or []
+    if deps:
+        note += "; flow rate off the smaller orifices' curve with the tube dense (kept, not un-choked): " + ", ".join(
+            f"{dp['orifice_diameter'] * 1e3:g} mm ({dp['z']:+.1f} sigma, phi {dp['packing_fraction']:.3f})" for dp in deps)
+    return note
+
+
+def eq1_shape_test(recs: Sequence[Dict[str, object]], orifices: Sequence[float], bulk_density: float,
+                   fill_sd_rel: Optional[float] = None) -> Dict[str, object]:
+    """Does eq. 1 describe a group's choked runs? The free fit of C and k with each run's sigma
+    widened by the fill-to-fill scatter, sigma_i² = (ci95_i / t_{0.975, dof_i})² + (s_fill W_i)²
+    (:func:`fill_scatter`; conservative: s_fill holds each run's own error too), and the
+    chi-square of the residuals on n - 2 dof: ``p`` = P(chi2 >= observed | eq. 1 holds).
+    p < 0.05 rejects eq. 1 for these points (5 % of true eq. 1 data are rejected: coverage in
+    tests/test_thesis.py)."""
+    from scipy.stats import chi2 as chi2_dist
+    from postproc.beverloo import fit_beverloo, flow_rate_sigma
+    ok = [r for r in recs if _ok(r) and r["orifice_diameter"] in set(orifices)]
+    if len(ok) < 4:
+        return dict(available=False, reason=f"{len(ok)} choked run(s); the test needs 4 (2 dof)")
+    W = np.array([r["run"]["mass_flow_rate"] for r in ok])
+    sig = flow_rate_sigma([r["run"].get("mass_flow_rate_ci95") or float("nan") for r in ok],
+                          [r["run"].get("mass_flow_rate_dof") for r in ok])
+    tot = np.sqrt(sig ** 2 + ((fill_sd_rel or 0.0) * W) ** 2)
+    big = 1e9  # the widened sigma is used as it is (no further t conversion)
+    f = fit_beverloo([r["orifice_diameter"] for r in ok], W, tot * t975(big), [r["run"]["particle_diameter"] for r in ok],
+                     bulk_density, mass_flow_rate_dof=np.full(len(ok), big))
+    chi2 = f["chi2_reduced"] * f["dof"]
+    return dict(available=True, chi2_reduced=f["chi2_reduced"], dof=f["dof"], p=float(chi2_dist.sf(chi2, f["dof"])),
+                C=f["C"], k=f["k"], fill_sd_rel=fill_sd_rel, n_points=len(ok), files=[r["_file"] for r in ok])
+
+
+def unchoking_packing_note(b: Dict[str, object], recs: Sequence[Dict[str, object]], dilute_drop: float = 0.05) -> str:
+    """The tube packing fractions that decide the bracket (the dilute criterion of postproc.beverloo)."""
+    dense = _num(b.get("dense_packing_fraction"))
+    if dense is None:
+        return ""
+    by = {r["orifice_diameter"]: r["run"] for r in recs if _ok(r)}
+    parts = []
+    for Do in b["unchoking_bracket"]:
+        run = by.get(Do)
+        phi = _num(run.get("packing_fraction")) if run else None
+        if phi is not None:
+            ci = _num(run.get("packing_fraction_ci95"))
+            parts.append(f"phi {phi:.3f}" + (f" +- {ci:.3f}" if ci is not None else "") + f" at {Do * 1e3:g} mm")
+    return (f"un-choked = tube packing more than {dilute_drop} below the dense {dense:.3f} of the smallest orifices "
+            f"(threshold {dense - dilute_drop:.3f}): " + ", ".join(parts)) if parts else ""
+
+
 def bracket_verdict(bracket: Sequence[Optional[float]], thesis: float, tolerance: float) -> Dict[str, object]:
     """Un-choking lies between the largest choked and the smallest un-choked orifice."""
     lo, hi = bracket
@@ -354,7 +411,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                     row(f"beverloo_{key}_{g}", fig, f"Beverloo {key} (free fit), {lab}", f"{thesis}",
                         value=b[key], ci95=b[f"{key}_ci95"], files=b["files"],
                         **value_verdict(b[key], b[f"{key}_ci95"], thesis, tol),
-                        note=f"C-k correlation {b['C_k_correlation']:+.2f}; {b['n_points']} choked orifices")
+                        note=beverloo_fit_note(b))
                 else:
                     row(f"beverloo_{key}_{g}", fig, f"Beverloo {key} (free fit), {lab}", f"{thesis}", verdict="not run",
                         note=b.get("reason") or _missing_note([g], plans))
@@ -377,6 +434,24 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         else:
             row(rid, fig, f"one Beverloo curve: C(k = 1.5) difference, {what}", "0 (one curve)", verdict="not run",
                 note=_missing_note([g for g in (a, b_) if not groups.get(g, {}).get("beverloo", {}).get("available")], plans))
+    # --- eq. 1 describes the choked points ("perfectly agreed", section 5.4) -------------------
+    fills = fill_scatter(recs)
+    for g in FIGURES["beverloo_tube_diameter"]:
+        b = groups.get(g, {}).get("beverloo", {})
+        q = f"eq. 1 describes the choked runs, {GROUPS[g].label}: reduced chi-square of the free fit (p)"
+        if not b.get("available"):
+            row(f"eq1_fit_{g}", "beverloo_tube_diameter", q, "perfect agreement up to un-choking", verdict="not run",
+                note=b.get("reason") or _missing_note([g], plans))
+            continue
+        t = eq1_shape_test(recs.get(g, []), b["included_orifices"], b["bulk_density"], fills.get("sd_rel"))
+        if not t["available"]:
+            row(f"eq1_fit_{g}", "beverloo_tube_diameter", q, "perfect agreement up to un-choking",
+                verdict="not resolved", note=t["reason"], files=b["files"])
+            continue
+        row(f"eq1_fit_{g}", "beverloo_tube_diameter", q, "perfect agreement up to un-choking", value=t["chi2_reduced"],
+            files=t["files"], verdict="reproduced" if t["p"] >= 0.05 else "not reproduced",
+            note=f"p = {t['p']:.2g} on {t['dof']} dof; each run's sigma widened by the fill scatter "
+                 f"{(t['fill_sd_rel'] or 0) * 100:.1f} %; p < 0.05 rejects eq. 1 for these points")
     # --- un-choking ---------------------------------------------------------------------
     for g, thesis in (("D7747_d600", 0.007), ("D10922_d600", 0.010), ("D5000_d600", None)):
         b = groups.get(g, {}).get("beverloo", {})
@@ -389,6 +464,9 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         br = b["unchoking_bracket"]
         r = row(f"unchoking_{g}", "beverloo_tube_diameter", q, ttext, unit="m", bracket=br, files=b["files"],
                 value=br[1], ci95=None)
+        pnote = unchoking_packing_note(b, recs.get(g, []))
+        if pnote:
+            r["note"] = (r.get("note", "") + "; " if r.get("note") else "") + pnote
         fails = "; ".join(f"{f['orifice_diameter'] * 1e3:g} mm {f['status']}" for f in b.get("failed", []))
         if thesis:
             r.update(bracket_verdict(br, thesis, 0.0005))
@@ -409,7 +487,6 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                 r["verdict"] = "not resolved" if thesis else r["verdict"]
     # --- C vs friction --------------------------------------------------------------------
     base = groups.get("D5000_d600", {}).get("beverloo", {})
-    fills = fill_scatter(recs)
     fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"])
     for fig, key, values, thesis_ends, fixed in (
             ("friction_pw", "fpw", (0.1, 0.3, 0.5, 0.7, 0.9), (1.15, 0.69), "mu_pp = 0.8"),

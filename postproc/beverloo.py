@@ -14,13 +14,19 @@ sqrt(var C var k) is reported with the free fit, and beside it the one-parameter
 held at ``k_fixed`` (default 1.5, the thesis' value): W_i = C B_i, B_i = rho_b sqrt(g)
 (D_o,i - k d)^(5/2), weighted least squares, half-width t_{0.975, n-1} sqrt(chi2_red / sum w B²).
 
-Un-choking: when the orifice approaches the tube diameter the tube no longer chokes the
-flow, the points leave the Beverloo curve and the tube goes dilute. At the large-orifice end
-of each tube, a point is excluded when its residual from the fit of the *other* points lies
-more than ``n_sigma`` combined sigmas off, or its tube packing fraction lies more than
-``dilute_drop`` below the dense value (median of the runs). Exclusion is iterative (each
-pass looks at the largest remaining orifice of each tube) and everything above an excluded
-orifice of the same tube is excluded too.
+Un-choking (the thesis' section 3.1 and 5.4: "a transition from dense flows to dilute flows
+inside the tube", where the points leave the Beverloo curve): when the orifice approaches the
+tube diameter the orifice no longer chokes the flow and the tube goes dilute. The tube's
+packing fraction decides it where it was measured: a run is un-choked when its tube packing
+fraction lies more than ``dilute_drop`` below the dense value of its tube (the median of the
+tube's ``min_points`` smallest orifices, choked by construction). A flow rate more than
+``n_sigma`` combined sigmas off the curve of the smaller orifices while the tube stays dense
+is *not* un-choking (the curve's shape over D_o/d departs from eq. 1, or the small-orifice
+fit extrapolates badly): the point is kept and listed under ``departures``. Only where a run
+has no packing fraction does the residual alone exclude it. A forward pass grows each tube's
+curve from its smallest orifices upward; a backward pass then looks at the largest remaining
+orifice of each tube against all the other points; everything above an excluded orifice of
+the same tube is excluded too.
 """
 from __future__ import annotations
 
@@ -160,15 +166,31 @@ def detect_unchoking(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, part
     dofs = None if mass_flow_rate_dof is None else np.array(np.broadcast_to(np.asarray(mass_flow_rate_dof, float), (n,)))
     sigma = clean_sigma(flow_rate_sigma(ci, dofs, n), n)
     sigma = np.full(n, np.nan) if sigma is None else sigma
-    dense = float(np.nanmedian(phi)) if np.isfinite(phi).any() else float("nan")
+    dense: Dict[float, float] = {}
+    for gval in np.unique(grp):
+        smallest = [int(i) for i in np.argsort(Do) if grp[i] == gval][:min_points]
+        vals = phi[smallest][np.isfinite(phi[smallest])]
+        dense[float(gval)] = float(np.median(vals)) if vals.size else float("nan")
     included = np.ones(n, dtype=bool)
     excluded: List[Dict[str, object]] = []
+    departures: List[Dict[str, object]] = []
 
     def reasons_for(i: int, reference: np.ndarray, against: str) -> List[str]:
-        """Why point i leaves the curve of the points ``reference`` (empty: it does not)."""
-        out = []
-        if math.isfinite(dense) and math.isfinite(phi[i]) and phi[i] < dense - dilute_drop:
-            out.append(f"tube packing fraction {phi[i]:.3f} < dense {dense:.3f} - {dilute_drop}")
+        """Why point i is un-choked against the points ``reference`` (empty: it is not)."""
+        ref_phi = dense[float(grp[i])]
+        if math.isfinite(ref_phi) and math.isfinite(phi[i]):
+            if phi[i] < ref_phi - dilute_drop:
+                return [f"tube packing fraction {phi[i]:.3f} < dense {ref_phi:.3f} - {dilute_drop}"]
+            z = off_curve(i, reference)
+            if z is not None and abs(z) > n_sigma and all(dp["index"] != i for dp in departures):
+                departures.append(dict(index=i, orifice_diameter=float(Do[i]), group=float(grp[i]), z=z,
+                                       packing_fraction=float(phi[i]), against=against))
+            return []
+        z = off_curve(i, reference)
+        return [f"{z:+.1f} sigma off the Beverloo fit of the {against}"] if z is not None and abs(z) > n_sigma else []
+
+    def off_curve(i: int, reference: np.ndarray) -> Optional[float]:
+        """Combined-sigma residual of point i from the eq. 1 fit of ``reference`` (None: no fit)."""
         if reference.sum() >= min_points:
             try:
                 f = fit_beverloo(Do[reference], W[reference], ci[reference], d[reference], rho[reference], g,
@@ -179,10 +201,8 @@ def detect_unchoking(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, part
                 pred, sp = _prediction(f, Do[i], rho[i], d[i], g)
                 scale = math.sqrt(max(1.0, f["chi2_reduced"])) if math.isfinite(f["chi2_reduced"]) else 1.0
                 s_i = sigma[i] * scale if math.isfinite(sigma[i]) else 0.05 * pred
-                z = (W[i] - pred) / math.sqrt(s_i ** 2 + sp ** 2)
-                if abs(z) > n_sigma:
-                    out.append(f"{z:+.1f} sigma off the Beverloo fit of the {against}")
-        return out
+                return float((W[i] - pred) / math.sqrt(s_i ** 2 + sp ** 2))
+        return None
 
     def exclude_from(i: int, reason: str) -> None:
         above = np.where(included & (grp == grp[i]) & (Do >= Do[i]))[0]
@@ -228,7 +248,8 @@ def detect_unchoking(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, part
     all_ex = [e["orifice_diameter"] for e in excluded]
     return dict(included=included.tolist(), excluded=excluded,
                 unchoked_orifice_diameter=min(all_ex) if all_ex else None, per_group=per_group,
-                dense_packing_fraction=dense if math.isfinite(dense) else None)
+                dense_packing_fraction={k: (v if math.isfinite(v) else None) for k, v in dense.items()},
+                departures=[dp for dp in departures if included[dp["index"]]])
 
 
 def beverloo_analysis(points: Sequence[Dict[str, float]], g: float = 9.81,
@@ -292,7 +313,9 @@ def beverloo_analysis(points: Sequence[Dict[str, float]], g: float = 9.81,
                                                          n_points=fk["n_points"], reason=fk.get("reason")),
                 unchoked_orifice_diameter=unch["unchoked_orifice_diameter"],
                 unchoked_per_tube_diameter={str(k): v for k, v in unch["per_group"].items()},
-                excluded=unch["excluded"], chi2_reduced=fit["chi2_reduced"], dof=fit["dof"], r2=fit["r2"],
+                excluded=unch["excluded"], departures=unch["departures"],
+                dense_packing_fraction_per_tube_diameter={str(k): v for k, v in unch["dense_packing_fraction"].items()},
+                chi2_reduced=fit["chi2_reduced"], dof=fit["dof"], r2=fit["r2"],
                 cov=fit["cov"], n_points=fit["n_points"], bulk_density=float(np.mean(rho_b[inc])),
                 packing_fraction=phi_used, packing_fraction_source=source, g=g,
                 weights="1/sigma^2, sigma = mass_flow_rate_ci95 / t_{0.975, mass_flow_rate_dof} "

@@ -117,3 +117,49 @@ def test_forward_pass_keeps_the_false_takeoff_rate_low():
     false = sum(detect_unchoking(Do, *planted(np.random.default_rng(500 + s), Do, rel_noise=0.015), D_P, RHO_B, G)
                 ["unchoked_orifice_diameter"] is not None for s in range(150))
     assert false <= 4      # measured 0.5 % (2 of 400 draws, seeds 500-899)
+
+
+def _points(Do, W, ci, phi, tube=0.01):
+    return [dict(orifice_diameter=a, mass_flow_rate=b, mass_flow_rate_ci95=c, particle_diameter=D_P,
+                 tube_diameter=tube, density=3934.06, packing_fraction=p) for a, b, c, p in zip(Do, W, ci, phi)]
+
+
+def test_dense_departure_is_kept_not_unchoked():
+    # the flow rate rises above the small orifices' curve while the tube stays dense (phi 0.60):
+    # the thesis' un-choking is the tube going dilute, so nothing is excluded; the departure is listed
+    rng = np.random.default_rng(21)
+    Do = np.linspace(0.0035, 0.0080, 9)
+    W, ci = planted(rng, Do, rel_noise=0.015)
+    W[Do > 0.0055] *= np.linspace(1.3, 1.8, int((Do > 0.0055).sum()))
+    phi = 0.60 + 0.002 * rng.standard_normal(Do.size)
+    res = beverloo_analysis(_points(Do, W, ci, phi), g=G)
+    assert res["unchoked_orifice_diameter"] is None
+    assert all(p["included"] for p in res["points"])
+    assert res["departures"] and min(d["orifice_diameter"] for d in res["departures"]) > 0.0055
+    # without packing data the same residual would exclude them: the veto is the packing fraction
+    assert detect_unchoking(Do, W, ci, D_P, RHO_B, G)["unchoked_orifice_diameter"] is not None
+
+
+def test_dense_reference_is_the_smallest_orifices():
+    # half the runs dilute (phi 0.49 against 0.55 dense): the median of all runs (0.52) would
+    # put the threshold at 0.47 and miss them; the tube's smallest orifices give 0.55 - 0.05
+    rng = np.random.default_rng(22)
+    Do = np.linspace(0.0030, 0.0075, 8)
+    W, ci = planted(rng, Do, rel_noise=0.015)
+    phi = np.r_[np.full(4, 0.55), np.full(4, 0.49)] + 0.001 * rng.standard_normal(8)
+    res = detect_unchoking(Do, W, ci, D_P, RHO_B, G, packing_fraction=phi)
+    assert res["unchoked_orifice_diameter"] == pytest.approx(Do[4])
+    assert res["dense_packing_fraction"][0.0] == pytest.approx(0.55, abs=0.003)
+
+
+def test_no_false_unchoking_with_noisy_dense_packing():
+    # clean eq. 1 flow rates, packing 0.60 with sd 0.01 run to run (3x the measured run sd):
+    # no run should be called un-choked
+    Do = np.linspace(0.0035, 0.0075, 8)
+    false = 0
+    for seed in range(100):
+        rng = np.random.default_rng(700 + seed)
+        W, ci = planted(rng, Do)
+        phi = 0.60 + 0.01 * rng.standard_normal(Do.size)
+        false += detect_unchoking(Do, W, ci, D_P, RHO_B, G, packing_fraction=phi)["unchoked_orifice_diameter"] is not None
+    assert false <= 2

@@ -351,3 +351,32 @@ def test_paired_ratio_leaves_out_dilute_runs_and_needs_two_orifices():
     r = M.paired_c_ratio(a, b, dense_packing_fraction=0.6)
     assert r["n"] == 2 and [p["orifice_diameter"] for p in r["per_orifice"]] == [0.0027, 0.0034]
     assert not M.paired_c_ratio(a[:1], b)["available"]
+
+
+def _eq1_recs(rng, fill_sd, bend=0.0):
+    """Eq. 1 runs (C 0.6, k 1.5, d 600 um) at 8 orifices: run noise 1.5 % on 8 dof, a fill offset
+    of ``fill_sd`` per run, and optionally a bend (W x (1 + bend) above 4.5 mm)."""
+    from postproc.beverloo import beverloo_mass_flow_rate
+    Do = np.linspace(0.0024, 0.0066, 8)
+    W = beverloo_mass_flow_rate(Do, 0.6, 1.5, 0.6 * 3934.06, 600e-6, 9.81) * (1 + bend * (Do > 0.0045))
+    W = W * np.exp(fill_sd * rng.standard_normal(Do.size))
+    recs = _paired_recs("g", list(Do), W, 0.015, 8, rng)
+    for r in recs:
+        r["run"]["particle_diameter"] = 600e-6
+    return recs, list(Do)
+
+
+def test_eq1_shape_test_rejects_five_percent_of_true_eq1_data_and_catches_a_bend():
+    rng = np.random.default_rng(11)
+    reps = 300
+    rejected = sum(M.eq1_shape_test(*_eq1_recs(rng, 0.025), 0.6 * 3934.06, fill_sd_rel=0.025)["p"] < 0.05
+                   for _ in range(reps))
+    assert 0.02 * reps <= rejected <= 0.09 * reps
+    # without the fill term the same data are rejected far too often: the term is needed
+    rng = np.random.default_rng(12)
+    naive = sum(M.eq1_shape_test(*_eq1_recs(rng, 0.025), 0.6 * 3934.06)["p"] < 0.05 for _ in range(100))
+    assert naive > 30
+    rng = np.random.default_rng(13)
+    caught = sum(M.eq1_shape_test(*_eq1_recs(rng, 0.025, bend=0.25), 0.6 * 3934.06, fill_sd_rel=0.025)["p"] < 0.05
+                 for _ in range(100))
+    assert caught >= 80
