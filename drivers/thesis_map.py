@@ -68,8 +68,10 @@ def _num(x) -> Optional[float]:
 
 
 # ------------------------------------------------------------------------------ per group
-def group_beverloo(recs: Sequence[Dict[str, object]], k_fixed: float = 1.5) -> Dict[str, object]:
-    """Eq. 1 fitted to one group's runs (free C, k; C at k = ``k_fixed``; un-choking)."""
+def group_beverloo(recs: Sequence[Dict[str, object]], k_fixed: float = 1.5,
+                   dilute_drop: float = 0.05) -> Dict[str, object]:
+    """Eq. 1 fitted to one group's runs (free C, k; C at k = ``k_fixed``; un-choking: a run is
+    un-choked when its tube packing lies more than ``dilute_drop`` below the dense value)."""
     from postproc.beverloo import beverloo_analysis
     ok = [r for r in recs if _ok(r)]
     failed = [dict(orifice_diameter=r["orifice_diameter"], status=r.get("status"), message=r.get("message", ""))
@@ -84,7 +86,7 @@ def group_beverloo(recs: Sequence[Dict[str, object]], k_fixed: float = 1.5) -> D
     if len(pts) < 3:
         return dict(available=False, reason=f"{len(pts)} ok run(s); the fit needs 3", files=files, failed=failed)
     try:
-        bev = beverloo_analysis(pts, k_fixed=k_fixed)
+        bev = beverloo_analysis(pts, k_fixed=k_fixed, dilute_drop=dilute_drop)
     except ValueError as exc:
         return dict(available=False, reason=str(exc), files=files, failed=failed)
     inc = [p["orifice_diameter"] for p in bev["points"] if p["included"]]
@@ -465,13 +467,28 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         r = row(f"unchoking_{g}", "beverloo_tube_diameter", q, ttext, unit="m", bracket=br, files=b["files"],
                 value=br[1], ci95=None)
         pnote = unchoking_packing_note(b, recs.get(g, []))
+        # the threshold is a convention: where does the bracket move with it?
+        moved = []
+        for drop in (0.03, 0.07):
+            alt = group_beverloo(recs.get(g, []), dilute_drop=drop)
+            if alt.get("available"):
+                lo, hi = alt["unchoking_bracket"]
+                moved.append(f"{drop}: " + (f"{lo * 1e3:g}-{hi * 1e3:g} mm" if hi is not None else
+                                             f"none up to {lo * 1e3:g} mm" if lo is not None else "-"))
+        if pnote and moved:
+            pnote += "; bracket with the threshold at " + ", ".join(moved)
         if pnote:
             r["note"] = (r.get("note", "") + "; " if r.get("note") else "") + pnote
         fails = "; ".join(f"{f['orifice_diameter'] * 1e3:g} mm {f['status']}" for f in b.get("failed", []))
         if thesis:
-            r.update(bracket_verdict(br, thesis, 0.0005))
+            bv = bracket_verdict(br, thesis, 0.0005)
+            extra = bv.pop("note", None)
+            r.update(bv)
+            if extra:
+                r["note"] = extra + ("; " + r["note"] if r.get("note") else "")
         else:
-            r.update(verdict="not comparable", note="the thesis gives no un-choking orifice for this tube")
+            r.update(verdict="not comparable", note="the thesis gives no un-choking orifice for this tube" +
+                     ("; " + r["note"] if r.get("note") else ""))
         # the excluded (un-choked) runs: did the bed stay above the tube top? If it sank into the
         # tube (the constant inventory partly airborne), their low tube packing is not a dilute tube
         sunk = [f"{rr['orifice_diameter'] * 1e3:g} mm (surface down to {fs['min'] * 1e3:.1f} mm, tube top "
