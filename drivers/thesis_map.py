@@ -630,9 +630,38 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
             verdict="not run", note=_missing_note(["D7747_d300", "D7747_d600"], plans))
     # --- Janssen ---------------------------------------------------------------------------
     g = "D7747_d600_L75"
+    # the thesis: the wall stress "saturates to a constant value at ~0.03 m from the tube inlet":
+    # a depth, compared with the depth where eq. 24 reaches 95 % of saturation, 3 lambda
+    # (postproc.walls: saturation_depth_95); lambda = R_t / (2 mu_eff) itself is stated beside it
     m = run_means(recs.get(g, []), ("janssen", "saturation_length"))
-    _mean_row(row, "janssen_saturation", "janssen", "Janssen saturation length (eq. 24), D = 7.747 mm, L = 75 mm",
-              "0.03 m", m, lambda v, h: value_verdict(v, h, 0.03, 0.005), [g], plans, unit="m")
+    if m.get("available") and m.get("ci95") is not None:
+        lam, lam_h = m["value"], m["ci95"]
+        m = dict(m, value=3.0 * lam, ci95=3.0 * lam_h)
+        mu = run_means(recs.get(g, []), ("janssen", "mu_eff"))
+        r = row("janssen_saturation", "janssen", "depth where the wall normal stress saturates (95 % of eq. 24's "
+                "plateau, 3 lambda), D = 7.747 mm, L = 75 mm", "~0.03 m", unit="m", value=m["value"], ci95=m["ci95"],
+                files=m["files"], **value_verdict(m["value"], m["ci95"], 0.03, 0.005))
+        r["note"] = (f"{m['n']} run(s); lambda = {lam:.3g} +- {lam_h:.2g} m" +
+                     (f", mu_eff = {mu['value']:.3g} +- {mu['ci95']:.2g}" if mu.get("available") and mu.get("ci95") else "") +
+                     "; the thesis' ~0.03 m is read off its figure (+-0.005 m)")
+        # the orifice zone's cut is an analysis choice (postproc.walls): if it changes the verdict,
+        # the answer is limited by the choice, not by the noise
+        alts = []
+        for n_d in (1, 2, 3):
+            ma = run_means(recs.get(g, []), ("janssen", f"saturation_length_exclude_{n_d}D"))
+            if ma.get("available") and ma.get("ci95") is not None:
+                alts.append((n_d, 3.0 * ma["value"], 3.0 * ma["ci95"]))
+        if alts:
+            r["note"] += "; with the orifice zone cut at " + ", ".join(
+                f"{n_d} D: {v:.3g} +- {h:.2g} m" for n_d, v, h in alts)
+            verdicts = {value_verdict(v, h, 0.03, 0.005)["verdict"] for _, v, h in alts} | {r["verdict"]}
+            if len(verdicts) > 1:
+                r["verdict"] = "not resolved"
+                r.pop("difference", None)
+                r["note"] += " (the cut moves the depth across the thesis' band: not resolved by this run)"
+    else:
+        _mean_row(row, "janssen_saturation", "janssen", "depth where the wall normal stress saturates (95 % of "
+                  "eq. 24's plateau, 3 lambda), D = 7.747 mm, L = 75 mm", "~0.03 m", m, None, [g], plans, unit="m")
     rs = [r for r in recs.get(g, []) if _ok(r) and (r["run"].get("janssen") or {}).get("mu_eff") is not None]
     if len(rs) >= 2:
         a, b = sorted(rs, key=lambda r: r["run"]["mass_flow_rate"])[::len(rs) - 1]

@@ -17,7 +17,9 @@ and adds the stress sigma_0 the funnel above imposes at the inlet:
 
 ``saturation_length`` is lambda (m); the depth where 95 % of saturation is reached is
 3 lambda. Segments within ``exclude_bottom`` of the orifice plate (default: one orifice
-diameter, where the converging flow disturbs the stress) are left out of the fit.
+diameter, where the converging flow disturbs the stress) are left out of the fit; the fit is
+repeated with 1, 2 and 3 tube diameters cut (``saturation_length_exclude_{n}D`` and its
+``_ci95``) so that a report can say whether this choice moves lambda by more than its interval.
 """
 from __future__ import annotations
 
@@ -226,6 +228,18 @@ def analyse_walls(samples, bulk_density: float, window: Optional[Sequence[float]
     jf = jr["janssen"]
     if jf is None:
         out["janssen_error"] = jr.get("janssen_error", "no wall segment to fit")
+    else:
+        # the analysis choice: lambda with the orifice zone cut at 1, 2 and 3 tube diameters
+        # (the converging flow lowers the stress well above one orifice diameter); where lambda
+        # moves by more than its interval, the choice, not the noise, limits the answer
+        for n_d in (1, 2, 3):
+            alt = zm >= n_d * 2.0 * R
+            if alt.sum() < 4 or n_d * 2.0 * R <= exclude_bottom:
+                continue
+            ja = janssen_from_series(depth[alt], sig[:, alt], bulk_density, g, R, n_batches=nb)["janssen"]
+            if ja is not None:
+                jf[f"saturation_length_exclude_{n_d}D"] = ja["saturation_length"]
+                jf[f"saturation_length_exclude_{n_d}D_ci95"] = ja.get("saturation_length_ci95")
     out["janssen"] = jf
     fitted = np.where(use)[0]
     if jf is not None and math.isfinite(jf["saturation_length"]):

@@ -75,3 +75,17 @@ def test_short_tube_not_saturated(tmp_path):
                            dict(wall_samples=S.wall_samples(ts, arrays, sig, lambda z: MU * sig(z), rng)))
     res = analyse_walls(SampleFile(path), RHO_B, exclude_bottom=0.0)
     assert res["saturated"] is False and res["mu_eff"] == pytest.approx(MU, abs=0.02)
+
+
+def test_orifice_zone_cut_sensitivity_is_reported_and_covers_on_eq24_data(tmp_path):
+    """The fit repeated with 1-3 tube diameters cut at the bottom: on planted eq. 24 profiles
+    (no orifice disturbance) every cut's interval covers the planted lambda (30 draws; measured
+    59/60/57 of 60 for 1/2/3 D, seeds 0-59), so a cut that moves lambda on real data means the
+    profile departs from eq. 24 there, not noise."""
+    hits, n = {1: 0, 2: 0, 3: 0}, 30
+    for seed in range(n):
+        j = analyse_walls(SampleFile(make_file(tmp_path, seed=seed)), RHO_B, window=[0.0, 0.5])["janssen"]
+        for k in hits:
+            assert f"saturation_length_exclude_{k}D" in j
+            hits[k] += abs(j[f"saturation_length_exclude_{k}D"] - LAM) <= j[f"saturation_length_exclude_{k}D_ci95"]
+    assert all(h >= 25 for h in hits.values()), hits
