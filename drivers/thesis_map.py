@@ -218,7 +218,7 @@ def fill_scatter(recs: Dict[str, List[Dict[str, object]]]) -> Dict[str, object]:
 def paired_c_ratio(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[str, object]],
                    orifices: Optional[Sequence[float]] = None, dense_packing_fraction: Optional[float] = None,
                    dilute_drop: float = 0.05, fill_sd_rel: Optional[float] = None,
-                   fill_dof: int = 0) -> Dict[str, object]:
+                   fill_dof: int = 0, by_packing: bool = True, min_orifices: int = 2) -> Dict[str, object]:
     """C(a) / C(b) of eq. 1 with k held, paired at each orifice both groups ran.
 
     With k the same for both groups, eq. 1 at one orifice gives C_a / C_b =
@@ -239,6 +239,11 @@ def paired_c_ratio(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[st
     (the fill sd holds each run's own error, counted in h_KH already). An orifice is left out
     when either run is dilute (packing fraction more than ``dilute_drop`` below
     ``dense_packing_fraction``), as :func:`c_at_k` leaves it out of C.
+
+    ``by_packing=False`` pairs the flow rates themselves (W_a / W_b: e.g. the tube-length
+    check); with ``min_orifices=1`` a single orifice gives its own ratio, half-width
+    t_{0.975, nu} s_i (nu: Welch-Satterthwaite over the two runs' flow-rate terms; no
+    between-orifice term), with the fill term as above.
     """
     def dense(r):
         return dense_packing_fraction is None or \
@@ -246,30 +251,36 @@ def paired_c_ratio(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[st
     by_a = {r["orifice_diameter"]: r for r in recs_a if _ok(r) and dense(r)}
     by_b = {r["orifice_diameter"]: r for r in recs_b if _ok(r) and dense(r)}
     common = sorted(o for o in by_a if o in by_b and (orifices is None or o in orifices))
-    ys, ses, per, files = [], [], [], []
+    ys, ses, per, files, ws_dofs = [], [], [], [], []
     for o in common:
         ra, rb = by_a[o]["run"], by_b[o]["run"]
         parts = []
         for run in (ra, rb):
             parts.append(_log_se(run["mass_flow_rate"], _num(run.get("mass_flow_rate_ci95")), run.get("mass_flow_rate_dof")))
-            phi = _num(run.get("packing_fraction"))
-            parts.append(_log_se(phi, _num(run.get("packing_fraction_ci95")), None) if phi else None)
-        phi_a, phi_b = _num(ra.get("packing_fraction")), _num(rb.get("packing_fraction"))
+            phi = _num(run.get("packing_fraction")) if by_packing else 1.0
+            parts.append(_log_se(phi, _num(run.get("packing_fraction_ci95")), None) if phi and by_packing else None)
+        phi_a, phi_b = ((_num(ra.get("packing_fraction")), _num(rb.get("packing_fraction"))) if by_packing
+                        else (1.0, 1.0))
         if None in (parts[0], parts[2]) or not phi_a or not phi_b:
             continue
         y = math.log((ra["mass_flow_rate"] / phi_a) / (rb["mass_flow_rate"] / phi_b))
         ys.append(y)
         ses.append(math.sqrt(sum(x * x for x in parts if x is not None)))
+        # Welch-Satterthwaite dof of the two flow-rate terms (the packing terms' dof unknown: large)
+        fl = [(parts[0], ra.get("mass_flow_rate_dof")), (parts[2], rb.get("mass_flow_rate_dof"))]
+        den = sum(x ** 4 / (float(d) if d and d >= 1 else 9.0) for x, d in fl)
+        ws_dofs.append(sum(x * x for x, _ in fl) ** 2 / den if den > 0 else 1e9)
         per.append(dict(orifice_diameter=o, ratio=math.exp(y), ratio_ci95=math.exp(y) * 1.96 * ses[-1]))
         files += [by_a[o]["_file"], by_b[o]["_file"]]
     n = len(ys)
-    if n < 2:
-        return dict(available=False, reason=f"{n} orifice(s) run by both groups; the paired ratio needs 2")
+    if n < max(1, min_orifices):
+        return dict(available=False, reason=f"{n} orifice(s) run by both groups; the paired ratio needs {min_orifices}")
     y, se = np.asarray(ys), np.asarray(ses)
     w = 1.0 / se ** 2
     mean = float(np.sum(w * y) / np.sum(w))
     q = float(np.sum(w * (y - mean) ** 2))
-    half_kh = t975(n - 1) * math.sqrt(max(1.0, q / (n - 1)) / float(np.sum(w)))
+    half_kh = (t975(n - 1) * math.sqrt(max(1.0, q / (n - 1)) / float(np.sum(w))) if n >= 2
+               else t975(ws_dofs[0]) * float(se[0]))
     half_fill = t975(fill_dof) * math.sqrt(2.0) * fill_sd_rel if fill_sd_rel and fill_dof >= 1 else 0.0
     half_y = math.hypot(half_kh, half_fill)
     value = math.exp(mean)
@@ -662,6 +673,20 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     else:
         _mean_row(row, "janssen_saturation", "janssen", "depth where the wall normal stress saturates (95 % of "
                   "eq. 24's plateau, 3 lambda), D = 7.747 mm, L = 75 mm", "~0.03 m", m, None, [g], plans, unit="m")
+    # thesis section 3.2: "the tube length has no effect on the mass flow rate when in the choked regime"
+    fills = fill_scatter(recs)
+    tl = paired_c_ratio(recs.get(g, []), recs.get("D7747_d600", []), by_packing=False, min_orifices=1,
+                        fill_sd_rel=fills.get("sd_rel"), fill_dof=fills.get("dof", 0))
+    q = "flow rate, L = 75 mm relative to the short tube (same orifices, D = 7.747 mm), W_75 / W_short - 1"
+    if tl.get("available"):
+        row("tube_length_W", "janssen", q, "0 (no effect when choked)", value=tl["value"] - 1.0, ci95=tl["ci95"],
+            files=tl["files"], **value_verdict(tl["value"] - 1.0, tl["ci95"], 0.0, 0.0, resolution=0.05),
+            note=f"{tl['n']} orifice(s): " + ", ".join(f"{p['orifice_diameter'] * 1e3:g} mm {p['ratio'] - 1:+.3f}"
+                                                        for p in tl["per_orifice"]) +
+                 f"; fill-to-fill term {fills.get('sd_rel') or 0:.3f} per run included")
+    else:
+        row("tube_length_W", "janssen", q, "0 (no effect when choked)", verdict="not run",
+            note=tl.get("reason") if recs.get(g) else _missing_note([g], plans))
     rs = [r for r in recs.get(g, []) if _ok(r) and (r["run"].get("janssen") or {}).get("mu_eff") is not None]
     if len(rs) >= 2:
         a, b = sorted(rs, key=lambda r: r["run"]["mass_flow_rate"])[::len(rs) - 1]

@@ -380,3 +380,17 @@ def test_eq1_shape_test_rejects_five_percent_of_true_eq1_data_and_catches_a_bend
     caught = sum(M.eq1_shape_test(*_eq1_recs(rng, 0.025, bend=0.25), 0.6 * 3934.06, fill_sd_rel=0.025)["p"] < 0.05
                  for _ in range(100))
     assert caught >= 80
+
+
+def test_flow_rate_ratio_of_one_orifice_covers():
+    """The tube-length check: W_a / W_b paired at one orifice (by_packing=False), the two runs'
+    intervals only (no fill term, none planted): coverage of a planted 1.1 over 1000 pairs."""
+    rng = np.random.default_rng(31)
+    hit = 0
+    for _ in range(1000):
+        a = _paired_recs("a", [0.0036], [1.1e-3], 0.015, 8, rng, phi=0.55)
+        b = _paired_recs("b", [0.0036], [1.0e-3], 0.015, 8, rng, phi=0.60)
+        r = M.paired_c_ratio(a, b, by_packing=False, min_orifices=1)
+        hit += abs(r["value"] - 1.1) <= r["ci95"]
+    assert 0.93 <= hit / 1000 <= 0.985
+    assert not M.paired_c_ratio(a, b, by_packing=False)["available"]  # two orifices by default
