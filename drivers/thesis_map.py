@@ -382,7 +382,7 @@ def bracket_verdict(bracket: Sequence[Optional[float]], thesis: float, tolerance
     lo, hi = bracket
     if hi is None:
         return dict(verdict="not reproduced" if lo is not None and lo > thesis + tolerance else "not resolved",
-                    note="no orifice left the Beverloo curve")
+                    note="no orifice's tube went dilute")
     lo = lo if lo is not None else 0.0
     ok = lo - tolerance <= thesis <= hi + tolerance
     return dict(verdict="reproduced" if ok else "not reproduced",
@@ -721,7 +721,33 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     row("batch_constant", "beverloo_tube_diameter", "flow rate constant while the funnel empties", "constant",
         verdict="not comparable", note="the campaign's feed is recirculating (constant head by construction); the "
         "batch feed is the quick_batch preset's (docs/study_batch.md)")
+    mark_partial_groups(rows, recs)
     return dict(groups=groups, rows=rows)
+
+
+def mark_partial_groups(rows: List[Dict[str, object]], recs: Dict[str, List[Dict[str, object]]]) -> None:
+    """A row whose numbers come from a group with only part of its orifices run compares a
+    subset with the thesis' whole range (e.g. large orifices only: the dense reference of the
+    un-choking test and the fit's span both shift): its verdict is at most 'not resolved', and
+    the note says which orifices are missing."""
+    partial = {}
+    for g, rs in recs.items():
+        if g not in GROUPS:
+            continue
+        done = {round(r["orifice_diameter"], 7) for r in rs if _ok(r)}
+        missing = [o for o in GROUPS[g].orifices if round(o, 7) not in done]
+        if missing:
+            partial[g] = (len(GROUPS[g].orifices) - len(missing), len(GROUPS[g].orifices), missing)
+    for r in rows:
+        gs = sorted({f.split("/")[0] for f in r.get("files") or []} & set(partial))
+        if not gs:
+            continue
+        r["note"] = (r.get("note") + "; " if r.get("note") else "") + "partial: " + "; ".join(
+            f"{g} has {partial[g][0]} of {partial[g][1]} orifices (missing "
+            f"{', '.join(f'{o * 1e3:g}' for o in partial[g][2])} mm)" for g in gs)
+        if r.get("verdict") in ("reproduced", "not reproduced"):
+            r["verdict"] = "not resolved"
+            r.pop("difference", None)
 
 
 def _mean_row(row, rid, fig, q, thesis_text, m, judge, names, plans, unit=""):

@@ -394,3 +394,19 @@ def test_flow_rate_ratio_of_one_orifice_covers():
         hit += abs(r["value"] - 1.1) <= r["ci95"]
     assert 0.93 <= hit / 1000 <= 0.985
     assert not M.paired_c_ratio(a, b, by_packing=False)["available"]  # two orifices by default
+
+
+def test_rows_from_a_partial_group_are_at_most_not_resolved():
+    g = "D10922_d600"
+    done = T.GROUPS[g].orifices[-4:]
+    recs = {g: [dict(group=g, orifice_diameter=o, status="ok", _file=f"{g}/o{o}.json",
+                     run=dict(mass_flow_rate=1e-3)) for o in done],
+            "D7747_d600": [dict(group="D7747_d600", orifice_diameter=o, status="ok", _file=f"D7747_d600/o{o}.json",
+                                run=dict(mass_flow_rate=1e-3)) for o in T.GROUPS["D7747_d600"].orifices]}
+    rows = [dict(id="a", verdict="reproduced", files=[f"{g}/o{done[0]}.json"], note="x"),
+            dict(id="b", verdict="not reproduced", files=["D7747_d600/o0.0024.json"]),
+            dict(id="c", verdict="not run")]
+    M.mark_partial_groups(rows, recs)
+    assert rows[0]["verdict"] == "not resolved" and "4 of 10 orifices" in rows[0]["note"]
+    assert rows[1]["verdict"] == "not reproduced" and "partial" not in (rows[1].get("note") or "")
+    assert rows[2]["verdict"] == "not run"
