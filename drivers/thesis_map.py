@@ -33,6 +33,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from drivers.thesis import FIGURES, GROUPS, THESIS_YOUNG_MODULUS, plan_table
+from tubeflow.flowrate import CI_DOF
 from tubeflow.runfiles import write_json
 from tubeflow.stats import one_way_pool, t975
 
@@ -255,12 +256,11 @@ def paired_c_ratio(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[st
     for o in common:
         ra, rb = by_a[o]["run"], by_b[o]["run"]
         parts = []
-        for run in (ra, rb):
+        phis = [(_num(run.get("packing_fraction")) if by_packing else 1.0) for run in (ra, rb)]
+        for run, phi in zip((ra, rb), phis):
             parts.append(_log_se(run["mass_flow_rate"], _num(run.get("mass_flow_rate_ci95")), run.get("mass_flow_rate_dof")))
-            phi = _num(run.get("packing_fraction")) if by_packing else 1.0
             parts.append(_log_se(phi, _num(run.get("packing_fraction_ci95")), None) if phi and by_packing else None)
-        phi_a, phi_b = ((_num(ra.get("packing_fraction")), _num(rb.get("packing_fraction"))) if by_packing
-                        else (1.0, 1.0))
+        phi_a, phi_b = phis
         if None in (parts[0], parts[2]) or not phi_a or not phi_b:
             continue
         y = math.log((ra["mass_flow_rate"] / phi_a) / (rb["mass_flow_rate"] / phi_b))
@@ -268,7 +268,7 @@ def paired_c_ratio(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[st
         ses.append(math.sqrt(sum(x * x for x in parts if x is not None)))
         # Welch-Satterthwaite dof of the two flow-rate terms (the packing terms' dof unknown: large)
         fl = [(parts[0], ra.get("mass_flow_rate_dof")), (parts[2], rb.get("mass_flow_rate_dof"))]
-        den = sum(x ** 4 / (float(d) if d and d >= 1 else 9.0) for x, d in fl)
+        den = sum(x ** 4 / (float(d) if d and d >= 1 else CI_DOF) for x, d in fl)
         ws_dofs.append(sum(x * x for x, _ in fl) ** 2 / den if den > 0 else 1e9)
         per.append(dict(orifice_diameter=o, ratio=math.exp(y), ratio_ci95=math.exp(y) * 1.96 * ses[-1]))
         files += [by_a[o]["_file"], by_b[o]["_file"]]
@@ -644,13 +644,14 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     # the thesis: the wall stress "saturates to a constant value at ~0.03 m from the tube inlet":
     # a depth, compared with the depth where eq. 24 reaches 95 % of saturation, 3 lambda
     # (postproc.walls: saturation_depth_95); lambda = R_t / (2 mu_eff) itself is stated beside it
+    q = ("depth where the wall normal stress saturates (95 % of eq. 24's plateau, 3 lambda), "
+         "D = 7.747 mm, L = 75 mm")
     m = run_means(recs.get(g, []), ("janssen", "saturation_length"))
     if m.get("available") and m.get("ci95") is not None:
         lam, lam_h = m["value"], m["ci95"]
         m = dict(m, value=3.0 * lam, ci95=3.0 * lam_h)
         mu = run_means(recs.get(g, []), ("janssen", "mu_eff"))
-        r = row("janssen_saturation", "janssen", "depth where the wall normal stress saturates (95 % of eq. 24's "
-                "plateau, 3 lambda), D = 7.747 mm, L = 75 mm", "~0.03 m", unit="m", value=m["value"], ci95=m["ci95"],
+        r = row("janssen_saturation", "janssen", q, "~0.03 m", unit="m", value=m["value"], ci95=m["ci95"],
                 files=m["files"], **value_verdict(m["value"], m["ci95"], 0.03, 0.005))
         r["note"] = (f"{m['n']} run(s); lambda = {lam:.3g} +- {lam_h:.2g} m" +
                      (f", mu_eff = {mu['value']:.3g} +- {mu['ci95']:.2g}" if mu.get("available") and mu.get("ci95") else "") +
@@ -671,10 +672,8 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                 r.pop("difference", None)
                 r["note"] += " (the cut moves the depth across the thesis' band: not resolved by this run)"
     else:
-        _mean_row(row, "janssen_saturation", "janssen", "depth where the wall normal stress saturates (95 % of "
-                  "eq. 24's plateau, 3 lambda), D = 7.747 mm, L = 75 mm", "~0.03 m", m, None, [g], plans, unit="m")
+        _mean_row(row, "janssen_saturation", "janssen", q, "~0.03 m", m, None, [g], plans, unit="m")
     # thesis section 3.2: "the tube length has no effect on the mass flow rate when in the choked regime"
-    fills = fill_scatter(recs)
     tl = paired_c_ratio(recs.get(g, []), recs.get("D7747_d600", []), by_packing=False, min_orifices=1,
                         fill_sd_rel=fills.get("sd_rel"), fill_dof=fills.get("dof", 0))
     q = "flow rate, L = 75 mm relative to the short tube (same orifices, D = 7.747 mm), W_75 / W_short - 1"
