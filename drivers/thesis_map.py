@@ -138,6 +138,21 @@ def _at(run: Dict[str, object], path: Sequence[str], suffix: str = "") -> Option
     return _num((v or {}).get(path[-1] + suffix))
 
 
+def janssen_datum(recs: Sequence[Dict[str, object]]):
+    """Which Janssen fit of a group's records to compare (postproc.walls.analyse_walls): where
+    every ok run's bed surface sank into the tube (``free_surface_*`` present), eq. 24 as
+    written, zero stress at the free surface and depth from it; else the tube-top fit with its
+    inlet stress sigma_0 (the thesis' datum, a full tube under a funnel). Returns (key prefix,
+    words for the note)."""
+    js = [(r["run"].get("janssen") or {}) for r in recs if _ok(r)]
+    if js and all(j.get("free_surface_saturation_length") is not None for j in js):
+        below = [r["run"]["tube_length"] - r["run"]["janssen"]["free_surface_height"] for r in recs if _ok(r)]
+        span = f"{min(below) * 1e3:.1f}" + (f"-{max(below) * 1e3:.1f}" if max(below) - min(below) >= 5e-5 else "")
+        return "free_surface_", (f"the bed's free surface ({span} mm below the tube top: eq. 24 as written, "
+                                 f"zero stress there)")
+    return "", "the tube top (eq. 24 with the inlet stress sigma_0 free)"
+
+
 def run_means(recs: Sequence[Dict[str, object]], path: Sequence[str], only: Optional[Sequence[float]] = None) -> Dict[str, object]:
     """Mean over a group's ok runs of one per-run quantity, 95 % interval from their scatter
     (t_{0.975, n-1} s / sqrt(n)); with one run, that run's own interval."""
@@ -646,21 +661,22 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     # (postproc.walls: saturation_depth_95); lambda = R_t / (2 mu_eff) itself is stated beside it
     q = ("depth where the wall normal stress saturates (95 % of eq. 24's plateau, 3 lambda), "
          "D = 7.747 mm, L = 75 mm")
-    m = run_means(recs.get(g, []), ("janssen", "saturation_length"))
+    pre, datum = janssen_datum(recs.get(g, []))
+    m = run_means(recs.get(g, []), ("janssen", pre + "saturation_length"))
     if m.get("available") and m.get("ci95") is not None:
         lam, lam_h = m["value"], m["ci95"]
         m = dict(m, value=3.0 * lam, ci95=3.0 * lam_h)
-        mu = run_means(recs.get(g, []), ("janssen", "mu_eff"))
+        mu = run_means(recs.get(g, []), ("janssen", pre + "mu_eff"))
         r = row("janssen_saturation", "janssen", q, "~0.03 m", unit="m", value=m["value"], ci95=m["ci95"],
                 files=m["files"], **value_verdict(m["value"], m["ci95"], 0.03, 0.005))
         r["note"] = (f"{m['n']} run(s); lambda = {lam:.3g} +- {lam_h:.2g} m" +
                      (f", mu_eff = {mu['value']:.3g} +- {mu['ci95']:.2g}" if mu.get("available") and mu.get("ci95") else "") +
-                     "; the thesis' ~0.03 m is read off its figure (+-0.005 m)")
+                     f"; depth from {datum}; the thesis' ~0.03 m is read off its figure (+-0.005 m)")
         # the orifice zone's cut is an analysis choice (postproc.walls): if it changes the verdict,
         # the answer is limited by the choice, not by the noise
         alts = []
         for n_d in (1, 2, 3):
-            ma = run_means(recs.get(g, []), ("janssen", f"saturation_length_exclude_{n_d}D"))
+            ma = run_means(recs.get(g, []), ("janssen", f"{pre}saturation_length_exclude_{n_d}D"))
             if ma.get("available") and ma.get("ci95") is not None:
                 alts.append((n_d, 3.0 * ma["value"], 3.0 * ma["ci95"]))
         if alts:
@@ -686,14 +702,16 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     else:
         row("tube_length_W", "janssen", q, "0 (no effect when choked)", verdict="not run",
             note=tl.get("reason") if recs.get(g) else _missing_note([g], plans))
-    rs = [r for r in recs.get(g, []) if _ok(r) and (r["run"].get("janssen") or {}).get("mu_eff") is not None]
+    rs = [r for r in recs.get(g, []) if _ok(r) and (r["run"].get("janssen") or {}).get(pre + "mu_eff") is not None]
     if len(rs) >= 2:
         a, b = sorted(rs, key=lambda r: r["run"]["mass_flow_rate"])[::len(rs) - 1]
         ja, jb = a["run"]["janssen"], b["run"]["janssen"]
-        d, h = difference_ci95(jb["mu_eff"], jb.get("mu_eff_ci95") or float("nan"),
-                               ja["mu_eff"], ja.get("mu_eff_ci95") or float("nan"))
+        d, h = difference_ci95(jb[pre + "mu_eff"], jb.get(pre + "mu_eff_ci95") or float("nan"),
+                               ja[pre + "mu_eff"], ja.get(pre + "mu_eff_ci95") or float("nan"))
         row("mu_eff_vs_W", "janssen", "mu_eff (Janssen fit), highest minus lowest flow rate, L = 75 mm", "rises (> 0)",
-            value=d, ci95=h, files=[a["_file"], b["_file"]], **sign_verdict(d, h, +1))
+            value=d, ci95=h, files=[a["_file"], b["_file"]], **sign_verdict(d, h, +1),
+            note=f"W {a['run']['mass_flow_rate'] * 1e3:.3g} -> {b['run']['mass_flow_rate'] * 1e3:.3g} g/s: mu_eff "
+                 f"{ja[pre + 'mu_eff']:.3g} -> {jb[pre + 'mu_eff']:.3g}; depth from {datum}")
     else:
         row("mu_eff_vs_W", "janssen", "mu_eff (Janssen fit), highest minus lowest flow rate, L = 75 mm", "rises (> 0)",
             verdict="not run", note=_missing_note([g], plans))
@@ -959,7 +977,14 @@ def figure_janssen(recs: Dict[str, List[Dict[str, object]]], path: str, group: s
             zz = np.linspace(0, z.max(), 100)
             ax.plot(zz * 1e3, janssen_wall_stress(zz, j["mu_eff"], j["saturation_length"], r["run"]["bulk_density"], G,
                                                   0.5 * r["run"]["tube_diameter"], j.get("top_stress") or 0.0),
-                    "-", color=e[0].get_color(), lw=1)
+                    "-", color=e[0].get_color(), lw=1, label="fit from the tube top, sigma_0 free")
+        if j.get("free_surface_mu_eff") and j.get("free_surface_saturation_length"):
+            top = r["run"]["tube_length"] - j["free_surface_height"]
+            zz = np.linspace(top, z.max(), 100)
+            ax.plot(zz * 1e3, janssen_wall_stress(zz - top, j["free_surface_mu_eff"], j["free_surface_saturation_length"],
+                                                  r["run"]["bulk_density"], G, 0.5 * r["run"]["tube_diameter"]),
+                    "--", color=e[0].get_color(), lw=1, label="eq. 24 from the free surface (dotted)")
+            ax.axvline(top * 1e3, color=e[0].get_color(), lw=0.6, ls=":")
     ax.set_xlabel("depth below the tube top (mm)")
     ax.set_ylabel("wall normal stress (Pa)")
     ax.set_title("Janssen (eq. 24), D = 7.747 mm, L = 75 mm", fontsize=9)

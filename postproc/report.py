@@ -39,7 +39,7 @@ from .rheology import rheology_summary, run_rheology
 from .trends import trends_vs_flow_rate
 from .velocity import analyse_velocity_profile, ring_edges
 from .walls import analyse_walls
-from .waves import analyse_waves, wave_record
+from .waves import analyse_waves, free_surface, wave_record
 
 ANALYSES = ("flowrate", "beverloo", "profiles", "walls", "rheology", "contacts", "waves")
 # per-run steps each analysis needs
@@ -227,7 +227,8 @@ def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] =
                 rec["packing_profile"] = snap
     if "walls" in steps:
         w = _attempt(rec, "walls", lambda: analyse_walls(s, rec["bulk_density"], window=window,
-                                                         exclude_bottom=opts.exclude_bottom, n_batches=opts.wall_batches))
+                                                         exclude_bottom=opts.exclude_bottom, n_batches=opts.wall_batches,
+                                                         surface_height=_mean_surface(s, window)))
         if w is not None:
             _walls_into(rec, res, w)
     if "velocity" in steps and "walls" in steps and rec.get("velocity") is not None:
@@ -283,6 +284,15 @@ def _record_tail(s, opts: Options):
     return [span[1] - opts.static_fraction * (span[1] - span[0]), span[1]]
 
 
+def _mean_surface(samples, window) -> Optional[float]:
+    """The bed's mean free surface over ``window`` (postproc.waves.free_surface), None for a
+    file without slab samples: the Janssen fit's depth datum when the tube is not full."""
+    try:
+        return free_surface(samples, window).get("mean")
+    except SampleFileError:
+        return None
+
+
 def _walls_into(rec: Dict, res: RunResult, w: Dict) -> None:
     res.raw["walls"] = w
     j = w.get("janssen")
@@ -323,7 +333,8 @@ def analyse_fill(run: Run, steps: set, opts: Options) -> RunResult:
                                           n_frames=pp["exact"]["n_frames"])
     if "walls" in steps:
         w = _attempt(rec, "walls", lambda: analyse_walls(s, rec["bulk_density"], window=tail,
-                                                         exclude_bottom=opts.exclude_bottom, n_batches=opts.wall_batches))
+                                                         exclude_bottom=opts.exclude_bottom, n_batches=opts.wall_batches,
+                                                         surface_height=_mean_surface(s, tail)))
         if w is not None:
             _walls_into(rec, res, w)
     if "contacts" in steps:

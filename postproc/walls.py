@@ -20,6 +20,11 @@ and adds the stress sigma_0 the funnel above imposes at the inlet:
 diameter, where the converging flow disturbs the stress) are left out of the fit; the fit is
 repeated with 1, 2 and 3 tube diameters cut (``saturation_length_exclude_{n}D`` and its
 ``_ci95``) so that a report can say whether this choice moves lambda by more than its interval.
+
+Where the bed's free surface sinks into the tube (a recirculating feed whose inventory is
+partly airborne), the tube-top datum leaves an empty top that sigma_0 < 0 must absorb; eq. 24
+as written, with zero stress at the free surface and depth measured from it, is then fitted as
+well (``free_surface_*``; see :func:`analyse_walls`).
 """
 from __future__ import annotations
 
@@ -196,9 +201,36 @@ def janssen_from_series(depth, normal_stress_series, bulk_density: float, g: flo
     return out
 
 
+def _janssen_with_cuts(zm, depth, sig, keep, exclude_bottom: float, bulk_density: float, g: float,
+                       tube_radius: float, n_batches: int, fit_top_stress: Optional[bool] = None):
+    """Janssen fit (eq. 24, :func:`janssen_from_series`) of the segments ``keep`` at least
+    ``exclude_bottom`` above the plate, and the same with the orifice zone cut at 1, 2 and 3 tube
+    diameters instead (``saturation_length_exclude_{n}D`` and ``_ci95``; the converging flow lowers
+    the stress well above one orifice diameter, so where lambda moves by more than its interval
+    the choice, not the noise, limits the answer). Returns (fit dict or None, error)."""
+    use = keep & (zm >= exclude_bottom)
+    jr = janssen_from_series(depth[use], sig[:, use], bulk_density, g, tube_radius, n_batches=n_batches,
+                             fit_top_stress=fit_top_stress)
+    jf = jr["janssen"]
+    if jf is None:
+        return None, jr.get("janssen_error")
+    for n_d in (1, 2, 3):
+        cut = n_d * 2.0 * tube_radius
+        alt = keep & (zm >= cut)
+        if alt.sum() < 4 or cut <= exclude_bottom:
+            continue
+        ja = janssen_from_series(depth[alt], sig[:, alt], bulk_density, g, tube_radius, n_batches=n_batches,
+                                 fit_top_stress=fit_top_stress)["janssen"]
+        if ja is not None:
+            jf[f"saturation_length_exclude_{n_d}D"] = ja["saturation_length"]
+            jf[f"saturation_length_exclude_{n_d}D_ci95"] = ja.get("saturation_length_ci95")
+    return jf, None
+
+
 def analyse_walls(samples, bulk_density: float, window: Optional[Sequence[float]] = None,
                   last_fraction: Optional[float] = None, exclude_bottom: Optional[float] = None,
-                  saturated_lengths: float = 3.0, n_batches: Optional[int] = None) -> Dict[str, object]:
+                  saturated_lengths: float = 3.0, n_batches: Optional[int] = None,
+                  surface_height: Optional[float] = None) -> Dict[str, object]:
     """Wall stress profiles, Janssen fit and eq. 23 in the saturated zone for one file.
 
     ``window``: time window (discharge: the steady window); ``last_fraction``: use the end of
@@ -209,6 +241,13 @@ def analyse_walls(samples, bulk_density: float, window: Optional[Sequence[float]
     is the zone's mean sigma_w (the P of the inertial number). Batches: ``n_batches``, or
     (None) from the measured correlation time of the stresses (:func:`wall_batches`); the
     Janssen intervals are batch means of the fit (:func:`fit_janssen`).
+
+    ``surface_height`` (m, the bed's mean free surface over the window): where it lies below
+    the tube top (the tube not full), eq. 24 as written (zero stress at the free surface, lambda
+    free) is also fitted with depth measured from the surface, over the segments wholly below
+    it: ``free_surface_saturation_length`` (+ ``_ci95``, the orifice-zone cuts), ``free_surface_mu_eff``,
+    ``free_surface_saturation_depth_95``; the tube-top fit's sigma_0 then stands in for the
+    empty top of the tube.
     """
     t, zm, depth, sig, tau = wall_stress_series(samples, window, last_fraction)
     g = samples.g_axial
@@ -223,23 +262,23 @@ def analyse_walls(samples, bulk_density: float, window: Optional[Sequence[float]
                    normal_stress_std=ts["std"], shear_stress=tt["mean"], shear_stress_ci95=tt["ci95"],
                    shear_stress_std=tt["std"], used_in_fit=use, n_samples=int(t.size))
     out = dict(profile=profile, exclude_bottom=float(exclude_bottom), bulk_density=bulk_density, g=g, n_batches=nb)
-    # sigma_0 free with >= 4 segments; with 3, the plain two-parameter form
-    jr = janssen_from_series(depth[use], sig[:, use], bulk_density, g, R, n_batches=nb)
-    jf = jr["janssen"]
+    everywhere = np.ones(zm.size, dtype=bool)
+    jf, err = _janssen_with_cuts(zm, depth, sig, everywhere, exclude_bottom, bulk_density, g, R, nb)
     if jf is None:
-        out["janssen_error"] = jr.get("janssen_error", "no wall segment to fit")
-    else:
-        # the analysis choice: lambda with the orifice zone cut at 1, 2 and 3 tube diameters
-        # (the converging flow lowers the stress well above one orifice diameter); where lambda
-        # moves by more than its interval, the choice, not the noise, limits the answer
-        for n_d in (1, 2, 3):
-            alt = zm >= n_d * 2.0 * R
-            if alt.sum() < 4 or n_d * 2.0 * R <= exclude_bottom:
-                continue
-            ja = janssen_from_series(depth[alt], sig[:, alt], bulk_density, g, R, n_batches=nb)["janssen"]
-            if ja is not None:
-                jf[f"saturation_length_exclude_{n_d}D"] = ja["saturation_length"]
-                jf[f"saturation_length_exclude_{n_d}D_ci95"] = ja.get("saturation_length_ci95")
+        out["janssen_error"] = err or "no wall segment to fit"
+    elif (surface_height is not None and math.isfinite(surface_height)
+          and surface_height < samples.tube_length - 0.5 * samples.particle_diameter):
+        # the bed's free surface sank into the tube: eq. 24 itself (zero stress at the surface)
+        # with depth from the surface, over the segments wholly below it
+        below = samples.geo_array("wall_segment_z_upper") <= surface_height
+        jfs, err_s = _janssen_with_cuts(zm, surface_height - zm, sig, below, exclude_bottom, bulk_density, g, R, nb,
+                                        fit_top_stress=False)
+        jf["free_surface_height"] = float(surface_height)
+        if jfs is None:
+            jf["free_surface_error"] = err_s
+        else:
+            jf.update({"free_surface_" + k: v for k, v in jfs.items()
+                       if k.startswith(("saturation_length", "mu_eff", "saturation_depth_95", "r2", "n_points"))})
     out["janssen"] = jf
     fitted = np.where(use)[0]
     if jf is not None and math.isfinite(jf["saturation_length"]):

@@ -89,3 +89,41 @@ def test_orifice_zone_cut_sensitivity_is_reported_and_covers_on_eq24_data(tmp_pa
             assert f"saturation_length_exclude_{k}D" in j
             hits[k] += abs(j[f"saturation_length_exclude_{k}D"] - LAM) <= j[f"saturation_length_exclude_{k}D_ci95"]
     assert all(h >= 25 for h in hits.values()), hits
+
+
+def sunk_bed_file(tmp_path, seed, surface):
+    """Eq. 24 as written (zero stress at the free surface) below a surface ``surface`` that
+    sank into the 50 mm tube; nothing above it."""
+    rng = np.random.default_rng(seed)
+    geo = S.geometry(tube_length=0.05, orifice_diameter=0.004)
+    arrays = S.geometry_arrays(geo, n_segments=25)
+    sig = lambda z: np.where(z < surface, S.janssen(np.clip(surface - z, 0, None), MU, LAM, RHO_B, S.G, R, 0.0), 0.0)
+    ts = np.arange(0, 0.5, 0.005)
+    tables = dict(wall_samples=S.wall_samples(ts, arrays, sig, lambda z: MU * sig(z), rng, rel_noise=0.03))
+    return S.write_samples(str(tmp_path / f"sunk{seed}.h5"), "discharge", geo, arrays, tables)
+
+
+def test_depth_from_a_sunk_free_surface_recovers_eq24(tmp_path):
+    """A bed whose surface sank 5 mm into the tube: with depth from the surface (segments wholly
+    below it, sigma_0 = 0, eq. 24 as written) lambda and mu_eff are recovered within their
+    intervals (coverage over 20 draws; measured 55 and 54 of 60 for lambda and mu_eff, seeds
+    100-159); the tube-top fit is offset instead (sigma_0 < 0 stands in for the empty top, and
+    lambda comes out 1.7 x the planted one). A full tube (surface at the top) adds no
+    free-surface fit."""
+    surface, n = 0.045, 20
+    hits = dict(lam=0, mu=0)
+    tops = []
+    for seed in range(n):
+        j = analyse_walls(SampleFile(sunk_bed_file(tmp_path, seed, surface)), RHO_B, window=[0.0, 0.5],
+                          surface_height=surface)["janssen"]
+        assert j["free_surface_height"] == surface
+        assert j["free_surface_n_points"] == sum(1 for zu in np.linspace(0, 0.05, 26)[1:] if zu <= surface + 1e-12
+                                                 and zu - 0.002 >= 0.004 - 1e-12)
+        hits["lam"] += abs(j["free_surface_saturation_length"] - LAM) <= j["free_surface_saturation_length_ci95"]
+        hits["mu"] += abs(j["free_surface_mu_eff"] - MU) <= j["free_surface_mu_eff_ci95"]
+        assert "free_surface_saturation_length_exclude_2D" in j
+        tops.append(j["top_stress"])
+    assert min(hits.values()) >= 16, hits
+    assert np.median(tops) < 0          # the tube-top datum needs a negative inlet stress
+    full = analyse_walls(SampleFile(make_file(tmp_path)), RHO_B, window=[0.0, 0.5], surface_height=0.0502)["janssen"]
+    assert not any(k.startswith("free_surface") for k in full)

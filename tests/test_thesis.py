@@ -410,3 +410,34 @@ def test_rows_from_a_partial_group_are_at_most_not_resolved():
     assert rows[0]["verdict"] == "not resolved" and "4 of 10 orifices" in rows[0]["note"]
     assert rows[1]["verdict"] == "not reproduced" and "partial" not in (rows[1].get("note") or "")
     assert rows[2]["verdict"] == "not run"
+
+
+def test_janssen_rows_take_the_free_surface_datum_only_when_every_run_has_it(tmp_path):
+    """Two 75 mm runs whose bed sank 4 mm into the tube: the saturation depth row is 3 lambda of
+    eq. 24 from the free surface and mu_eff's change with W is taken from the same fits; if one
+    run lacks the free-surface fit (a full tube), both rows fall back to the tube-top fits."""
+    d, D, L = 0.0006, 0.007747, 0.075
+
+    def jan(lam_top, mu_top, lam_fs, mu_fs, fs=True):
+        j = dict(saturation_length=lam_top, saturation_length_ci95=0.0004, mu_eff=mu_top, mu_eff_ci95=0.005)
+        if fs:
+            j.update(free_surface_height=L - 0.004, free_surface_saturation_length=lam_fs,
+                     free_surface_saturation_length_ci95=0.0003, free_surface_mu_eff=mu_fs, free_surface_mu_eff_ci95=0.005)
+        return j
+
+    def campaign(folder, fs_second):
+        recs = [_record("D7747_d600_L75", 0.0036, 1.4e-3, 4e-5, d, D, jan=jan(0.008, 0.24, 0.006, 0.25)),
+                _record("D7747_d600_L75", 0.0054, 5.6e-3, 1.6e-4, d, D, jan=jan(0.009, 0.26, 0.0064, 0.30, fs_second))]
+        for r in recs:
+            r["run"]["tube_length"] = L
+        _write(folder, recs)
+        return {r["id"]: r for r in M.compute(str(folder))["rows"]}
+
+    rows = campaign(tmp_path / "a", True)
+    sat, mu = rows["janssen_saturation"], rows["mu_eff_vs_W"]
+    assert sat["value"] == pytest.approx(3 * 0.0062) and "free surface (4.0 mm below" in sat["note"]
+    assert mu["value"] == pytest.approx(0.05) and mu["verdict"] == "reproduced" and "free surface" in mu["note"]
+    rows = campaign(tmp_path / "b", False)
+    sat, mu = rows["janssen_saturation"], rows["mu_eff_vs_W"]
+    assert sat["value"] == pytest.approx(3 * 0.0085) and "the tube top" in sat["note"]
+    assert mu["value"] == pytest.approx(0.02) and "the tube top" in mu["note"]
