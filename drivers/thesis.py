@@ -338,6 +338,17 @@ def _profiles(raw: Dict[str, object]) -> Dict[str, Dict[str, list]]:
     return out
 
 
+def resumed_without_cpu(summary: Dict[str, object]) -> bool:
+    """Whether a discharge summary's CPU seconds cover only the last session of a resumed run:
+    said so by the scene (``cpu_seconds_complete`` False), or, in summaries written before the
+    scene said it, CPU below 30 % of the wall time on one thread (no share of a core on this
+    two-core machine was ever that small: 0.45-1.0 with up to four jobs)."""
+    if "cpu_seconds_complete" in summary:
+        return not summary["cpu_seconds_complete"]
+    cpu, wall = summary.get("cpu_seconds"), summary.get("wall_seconds")
+    return bool(cpu is not None and wall and summary.get("threads", 1) == 1 and cpu < 0.3 * wall)
+
+
 def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
     """The compact record of one finished run folder: summary, postproc's run record, cost."""
     from postproc.io import load_run
@@ -355,6 +366,15 @@ def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
                        feed_max_pending=s.get("max_pending"), n_reinserted=s.get("n_reinserted"))
     cps, t = cost.get("cpu_seconds_per_simulated_second"), cost.get("t_simulated")
     cost["cpu_seconds"] = cps * t if cps is not None and t is not None else None
+    cost["cpu_seconds_source"] = "process CPU time"
+    if cost["cpu_seconds"] is not None and resumed_without_cpu(s):
+        # a run resumed from a checkpoint that did not carry its CPU seconds counted its last
+        # session only; one thread cannot use more CPU than wall time, so the wall time (up to the
+        # last checkpoint, plus the last session) bounds it from above
+        cost["cpu_seconds"] = s["wall_seconds"]
+        cost["cpu_seconds_per_simulated_second"] = s["wall_seconds"] / t if t else None
+        cost["cpu_seconds_source"] = ("wall time: resumed before CPU seconds were checkpointed "
+                                      "(an upper bound; the process counted its last session only)")
     if cost["cpu_seconds"] is not None:
         # like for like: the same particles and simulated time at Table 4.1's stiffness, where the
         # Rayleigh step (eq. 18) is sqrt(E_thesis / E) shorter
@@ -460,13 +480,22 @@ def run(figures: Sequence[str], out_root: str, jobs: int = 2, records: Optional[
     return 1 if missing else 0
 
 
-def rerecord(figures: Sequence[str], out_root: str, records: str, scale: str = "thesis") -> int:
+def rerecord(figures: Sequence[str], out_root: str, records: str, scale: str = "thesis",
+             only_groups: Optional[Sequence[str]] = None, only_orifices: Optional[Sequence[float]] = None) -> int:
     """(Re)write the record of every finished case of ``figures`` found under ``out_root`` (after a
-    driver was killed once its runs had finished, or to add what a newer record holds)."""
+    driver was killed once its runs had finished, or to add what a newer record holds);
+    ``only_groups`` / ``only_orifices`` (m) restrict it as for :func:`run`."""
+    unknown = [g for g in (only_groups or ()) if g not in GROUPS]
+    if unknown:
+        raise ThesisError(f"unknown group(s) {unknown}; allowed: {', '.join(GROUPS)}")
     n = 0
     for name in figure_groups(figures):
+        if only_groups and name not in only_groups:
+            continue
         grp = GROUPS[name]
         for o in (TINY_ORIFICES if scale == "tiny" else grp.orifices):
+            if only_orifices and round(o, 7) not in {round(x, 7) for x in only_orifices}:
+                continue
             pl = plan_case(grp, o, scale)
             run_dir = os.path.join(out_root, name, orifice_run_name(o))
             if not os.path.exists(os.path.join(run_dir, "summary.json")):
@@ -511,7 +540,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--docs", default=None, help="where records, the figure map and figures go "
                     "(default docs/thesis; with --scale tiny OUT/docs, so test-size records never mix with the campaign's)")
     ap.add_argument("--scale", default="thesis", choices=SCALES, help="'tiny': every group at test size (seconds)")
-    ap.add_argument("--groups", default="", help="comma-separated groups to run (default: the figures' groups)")
+    ap.add_argument("--groups", default="", help="comma-separated groups to run or re-record (default: the figures' groups)")
     ap.add_argument("--orifices", default="", help="comma-separated orifice diameters in mm: run only these "
                     "of each group (default: all)")
     args = ap.parse_args(argv)
@@ -536,13 +565,14 @@ def main(argv: Optional[List[str]] = None) -> int:
                   f"{sum(r['cpu_hours_estimate'] for r in todo):.1f} CPU-h")
             return 0
         status = 0
+        try:
+            orifices = [float(x) * 1e-3 for x in args.orifices.split(",") if x.strip()]
+        except ValueError:
+            raise ThesisError(f"--orifices {args.orifices!r}: allowed: comma-separated numbers (mm)")
         if args.command == "records":
-            status = rerecord(figures, args.out, records, args.scale)
+            status = rerecord(figures, args.out, records, args.scale,
+                              [g for g in args.groups.split(",") if g] or None, orifices or None)
         if args.command == "run":
-            try:
-                orifices = [float(x) * 1e-3 for x in args.orifices.split(",") if x.strip()]
-            except ValueError:
-                raise ThesisError(f"--orifices {args.orifices!r}: allowed: comma-separated numbers (mm)")
             status = run(figures, args.out, args.jobs, records, args.scale,
                          [g for g in args.groups.split(",") if g] or None, orifices or None)
         from drivers.thesis_map import write_map

@@ -834,8 +834,38 @@ def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> 
         thes = sum(g[n]["thesis_stiffness_cpu_seconds"] for n in names if n in g) / 3600
         lines.append(f"| `{fig}` | {len(names)} | {meas:.2f} | {thes:.1f} | {sum(est.get(n, 0.0) for n in names):.2f} |")
     tot = sum(e.get("cpu_seconds", 0.0) for e in g.values() if isinstance(e, dict) and "cpu_seconds" in e) / 3600
-    lines += ["", f"Total measured: {tot:.2f} CPU-h; still to run: {sum(est.values()):.1f} CPU-h (estimate).", ""]
+    lines += ["", f"Total measured: {tot:.2f} CPU-h; still to run: {sum(est.values()):.1f} CPU-h (estimate at the "
+                  f"planning speed)."]
+    cal = cost_calibration(result.get("records") or {})
+    if cal:
+        lines[-1] += (f" The {cal['n']} records so far cost a median {cal['median']:.2f} (quartiles {cal['q25']:.2f}-"
+                      f"{cal['q75']:.2f}) of their planned CPU time, which puts what is still to run at ≈ "
+                      f"{cal['median'] * sum(est.values()):.1f} CPU-h ({cal['q25'] * sum(est.values()):.1f}-"
+                      f"{cal['q75'] * sum(est.values()):.1f}).")
+        if cal["wall_costed"]:
+            lines[-1] += (f" {cal['wall_costed']} case(s) resumed before CPU seconds were checkpointed are costed "
+                          f"by their wall time (an upper bound): {', '.join(cal['wall_costed_files'])}.")
+    lines.append("")
     return "\n".join(lines) + "\n"
+
+
+def cost_calibration(recs: Dict[str, List[Dict[str, object]]]) -> Optional[Dict[str, object]]:
+    """Measured CPU seconds over the plan's estimate, over the records that have both: median and
+    quartiles (the plan assumes drivers.thesis.SPEED_PARTICLE_STEPS; runs stop early on their
+    interval target, and the speed depends on how many jobs share the cores), and the records
+    costed by wall time (drivers.thesis.resumed_without_cpu)."""
+    ratios, wall = [], []
+    for rs in recs.values():
+        for r in rs:
+            c, pl = r.get("cost") or {}, r.get("plan") or {}
+            if c.get("cpu_seconds") and pl.get("cpu_seconds_estimate"):
+                ratios.append(c["cpu_seconds"] / pl["cpu_seconds_estimate"])
+            if str(c.get("cpu_seconds_source", "")).startswith("wall"):
+                wall.append(f"{r['group']} {r['orifice_diameter'] * 1e3:g} mm")
+    if not ratios:
+        return None
+    q25, med, q75 = (float(x) for x in np.percentile(ratios, [25, 50, 75]))
+    return dict(n=len(ratios), median=med, q25=q25, q75=q75, wall_costed=len(wall), wall_costed_files=wall)
 
 
 def _plt():

@@ -172,6 +172,7 @@ def test_killed_campaign_resumes_to_the_uninterrupted_result(tmp_path):
     assert killed, f"kill at {delay:.2f} s after {victim.description}'s first checkpoint hit no running case"
     with_ck = [c for c in killed if os.path.exists(os.path.join(c.run_dir, "checkpoint.json"))]
     t_ck = {c.description: load_json(os.path.join(c.run_dir, "checkpoint.json"))["time"] for c in with_ck}
+    cpu_ck = {c.description: load_json(os.path.join(c.run_dir, "checkpoint.json"))["cpu_seconds"] for c in with_ck}
 
     proc = _campaign("run", table, "--jobs", "1", cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -197,6 +198,10 @@ def test_killed_campaign_resumes_to_the_uninterrupted_result(tmp_path):
         else:
             assert s["steps"] == r["steps"] and np.array_equal(steps, steps_r), c.description
         assert len(np.unique(ids)) == len(ids)
+        # the cost carries over a resume: CPU seconds up to the checkpoint plus the last session
+        assert s["cpu_seconds_complete"] is True
+        if c in with_ck:
+            assert s["cpu_seconds"] > cpu_ck[c.description] > 0, (s["cpu_seconds"], cpu_ck[c.description])
         if c in with_ck:
             tc = t_ck[c.description]           # identical up to the checkpoint the resume started from
             assert np.array_equal(np.sort(t[t < tc - 1e-9]), np.sort(t_r[t_r < tc - 1e-9]))

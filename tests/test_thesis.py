@@ -441,3 +441,24 @@ def test_janssen_rows_take_the_free_surface_datum_only_when_every_run_has_it(tmp
     sat, mu = rows["janssen_saturation"], rows["mu_eff_vs_W"]
     assert sat["value"] == pytest.approx(3 * 0.0085) and "the tube top" in sat["note"]
     assert mu["value"] == pytest.approx(0.02) and "the tube top" in mu["note"]
+
+
+def test_a_resume_that_lost_its_cpu_seconds_is_costed_by_its_wall_time():
+    """Summaries say whether their CPU seconds span every session of a resumed run; a summary
+    from before that (no flag) is judged by CPU < 30 % of the wall time on one thread."""
+    assert T.resumed_without_cpu(dict(cpu_seconds_complete=False, cpu_seconds=10.0, wall_seconds=100.0))
+    assert not T.resumed_without_cpu(dict(cpu_seconds_complete=True, cpu_seconds=10.0, wall_seconds=100.0))
+    assert T.resumed_without_cpu(dict(cpu_seconds=223.0, wall_seconds=2295.0, threads=1))     # the 10.922 mm 5.0 mm case
+    assert not T.resumed_without_cpu(dict(cpu_seconds=100.0, wall_seconds=220.0, threads=1))  # four jobs on two cores
+    assert not T.resumed_without_cpu(dict(cpu_seconds=100.0, wall_seconds=400.0, threads=4))
+
+
+def test_cost_calibration_reports_the_measured_to_planned_ratio():
+    recs = {"A": [dict(group="A", orifice_diameter=0.003, cost=dict(cpu_seconds=x * 100.0), plan=dict(cpu_seconds_estimate=100.0))
+                  for x in (0.2, 0.3, 0.4, 0.5, 0.6)],
+            "B": [dict(group="B", orifice_diameter=0.005, cost=dict(cpu_seconds=50.0, cpu_seconds_source="wall time: resumed"),
+                       plan=dict(cpu_seconds_estimate=100.0)), dict(group="B", orifice_diameter=0.006, cost={}, plan={})]}
+    cal = M.cost_calibration(recs)
+    assert cal["n"] == 6 and cal["median"] == pytest.approx(0.45) and cal["q25"] < cal["median"] < cal["q75"]
+    assert cal["wall_costed"] == 1 and cal["wall_costed_files"] == ["B 5 mm"]
+    assert M.cost_calibration({"A": [dict(cost={}, plan={})]}) is None

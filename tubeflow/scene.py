@@ -426,7 +426,7 @@ class TubeScene(SceneCore):
         ck = read_checkpoint(run_dir)
         meta = self.load_filled(fill_dir)       # checks the fill parameters
         self._start_run(ck["orifice_diameter"])
-        timer = Timer(ck["wall_seconds"])
+        timer = Timer(ck["wall_seconds"], ck.get("cpu_seconds"))
         O.reset()
         O.load(os.path.join(run_dir, ck["state_file"]))
         O.dt = self.dt
@@ -518,7 +518,7 @@ class TubeScene(SceneCore):
             n_discharged=self.n_discharged, n_remaining=self.tracker.n_present,
             n_orifice_crossings=len(self.crossing_times), dt=self.dt,
             dt_limits=self._dt_limits(), dt_limiting=self.dtinfo["dt_limiting"], steps=steps, t_simulated=t_sim,
-            wall_seconds=wall, cpu_seconds=timer.cpu,
+            wall_seconds=wall, cpu_seconds=timer.cpu, cpu_seconds_complete=timer.cpu_complete,
             cpu_seconds_per_simulated_second=timer.cpu / max(t_sim, 1e-12),
             particle_steps_per_second=0.5 * (self.n_inserted + self.tracker.n_present) * steps / max(wall, 1e-9),
             max_overlap_fraction=self.max_overlap_seen, threads=int(O.numThreads), seed=self.p.seed,
@@ -557,7 +557,7 @@ class TubeScene(SceneCore):
             orifice_diameter=self.orifice_diameter, feed=self.feed.state_dict() if self.feed else None,
             t_estimate_start=self.t_estimate_start,
             boundary_down=self.boundary_down.tolist(), boundary_up=self.boundary_up.tolist(),
-            wall_seconds=timer.wall))
+            wall_seconds=timer.wall, cpu_seconds=timer.cpu))
 
     # ------------------------------------------------------------------ dry run
     def dry_run(self, sample_steps: int = 30) -> Dict:

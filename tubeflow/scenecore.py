@@ -295,10 +295,15 @@ def read_checkpoint(run_dir: str, missing_ok: bool = False) -> Optional[Dict]:
 
 
 class Timer:
-    """Wall and CPU seconds since construction (plus what earlier sessions of a resumed run spent)."""
+    """Wall and CPU seconds since construction, plus what earlier sessions of a resumed run spent
+    up to their last checkpoint (``wall_before``, ``cpu_before``). ``cpu_complete`` is False when
+    a resumed run's checkpoint did not carry its CPU seconds (written before they were stored):
+    ``cpu`` then counts this session only."""
 
-    def __init__(self, wall_before: float = 0.0):
+    def __init__(self, wall_before: float = 0.0, cpu_before: Optional[float] = 0.0):
         self.wall0, self.cpu0, self.wall_before = time.time(), time.process_time(), wall_before
+        self.cpu_complete = cpu_before is not None
+        self.cpu_before = cpu_before or 0.0
 
     @property
     def wall(self) -> float:
@@ -306,4 +311,4 @@ class Timer:
 
     @property
     def cpu(self) -> float:
-        return time.process_time() - self.cpu0
+        return self.cpu_before + time.process_time() - self.cpu0
