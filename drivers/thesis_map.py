@@ -34,6 +34,7 @@ import numpy as np
 
 from drivers.thesis import FIGURES, GROUPS, THESIS_YOUNG_MODULUS, plan_table
 from tubeflow.flowrate import CI_DOF
+from tubeflow.hertz_theory import effective_modulus
 from tubeflow.runfiles import write_json
 from tubeflow.stats import one_way_pool, t975
 
@@ -642,7 +643,8 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
             row(f"area_per_contact_{x}", "contacts", q, f"{thesis:.3g}", unit="m^2", value=m["value"] * f, ci95=m["ci95"] * f,
                 measured=m["value"], measured_ci95=m["ci95"], files=m["files"],
                 **value_verdict(m["value"] * f, m["ci95"] * f, thesis, 0.005e-8),
-                note=f"measured at E = {E / 1e6:g} MPa: {m['value']:.3g} m²; Hertz a ~ (F R / E*)^(1/3), area x (E / 75.8 GPa)^(2/3)")
+                note=f"measured at E = {E / 1e6:g} MPa: {m['value']:.3g} m²; Hertz a ~ (F R / E*)^(1/3), area x (E / 75.8 GPa)^(2/3)"
+                     + hertz_area_note(recs[x], thesis))
         else:
             row(f"area_per_contact_{x}", "contacts", q, f"{thesis:.3g}", unit="m^2", verdict="not run",
                 note=_missing_note([x], plans))
@@ -847,6 +849,53 @@ def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> 
                           f"by their wall time (an upper bound): {', '.join(cal['wall_costed_files'])}.")
     lines.append("")
     return "\n".join(lines) + "\n"
+
+
+def hertz_area_check(rec: Dict[str, object], thesis_area: Optional[float] = None) -> Optional[Dict[str, float]]:
+    """One run's particle-wall contact area against Hertz (eqs. 5-6) at its mean force per wall
+    contact: F = mean wall normal stress over the segments the contacts count (those fitted,
+    above the orifice zone) / contacts per wall area; a = (3 F R / (4 E*))^(1/3), area pi a^2,
+    E* of particle and wall (eq. 5), R* = R on a flat wall (eq. 6). Returns F (N), the Hertz area
+    at the run's stiffness and at Table 4.1's, measured / Hertz, and, for ``thesis_area``, the
+    force per contact that area needs at Table 4.1's stiffness (F = 4 E* a^3 / (3 R))."""
+    run, walls = rec.get("run") or {}, (rec.get("profiles") or {}).get("walls") or {}
+    c = run.get("contacts") or {}
+    sig = [x for x, u in zip(walls.get("normal_stress") or [], walls.get("used_in_fit") or []) if u and x is not None]
+    if not sig or not c.get("contacts_per_area") or not c.get("area_per_contact"):
+        return None
+    p = GROUPS[rec["group"]].params(rec["orifice_diameter"]) if rec.get("group") in GROUPS else {}
+    e_p = rec.get("young_modulus") or p["young_modulus"]
+    e_w = p.get("wall_young_modulus") or e_p
+    nu = p.get("poisson_ratio", 0.235)
+    R = 0.5 * (run.get("particle_diameter") or p["particle_diameter"])
+    force = float(np.mean(sig)) / c["contacts_per_area"]
+    area = lambda e_star: math.pi * (3.0 * force * R / (4.0 * e_star)) ** (2.0 / 3.0)
+    e_run = effective_modulus(e_p, nu, e_w, nu)
+    e_thesis = effective_modulus(THESIS_YOUNG_MODULUS, nu)
+    out = dict(force=force, wall_stress=float(np.mean(sig)), hertz_area=area(e_run), hertz_area_thesis=area(e_thesis),
+               measured_over_hertz=c["area_per_contact"] / area(e_run))
+    if thesis_area:
+        a = math.sqrt(thesis_area / math.pi)
+        out["thesis_area_force"] = 4.0 * e_thesis * a ** 3 / (3.0 * R)
+        out["thesis_area_modulus"] = 3.0 * force * R / (4.0 * a ** 3)      # E* that area needs at this force
+    return out
+
+
+def hertz_area_note(recs: Sequence[Dict[str, object]], thesis_area: float) -> str:
+    """The note's Hertz check over a group's runs (:func:`hertz_area_check`): the range of the
+    mean force per contact, measured / Hertz, and the force the thesis' area needs."""
+    ck = [h for h in (hertz_area_check(r, thesis_area) for r in recs if _ok(r)) if h]
+    if not ck:
+        return ""
+    f = [h["force"] for h in ck]
+    q = [h["measured_over_hertz"] for h in ck]
+    return (f"; Hertz check over {len(ck)} runs: mean force per wall contact {min(f):.2g}-{max(f):.2g} N "
+            f"(wall stress / contacts per area), measured area / Hertz area at that force {min(q):.2f}-{max(q):.2f}; "
+            f"at 75.8 GPa the thesis' {thesis_area:.3g} m² needs {ck[0]['thesis_area_force']:.2g} N per contact, "
+            f"{ck[0]['thesis_area_force'] / np.mean(f):.2g} x this bed's, and at this bed's force it needs "
+            f"E* = {min(h['thesis_area_modulus'] for h in ck):.2g}-{max(h['thesis_area_modulus'] for h in ck):.2g} Pa: "
+            f"not a Hertz contact area under these stresses at any stiffness a DEM run would use; the thesis' "
+            f"area must be defined otherwise (not stated in its text)")
 
 
 def cost_calibration(recs: Dict[str, List[Dict[str, object]]]) -> Optional[Dict[str, object]]:

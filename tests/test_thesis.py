@@ -462,3 +462,25 @@ def test_cost_calibration_reports_the_measured_to_planned_ratio():
     assert cal["n"] == 6 and cal["median"] == pytest.approx(0.45) and cal["q25"] < cal["median"] < cal["q75"]
     assert cal["wall_costed"] == 1 and cal["wall_costed_files"] == ["B 5 mm"]
     assert M.cost_calibration({"A": [dict(cost={}, plan={})]}) is None
+
+
+def test_hertz_area_check_round_trips_a_planted_hertz_contact():
+    """A record whose wall contacts are Hertz contacts (eqs. 5-6) at the force wall stress /
+    contacts per area: measured / Hertz = 1; the force the thesis' area needs at 75.8 GPa, put
+    back into Hertz, gives that area; the E* it needs at the bed's force gives it too."""
+    from tubeflow.hertz_theory import effective_modulus
+    d, E, nu = 0.0006, 2e6, 0.235
+    sigma, n_c = 120.0, 1.6e6
+    F, R = sigma / n_c, d / 2
+    e_star = effective_modulus(E, nu, E, nu)
+    area = math.pi * (3 * F * R / (4 * e_star)) ** (2 / 3)
+    rec = _record("D7747_d600", 0.0036, 1.4e-3, 4e-5, d, 0.007747, E=E)
+    rec["run"]["contacts"].update(contacts_per_area=n_c, area_per_contact=area)
+    rec["profiles"] = dict(walls=dict(normal_stress=[5.0, sigma, sigma, sigma], used_in_fit=[False, True, True, True]))
+    h = M.hertz_area_check(rec, 2.01e-8)
+    assert h["force"] == pytest.approx(F) and h["measured_over_hertz"] == pytest.approx(1.0)
+    e_t = effective_modulus(75.8e9, nu)
+    assert math.pi * (3 * h["thesis_area_force"] * R / (4 * e_t)) ** (2 / 3) == pytest.approx(2.01e-8)
+    assert math.pi * (3 * F * R / (4 * h["thesis_area_modulus"])) ** (2 / 3) == pytest.approx(2.01e-8)
+    assert h["hertz_area_thesis"] == pytest.approx(area * (e_star / e_t) ** (2 / 3))
+    assert "Hertz check over 1 runs" in M.hertz_area_note([rec], 2.01e-8)
