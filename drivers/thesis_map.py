@@ -198,6 +198,43 @@ def trend(recs: Sequence[Dict[str, object]], y_path: Sequence[str], x_path: Sequ
     return dict(available=True, slope=s["slope"], slope_ci95=s["slope_ci95"], n=len(xs), files=files)
 
 
+def at_common_flow_rate(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[str, object]], y_path: Sequence[str],
+                        only_a: Optional[Sequence[float]] = None, only_b: Optional[Sequence[float]] = None) -> Dict[str, object]:
+    """Two groups' per-run quantity compared at one flow rate, as the thesis compared particle
+    sizes ("the orifice size in each case was adjusted in such a manner they all had equal mass
+    flow rates", Fig. 5.20): each group's weighted line y = a + b (W - W0) (postproc.trends.
+    weighted_slope, its interval widened by max(1, chi2_red)) gives y(W0) with the interval of its
+    intercept. W0 is the geometric middle of the overlap of the two groups' flow-rate ranges; with
+    no overlap, of the gap between them (``overlap`` False: an extrapolation)."""
+    from postproc.trends import weighted_slope
+    pts = []
+    for recs, only in ((recs_a, only_a), (recs_b, only_b)):
+        xs, ys, cis, files = [], [], [], []
+        for r in recs:
+            if not _ok(r) or (only is not None and r["orifice_diameter"] not in only):
+                continue
+            y, ci = _at(r["run"], y_path), _at(r["run"], y_path, "_ci95")
+            if y is None:
+                continue
+            xs.append(r["run"]["mass_flow_rate"])
+            ys.append(y)
+            cis.append(ci if ci is not None else float("nan"))
+            files.append(r["_file"])
+        if len(xs) < 3:
+            return dict(available=False, reason=f"{len(xs)} run(s) with the quantity in a group; a line needs 3")
+        pts.append((np.array(xs), np.array(ys), np.array(cis), files))
+    lo = max(p[0].min() for p in pts)
+    hi = min(p[0].max() for p in pts)
+    overlap = lo <= hi
+    w0 = math.sqrt(lo * hi)
+    out = dict(available=True, flow_rate=w0, overlap=bool(overlap), files=pts[0][3] + pts[1][3])
+    for key, (xs, ys, cis, _f) in zip(("a", "b"), pts):
+        fit = weighted_slope(xs - w0, ys, cis if np.all(np.isfinite(cis)) else None)
+        out[key] = dict(value=fit["intercept"], ci95=fit["intercept_ci95"], n=int(xs.size),
+                        w_min=float(xs.min()), w_max=float(xs.max()))
+    return out
+
+
 # ------------------------------------------------------------------------------ combining intervals
 def difference_ci95(a: float, ha: float, b: float, hb: float):
     """a - b of two independent estimates, 95 % half-widths combined in quadrature (coverage:
@@ -623,12 +660,21 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     t = trend(recs.get(g, []), ("contacts", "contacts_per_area"), only=choked)
     _trend_row(row, "contacts_vs_W", "contacts", "slope of the wall contacts per area with the flow rate, D = 7.747 mm",
                "fewer at higher flow (< 0)", t, -1, [g], plans, unit="m^-2 s/kg")
-    cpa = {x: run_means(recs.get(x, []), ("contacts", "contacts_per_area")) for x in ("D7747_d300", "D7747_d600")}
-    if all(c.get("available") and c.get("ci95") is not None for c in cpa.values()):
-        a, b = cpa["D7747_d600"], cpa["D7747_d300"]
+    # the thesis compared particle sizes at equal flow rates (Fig. 5.20): each group's line in W,
+    # evaluated at one W inside both groups' ranges
+    choked_of = lambda x: groups.get(x, {}).get("beverloo", {}).get("included_orifices")
+    cpa = at_common_flow_rate(recs.get("D7747_d600", []), recs.get("D7747_d300", []), ("contacts", "contacts_per_area"),
+                              choked_of("D7747_d600"), choked_of("D7747_d300"))
+    if cpa.get("available"):
+        a, b = cpa["a"], cpa["b"]
         d, h = difference_ci95(a["value"], a["ci95"], b["value"], b["ci95"])
-        row("contacts_vs_d", "contacts", "wall contacts per area, d = 600 minus 300 um (m^-2)", "fewer for larger particles (< 0)",
-            value=d, ci95=h, files=a["files"] + b["files"], **sign_verdict(d, h, -1))
+        r = row("contacts_vs_d", "contacts", "wall contacts per area, d = 600 minus 300 um (m^-2)", "fewer for larger particles (< 0)",
+                value=d, ci95=h, files=cpa["files"], **sign_verdict(d, h, -1),
+                note=f"at W = {cpa['flow_rate'] * 1e3:.3g} g/s from each group's line in W (choked runs: "
+                     f"{a['n']} at 600 um, {b['n']} at 300 um)")
+        if not cpa["overlap"]:
+            r.update(verdict="not resolved")
+            r["note"] += "; the groups' flow rates do not overlap: an extrapolation"
     else:
         row("contacts_vs_d", "contacts", "wall contacts per area, d = 600 minus 300 um (m^-2)", "fewer for larger particles (< 0)",
             verdict="not run", note=_missing_note(["D7747_d300", "D7747_d600"], plans))
@@ -648,11 +694,17 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         else:
             row(f"area_per_contact_{x}", "contacts", q, f"{thesis:.3g}", unit="m^2", verdict="not run",
                 note=_missing_note([x], plans))
-    if all(a.get("available") and a.get("ci95") is not None for a in areas.values()):
-        a, b = areas["D7747_d600"], areas["D7747_d300"]
+    apc = at_common_flow_rate(recs.get("D7747_d600", []), recs.get("D7747_d300", []), ("contacts", "area_per_contact"),
+                              choked_of("D7747_d600"), choked_of("D7747_d300"))
+    if apc.get("available"):
+        a, b = apc["a"], apc["b"]
         ratio, h = ratio_ci95(a["value"], a["ci95"], b["value"], b["ci95"])
-        row("area_ratio", "contacts", "area per contact, d = 600 / 300 um (the stiffness cancels)", "1.83 (2.01e-8 / 1.10e-8)",
-            value=ratio, ci95=h, files=a["files"] + b["files"], **value_verdict(ratio, h, 2.01 / 1.10, 0.005))
+        r = row("area_ratio", "contacts", "area per contact, d = 600 / 300 um (the stiffness cancels)", "1.83 (2.01e-8 / 1.10e-8)",
+                value=ratio, ci95=h, files=apc["files"], **value_verdict(ratio, h, 2.01 / 1.10, 0.005),
+                note=f"at W = {apc['flow_rate'] * 1e3:.3g} g/s from each group's line in W")
+        if not apc["overlap"]:
+            r.update(verdict="not resolved")
+            r["note"] += "; the groups' flow rates do not overlap: an extrapolation"
     else:
         row("area_ratio", "contacts", "area per contact, d = 600 / 300 um (the stiffness cancels)", "1.83",
             verdict="not run", note=_missing_note(["D7747_d300", "D7747_d600"], plans))

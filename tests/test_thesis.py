@@ -484,3 +484,24 @@ def test_hertz_area_check_round_trips_a_planted_hertz_contact():
     assert math.pi * (3 * F * R / (4 * h["thesis_area_modulus"])) ** (2 / 3) == pytest.approx(2.01e-8)
     assert h["hertz_area_thesis"] == pytest.approx(area * (e_star / e_t) ** (2 / 3))
     assert "Hertz check over 1 runs" in M.hertz_area_note([rec], 2.01e-8)
+
+
+def test_particle_sizes_are_compared_at_a_common_flow_rate(tmp_path):
+    """Contacts per area planted linear in W, 5e4 m^-2 more for 300 um than for 600 um at every
+    W. The 300 um runs reach higher flow rates on average, so the plain run means give the wrong
+    sign (+); the comparison at one W inside both ranges recovers -5e4 within its interval."""
+    rng = np.random.default_rng(3)
+    recs = []
+    for name, d, offset in (("D7747_d600", 0.0006, 0.0), ("D7747_d300", 0.0003, 5e4)):
+        for Do in T.GROUPS[name].orifices:
+            W = _beverloo(Do, 0.6, 1.5, d) * (1 + 0.01 * rng.standard_normal())
+            cpa = 5e6 + offset - 2e8 * W
+            cpa *= 1 + 0.002 * rng.standard_normal()
+            recs.append(_record(name, Do, W, 0.02 * W, d, 0.007747, cpa=cpa))
+    _write(tmp_path, recs)
+    means = {n: np.mean([r["run"]["contacts"]["contacts_per_area"] for r in recs if r["group"] == n])
+             for n in ("D7747_d600", "D7747_d300")}
+    assert means["D7747_d600"] - means["D7747_d300"] > 0          # the naive comparison is fooled
+    row = {r["id"]: r for r in M.compute(str(tmp_path))["rows"]}["contacts_vs_d"]
+    assert abs(row["value"] - (-5e4)) <= row["ci95"] and row["verdict"] == "reproduced", row
+    assert "at W = " in row["note"]
