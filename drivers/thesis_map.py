@@ -694,6 +694,23 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         else:
             row(f"area_per_contact_{x}", "contacts", q, f"{thesis:.3g}", unit="m^2", verdict="not run",
                 note=_missing_note([x], plans))
+    # "the packing fraction decreased with increasing particle diameter (~3% reduction)" (section 5.5)
+    q = "tube packing fraction at equal flow rate, d = 600 relative to 300 um, phi_600 / phi_300 - 1"
+    pk = at_common_flow_rate(recs.get("D7747_d600", []), recs.get("D7747_d300", []), ("packing_fraction",),
+                             choked_of("D7747_d600"), choked_of("D7747_d300"))
+    if pk.get("available"):
+        a, b = pk["a"], pk["b"]
+        ratio, h = ratio_ci95(a["value"], a["ci95"], b["value"], b["ci95"])
+        r = row("packing_vs_d", "contacts", q, "-0.03 (~3 % lower)", value=ratio - 1.0, ci95=h, files=pk["files"],
+                **value_verdict(ratio - 1.0, h, -0.03, 0.005),
+                note=f"at W = {pk['flow_rate'] * 1e3:.3g} g/s from each group's line in W: phi {a['value']:.3f} +- "
+                     f"{a['ci95']:.3f} (600 um), {b['value']:.3f} +- {b['ci95']:.3f} (300 um); the thesis' ~3 % read as +-0.5 %")
+        if not pk["overlap"]:
+            r.update(verdict="not resolved")
+            r["note"] += "; the groups' flow rates do not overlap: an extrapolation"
+    else:
+        row("packing_vs_d", "contacts", q, "-0.03 (~3 % lower)", verdict="not run",
+            note=_missing_note(["D7747_d300", "D7747_d600"], plans))
     apc = at_common_flow_rate(recs.get("D7747_d600", []), recs.get("D7747_d300", []), ("contacts", "area_per_contact"),
                               choked_of("D7747_d600"), choked_of("D7747_d300"))
     if apc.get("available"):

@@ -505,3 +505,19 @@ def test_particle_sizes_are_compared_at_a_common_flow_rate(tmp_path):
     row = {r["id"]: r for r in M.compute(str(tmp_path))["rows"]}["contacts_vs_d"]
     assert abs(row["value"] - (-5e4)) <= row["ci95"] and row["verdict"] == "reproduced", row
     assert "at W = " in row["note"]
+
+
+def test_packing_by_particle_size_row_at_common_flow_rate(tmp_path):
+    """phi planted 3 % lower for 600 um than for 300 um at every W (falling with W in both):
+    the row recovers -0.03 within its interval and reproduces the thesis' ~3 %."""
+    rng = np.random.default_rng(5)
+    recs = []
+    for name, d, phi0 in (("D7747_d600", 0.0006, 0.6 * 0.97), ("D7747_d300", 0.0003, 0.6)):
+        for Do in T.GROUPS[name].orifices:
+            W = _beverloo(Do, 0.6, 1.5, d)
+            phi = phi0 * (1 - 2.0 * W) * (1 + 0.001 * rng.standard_normal())
+            recs.append(_record(name, Do, W * (1 + 0.01 * rng.standard_normal()), 0.02 * W, d, 0.007747, phi=phi))
+    _write(tmp_path, recs)
+    row = {r["id"]: r for r in M.compute(str(tmp_path))["rows"]}["packing_vs_d"]
+    assert abs(row["value"] - (-0.03)) <= row["ci95"] and row["ci95"] < 0.01, row
+    assert row["verdict"] == "reproduced"
