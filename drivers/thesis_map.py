@@ -637,6 +637,19 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     t = trend(recs.get(g, []), ("shear_band_thickness_d",), only=choked)
     _trend_row(row, "band_vs_W", "profiles", "slope of the shear band thickness with the flow rate, D = 7.747 mm",
                "widens (> 0)", t, +1, [g], plans, unit="d s/kg")
+    # "mu_eff vs inertial number: constant at low I (quasi-static), rising with I (dense)": eq. 23
+    # in the saturated zone against I = gamma_w d / sqrt(P / rho_p) of the same run
+    t = trend(recs.get(g, []), ("mu_eff",), x_path=("inertial_number",), only=choked)
+    r = _trend_row(row, "mu_eff_vs_I", "profiles", "slope of mu_eff (eq. 23, wall zone) with the inertial number, "
+                   "D = 7.747 mm", "rises with I (> 0)", t, +1, [g], plans)
+    if t.get("available"):
+        ci_rel = [(_at(x["run"], ("inertial_number",), "_ci95") or 0.0) / _at(x["run"], ("inertial_number",))
+                  for x in recs.get(g, []) if _ok(x) and (choked is None or x["orifice_diameter"] in choked)
+                  and _at(x["run"], ("inertial_number",))]
+        if ci_rel:
+            r["note"] += (f"; I's own interval ({min(ci_rel):.0%}-{max(ci_rel):.0%} of I, widest at the smallest "
+                          f"orifices) is not in the fit: the slope's interval covers mu_eff's noise only; independent errors in I "
+                          f"attenuate the slope towards zero, so they cannot make a rise")
     bands = {x: run_means(recs.get(x, []), ("shear_band_thickness_d",),
                           only=groups.get(x, {}).get("beverloo", {}).get("included_orifices")) for x in ("D5000_d600", "D10922_d600")}
     if all(b.get("available") and b.get("ci95") is not None for b in bands.values()):
@@ -660,6 +673,14 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     t = trend(recs.get(g, []), ("contacts", "contacts_per_area"), only=choked)
     _trend_row(row, "contacts_vs_W", "contacts", "slope of the wall contacts per area with the flow rate, D = 7.747 mm",
                "fewer at higher flow (< 0)", t, -1, [g], plans, unit="m^-2 s/kg")
+    # Fig. 5.21: "an increase in the individual particle-wall contact area with flow rates ... the
+    # overall particle-wall contact area still decreases with increasing flow rates"
+    t = trend(recs.get(g, []), ("contacts", "area_per_contact"), only=choked)
+    _trend_row(row, "area_per_contact_vs_W", "contacts", "slope of the area per wall contact with the flow rate, "
+               "D = 7.747 mm (measured at E = 2 MPa)", "larger at higher flow (> 0)", t, +1, [g], plans, unit="m^2 s/kg")
+    t = trend(recs.get(g, []), ("contacts", "contact_area_fraction"), only=choked)
+    _trend_row(row, "contact_area_vs_W", "contacts", "slope of the total contact area per wall area with the flow "
+               "rate, D = 7.747 mm", "less at higher flow (< 0)", t, -1, [g], plans, unit="s/kg")
     # the thesis compared particle sizes at equal flow rates (Fig. 5.20): each group's line in W,
     # evaluated at one W inside both groups' ranges
     choked_of = lambda x: groups.get(x, {}).get("beverloo", {}).get("included_orifices")
@@ -849,11 +870,10 @@ def _mean_row(row, rid, fig, q, thesis_text, m, judge, names, plans, unit=""):
 
 def _trend_row(row, rid, fig, q, thesis_text, t, sign, names, plans, unit=""):
     if t.get("available"):
-        row(rid, fig, q, thesis_text, unit=unit, value=t["slope"], ci95=t["slope_ci95"], files=t["files"],
-            **sign_verdict(t["slope"], t["slope_ci95"], sign), note=f"{t['n']} runs")
-    else:
-        have = t.get("reason") and not t["reason"].startswith("0 ")
-        row(rid, fig, q, thesis_text, unit=unit, verdict="not run", note=t["reason"] if have else _missing_note(names, plans))
+        return row(rid, fig, q, thesis_text, unit=unit, value=t["slope"], ci95=t["slope_ci95"], files=t["files"],
+                   **sign_verdict(t["slope"], t["slope_ci95"], sign), note=f"{t['n']} runs")
+    have = t.get("reason") and not t["reason"].startswith("0 ")
+    return row(rid, fig, q, thesis_text, unit=unit, verdict="not run", note=t["reason"] if have else _missing_note(names, plans))
 
 
 # ------------------------------------------------------------------------------ output

@@ -521,3 +521,34 @@ def test_packing_by_particle_size_row_at_common_flow_rate(tmp_path):
     row = {r["id"]: r for r in M.compute(str(tmp_path))["rows"]}["packing_vs_d"]
     assert abs(row["value"] - (-0.03)) <= row["ci95"] and row["ci95"] < 0.01, row
     assert row["verdict"] == "reproduced"
+
+
+def test_contact_area_and_inertial_number_trend_rows(tmp_path):
+    """Planted: area per contact rising with W, the total contact area per wall area falling,
+    mu_eff rising with I: the three rows reproduce the thesis' signs; flat planted data give
+    'not resolved' (the noise does not make the trend)."""
+    def campaign(folder, slope_scale, seed):
+        rng = np.random.default_rng(seed)
+        recs = []
+        for Do in T.GROUPS["D7747_d600"].orifices:
+            W = _beverloo(Do, 0.6, 1.5, 0.0006)
+            r = _record("D7747_d600", Do, W * (1 + 0.01 * rng.standard_normal()), 0.02 * W, 0.0006, 0.007747)
+            c = r["run"]["contacts"]
+            c.update(area_per_contact=1.4e-9 * (1 + slope_scale * 50 * W + 0.01 * rng.standard_normal()),
+                     contact_area_fraction=0.0024 * (1 - slope_scale * 20 * W + 0.01 * rng.standard_normal()),
+                     contact_area_fraction_ci95=0.0024 * 0.02)
+            c["area_per_contact_ci95"] = 0.02 * c["area_per_contact"]
+            inertial = 2.0 * W
+            r["run"].update(inertial_number=inertial, inertial_number_ci95=0.1 * inertial,
+                            mu_eff=0.2 + slope_scale * 0.8 * inertial + 0.005 * rng.standard_normal(), mu_eff_ci95=0.01)
+            recs.append(r)
+        _write(folder, recs)
+        return {r["id"]: r for r in M.compute(str(folder))["rows"]}
+
+    rows = campaign(tmp_path / "trend", 1.0, 8)
+    for rid in ("area_per_contact_vs_W", "contact_area_vs_W", "mu_eff_vs_I"):
+        assert rows[rid]["verdict"] == "reproduced", rows[rid]
+    assert "attenuate" in rows["mu_eff_vs_I"]["note"]
+    flat = campaign(tmp_path / "flat", 0.0, 9)
+    for rid in ("area_per_contact_vs_W", "contact_area_vs_W", "mu_eff_vs_I"):
+        assert flat[rid]["verdict"] == "not resolved", flat[rid]
