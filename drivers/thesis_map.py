@@ -637,6 +637,20 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     t = trend(recs.get(g, []), ("shear_band_thickness_d",), only=choked)
     _trend_row(row, "band_vs_W", "profiles", "slope of the shear band thickness with the flow rate, D = 7.747 mm",
                "widens (> 0)", t, +1, [g], plans, unit="d s/kg")
+    # "plug core + shear band ...; slip at the wall": the velocity extrapolated to the wall
+    # (postproc.velocity: slip_velocity) over the centre velocity, per choked run
+    slips = [(x["run"]["velocity"]["slip_velocity"] / x["run"]["velocity"]["centre_velocity"], x["_file"])
+             for x in recs.get(g, []) if _ok(x) and (choked is None or x["orifice_diameter"] in choked)
+             and (x["run"].get("velocity") or {}).get("slip_velocity") is not None
+             and (x["run"]["velocity"].get("centre_velocity") or 0) > 0]
+    q = "wall slip: velocity at the wall over the centre velocity, mean of the choked runs, D = 7.747 mm"
+    if len(slips) >= 2:
+        v = np.array([a for a, _ in slips])
+        mean, half = float(v.mean()), float(t975(v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
+        row("wall_slip", "profiles", q, "slip at the wall (> 0)", value=mean, ci95=half, files=[f for _, f in slips],
+            **sign_verdict(mean, half, +1), note=f"{v.size} runs, {v.min():.2f}-{v.max():.2f}; interval from their scatter")
+    else:
+        row("wall_slip", "profiles", q, "slip at the wall (> 0)", verdict="not run", note=_missing_note([g], plans))
     # "mu_eff vs inertial number: constant at low I (quasi-static), rising with I (dense)": eq. 23
     # in the saturated zone against I = gamma_w d / sqrt(P / rho_p) of the same run
     t = trend(recs.get(g, []), ("mu_eff",), x_path=("inertial_number",), only=choked)

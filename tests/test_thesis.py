@@ -552,3 +552,19 @@ def test_contact_area_and_inertial_number_trend_rows(tmp_path):
     flat = campaign(tmp_path / "flat", 0.0, 9)
     for rid in ("area_per_contact_vs_W", "contact_area_vs_W", "mu_eff_vs_I"):
         assert flat[rid]["verdict"] == "not resolved", flat[rid]
+
+
+def test_wall_slip_row(tmp_path):
+    """Planted slip ratio 0.4 +- noise over the choked runs: reproduced, mean within its interval;
+    zero slip: not resolved."""
+    for folder, ratio, want in (("slip", 0.4, "reproduced"), ("noslip", 0.0, "not resolved")):
+        rng = np.random.default_rng(12)
+        recs = []
+        for Do in T.GROUPS["D7747_d600"].orifices:
+            W = _beverloo(Do, 0.6, 1.5, 0.0006)
+            r = _record("D7747_d600", Do, W, 0.02 * W, 0.0006, 0.007747)
+            r["run"]["velocity"] = dict(centre_velocity=0.03, slip_velocity=0.03 * (ratio + 0.05 * rng.standard_normal()))
+            recs.append(r)
+        _write(tmp_path / folder, recs)
+        row = {r["id"]: r for r in M.compute(str(tmp_path / folder))["rows"]}["wall_slip"]
+        assert row["verdict"] == want and abs(row["value"] - ratio) <= row["ci95"], row
