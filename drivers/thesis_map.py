@@ -778,6 +778,14 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         r["note"] = (f"{m['n']} run(s); lambda = {lam:.3g} +- {lam_h:.2g} m" +
                      (f", mu_eff = {mu['value']:.3g} +- {mu['ci95']:.2g}" if mu.get("available") and mu.get("ci95") else "") +
                      f"; depth from {datum}; the thesis' ~0.03 m is read off its figure (+-0.005 m)")
+        # the axial force balance of the saturated zone: the wall carries the weight, tau_w = rho_b g R / 2
+        bal = [(x["run"]["saturated_shear_stress"], x["run"].get("saturated_shear_stress_ci95"),
+                x["run"]["bulk_density"] * G * 0.5 * x["run"]["tube_diameter"] / 2.0)
+               for x in recs.get(g, []) if _ok(x) and x["run"].get("saturated_shear_stress") is not None
+               and x["run"].get("bulk_density") and x["run"].get("tube_diameter")]
+        if bal:
+            r["note"] += "; force balance of the saturated zone, tau_w against rho_b g R / 2: " + ", ".join(
+                f"{t:.3g} +- {h or float('nan'):.2g} Pa vs {w:.3g} Pa" for t, h, w in bal)
         # the orifice zone's cut is an analysis choice (postproc.walls): if it changes the verdict,
         # the answer is limited by the choice, not by the noise
         alts = []
@@ -821,6 +829,24 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     else:
         row("mu_eff_vs_W", "janssen", "mu_eff (Janssen fit), highest minus lowest flow rate, L = 75 mm", "rises (> 0)",
             verdict="not run", note=_missing_note([g], plans))
+    # "wall shear stress: saturates, little flow-rate dependence": the saturated zone's mean shear
+    # stress at the highest over the lowest flow rate (in the saturated zone the wall carries the
+    # weight, tau_w = rho_b g R / 2, so only the bulk density can move it)
+    q = "saturated wall shear stress, highest over lowest flow rate, L = 75 mm, tau_hi / tau_lo - 1"
+    rs = [r for r in recs.get(g, []) if _ok(r) and r["run"].get("saturated_shear_stress") is not None
+          and r["run"].get("saturated_shear_stress_ci95") is not None]
+    if len(rs) >= 2:
+        a, b = sorted(rs, key=lambda r: r["run"]["mass_flow_rate"])[::len(rs) - 1]
+        ratio, h = ratio_ci95(b["run"]["saturated_shear_stress"], b["run"]["saturated_shear_stress_ci95"],
+                              a["run"]["saturated_shear_stress"], a["run"]["saturated_shear_stress_ci95"])
+        row("wall_shear_vs_W", "janssen", q, "little dependence (0 +- 0.1)", value=ratio - 1.0, ci95=h,
+            files=[a["_file"], b["_file"]], **value_verdict(ratio - 1.0, h, 0.0, 0.1, resolution=0.1),
+            note=f"W {a['run']['mass_flow_rate'] * 1e3:.3g} -> {b['run']['mass_flow_rate'] * 1e3:.3g} g/s: "
+                 f"{a['run']['saturated_shear_stress']:.3g} -> {b['run']['saturated_shear_stress']:.3g} Pa; "
+                 f"'little' read as within +-10 %")
+    else:
+        row("wall_shear_vs_W", "janssen", q, "little dependence (0 +- 0.1)", verdict="not run",
+            note=_missing_note([g], plans))
     # --- the package's own check: stiffness at this scale -------------------------------
     from tubeflow.stats import group_relative_difference
     stiff = [r for n, rs in recs.items() if "_E" in n for r in rs if _ok(r)]

@@ -303,8 +303,8 @@ def _walls_into(rec: Dict, res: RunResult, w: Dict) -> None:
     else:
         rec["janssen"] = dict(mu_eff=None, saturation_length=None)
         rec["skipped"]["janssen"] = w.get("janssen_error", "fit failed")
-    for k in ("mu_eff", "mu_eff_ci95", "saturated_pressure", "saturated_pressure_ci95", "saturated",
-              "saturated_zone_depth", "exclude_bottom"):
+    for k in ("mu_eff", "mu_eff_ci95", "saturated_pressure", "saturated_pressure_ci95", "saturated_shear_stress",
+              "saturated_shear_stress_ci95", "saturated", "saturated_zone_depth", "exclude_bottom"):
         rec[k] = w.get(k)
 
 

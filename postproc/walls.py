@@ -292,9 +292,11 @@ def analyse_walls(samples, bulk_density: float, window: Optional[Sequence[float]
         ratio = tau[:, zone].sum(axis=1) / sig[:, zone].sum(axis=1)
         mu_series = time_average(ratio, nb)
         p_series = time_average(sig[:, zone].mean(axis=1), nb)
+        tau_series = time_average(tau[:, zone].mean(axis=1), nb)
         out.update(mu_eff=float(tt["mean"][zone].sum() / ts["mean"][zone].sum()), mu_eff_ci95=float(mu_series["ci95"]),
                    saturated_pressure=float(p_series["mean"]), saturated_pressure_ci95=float(p_series["ci95"]),
-                   saturated_shear_stress=float(tt["mean"][zone].mean()), saturated=bool(saturated),
+                   saturated_shear_stress=float(tau_series["mean"]), saturated_shear_stress_ci95=float(tau_series["ci95"]),
+                   saturated=bool(saturated),
                    saturated_zone_depth=[float(depth[zone].min()), float(depth[zone].max())])
     else:
         out.update(mu_eff=None, mu_eff_ci95=None, saturated_pressure=None, saturated_pressure_ci95=None,

@@ -568,3 +568,19 @@ def test_wall_slip_row(tmp_path):
         _write(tmp_path / folder, recs)
         row = {r["id"]: r for r in M.compute(str(tmp_path / folder))["rows"]}["wall_slip"]
         assert row["verdict"] == want and abs(row["value"] - ratio) <= row["ci95"], row
+
+
+def test_wall_shear_row_judges_a_small_and_a_large_change():
+    """Two 75 mm runs: a 3 % change of the saturated wall shear stress is 'little dependence'
+    (reproduced), a 40 % change is not."""
+    import tempfile
+    for change, want in ((0.03, "reproduced"), (0.40, "not reproduced")):
+        folder = tempfile.mkdtemp()
+        recs = []
+        for Do, W, tau in ((0.0036, 1.4e-3, 42.0), (0.0054, 5.6e-3, 42.0 * (1 + change))):
+            r = _record("D7747_d600_L75", Do, W, 0.03 * W, 0.0006, 0.007747)
+            r["run"].update(saturated_shear_stress=tau, saturated_shear_stress_ci95=1.0, tube_length=0.075)
+            recs.append(r)
+        _write(folder, recs)
+        row = {r["id"]: r for r in M.compute(folder)["rows"]}["wall_shear_vs_W"]
+        assert row["verdict"] == want and row["value"] == pytest.approx(change), row
