@@ -177,10 +177,9 @@ def run_means(recs: Sequence[Dict[str, object]], path: Sequence[str], only: Opti
                 n=n, files=files, min=float(min(vals)), max=float(max(vals)))
 
 
-def trend(recs: Sequence[Dict[str, object]], y_path: Sequence[str], x_path: Sequence[str] = ("mass_flow_rate",),
-          only: Optional[Sequence[float]] = None) -> Dict[str, object]:
-    """Weighted slope of a per-run quantity against another (postproc.trends.weighted_slope)."""
-    from postproc.trends import weighted_slope
+def _points(recs: Sequence[Dict[str, object]], y_path: Sequence[str], x_path: Sequence[str],
+            only: Optional[Sequence[float]] = None):
+    """(x, y, y's ci95 or NaN, file) of a group's ok runs (those at ``only`` orifices) that have both."""
     xs, ys, cis, files = [], [], [], []
     for r in recs:
         if not _ok(r) or (only is not None and r["orifice_diameter"] not in only):
@@ -192,6 +191,14 @@ def trend(recs: Sequence[Dict[str, object]], y_path: Sequence[str], x_path: Sequ
         ys.append(y)
         cis.append(ci if ci is not None else float("nan"))
         files.append(r["_file"])
+    return xs, ys, cis, files
+
+
+def trend(recs: Sequence[Dict[str, object]], y_path: Sequence[str], x_path: Sequence[str] = ("mass_flow_rate",),
+          only: Optional[Sequence[float]] = None) -> Dict[str, object]:
+    """Weighted slope of a per-run quantity against another (postproc.trends.weighted_slope)."""
+    from postproc.trends import weighted_slope
+    xs, ys, cis, files = _points(recs, y_path, x_path, only)
     if len(xs) < 3:
         return dict(available=False, reason=f"{len(xs)} run(s) with the quantity; a slope needs 3")
     s = weighted_slope(xs, ys, cis if all(math.isfinite(c) for c in cis) else None)
@@ -209,17 +216,7 @@ def at_common_flow_rate(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Di
     from postproc.trends import weighted_slope
     pts = []
     for recs, only in ((recs_a, only_a), (recs_b, only_b)):
-        xs, ys, cis, files = [], [], [], []
-        for r in recs:
-            if not _ok(r) or (only is not None and r["orifice_diameter"] not in only):
-                continue
-            y, ci = _at(r["run"], y_path), _at(r["run"], y_path, "_ci95")
-            if y is None:
-                continue
-            xs.append(r["run"]["mass_flow_rate"])
-            ys.append(y)
-            cis.append(ci if ci is not None else float("nan"))
-            files.append(r["_file"])
+        xs, ys, cis, files = _points(recs, y_path, ("mass_flow_rate",), only)
         if len(xs) < 3:
             return dict(available=False, reason=f"{len(xs)} run(s) with the quantity in a group; a line needs 3")
         pts.append((np.array(xs), np.array(ys), np.array(cis), files))
