@@ -764,32 +764,39 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     # (postproc.walls: saturation_depth_95); lambda = R_t / (2 mu_eff) itself is stated beside it
     q = ("depth where the wall normal stress saturates (95 % of eq. 24's plateau, 3 lambda), "
          "D = 7.747 mm, L = 75 mm")
+    # one row per run: lambda is expected to move with the flow rate (mu_eff does), so the runs
+    # are judged one by one rather than averaged over flow rates
     pre, datum = janssen_datum(recs.get(g, []))
-    m = run_means(recs.get(g, []), ("janssen", pre + "saturation_length"))
-    if m.get("available") and m.get("ci95") is not None:
-        lam, lam_h = m["value"], m["ci95"]
-        m = dict(m, value=3.0 * lam, ci95=3.0 * lam_h)
-        mu = run_means(recs.get(g, []), ("janssen", pre + "mu_eff"))
-        r = row("janssen_saturation", "janssen", q, "~0.03 m", unit="m", value=m["value"], ci95=m["ci95"],
-                files=m["files"], **value_verdict(m["value"], m["ci95"], 0.03, 0.005))
-        r["note"] = (f"{m['n']} run(s); lambda = {lam:.3g} +- {lam_h:.2g} m" +
-                     (f", mu_eff = {mu['value']:.3g} +- {mu['ci95']:.2g}" if mu.get("available") and mu.get("ci95") else "") +
+    runs = sorted([x for x in recs.get(g, []) if _ok(x) and (x["run"].get("janssen") or {}).get(pre + "saturation_length")
+                   is not None and (x["run"]["janssen"].get(pre + "saturation_length_ci95") is not None)],
+                  key=lambda x: x["run"]["mass_flow_rate"])
+    for x in runs:
+        j, run = x["run"]["janssen"], x["run"]
+        lam, lam_h = j[pre + "saturation_length"], j[pre + "saturation_length_ci95"]
+        depth, depth_h = 3.0 * lam, 3.0 * lam_h
+        r = row(f"janssen_saturation_{x['orifice_diameter'] * 1e3:g}mm", "janssen",
+                q + f", D_o = {x['orifice_diameter'] * 1e3:g} mm (W = {run['mass_flow_rate'] * 1e3:.3g} g/s)",
+                "~0.03 m", unit="m", value=depth, ci95=depth_h, files=[x["_file"]], per_run=True,
+                **value_verdict(depth, depth_h, 0.03, 0.005))
+        mu, mu_h = j.get(pre + "mu_eff"), j.get(pre + "mu_eff_ci95")
+        r["note"] = (f"lambda = {lam:.3g} +- {lam_h:.2g} m" + (f", mu_eff = {mu:.3g} +- {mu_h:.2g}" if mu and mu_h else "") +
                      f"; depth from {datum}; the thesis' ~0.03 m is read off its figure (+-0.005 m)")
+        if mu and run.get("tube_diameter"):
+            # lambda = R / (2 K mu_eff) (postproc.walls): the stress ratio the fit implies, and the
+            # K mu_eff the thesis' depth would need
+            radius = 0.5 * run["tube_diameter"]
+            r["note"] += (f"; K = R / (2 mu_eff lambda) = {radius / (2 * mu * lam):.2f} (K mu_eff {radius / (2 * lam):.2f}; "
+                          f"the thesis' depth needs K mu_eff = {radius / (2 * 0.03 / 3):.2f})")
         # the axial force balance of the saturated zone: the wall carries the weight, tau_w = rho_b g R / 2
-        bal = [(x["run"]["saturated_shear_stress"], x["run"].get("saturated_shear_stress_ci95"),
-                x["run"]["bulk_density"] * G * 0.5 * x["run"]["tube_diameter"] / 2.0)
-               for x in recs.get(g, []) if _ok(x) and x["run"].get("saturated_shear_stress") is not None
-               and x["run"].get("bulk_density") and x["run"].get("tube_diameter")]
-        if bal:
-            r["note"] += "; force balance of the saturated zone, tau_w against rho_b g R / 2: " + ", ".join(
-                f"{t:.3g} +- {h or float('nan'):.2g} Pa vs {w:.3g} Pa" for t, h, w in bal)
+        if run.get("saturated_shear_stress") is not None and run.get("bulk_density") and run.get("tube_diameter"):
+            r["note"] += (f"; force balance of the saturated zone: tau_w {run['saturated_shear_stress']:.3g} +- "
+                          f"{run.get('saturated_shear_stress_ci95') or float('nan'):.2g} Pa against rho_b g R / 2 = "
+                          f"{run['bulk_density'] * G * run['tube_diameter'] / 4.0:.3g} Pa")
         # the orifice zone's cut is an analysis choice (postproc.walls): if it changes the verdict,
         # the answer is limited by the choice, not by the noise
-        alts = []
-        for n_d in (1, 2, 3):
-            ma = run_means(recs.get(g, []), ("janssen", f"{pre}saturation_length_exclude_{n_d}D"))
-            if ma.get("available") and ma.get("ci95") is not None:
-                alts.append((n_d, 3.0 * ma["value"], 3.0 * ma["ci95"]))
+        alts = [(n_d, 3.0 * j[f"{pre}saturation_length_exclude_{n_d}D"], 3.0 * j[f"{pre}saturation_length_exclude_{n_d}D_ci95"])
+                for n_d in (1, 2, 3) if j.get(f"{pre}saturation_length_exclude_{n_d}D") is not None
+                and j.get(f"{pre}saturation_length_exclude_{n_d}D_ci95") is not None]
         if alts:
             r["note"] += "; with the orifice zone cut at " + ", ".join(
                 f"{n_d} D: {v:.3g} +- {h:.2g} m" for n_d, v, h in alts)
@@ -798,8 +805,9 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                 r["verdict"] = "not resolved"
                 r.pop("difference", None)
                 r["note"] += " (the cut moves the depth across the thesis' band: not resolved by this run)"
-    else:
-        _mean_row(row, "janssen_saturation", "janssen", q, "~0.03 m", m, None, [g], plans, unit="m")
+    if not runs:
+        row("janssen_saturation", "janssen", q, "~0.03 m", unit="m", verdict="not run",
+            note="no run with a Janssen fit" if recs.get(g) else _missing_note([g], plans))
     # thesis section 3.2: "the tube length has no effect on the mass flow rate when in the choked regime"
     tl = paired_c_ratio(recs.get(g, []), recs.get("D7747_d600", []), by_packing=False, min_orifices=1,
                         fill_sd_rel=fills.get("sd_rel"), fill_dof=fills.get("dof", 0))
@@ -886,7 +894,7 @@ def mark_partial_groups(rows: List[Dict[str, object]], recs: Dict[str, List[Dict
             partial[g] = (len(GROUPS[g].orifices) - len(missing), len(GROUPS[g].orifices), missing)
     for r in rows:
         gs = sorted({f.split("/")[0] for f in r.get("files") or []} & set(partial))
-        if not gs:
+        if not gs or r.get("per_run"):       # a row about one run does not need the others
             continue
         r["note"] = (r.get("note") + "; " if r.get("note") else "") + "partial: " + "; ".join(
             f"{g} has {partial[g][0]} of {partial[g][1]} orifices (missing "

@@ -413,9 +413,9 @@ def test_rows_from_a_partial_group_are_at_most_not_resolved():
 
 
 def test_janssen_rows_take_the_free_surface_datum_only_when_every_run_has_it(tmp_path):
-    """Two 75 mm runs whose bed sank 4 mm into the tube: the saturation depth row is 3 lambda of
-    eq. 24 from the free surface and mu_eff's change with W is taken from the same fits; if one
-    run lacks the free-surface fit (a full tube), both rows fall back to the tube-top fits."""
+    """Two 75 mm runs whose bed sank 4 mm into the tube: one saturation depth row per run, 3 lambda
+    of eq. 24 from the free surface, and mu_eff's change with W from the same fits; if one run
+    lacks the free-surface fit (a full tube), the rows fall back to the tube-top fits."""
     d, D, L = 0.0006, 0.007747, 0.075
 
     def jan(lam_top, mu_top, lam_fs, mu_fs, fs=True):
@@ -434,13 +434,16 @@ def test_janssen_rows_take_the_free_surface_datum_only_when_every_run_has_it(tmp
         return {r["id"]: r for r in M.compute(str(folder))["rows"]}
 
     rows = campaign(tmp_path / "a", True)
-    sat, mu = rows["janssen_saturation"], rows["mu_eff_vs_W"]
-    assert sat["value"] == pytest.approx(3 * 0.0062) and "free surface (4.0 mm below" in sat["note"]
+    lo, hi, mu = rows["janssen_saturation_3.6mm"], rows["janssen_saturation_5.4mm"], rows["mu_eff_vs_W"]
+    assert lo["value"] == pytest.approx(3 * 0.006) and hi["value"] == pytest.approx(3 * 0.0064)
+    assert lo["ci95"] == pytest.approx(3 * 0.0003) and "free surface (4.0 mm below" in lo["note"]
+    assert lo["verdict"] == "not reproduced"          # 18 +- 0.9 mm against 30 +- 5 mm
     assert mu["value"] == pytest.approx(0.05) and mu["verdict"] == "reproduced" and "free surface" in mu["note"]
     rows = campaign(tmp_path / "b", False)
-    sat, mu = rows["janssen_saturation"], rows["mu_eff_vs_W"]
-    assert sat["value"] == pytest.approx(3 * 0.0085) and "the tube top" in sat["note"]
-    assert mu["value"] == pytest.approx(0.02) and "the tube top" in mu["note"]
+    lo, hi, mu = rows["janssen_saturation_3.6mm"], rows["janssen_saturation_5.4mm"], rows["mu_eff_vs_W"]
+    assert lo["value"] == pytest.approx(3 * 0.008) and hi["value"] == pytest.approx(3 * 0.009)
+    assert "the tube top" in lo["note"] and "the tube top" in mu["note"]
+    assert mu["value"] == pytest.approx(0.02)
 
 
 def test_a_resume_that_lost_its_cpu_seconds_is_costed_by_its_wall_time():
