@@ -33,6 +33,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import sys
 from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence
@@ -338,13 +339,31 @@ def _profiles(raw: Dict[str, object]) -> Dict[str, Dict[str, list]]:
     return out
 
 
-def resumed_without_cpu(summary: Dict[str, object]) -> bool:
+def resume_time(run_dir: str, group: str) -> Optional[float]:
+    """The simulated time the last session of a case resumed from (its campaign log's
+    "resume D_o = ... at t = X s" line), None if the last session started from the fill."""
+    log = os.path.join(os.path.dirname(run_dir), "campaign", "logs", f"{group}_{os.path.basename(run_dir)}.log")
+    if not os.path.exists(log):
+        return None
+    found = None
+    with open(log, errors="replace") as fh:
+        for line in fh:
+            m = re.search(r"resume D_o = [0-9.]+ mm at t = ([0-9.eE+-]+) s", line)
+            if m:
+                found = float(m.group(1))
+    return found
+
+
+def resumed_without_cpu(summary: Dict[str, object], resumed_at: Optional[float] = None) -> bool:
     """Whether a discharge summary's CPU seconds cover only the last session of a resumed run:
     said so by the scene (``cpu_seconds_complete`` False), or, in summaries written before the
-    scene said it, CPU below 30 % of the wall time on one thread (no share of a core on this
-    two-core machine was ever that small: 0.45-1.0 with up to four jobs)."""
+    scene said it, a resume in the case's log (``resumed_at``), or CPU below 30 % of the wall
+    time on one thread (no share of a core on this two-core machine was ever that small:
+    0.45-1.0 with up to four jobs)."""
     if "cpu_seconds_complete" in summary:
         return not summary["cpu_seconds_complete"]
+    if resumed_at is not None:
+        return True
     cpu, wall = summary.get("cpu_seconds"), summary.get("wall_seconds")
     return bool(cpu is not None and wall and summary.get("threads", 1) == 1 and cpu < 0.3 * wall)
 
@@ -367,14 +386,21 @@ def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
     cps, t = cost.get("cpu_seconds_per_simulated_second"), cost.get("t_simulated")
     cost["cpu_seconds"] = cps * t if cps is not None and t is not None else None
     cost["cpu_seconds_source"] = "process CPU time"
-    if cost["cpu_seconds"] is not None and resumed_without_cpu(s):
+    resumed_at = resume_time(run_dir, plan["group"])
+    if cost["cpu_seconds"] is not None and resumed_without_cpu(s, resumed_at):
         # a run resumed from a checkpoint that did not carry its CPU seconds counted its last
-        # session only; one thread cannot use more CPU than wall time, so the wall time (up to the
-        # last checkpoint, plus the last session) bounds it from above
-        cost["cpu_seconds"] = s["wall_seconds"]
-        cost["cpu_seconds_per_simulated_second"] = s["wall_seconds"] / t if t else None
-        cost["cpu_seconds_source"] = ("wall time: resumed before CPU seconds were checkpointed "
-                                      "(an upper bound; the process counted its last session only)")
+        # session only: scaled to the whole simulated time at that session's CPU per simulated
+        # second where the resume time is known, else bounded by the wall time (one thread cannot
+        # use more CPU than wall time)
+        if resumed_at is not None and t and t > resumed_at:
+            cost["cpu_seconds"] = cost["cpu_seconds"] * t / (t - resumed_at)
+            cost["cpu_seconds_source"] = (f"estimated: the last session's CPU per simulated second over the whole "
+                                          f"run (resumed at t = {resumed_at:g} s before CPU seconds were checkpointed)")
+        else:
+            cost["cpu_seconds"] = s["wall_seconds"]
+            cost["cpu_seconds_source"] = ("wall time: resumed before CPU seconds were checkpointed "
+                                          "(an upper bound; the process counted its last session only)")
+        cost["cpu_seconds_per_simulated_second"] = cost["cpu_seconds"] / t if t else None
     if cost["cpu_seconds"] is not None:
         # like for like: the same particles and simulated time at Table 4.1's stiffness, where the
         # Rayleigh step (eq. 18) is sqrt(E_thesis / E) shorter

@@ -980,7 +980,8 @@ def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> 
                       f"{cal['q75'] * sum(est.values()):.1f}).")
         if cal["wall_costed"]:
             lines[-1] += (f" {cal['wall_costed']} case(s) resumed before CPU seconds were checkpointed are costed "
-                          f"by their wall time (an upper bound): {', '.join(cal['wall_costed_files'])}.")
+                          f"from their last session's CPU per simulated second (or, without a logged resume time, "
+                          f"by their wall time, an upper bound): {', '.join(cal['wall_costed_files'])}.")
     lines.append("")
     return "\n".join(lines) + "\n"
 
@@ -1043,7 +1044,7 @@ def cost_calibration(recs: Dict[str, List[Dict[str, object]]]) -> Optional[Dict[
             c, pl = r.get("cost") or {}, r.get("plan") or {}
             if c.get("cpu_seconds") and pl.get("cpu_seconds_estimate"):
                 ratios.append(c["cpu_seconds"] / pl["cpu_seconds_estimate"])
-            if str(c.get("cpu_seconds_source", "")).startswith("wall"):
+            if str(c.get("cpu_seconds_source", "")).startswith(("wall", "estimated")):
                 wall.append(f"{r['group']} {r['orifice_diameter'] * 1e3:g} mm")
     if not ratios:
         return None

@@ -459,7 +459,7 @@ def test_a_resume_that_lost_its_cpu_seconds_is_costed_by_its_wall_time():
 def test_cost_calibration_reports_the_measured_to_planned_ratio():
     recs = {"A": [dict(group="A", orifice_diameter=0.003, cost=dict(cpu_seconds=x * 100.0), plan=dict(cpu_seconds_estimate=100.0))
                   for x in (0.2, 0.3, 0.4, 0.5, 0.6)],
-            "B": [dict(group="B", orifice_diameter=0.005, cost=dict(cpu_seconds=50.0, cpu_seconds_source="wall time: resumed"),
+            "B": [dict(group="B", orifice_diameter=0.005, cost=dict(cpu_seconds=50.0, cpu_seconds_source="estimated: resumed"),
                        plan=dict(cpu_seconds_estimate=100.0)), dict(group="B", orifice_diameter=0.006, cost={}, plan={})]}
     cal = M.cost_calibration(recs)
     assert cal["n"] == 6 and cal["median"] == pytest.approx(0.45) and cal["q25"] < cal["median"] < cal["q75"]
@@ -587,3 +587,18 @@ def test_wall_shear_row_judges_a_small_and_a_large_change():
         _write(folder, recs)
         row = {r["id"]: r for r in M.compute(folder)["rows"]}["wall_shear_vs_W"]
         assert row["verdict"] == want and row["value"] == pytest.approx(change), row
+
+
+def test_resume_time_is_read_from_the_case_log(tmp_path):
+    """The last "resume ... at t = X s" line of a case's campaign log; None without a log or a
+    resume; a legacy summary with a logged resume counts as missing its first sessions' CPU."""
+    run_dir = tmp_path / "G" / "orifice_0.00500"
+    run_dir.mkdir(parents=True)
+    assert T.resume_time(str(run_dir), "G") is None
+    logs = tmp_path / "G" / "campaign" / "logs"
+    logs.mkdir(parents=True)
+    (logs / "G_orifice_0.00500.log").write_text("[tubeflow] discharge\n[tubeflow] resume D_o = 5.000 mm at t = 0.2500 s "
+                                                "(step 1)\n[tubeflow] resume D_o = 5.000 mm at t = 0.7500 s (step 2)\n")
+    assert T.resume_time(str(run_dir), "G") == pytest.approx(0.75)
+    assert T.resumed_without_cpu(dict(cpu_seconds=100.0, wall_seconds=150.0, threads=1), 0.75)
+    assert not T.resumed_without_cpu(dict(cpu_seconds_complete=True, cpu_seconds=100.0, wall_seconds=150.0), 0.75)
