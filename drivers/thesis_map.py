@@ -815,8 +815,11 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     if tl.get("available"):
         row("tube_length_W", "janssen", q, "0 (no effect when choked)", value=tl["value"] - 1.0, ci95=tl["ci95"],
             files=tl["files"], **value_verdict(tl["value"] - 1.0, tl["ci95"], 0.0, 0.0, resolution=0.05),
-            note=f"{tl['n']} orifice(s): " + ", ".join(f"{p['orifice_diameter'] * 1e3:g} mm {p['ratio'] - 1:+.3f}"
+            note=f"{tl['n']} orifice(s): " + ", ".join(f"{p['orifice_diameter'] * 1e3:g} mm {p['ratio'] - 1:+.3f} "
+                                                        f"+- {p['ratio_ci95']:.3f} (its runs' intervals)"
                                                         for p in tl["per_orifice"]) +
+                 (f"; between orifices: random effects on {tl['n'] - 1} dof (the effect may differ by orifice)"
+                  if tl["n"] >= 2 else "") +
                  f"; fill-to-fill term {fills.get('sd_rel') or 0:.3f} per run included")
     else:
         row("tube_length_W", "janssen", q, "0 (no effect when choked)", verdict="not run",
