@@ -694,22 +694,9 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                "rate, D = 7.747 mm", "less at higher flow (< 0)", t, -1, [g], plans, unit="s/kg")
     # the thesis compared particle sizes at equal flow rates (Fig. 5.20): each group's line in W,
     # evaluated at one W inside both groups' ranges
-    choked_of = lambda x: groups.get(x, {}).get("beverloo", {}).get("included_orifices")
-    cpa = at_common_flow_rate(recs.get("D7747_d600", []), recs.get("D7747_d300", []), ("contacts", "contacts_per_area"),
-                              choked_of("D7747_d600"), choked_of("D7747_d300"))
-    if cpa.get("available"):
-        a, b = cpa["a"], cpa["b"]
-        d, h = difference_ci95(a["value"], a["ci95"], b["value"], b["ci95"])
-        r = row("contacts_vs_d", "contacts", "wall contacts per area, d = 600 minus 300 um (m^-2)", "fewer for larger particles (< 0)",
-                value=d, ci95=h, files=cpa["files"], **sign_verdict(d, h, -1),
-                note=f"at W = {cpa['flow_rate'] * 1e3:.3g} g/s from each group's line in W (choked runs: "
-                     f"{a['n']} at 600 um, {b['n']} at 300 um)")
-        if not cpa["overlap"]:
-            r.update(verdict="not resolved")
-            r["note"] += "; the groups' flow rates do not overlap: an extrapolation"
-    else:
-        row("contacts_vs_d", "contacts", "wall contacts per area, d = 600 minus 300 um (m^-2)", "fewer for larger particles (< 0)",
-            verdict="not run", note=_missing_note(["D7747_d300", "D7747_d600"], plans))
+    _size_row(row, "contacts_vs_d", "wall contacts per area, d = 600 minus 300 um (m^-2)", "fewer for larger particles (< 0)",
+              recs, groups, plans, ("contacts", "contacts_per_area"), lambda a, b: difference_ci95(a["value"], a["ci95"], b["value"], b["ci95"]),
+              lambda v, h: sign_verdict(v, h, -1))
     areas = {}
     for x, thesis in (("D7747_d300", 1.10e-8), ("D7747_d600", 2.01e-8)):
         m = run_means(recs.get(x, []), ("contacts", "area_per_contact"))
@@ -728,35 +715,15 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                 note=_missing_note([x], plans))
     # "the packing fraction decreased with increasing particle diameter (~3% reduction)" (section 5.5)
     q = "tube packing fraction at equal flow rate, d = 600 relative to 300 um, phi_600 / phi_300 - 1"
-    pk = at_common_flow_rate(recs.get("D7747_d600", []), recs.get("D7747_d300", []), ("packing_fraction",),
-                             choked_of("D7747_d600"), choked_of("D7747_d300"))
-    if pk.get("available"):
-        a, b = pk["a"], pk["b"]
-        ratio, h = ratio_ci95(a["value"], a["ci95"], b["value"], b["ci95"])
-        r = row("packing_vs_d", "contacts", q, "-0.03 (~3 % lower)", value=ratio - 1.0, ci95=h, files=pk["files"],
-                **value_verdict(ratio - 1.0, h, -0.03, 0.005),
-                note=f"at W = {pk['flow_rate'] * 1e3:.3g} g/s from each group's line in W: phi {a['value']:.3f} +- "
-                     f"{a['ci95']:.3f} (600 um), {b['value']:.3f} +- {b['ci95']:.3f} (300 um); the thesis' ~3 % read as +-0.5 %")
-        if not pk["overlap"]:
-            r.update(verdict="not resolved")
-            r["note"] += "; the groups' flow rates do not overlap: an extrapolation"
-    else:
-        row("packing_vs_d", "contacts", q, "-0.03 (~3 % lower)", verdict="not run",
-            note=_missing_note(["D7747_d300", "D7747_d600"], plans))
-    apc = at_common_flow_rate(recs.get("D7747_d600", []), recs.get("D7747_d300", []), ("contacts", "area_per_contact"),
-                              choked_of("D7747_d600"), choked_of("D7747_d300"))
-    if apc.get("available"):
-        a, b = apc["a"], apc["b"]
-        ratio, h = ratio_ci95(a["value"], a["ci95"], b["value"], b["ci95"])
-        r = row("area_ratio", "contacts", "area per contact, d = 600 / 300 um (the stiffness cancels)", "1.83 (2.01e-8 / 1.10e-8)",
-                value=ratio, ci95=h, files=apc["files"], **value_verdict(ratio, h, 2.01 / 1.10, 0.005),
-                note=f"at W = {apc['flow_rate'] * 1e3:.3g} g/s from each group's line in W")
-        if not apc["overlap"]:
-            r.update(verdict="not resolved")
-            r["note"] += "; the groups' flow rates do not overlap: an extrapolation"
-    else:
-        row("area_ratio", "contacts", "area per contact, d = 600 / 300 um (the stiffness cancels)", "1.83",
-            verdict="not run", note=_missing_note(["D7747_d300", "D7747_d600"], plans))
+    _size_row(row, "packing_vs_d", q, "-0.03 (~3 % lower)", recs, groups, plans, ("packing_fraction",),
+              lambda a, b: _minus_one(ratio_ci95(a["value"], a["ci95"], b["value"], b["ci95"])),
+              lambda v, h: value_verdict(v, h, -0.03, 0.005),
+              lambda a, b: f"; phi {a['value']:.3f} +- {a['ci95']:.3f} (600 um), {b['value']:.3f} +- {b['ci95']:.3f} "
+                           f"(300 um); the thesis' ~3 % read as +-0.5 %")
+    _size_row(row, "area_ratio", "area per contact, d = 600 / 300 um (the stiffness cancels)", "1.83 (2.01e-8 / 1.10e-8)",
+              recs, groups, plans, ("contacts", "area_per_contact"),
+              lambda a, b: ratio_ci95(a["value"], a["ci95"], b["value"], b["ci95"]),
+              lambda v, h: value_verdict(v, h, 2.01 / 1.10, 0.005))
     # --- Janssen ---------------------------------------------------------------------------
     g = "D7747_d600_L75"
     # the thesis: the wall stress "saturates to a constant value at ~0.03 m from the tube inlet":
@@ -905,6 +872,32 @@ def mark_partial_groups(rows: List[Dict[str, object]], recs: Dict[str, List[Dict
         if r.get("verdict") in ("reproduced", "not reproduced"):
             r["verdict"] = "not resolved"
             r.pop("difference", None)
+
+
+def _minus_one(pair):
+    return pair[0] - 1.0, pair[1]
+
+
+def _size_row(row, rid, q, thesis_text, recs, groups, plans, y_path, combine, judge, note=None):
+    """A row comparing d = 600 and 300 um in the 7.747 mm tube at one flow rate
+    (:func:`at_common_flow_rate` over each group's choked runs): ``combine(a, b)`` gives the
+    value and its half-width from the two groups' y(W0), ``judge(value, half)`` the verdict,
+    ``note(a, b)`` extra words."""
+    choked = lambda x: groups.get(x, {}).get("beverloo", {}).get("included_orifices")
+    c = at_common_flow_rate(recs.get("D7747_d600", []), recs.get("D7747_d300", []), y_path,
+                            choked("D7747_d600"), choked("D7747_d300"))
+    if not c.get("available"):
+        return row(rid, "contacts", q, thesis_text, verdict="not run", note=_missing_note(["D7747_d300", "D7747_d600"], plans))
+    a, b = c["a"], c["b"]
+    value, half = combine(a, b)
+    r = row(rid, "contacts", q, thesis_text, value=value, ci95=half, files=c["files"], **judge(value, half),
+            note=f"at W = {c['flow_rate'] * 1e3:.3g} g/s from each group's line in W (choked runs: {a['n']} at 600 um, "
+                 f"{b['n']} at 300 um)" + (note(a, b) if note else ""))
+    if not c["overlap"]:
+        r.update(verdict="not resolved")
+        r.pop("difference", None)
+        r["note"] += "; the groups' flow rates do not overlap: an extrapolation"
+    return r
 
 
 def _mean_row(row, rid, fig, q, thesis_text, m, judge, names, plans, unit=""):
