@@ -427,11 +427,14 @@ def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
         # the bed's free surface over the window: at large orifices the constant inventory is
         # partly airborne (the feed's rain, the stream below the plate) and the bed may sink into
         # the tube, so a low tube packing fraction is then not a dilute tube flow
-        from postproc.waves import free_surface
-        try:
-            rec["free_surface"] = free_surface(load_run(run_dir).samples, win if win[1] > win[0] else None)
-        except Exception as exc:        # a run without slab samples: say so, keep the record
-            rec["free_surface"] = dict(error=str(exc))
+        if "free_surface" in res.raw:        # read once, by the walls analysis over the same window
+            rec["free_surface"] = res.raw["free_surface"]
+        else:
+            from postproc.waves import free_surface
+            try:
+                rec["free_surface"] = free_surface(load_run(run_dir).samples, win if win[1] > win[0] else None)
+            except Exception as exc:        # a run without slab samples: say so, keep the record
+                rec["free_surface"] = dict(error=str(exc))
     return rec
 
 

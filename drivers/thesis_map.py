@@ -636,10 +636,8 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                "widens (> 0)", t, +1, [g], plans, unit="d s/kg")
     # "plug core + shear band ...; slip at the wall": the velocity extrapolated to the wall
     # (postproc.velocity: slip_velocity) over the centre velocity, per choked run
-    slips = [(x["run"]["velocity"]["slip_velocity"] / x["run"]["velocity"]["centre_velocity"], x["_file"])
-             for x in recs.get(g, []) if _ok(x) and (choked is None or x["orifice_diameter"] in choked)
-             and (x["run"].get("velocity") or {}).get("slip_velocity") is not None
-             and (x["run"]["velocity"].get("centre_velocity") or 0) > 0]
+    centre, slip, _ci, slip_files = _points(recs.get(g, []), ("velocity", "slip_velocity"), ("velocity", "centre_velocity"), choked)
+    slips = [(sv / cv, f) for cv, sv, f in zip(centre, slip, slip_files) if cv > 0]
     q = "wall slip: velocity at the wall over the centre velocity, mean of the choked runs, D = 7.747 mm"
     if len(slips) >= 2:
         v = np.array([a for a, _ in slips])
@@ -654,9 +652,8 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     r = _trend_row(row, "mu_eff_vs_I", "profiles", "slope of mu_eff (eq. 23, wall zone) with the inertial number, "
                    "D = 7.747 mm", "rises with I (> 0)", t, +1, [g], plans)
     if t.get("available"):
-        ci_rel = [(_at(x["run"], ("inertial_number",), "_ci95") or 0.0) / _at(x["run"], ("inertial_number",))
-                  for x in recs.get(g, []) if _ok(x) and (choked is None or x["orifice_diameter"] in choked)
-                  and _at(x["run"], ("inertial_number",))]
+        i_val, _y, i_ci, _f = _points(recs.get(g, []), ("inertial_number",), ("inertial_number",), choked)
+        ci_rel = [(c if math.isfinite(c) else 0.0) / i for i, c in zip(i_val, i_ci) if i]
         if ci_rel:
             r["note"] += (f"; I's own interval ({min(ci_rel):.0%}-{max(ci_rel):.0%} of I, widest at the smallest "
                           f"orifices) is not in the fit: the slope's interval covers mu_eff's noise only; independent errors in I "
@@ -697,10 +694,8 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     _size_row(row, "contacts_vs_d", "wall contacts per area, d = 600 minus 300 um (m^-2)", "fewer for larger particles (< 0)",
               recs, groups, plans, ("contacts", "contacts_per_area"), lambda a, b: difference_ci95(a["value"], a["ci95"], b["value"], b["ci95"]),
               lambda v, h: sign_verdict(v, h, -1))
-    areas = {}
     for x, thesis in (("D7747_d300", 1.10e-8), ("D7747_d600", 2.01e-8)):
         m = run_means(recs.get(x, []), ("contacts", "area_per_contact"))
-        areas[x] = m
         q = f"area per particle-wall contact, {GROUPS[x].label}, rescaled to E = 75.8 GPa at the same force (Hertz)"
         if m.get("available") and m.get("ci95") is not None:
             E = recs[x][0]["young_modulus"]

@@ -228,7 +228,7 @@ def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] =
     if "walls" in steps:
         w = _attempt(rec, "walls", lambda: analyse_walls(s, rec["bulk_density"], window=window,
                                                          exclude_bottom=opts.exclude_bottom, n_batches=opts.wall_batches,
-                                                         surface_height=_mean_surface(s, window)))
+                                                         surface_height=_mean_surface(res, s, window)))
         if w is not None:
             _walls_into(rec, res, w)
     if "velocity" in steps and "walls" in steps and rec.get("velocity") is not None:
@@ -284,13 +284,15 @@ def _record_tail(s, opts: Options):
     return [span[1] - opts.static_fraction * (span[1] - span[0]), span[1]]
 
 
-def _mean_surface(samples, window) -> Optional[float]:
-    """The bed's mean free surface over ``window`` (postproc.waves.free_surface), None for a
-    file without slab samples: the Janssen fit's depth datum when the tube is not full."""
+def _mean_surface(res: RunResult, samples, window) -> Optional[float]:
+    """The bed's mean free surface over ``window`` (postproc.waves.free_surface, kept in
+    ``res.raw["free_surface"]`` for callers), None for a file without slab samples: the Janssen
+    fit's depth datum when the tube is not full."""
     try:
-        return free_surface(samples, window).get("mean")
+        res.raw["free_surface"] = free_surface(samples, window)
     except SampleFileError:
         return None
+    return res.raw["free_surface"].get("mean")
 
 
 def _walls_into(rec: Dict, res: RunResult, w: Dict) -> None:
@@ -334,7 +336,7 @@ def analyse_fill(run: Run, steps: set, opts: Options) -> RunResult:
     if "walls" in steps:
         w = _attempt(rec, "walls", lambda: analyse_walls(s, rec["bulk_density"], window=tail,
                                                          exclude_bottom=opts.exclude_bottom, n_batches=opts.wall_batches,
-                                                         surface_height=_mean_surface(s, tail)))
+                                                         surface_height=_mean_surface(res, s, tail)))
         if w is not None:
             _walls_into(rec, res, w)
     if "contacts" in steps:
