@@ -602,3 +602,29 @@ def test_resume_time_is_read_from_the_case_log(tmp_path):
     assert T.resume_time(str(run_dir), "G") == pytest.approx(0.75)
     assert T.resumed_without_cpu(dict(cpu_seconds=100.0, wall_seconds=150.0, threads=1), 0.75)
     assert not T.resumed_without_cpu(dict(cpu_seconds_complete=True, cpu_seconds=100.0, wall_seconds=150.0), 0.75)
+
+
+def test_common_flow_rate_difference_covers_on_planted_lines():
+    """Coverage of the value at W0 (each group's weighted line, intercept interval) and of the
+    difference of two groups: planted lines with Gaussian noise of sd = ci95 / 1.96, 300 draws,
+    the 95 % intervals of the difference cover the planted one in 90-99.5 % (measured 298 of 300:
+    conservative, the scale never drops below 1 and t has n - 2 dof)."""
+    rng = np.random.default_rng(21)
+    wa, wb = np.linspace(0.4e-3, 14e-3, 9), np.linspace(0.1e-3, 17e-3, 6)
+    line = lambda w, off: 5e6 + off - 2e8 * w
+    hits, n = 0, 300
+    for _ in range(n):
+        recs = []
+        for name, ws, off in (("A", wa, 0.0), ("B", wb, 5e4)):
+            rs = []
+            for i, w in enumerate(ws):
+                true = line(w, off)
+                ci = 0.01 * true
+                y = true + ci / 1.96 * rng.standard_normal()
+                rs.append(dict(status="ok", orifice_diameter=float(i), _file=f"{name}/{i}",
+                               run=dict(mass_flow_rate=w, contacts=dict(contacts_per_area=y, contacts_per_area_ci95=ci))))
+            recs.append(rs)
+        c = M.at_common_flow_rate(recs[0], recs[1], ("contacts", "contacts_per_area"))
+        d, h = M.difference_ci95(c["a"]["value"], c["a"]["ci95"], c["b"]["value"], c["b"]["ci95"])
+        hits += abs(d - (-5e4)) <= h
+    assert 0.90 * n <= hits <= 0.995 * n, hits
