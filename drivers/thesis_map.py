@@ -486,10 +486,14 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                 row(f"beverloo_Ck15_{g}", fig, f"Beverloo C at k = 1.5, {lab}", "0.75", verdict="not run",
                     note=b.get("reason") or _missing_note([g], plans))
     # --- one curve for all tube diameters / sizes: C(k=1.5) differences -----------------
-    for fig, a, b_, what in (("beverloo_tube_diameter", "D5000_d600", "D10922_d600", "tube diameters 5 vs 10.922 mm"),
-                             ("beverloo_particle_size", "D7747_d300", "D7747_d600", "particle sizes 300 vs 600 um")):
+    for rid, fig, a, b_, what in (
+            ("one_curve_beverloo_tube_diameter", "beverloo_tube_diameter", "D5000_d600", "D10922_d600",
+             "tube diameters 5 vs 10.922 mm"),
+            ("one_curve_beverloo_particle_size", "beverloo_particle_size", "D7747_d300", "D7747_d600",
+             "particle sizes 300 vs 600 um"),
+            ("one_curve_beverloo_particle_size_475", "beverloo_particle_size", "D7747_d475", "D7747_d600",
+             "particle sizes 475 vs 600 um")):
         ba, bb = groups.get(a, {}).get("beverloo", {}), groups.get(b_, {}).get("beverloo", {})
-        rid = f"one_curve_{fig}"
         if ba.get("available") and bb.get("available"):
             d, h = difference_ci95(ba["C_k_fixed"], ba["C_k_fixed_ci95"], bb["C_k_fixed"], bb["C_k_fixed_ci95"])
             row(rid, fig, f"one Beverloo curve: C(k = 1.5) difference, {what}", "0 (one curve)", value=d, ci95=h,
@@ -499,33 +503,44 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                 note=_missing_note([g for g in (a, b_) if not groups.get(g, {}).get("beverloo", {}).get("available")], plans))
     # --- eq. 1 describes the choked points ("perfectly agreed", section 5.4) -------------------
     fills = fill_scatter(recs)
-    for g in FIGURES["beverloo_tube_diameter"]:
+    # (the thesis says it of the tube diameters; of the particle sizes, that C and k "remain the
+    # same", which presumes eq. 1 holds for each)
+    for fig, g in [("beverloo_tube_diameter", g) for g in FIGURES["beverloo_tube_diameter"]] + \
+            [("beverloo_particle_size", g) for g in ("D7747_d475", "D7747_d300")]:
         b = groups.get(g, {}).get("beverloo", {})
         q = f"eq. 1 describes the choked runs, {GROUPS[g].label}: reduced chi-square of the free fit (p)"
         if not b.get("available"):
-            row(f"eq1_fit_{g}", "beverloo_tube_diameter", q, "perfect agreement up to un-choking", verdict="not run",
+            row(f"eq1_fit_{g}", fig, q, "perfect agreement up to un-choking", verdict="not run",
                 note=b.get("reason") or _missing_note([g], plans))
             continue
         t = eq1_shape_test(recs.get(g, []), b["included_orifices"], b["bulk_density"], fills.get("sd_rel"))
         if not t["available"]:
-            row(f"eq1_fit_{g}", "beverloo_tube_diameter", q, "perfect agreement up to un-choking",
+            row(f"eq1_fit_{g}", fig, q, "perfect agreement up to un-choking",
                 verdict="not resolved", note=t["reason"], files=b["files"])
             continue
-        row(f"eq1_fit_{g}", "beverloo_tube_diameter", q, "perfect agreement up to un-choking", value=t["chi2_reduced"],
+        row(f"eq1_fit_{g}", fig, q, "perfect agreement up to un-choking", value=t["chi2_reduced"],
             files=t["files"], verdict="reproduced" if t["p"] >= 0.05 else "not reproduced",
             note=f"p = {t['p']:.2g} on {t['dof']} dof; each run's sigma widened by the fill scatter "
                  f"{(t['fill_sd_rel'] or 0) * 100:.1f} %; p < 0.05 rejects eq. 1 for these points")
     # --- un-choking ---------------------------------------------------------------------
-    for g, thesis in (("D7747_d600", 0.007), ("D10922_d600", 0.010), ("D5000_d600", None)):
+    # the thesis' 7 mm is the 7.747 mm tube's, not split by particle size ("the particle size has
+    # minimal influence on the dense flow regimes"): the smaller particles are held to it too
+    for fig, g, thesis in (("beverloo_tube_diameter", "D7747_d600", 0.007),
+                           ("beverloo_tube_diameter", "D10922_d600", 0.010),
+                           ("beverloo_tube_diameter", "D5000_d600", None),
+                           ("beverloo_particle_size", "D7747_d475", 0.007),
+                           ("beverloo_particle_size", "D7747_d300", 0.007)):
         b = groups.get(g, {}).get("beverloo", {})
         q = f"un-choking orifice, {GROUPS[g].label} (between the largest choked and the smallest un-choked orifice)"
         ttext = f"{thesis * 1e3:g} mm" if thesis else "(not reported)"
+        if fig == "beverloo_particle_size":
+            ttext += " (the 7.747 mm tube's, any particle size)"
         if not b.get("available"):
-            row(f"unchoking_{g}", "beverloo_tube_diameter", q, ttext, unit="m", verdict="not run",
+            row(f"unchoking_{g}", fig, q, ttext, unit="m", verdict="not run",
                 note=b.get("reason") or _missing_note([g], plans))
             continue
         br = b["unchoking_bracket"]
-        r = row(f"unchoking_{g}", "beverloo_tube_diameter", q, ttext, unit="m", bracket=br, files=b["files"],
+        r = row(f"unchoking_{g}", fig, q, ttext, unit="m", bracket=br, files=b["files"],
                 value=br[1], ci95=None)
         pnote = unchoking_packing_note(b, recs.get(g, []))
         # the threshold is a convention: where does the bracket move with it?
@@ -691,22 +706,37 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                "rate, D = 7.747 mm", "less at higher flow (< 0)", t, -1, [g], plans, unit="s/kg")
     # the thesis compared particle sizes at equal flow rates (Fig. 5.20): each group's line in W,
     # evaluated at one W inside both groups' ranges
-    _size_row(row, "contacts_vs_d", "wall contacts per area, d = 600 minus 300 um (m^-2)", "fewer for larger particles (< 0)",
-              recs, groups, plans, ("contacts", "contacts_per_area"), lambda a, b: difference_ci95(a["value"], a["ci95"], b["value"], b["ci95"]),
-              lambda v, h: sign_verdict(v, h, -1))
-    for x, thesis in (("D7747_d300", 1.10e-8), ("D7747_d600", 2.01e-8)):
+    # Fig. 5.20 has three sizes; each smaller one is compared with 600 um. The area per contact
+    # "increased almost linearly from 1.10E-08 m2 to 2.01E-08 m2 for particle diameters varying
+    # from 300microns to 600microns": read at 475 um on that line
+    area_thesis = {"D7747_d300": 1.10e-8, "D7747_d600": 2.01e-8}
+    area_thesis["D7747_d475"] = 1.10e-8 + (2.01e-8 - 1.10e-8) * (475.0 - 300.0) / (600.0 - 300.0)
+    for small, um, sfx in (("D7747_d300", 300, ""), ("D7747_d475", 475, "_475")):
+        _size_row(row, f"contacts_vs_d{sfx}", f"wall contacts per area, d = 600 minus {um} um (m^-2)",
+                  "fewer for larger particles (< 0)", recs, groups, plans, ("contacts", "contacts_per_area"),
+                  lambda a, b: difference_ci95(a["value"], a["ci95"], b["value"], b["ci95"]),
+                  lambda v, h: sign_verdict(v, h, -1), small=small)
+        # "the overall particle-wall contact area per unit tube wall area still decreases with
+        # increasing particle diameter" (secondary axis of Fig. 5.20)
+        _size_row(row, f"contact_area_vs_d{sfx}", f"total contact area per wall area, d = 600 minus {um} um",
+                  "less for larger particles (< 0)", recs, groups, plans, ("contacts", "contact_area_fraction"),
+                  lambda a, b: difference_ci95(a["value"], a["ci95"], b["value"], b["ci95"]),
+                  lambda v, h: sign_verdict(v, h, -1), small=small)
+    for x in ("D7747_d300", "D7747_d475", "D7747_d600"):
+        thesis = area_thesis[x]
         m = run_means(recs.get(x, []), ("contacts", "area_per_contact"))
         q = f"area per particle-wall contact, {GROUPS[x].label}, rescaled to E = 75.8 GPa at the same force (Hertz)"
+        ttext = f"{thesis:.3g}" + (" (read at 475 um on the thesis' line 300 -> 600 um)" if x == "D7747_d475" else "")
         if m.get("available") and m.get("ci95") is not None:
             E = recs[x][0]["young_modulus"]
             f = (E / THESIS_YOUNG_MODULUS) ** (2.0 / 3.0)
-            row(f"area_per_contact_{x}", "contacts", q, f"{thesis:.3g}", unit="m^2", value=m["value"] * f, ci95=m["ci95"] * f,
+            row(f"area_per_contact_{x}", "contacts", q, ttext, unit="m^2", value=m["value"] * f, ci95=m["ci95"] * f,
                 measured=m["value"], measured_ci95=m["ci95"], files=m["files"],
                 **value_verdict(m["value"] * f, m["ci95"] * f, thesis, 0.005e-8),
                 note=f"measured at E = {E / 1e6:g} MPa: {m['value']:.3g} m²; Hertz a ~ (F R / E*)^(1/3), area x (E / 75.8 GPa)^(2/3)"
                      + hertz_area_note(recs[x], thesis))
         else:
-            row(f"area_per_contact_{x}", "contacts", q, f"{thesis:.3g}", unit="m^2", verdict="not run",
+            row(f"area_per_contact_{x}", "contacts", q, ttext, unit="m^2", verdict="not run",
                 note=_missing_note([x], plans))
     # "the packing fraction decreased with increasing particle diameter (~3% reduction)" (section 5.5)
     q = "tube packing fraction at equal flow rate, d = 600 relative to 300 um, phi_600 / phi_300 - 1"
@@ -715,10 +745,18 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
               lambda v, h: value_verdict(v, h, -0.03, 0.005),
               lambda a, b: f"; phi {a['value']:.3f} +- {a['ci95']:.3f} (600 um), {b['value']:.3f} +- {b['ci95']:.3f} "
                            f"(300 um); the thesis' ~3 % read as +-0.5 %")
-    _size_row(row, "area_ratio", "area per contact, d = 600 / 300 um (the stiffness cancels)", "1.83 (2.01e-8 / 1.10e-8)",
-              recs, groups, plans, ("contacts", "area_per_contact"),
-              lambda a, b: ratio_ci95(a["value"], a["ci95"], b["value"], b["ci95"]),
-              lambda v, h: value_verdict(v, h, 2.01 / 1.10, 0.005))
+    q = "tube packing fraction at equal flow rate, d = 600 relative to 475 um, phi_600 / phi_475 - 1"
+    _size_row(row, "packing_vs_d_475", q, "lower for larger particles (< 0)", recs, groups, plans, ("packing_fraction",),
+              lambda a, b: _minus_one(ratio_ci95(a["value"], a["ci95"], b["value"], b["ci95"])),
+              lambda v, h: sign_verdict(v, h, -1),
+              lambda a, b: f"; phi {a['value']:.3f} +- {a['ci95']:.3f} (600 um), {b['value']:.3f} +- {b['ci95']:.3f} (475 um)",
+              small="D7747_d475")
+    for small, um, sfx in (("D7747_d300", 300, ""), ("D7747_d475", 475, "_475")):
+        r_th = area_thesis["D7747_d600"] / area_thesis[small]
+        _size_row(row, f"area_ratio{sfx}", f"area per contact, d = 600 / {um} um (the stiffness cancels)",
+                  f"{r_th:.3g} (2.01e-8 / {area_thesis[small]:.3g})", recs, groups, plans, ("contacts", "area_per_contact"),
+                  lambda a, b: ratio_ci95(a["value"], a["ci95"], b["value"], b["ci95"]),
+                  lambda v, h, r_th=r_th: value_verdict(v, h, r_th, 0.005), small=small)
     # --- Janssen ---------------------------------------------------------------------------
     g = "D7747_d600_L75"
     # the thesis: the wall stress "saturates to a constant value at ~0.03 m from the tube inlet":
@@ -873,21 +911,22 @@ def _minus_one(pair):
     return pair[0] - 1.0, pair[1]
 
 
-def _size_row(row, rid, q, thesis_text, recs, groups, plans, y_path, combine, judge, note=None):
-    """A row comparing d = 600 and 300 um in the 7.747 mm tube at one flow rate
-    (:func:`at_common_flow_rate` over each group's choked runs): ``combine(a, b)`` gives the
-    value and its half-width from the two groups' y(W0), ``judge(value, half)`` the verdict,
-    ``note(a, b)`` extra words."""
+def _size_row(row, rid, q, thesis_text, recs, groups, plans, y_path, combine, judge, note=None, small="D7747_d300"):
+    """A row comparing d = 600 um with the smaller particles of group ``small`` in the 7.747 mm
+    tube at one flow rate (:func:`at_common_flow_rate` over each group's choked runs):
+    ``combine(a, b)`` gives the value and its half-width from the two groups' y(W0) (a: 600 um,
+    b: ``small``), ``judge(value, half)`` the verdict, ``note(a, b)`` extra words."""
     choked = lambda x: groups.get(x, {}).get("beverloo", {}).get("included_orifices")
-    c = at_common_flow_rate(recs.get("D7747_d600", []), recs.get("D7747_d300", []), y_path,
-                            choked("D7747_d600"), choked("D7747_d300"))
+    c = at_common_flow_rate(recs.get("D7747_d600", []), recs.get(small, []), y_path,
+                            choked("D7747_d600"), choked(small))
     if not c.get("available"):
-        return row(rid, "contacts", q, thesis_text, verdict="not run", note=_missing_note(["D7747_d300", "D7747_d600"], plans))
+        return row(rid, "contacts", q, thesis_text, verdict="not run", note=_missing_note([small, "D7747_d600"], plans))
     a, b = c["a"], c["b"]
     value, half = combine(a, b)
+    um = f"{GROUPS[small].overrides['particle_diameter'] * 1e6:.0f}"
     r = row(rid, "contacts", q, thesis_text, value=value, ci95=half, files=c["files"], **judge(value, half),
             note=f"at W = {c['flow_rate'] * 1e3:.3g} g/s from each group's line in W (choked runs: {a['n']} at 600 um, "
-                 f"{b['n']} at 300 um)" + (note(a, b) if note else ""))
+                 f"{b['n']} at {um} um)" + (note(a, b) if note else ""))
     if not c["overlap"]:
         r.update(verdict="not resolved")
         r.pop("difference", None)

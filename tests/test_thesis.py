@@ -628,3 +628,38 @@ def test_common_flow_rate_difference_covers_on_planted_lines():
         d, h = M.difference_ci95(c["a"]["value"], c["a"]["ci95"], c["b"]["value"], c["b"]["ci95"])
         hits += abs(d - (-5e4)) <= h
     assert 0.90 * n <= hits <= 0.995 * n, hits
+
+
+def test_the_475_um_group_gets_its_own_rows(tmp_path):
+    """A planted 475 um group beside 600 um: same C and k (one curve: difference 0 within its
+    interval), un-choked above 0.85 D (the bracket brackets it), 5 % more wall contacts and
+    1.23 x smaller areas per contact at every W than 600 um (the rows recover both and judge
+    them against the thesis' Fig. 5.20 line read at 475 um)."""
+    rng = np.random.default_rng(21)
+    recs = []
+    D = 0.007747
+    for name, d, cpa_scale, apc_scale in (("D7747_d600", 0.0006, 1.0, 1.0), ("D7747_d475", 0.000475, 1.05, 1 / 1.232)):
+        for Do in T.GROUPS[name].orifices:
+            W = _beverloo(min(Do, 0.8 * D), 0.6, 1.5, d) * (1 + 0.01 * rng.standard_normal())
+            phi = 0.6 if Do <= 0.85 * D else 0.5
+            cpa = cpa_scale * (5e6 - 2e8 * W) * (1 + 0.002 * rng.standard_normal())
+            apc = apc_scale * 1.4e-9 * (1 + 50 * W) * (1 + 0.002 * rng.standard_normal())
+            r = _record(name, Do, W, 0.02 * W, d, D, phi=phi, cpa=cpa, apc=apc)
+            r["run"]["contacts"].update(contact_area_fraction=cpa * apc, contact_area_fraction_ci95=0.01 * cpa * apc)
+            recs.append(r)
+    _write(tmp_path, recs)
+    rows = {r["id"]: r for r in M.compute(str(tmp_path))["rows"]}
+    one = rows["one_curve_beverloo_particle_size_475"]
+    assert abs(one["value"]) <= one["ci95"] and one["verdict"] == "reproduced", one
+    br = rows["unchoking_D7747_d475"]["bracket"]
+    assert br[0] <= 0.85 * D and br[1] >= 0.8 * D, br
+    assert rows["unchoking_D7747_d475"]["figure"] == "beverloo_particle_size"
+    assert rows["eq1_fit_D7747_d475"]["verdict"] in ("reproduced", "not reproduced")
+    c = rows["contacts_vs_d_475"]
+    assert c["value"] < 0 and c["verdict"] == "reproduced" and "475 um" in c["note"], c
+    ratio = rows["area_ratio_475"]
+    assert abs(ratio["value"] - 1.232) <= ratio["ci95"] + 0.005 and ratio["verdict"] == "reproduced", ratio
+    assert rows["contact_area_vs_d_475"]["verdict"] in ("reproduced", "not reproduced", "not resolved")
+    # the 300 um rows still wait for their group
+    for rid in ("contacts_vs_d", "area_ratio", "one_curve_beverloo_particle_size", "unchoking_D7747_d300"):
+        assert rows[rid]["verdict"] == "not run" and "D7747_d300" in rows[rid]["note"], rows[rid]
