@@ -638,17 +638,25 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
             row(rid, fig, q, f"{ratio_t:.2f}", verdict="not run",
                 note=pr.get("reason") or _missing_note([c["group"] for c in (lo, hi) if c["group"] not in recs], plans))
     # --- packing, profiles ------------------------------------------------------------
+    # the 600 um tube is the profiles figure's; Figs. 5.11-5.12 say the same of 475 and 300 um
+    # ("the shear band thickness for all the flowrates is always between 1-2 particle
+    # diameters", "increasing shear band thickness ... very much similar"): their rows come with
+    # the particle-size figure's runs
+    for g, fig, sfx in (("D7747_d600", "profiles", ""), ("D7747_d475", "beverloo_particle_size", "_D7747_d475"),
+                        ("D7747_d300", "beverloo_particle_size", "_D7747_d300")):
+        lab = GROUPS[g].label
+        choked = groups.get(g, {}).get("beverloo", {}).get("included_orifices")
+        m = run_means(recs.get(g, []), ("packing_fraction",), only=choked)
+        _mean_row(row, f"phi_mean{sfx}", fig, f"mean tube packing fraction of the choked runs, {lab}",
+                  "0.60", m, lambda v, h: value_verdict(v, h, 0.60, 0.005), [g], plans)
+        m = run_means(recs.get(g, []), ("shear_band_thickness_d",), only=choked)
+        _mean_row(row, f"band_width{sfx}", fig, f"shear band thickness (d), mean of the choked runs, {lab}",
+                  "1-2 d", m, lambda v, h: range_verdict(v, h, 1.0, 2.0), [g], plans)
+        t = trend(recs.get(g, []), ("shear_band_thickness_d",), only=choked)
+        _trend_row(row, f"band_vs_W{sfx}", fig, f"slope of the shear band thickness with the flow rate, {lab}",
+                   "widens (> 0)", t, +1, [g], plans, unit="d s/kg")
     g = "D7747_d600"
     choked = groups.get(g, {}).get("beverloo", {}).get("included_orifices")
-    m = run_means(recs.get(g, []), ("packing_fraction",), only=choked)
-    _mean_row(row, "phi_mean", "profiles", "mean tube packing fraction of the choked runs, D = 7.747 mm, d = 600 um",
-              "0.60", m, lambda v, h: value_verdict(v, h, 0.60, 0.005), [g], plans)
-    m = run_means(recs.get(g, []), ("shear_band_thickness_d",), only=choked)
-    _mean_row(row, "band_width", "profiles", "shear band thickness (d), mean of the choked runs, D = 7.747 mm",
-              "1-2 d", m, lambda v, h: range_verdict(v, h, 1.0, 2.0), [g], plans)
-    t = trend(recs.get(g, []), ("shear_band_thickness_d",), only=choked)
-    _trend_row(row, "band_vs_W", "profiles", "slope of the shear band thickness with the flow rate, D = 7.747 mm",
-               "widens (> 0)", t, +1, [g], plans, unit="d s/kg")
     # "plug core + shear band ...; slip at the wall": the velocity extrapolated to the wall
     # (postproc.velocity: slip_velocity) over the centre velocity, per choked run
     centre, slip, _ci, slip_files = _points(recs.get(g, []), ("velocity", "slip_velocity"), ("velocity", "centre_velocity"), choked)

@@ -660,6 +660,11 @@ def test_the_475_um_group_gets_its_own_rows(tmp_path):
     ratio = rows["area_ratio_475"]
     assert abs(ratio["value"] - 1.232) <= ratio["ci95"] + 0.005 and ratio["verdict"] == "reproduced", ratio
     assert rows["contact_area_vs_d_475"]["verdict"] in ("reproduced", "not reproduced", "not resolved")
+    # profiles of the 475 um runs (planted: a constant 1.5 d band, phi 0.6 when choked)
+    assert rows["band_width_D7747_d475"]["verdict"] == "reproduced", rows["band_width_D7747_d475"]
+    assert rows["band_vs_W_D7747_d475"]["verdict"] == "not resolved", rows["band_vs_W_D7747_d475"]
+    assert abs(rows["phi_mean_D7747_d475"]["value"] - 0.6) < 1e-9
     # the 300 um rows still wait for their group
-    for rid in ("contacts_vs_d", "area_ratio", "one_curve_beverloo_particle_size", "unchoking_D7747_d300"):
+    for rid in ("contacts_vs_d", "area_ratio", "one_curve_beverloo_particle_size", "unchoking_D7747_d300",
+                "band_width_D7747_d300"):
         assert rows[rid]["verdict"] == "not run" and "D7747_d300" in rows[rid]["note"], rows[rid]
