@@ -159,6 +159,29 @@ def write_batch_table(path: str, rows: List[Tuple[Case, str, str]]) -> Dict[str,
 
 
 # ------------------------------------------------------------------------------ progress
+def expected_stop_time(p: Dict[str, object], t: float, n_out: int, n_present: int,
+                       w: Optional[float], ci: Optional[float], dof: Optional[int] = None) -> float:
+    """The simulated time at which a running discharge is expected to stop, for its ETA: the
+    earlier of ``discharge_time_max`` and the first time the stopping rule
+    (:class:`tubeflow.flowrate.StoppingRule`) can fire, which is the latest of
+    ``min_discharge_time``; the crossings of the warm-up and of the minimum window,
+    (warmup_turnovers + min_window_turnovers) x the inventory at the crossing rate seen so far
+    (n_out / t); and the time the half-width, shrinking like 1 / sqrt(time), reaches the rule's
+    internal target kappa f W (kappa = StoppingRule.factor(dof), 0.81-0.86)."""
+    from tubeflow.flowrate import StoppingRule
+    t_max = float(p["discharge_time_max"])
+    f = float(p.get("target_ci95_fraction") or 0.0)
+    if f <= 0 or t <= 0:
+        return t_max
+    need = (float(p.get("warmup_turnovers") or 0.0) + float(p.get("min_window_turnovers") or 0.0)) * n_present
+    t_cross = t * need / n_out if n_out > 0 else (t_max if need > 0 else t)
+    t_ci = t_max
+    if w and ci:
+        kappa = StoppingRule(f).factor(int(dof) if dof else 19)
+        t_ci = t * (ci / (kappa * f * w)) ** 2
+    return min(t_max, max(t, float(p.get("min_discharge_time") or 0.0), t_cross, t_ci))
+
+
 class Progress:
     """Progress of one running discharge from its samples.h5 (SWMR: readable while written)."""
 
@@ -185,7 +208,7 @@ class Progress:
             from postproc.io import SampleFile, SampleFileError
             from tubeflow.flowrate import steady_flow_rate
             sf = SampleFile(path)
-            sysd = sf.read("system_samples", ["time", "n_discharged"])
+            sysd = sf.read("system_samples", ["time", "n_discharged", "n_present"])
             cr = sf.read("orifice_crossings", ["time", "mass"])
         except Exception as exc:  # noqa: BLE001 - a file being created or extended: report, retry later
             return f"{name}: samples.h5 not readable yet ({type(exc).__name__})"
@@ -193,22 +216,19 @@ class Progress:
             return f"{name}: opened, no sample yet"
         t = float(sysd["time"][-1])
         n_out = int(sysd["n_discharged"][-1])
+        n_present = int(sysd["n_present"][-1])
         now = time.time()
         if self.first is None or t < self.first[1]:
             self.first = (now, t)
         p = c.params
-        rate_text, w, ci = "W = -", None, None
+        rate_text, w, ci, dof = "W = -", None, None, None
         try:
             est = steady_flow_rate(cr["time"], cr["mass"], t_start=0.0, t_end=t)
-            w, ci = est["mass_flow_rate"], est["mass_flow_rate_ci95"]
+            w, ci, dof = est["mass_flow_rate"], est["mass_flow_rate_ci95"], est.get("dof")
             rate_text = f"W = {w * 1e3:.4g} +- {ci * 1e3:.2g} g/s"
         except (ValueError, IndexError):
             pass
-        t_end = p["discharge_time_max"]
-        if w and ci and p["target_ci95_fraction"] > 0 and t > 0:
-            # the interval shrinks like 1/sqrt(time): when would it reach the target?
-            t_ci = t * (ci / (p["target_ci95_fraction"] * w)) ** 2
-            t_end = min(t_end, max(t, p["min_discharge_time"], t_ci))
+        t_end = expected_stop_time(p, t, n_out, n_present, w, ci, dof)
         eta = "ETA -"
         w0, s0 = self.first
         if now - w0 > 1.0 and t > s0:

@@ -2,6 +2,7 @@
 tiny campaign killed (process group, SIGKILL) at a random-ish moment and rerun ends complete,
 without gaps or duplicates, with the uninterrupted run's flow rates; a failed case does not stop
 the others; the SLURM array script runs exactly its task's line."""
+import math
 import json
 import os
 import random
@@ -316,3 +317,23 @@ def test_progress_reader_does_not_lock_out_the_writer(tmp_path):
     finally:
         r.kill()
         r.wait()
+
+
+def test_expected_stop_time_honours_every_condition_of_the_stopping_rule():
+    """The ETA's stop time: the crossing floor (warm-up + minimum window turnovers of the
+    inventory at the rate so far), the interval shrinking like 1/sqrt(t) to the rule's stricter
+    internal target, the minimum time, and the budget cap, whichever binds."""
+    from drivers.campaign import expected_stop_time
+    from tubeflow.flowrate import StoppingRule
+    p = dict(discharge_time_max=2.0, target_ci95_fraction=0.03, min_discharge_time=0.5,
+             warmup_turnovers=1.0, min_window_turnovers=2.0)
+    # interval already met, but only 1 of the 3 turnovers crossed at t = 0.2 s: the floor binds
+    assert math.isclose(expected_stop_time(p, 0.2, 1000, 1000, 1.0, 0.01, 19), 0.6)
+    # crossings plenty, interval 2x too wide: t x (2 / kappa)^2
+    kappa = StoppingRule(0.03).factor(19)
+    assert math.isclose(expected_stop_time(p, 0.3, 10000, 1000, 1.0, 0.06, 19), min(2.0, 0.3 * (2 / kappa) ** 2))
+    # a slow orifice: capped by the budget; no rule: the budget
+    assert expected_stop_time(p, 0.3, 10, 1000, 1.0, 0.5, 19) == 2.0
+    assert expected_stop_time(dict(p, target_ci95_fraction=0.0), 0.3, 10000, 1000, 1.0, 0.01) == 2.0
+    # the minimum time binds when everything else is met early
+    assert expected_stop_time(p, 0.1, 100000, 1000, 1.0, 0.001, 19) == 0.5
