@@ -1104,28 +1104,40 @@ def _save(plt, fig, path: str) -> str:
     return path
 
 
-def figure_beverloo(result: Dict[str, object], path: str) -> Optional[str]:
+def figure_beverloo(result: Dict[str, object], path: str, groups: Sequence[str], title: str) -> Optional[str]:
+    """One thesis Beverloo figure (5.18: tube diameters, 5.19: particle sizes) for ``groups``.
+    Left: W against D_o with each group's free fit through its choked points (x: left out) and
+    the thesis' curve (C = 0.75, k = 1.5, phi 0.6). Right: the collapse eq. 1 predicts, each
+    run's C at k = 1.5, W / (rho_b sqrt(g) (D_o - 1.5 d)^2.5), against D_o / d: one flat line at
+    0.75 if the thesis holds for every group (its error bar is the run's W interval)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4.2))
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 4.2))
     any_ = False
     thesis_drawn: Dict[float, tuple] = {}
-    for name, e in result["groups"].items():
+    for name in groups:
+        e = result["groups"].get(name)
         b = e.get("beverloo") if isinstance(e, dict) else None
-        if not b or not b.get("available") or "_f" in name or "_E" in name:
+        if not b or not b.get("available"):
             continue
         pts = b["points"]
-        x = np.array([p["orifice_diameter"] for p in pts]) * 1e3
-        y = np.array([p["mass_flow_rate"] for p in pts]) * 1e3
-        h = np.array([p["mass_flow_rate_ci95"] for p in pts]) * 1e3
-        line = ax.errorbar(x, y, yerr=h, fmt="o", ms=4, capsize=2, label=GROUPS[name].label if name in GROUPS else name)
-        inc = [p["included"] for p in pts]
-        ax.plot(x[inc], np.array([p["beverloo_prediction"] for p in pts])[inc] * 1e3, "-", color=line[0].get_color(), lw=1)
-        ax.plot(x[[not i for i in inc]], y[[not i for i in inc]], "x", color="k", ms=7)
+        x = np.array([p["orifice_diameter"] for p in pts])
+        y = np.array([p["mass_flow_rate"] for p in pts])
+        h = np.array([p["mass_flow_rate_ci95"] for p in pts])
+        inc = np.array([p["included"] for p in pts], dtype=bool)
+        line = ax.errorbar(x * 1e3, y * 1e3, yerr=h * 1e3, fmt="o", ms=4, capsize=2, label=GROUPS[name].label)
+        colour = line[0].get_color()
+        ax.plot(x[inc] * 1e3, np.array([p["beverloo_prediction"] for p in pts])[inc] * 1e3, "-", color=colour, lw=1)
+        ax.plot(x[~inc] * 1e3, y[~inc] * 1e3, "x", color="k", ms=7)
         any_ = True
-        rho_b, d = b.get("bulk_density"), GROUPS[name].overrides.get("particle_diameter") if name in GROUPS else None
+        rho_b, d = b.get("bulk_density"), GROUPS[name].overrides.get("particle_diameter")
         if rho_b and d:
             lo, hi, _ = thesis_drawn.get(d, (math.inf, 0.0, 0.0))
-            thesis_drawn[d] = (min(lo, x.min() * 1e-3), max(hi, x.max() * 1e-3), rho_b / (b.get("packing_fraction") or 0.6))
+            thesis_drawn[d] = (min(lo, x.min()), max(hi, x.max()), rho_b / (b.get("packing_fraction") or 0.6))
+            scale = rho_b * math.sqrt(9.81) * np.clip(x - 1.5 * d, 1e-12, None) ** 2.5
+            ax2.errorbar(x[inc] / d, y[inc] / scale[inc], yerr=h[inc] / scale[inc], fmt="o", ms=4, capsize=2, color=colour,
+                         label=f"{GROUPS[name].label}: C(k = 1.5) = {b['C_k_fixed']:.3g} +- {b['C_k_fixed_ci95']:.2g}"
+                         if b.get("C_k_fixed") is not None else GROUPS[name].label)
+            ax2.plot(x[~inc] / d, y[~inc] / scale[~inc], "x", color=colour, ms=7)
     if not any_:
         plt.close(fig)
         return None
@@ -1137,8 +1149,14 @@ def figure_beverloo(result: Dict[str, object], path: str) -> Optional[str]:
     ax.set_xlabel("orifice diameter D_o (mm)")
     ax.set_ylabel("mass flow rate W (g/s)")
     ax.set_yscale("log")
-    ax.legend(fontsize=7)
-    ax.set_title("Beverloo (eq. 1), free fits to the choked points (x: left out)")
+    ax.legend(fontsize=6)
+    ax.set_title(title, fontsize=9)
+    ax2.axhline(0.75, ls="--", color="0.5", lw=1, label="thesis C = 0.75")
+    ax2.set_xlabel("D_o / d")
+    ax2.set_ylabel("W / (rho_b sqrt(g) (D_o - 1.5 d)^2.5)")
+    ax2.set_title("eq. 1's collapse at k = 1.5 (x: un-choked, not fitted)", fontsize=9)
+    ax2.legend(fontsize=6)
+    fig.tight_layout()
     return _save(plt, fig, path)
 
 
@@ -1293,7 +1311,10 @@ def write_map(records: Optional[str], docs: Optional[str], scale: str = "thesis"
         write_json(os.path.join(docs, "results.json"), dict(rows=result["rows"], groups=result["groups"]))
         with open(os.path.join(docs, "README.md"), "w") as fh:
             fh.write(markdown(result, result["plans"]))
-        made = [figure_beverloo(result, os.path.join(docs, "beverloo.png")),
+        made = [figure_beverloo(result, os.path.join(docs, "beverloo_tube_diameter.png"), FIGURES["beverloo_tube_diameter"],
+                                "Fig. 5.18: tube diameters, d = 600 um"),
+                figure_beverloo(result, os.path.join(docs, "beverloo_particle_size.png"), FIGURES["beverloo_particle_size"],
+                                "Fig. 5.19: particle sizes, D = 7.747 mm"),
                 figure_friction(result, os.path.join(docs, "C_vs_friction.png")),
                 figure_profiles(result["records"], os.path.join(docs, "velocity_profiles.png")),
                 figure_janssen(result["records"], os.path.join(docs, "janssen.png")),

@@ -668,3 +668,16 @@ def test_the_475_um_group_gets_its_own_rows(tmp_path):
     for rid in ("contacts_vs_d", "area_ratio", "one_curve_beverloo_particle_size", "unchoking_D7747_d300",
                 "band_width_D7747_d300"):
         assert rows[rid]["verdict"] == "not run" and "D7747_d300" in rows[rid]["note"], rows[rid]
+
+
+def test_map_writes_one_beverloo_figure_per_thesis_figure(tmp_path):
+    """Figs. 5.18 (tube diameters) and 5.19 (particle sizes) are separate files, both listed in
+    the map's README."""
+    _planted_campaign(tmp_path / "records")
+    res = M.write_map(str(tmp_path / "records"), str(tmp_path / "docs"))
+    assert "beverloo_tube_diameter.png" in res["figures"]
+    assert os.path.getsize(tmp_path / "docs" / "beverloo_tube_diameter.png") > 10000
+    # the planted campaign has the 600 um group of the 7.747 mm tube: Fig. 5.19 shows it alone
+    assert "beverloo_particle_size.png" in res["figures"]
+    text = (tmp_path / "docs" / "README.md").read_text()
+    assert "![beverloo_particle_size.png](beverloo_particle_size.png)" in text
