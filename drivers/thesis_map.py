@@ -1317,6 +1317,9 @@ def write_map(records: Optional[str], docs: Optional[str], scale: str = "thesis"
                                 "Fig. 5.19: particle sizes, D = 7.747 mm"),
                 figure_friction(result, os.path.join(docs, "C_vs_friction.png")),
                 figure_profiles(result["records"], os.path.join(docs, "velocity_profiles.png")),
+                # Figs. 5.11-5.12: the same profiles for the particle sizes in the 7.747 mm tube
+                figure_profiles(result["records"], os.path.join(docs, "velocity_profiles_particle_size.png"),
+                                groups=("D7747_d300", "D7747_d475", "D7747_d600")),
                 figure_janssen(result["records"], os.path.join(docs, "janssen.png")),
                 figure_contacts(result["records"], os.path.join(docs, "contacts.png"))]
         result["figures"] = [os.path.basename(f) for f in made if f]
