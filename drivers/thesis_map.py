@@ -32,7 +32,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from drivers.thesis import FIGURES, GROUPS, THESIS_YOUNG_MODULUS, plan_table
+from drivers.thesis_cases import FIGURES, GROUPS, THESIS_YOUNG_MODULUS, plan_table
 from tubeflow.flowrate import CI_DOF
 from tubeflow.hertz_theory import effective_modulus
 from tubeflow.runfiles import write_json
@@ -1073,7 +1073,7 @@ def hertz_area_note(recs: Sequence[Dict[str, object]], thesis_area: float) -> st
 
 def cost_calibration(recs: Dict[str, List[Dict[str, object]]]) -> Optional[Dict[str, object]]:
     """Measured CPU seconds over the plan's estimate, over the records that have both: median and
-    quartiles (the plan assumes drivers.thesis.SPEED_PARTICLE_STEPS; runs stop early on their
+    quartiles (the plan assumes drivers.thesis_cases.SPEED_PARTICLE_STEPS; runs stop early on their
     interval target, and the speed depends on how many jobs share the cores), and the records
     costed by wall time (drivers.thesis.resumed_without_cpu)."""
     ratios, wall = [], []

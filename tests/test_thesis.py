@@ -14,6 +14,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from drivers import thesis as T  # noqa: E402
+from drivers import thesis_cases as TC  # noqa: E402
 from drivers import thesis_map as M  # noqa: E402
 from tubeflow.stats import t975  # noqa: E402
 from tubeflow import params as P  # noqa: E402
@@ -23,81 +24,81 @@ G = 9.81
 
 # ----------------------------------------------------------------------------- groups
 def test_facets_keep_the_wall_as_smooth_as_the_converged_study():
-    assert T.facets_for(0.008, 0.001) == 24           # the study's converged default at D/d = 8
+    assert TC.facets_for(0.008, 0.001) == 24           # the study's converged default at D/d = 8
     for D, d in ((0.007747, 0.0003), (0.007747, 0.0006), (0.010922, 0.0006), (0.005, 0.0006)):
-        n = T.facets_for(D, d)
+        n = TC.facets_for(D, d)
         assert n % 8 == 0
         assert 0.5 * D * (1 - math.cos(math.pi / n)) <= 0.035 * d + 1e-15
 
 
 def test_orifice_sets_span_four_diameters_to_past_unchoking():
     for name in ("D5000_d600", "D7747_d600", "D10922_d600", "D7747_d475", "D7747_d300"):
-        g = T.GROUPS[name]
+        g = TC.GROUPS[name]
         d, D = g.overrides["particle_diameter"], g.overrides["tube_diameter"]
         assert g.orifices[0] == pytest.approx(4 * d, abs=1e-4)
         assert g.orifices[-1] >= 0.9 * D                  # past the thesis' un-choking (0.90-0.92 D)
         assert g.orifices == sorted(g.orifices) and len(g.orifices) >= 6
 
 
-@pytest.mark.parametrize("scale", T.SCALES)
+@pytest.mark.parametrize("scale", TC.SCALES)
 def test_every_case_of_every_figure_is_a_valid_parameter_set(scale):
-    for fig in T.FIGURES:
-        for name in T.figure_groups([fig]):
-            for o in (T.TINY_ORIFICES if scale == "tiny" else T.GROUPS[name].orifices):
-                plan = T.plan_case(T.GROUPS[name], o, scale)
+    for fig in TC.FIGURES:
+        for name in TC.figure_groups([fig]):
+            for o in (TC.TINY_ORIFICES if scale == "tiny" else TC.GROUPS[name].orifices):
+                plan = TC.plan_case(TC.GROUPS[name], o, scale)
                 assert plan["params"]["orifice_diameters"] == [o]
                 if scale == "thesis":
                     # the budget: at most case_cpu_hours at the planning speed
-                    cpu = plan["particles"] * plan["t_max"] / plan["dt"] / T.SPEED_PARTICLE_STEPS
-                    assert cpu <= 3600 * T.GROUPS[name].case_cpu_hours * 1.001
-                    assert plan["params"]["young_modulus"] == T.GROUPS[name].overrides.get("young_modulus", 2e6)
+                    cpu = plan["particles"] * plan["t_max"] / plan["dt"] / TC.SPEED_PARTICLE_STEPS
+                    assert cpu <= 3600 * TC.GROUPS[name].case_cpu_hours * 1.001
+                    assert plan["params"]["young_modulus"] == TC.GROUPS[name].overrides.get("young_modulus", 2e6)
 
 
 def test_groups_of_a_figure_share_nothing_but_what_they_vary():
-    base = T.GROUPS["D5000_d600"].params(0.0034)
-    for name in T.FIGURES["friction_pw"][1:]:
-        p = T.GROUPS[name].params(0.0034)
+    base = TC.GROUPS["D5000_d600"].params(0.0034)
+    for name in TC.FIGURES["friction_pw"][1:]:
+        p = TC.GROUPS[name].params(0.0034)
         differ = {k for k in p if p[k] != base[k]}
         assert differ == {"friction_pw"}, (name, differ)
-    for name in T.FIGURES["friction_pp"][1:]:
-        p = T.GROUPS[name].params(0.0034)
+    for name in TC.FIGURES["friction_pp"][1:]:
+        p = TC.GROUPS[name].params(0.0034)
         assert {k for k in p if p[k] != base[k]} == {"friction_pp"}
-    assert set(T.GROUPS["D5000_d600_fpw0.1"].orifices) <= set(T.GROUPS["D5000_d600"].orifices)
+    assert set(TC.GROUPS["D5000_d600_fpw0.1"].orifices) <= set(TC.GROUPS["D5000_d600"].orifices)
 
 
 def test_unknown_figure_is_a_clear_error():
-    with pytest.raises(T.ThesisError, match="unknown figure 'nope'; allowed: stiffness"):
-        T.figure_groups(["nope"])
+    with pytest.raises(TC.ThesisError, match="unknown figure 'nope'; allowed: stiffness"):
+        TC.figure_groups(["nope"])
     r = subprocess.run([sys.executable, "-m", "drivers.thesis", "plan", "nope"], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 2 and "unknown figure 'nope'" in r.stderr
 
 
 def test_feed_carries_every_case_and_leaves_the_recorded_cases_alone():
-    """The feed's placement and speed (drivers.thesis.feed_settings): the default random feed
+    """The feed's placement and speed (drivers.thesis_cases.feed_settings): the default random feed
     where its measured capacity holds eq. 1's flow rate at C = FEED_C, the lattice feed (at
     most FEED_SPEED_MAX) elsewhere; the choked 5 mm cases recorded before the option keep their
     parameters (no override: same hash)."""
     from tubeflow import params as P
-    for k, v in T.ADDED_AFTER_RECORDS.items():
-        assert P.resolve(T.PRESET, {})[k] == v              # the old behaviour is the default
-    for name, grp in T.GROUPS.items():
+    for k, v in TC.ADDED_AFTER_RECORDS.items():
+        assert P.resolve(TC.PRESET, {})[k] == v              # the old behaviour is the default
+    for name, grp in TC.GROUPS.items():
         for o in grp.orifices:
-            pl = T.plan_case(grp, o)
+            pl = TC.plan_case(grp, o)
             p = pl["params"]
-            assert p["reinsertion_velocity"] <= T.FEED_SPEED_MAX + 1e-12
+            assert p["reinsertion_velocity"] <= TC.FEED_SPEED_MAX + 1e-12
             d = p["particle_diameter"]
-            need = T.FEED_C * 0.6 * p["density"] * G ** 0.5 * (min(o, p["tube_diameter"]) - 1.5 * d) ** 2.5
-            cap = T.FEED_CAPACITY_PER_AREA[p["reinsertion_placement"]] * T.insertion_area(p) * \
-                p["reinsertion_velocity"] / T.FEED_SPEED
-            assert cap >= need or p["reinsertion_velocity"] == pytest.approx(T.FEED_SPEED_MAX), (name, o)
+            need = TC.FEED_C * 0.6 * p["density"] * G ** 0.5 * (min(o, p["tube_diameter"]) - 1.5 * d) ** 2.5
+            cap = TC.FEED_CAPACITY_PER_AREA[p["reinsertion_placement"]] * TC.insertion_area(p) * \
+                p["reinsertion_velocity"] / TC.FEED_SPEED
+            assert cap >= need or p["reinsertion_velocity"] == pytest.approx(TC.FEED_SPEED_MAX), (name, o)
             if p["reinsertion_placement"] == "random":
-                assert "reinsertion_placement" not in pl["explicit"] and p["reinsertion_velocity"] == T.FEED_SPEED
-    base = T.GROUPS["D5000_d600"]
-    assert [T.plan_case(base, o)["params"]["reinsertion_placement"] for o in base.orifices] == \
+                assert "reinsertion_placement" not in pl["explicit"] and p["reinsertion_velocity"] == TC.FEED_SPEED
+    base = TC.GROUPS["D5000_d600"]
+    assert [TC.plan_case(base, o)["params"]["reinsertion_placement"] for o in base.orifices] == \
         ["random"] * 4 + ["lattice"] * 4              # 2.4-3.4 mm recorded with the random feed
-    p34 = T.plan_case(base, 0.0034)["params"]
-    assert T.params_hash(p34) == T.params_hash({k: v for k, v in p34.items() if k != "reinsertion_placement"})
-    assert T.params_hash(dict(p34, reinsertion_placement="lattice")) != T.params_hash(p34)
+    p34 = TC.plan_case(base, 0.0034)["params"]
+    assert TC.params_hash(p34) == TC.params_hash({k: v for k, v in p34.items() if k != "reinsertion_placement"})
+    assert TC.params_hash(dict(p34, reinsertion_placement="lattice")) != TC.params_hash(p34)
 
 
 def test_orifices_option_runs_only_known_orifices():
@@ -141,7 +142,7 @@ def _record(group, Do, W, ci, d, D, phi=0.6, band=1.5, cpa=4e5, apc=3e-9, E=2e6,
 
 def _write(records_dir, recs):
     for r in recs:
-        path = T.record_path(str(records_dir), r["group"], r["orifice_diameter"])
+        path = TC.record_path(str(records_dir), r["group"], r["orifice_diameter"])
         os.makedirs(os.path.dirname(path), exist_ok=True)
         with open(path, "w") as fh:
             json.dump(r, fh)
@@ -154,7 +155,7 @@ def _planted_campaign(records_dir, C=0.6, k=1.5, rng=None):
     recs = []
     d = 0.0006
     for name in ("D5000_d600", "D7747_d600"):
-        g = T.GROUPS[name]
+        g = TC.GROUPS[name]
         D = g.overrides["tube_diameter"]
         for Do in g.orifices:
             W = _beverloo(min(Do, 0.8 * D), C, k, d)
@@ -163,7 +164,7 @@ def _planted_campaign(records_dir, C=0.6, k=1.5, rng=None):
             recs.append(_record(name, Do, W, 0.02 * W, d, D, phi=phi, band=1.2 + 200 * W, cpa=5e5 - 2e7 * W))
     for mu, Cmu in ((0.1, 0.8), (0.3, 0.7), (0.7, 0.5), (0.9, 0.4)):
         name = f"D5000_d600_fpw{mu:g}"
-        for Do in T.GROUPS[name].orifices:
+        for Do in TC.GROUPS[name].orifices:
             W = _beverloo(Do, Cmu, k, d) * (1 + 0.005 * rng.standard_normal())
             recs.append(_record(name, Do, W, 0.02 * W, d, 0.005))
     _write(records_dir, recs)
@@ -198,7 +199,7 @@ def test_planted_beverloo_is_recovered_and_judged(tmp_path):
 def test_a_planted_zero_trend_is_not_called(tmp_path):
     rng = np.random.default_rng(11)
     recs = []
-    g = T.GROUPS["D7747_d600"]
+    g = TC.GROUPS["D7747_d600"]
     for Do in g.orifices:
         W = _beverloo(Do, 0.6, 1.5, 0.0006) * (1 + 0.01 * rng.standard_normal())
         recs.append(_record("D7747_d600", Do, W, 0.02 * W, 0.0006, 0.007747,
@@ -220,7 +221,7 @@ def test_committed_figure_map_comes_from_its_records():
     assert set(fresh) == {r["id"] for r in stored["rows"]}
     for r in stored["rows"]:
         fig = r["command"].split()[-1]
-        assert r["command"] == f"./run_all.sh thesis {fig}" and fig in T.FIGURES
+        assert r["command"] == f"./run_all.sh thesis {fig}" and fig in TC.FIGURES
         f = fresh[r["id"]]
         assert f["verdict"] == r["verdict"], r["id"]
         for key in ("value", "ci95"):
@@ -241,12 +242,12 @@ def test_tiny_group_runs_records_and_resumes(tmp_path):
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     docs = out / "docs"
     recs = M.load_records(str(docs / "cases"))["D5000_d600_fpp0.3"]
-    assert [x["orifice_diameter"] for x in recs] == T.TINY_ORIFICES
+    assert [x["orifice_diameter"] for x in recs] == TC.TINY_ORIFICES
     for x in recs:
         assert x["status"] == "ok" and x["friction_pp"] == 0.3
         assert x["run"]["mass_flow_rate"] > 0 and x["run"]["mass_flow_rate_ci95"] > 0
         assert x["cost"]["cpu_seconds"] > 0 and x["cost"]["max_overlap_fraction"] < 0.05
-        assert x["params_hash"] == T.params_hash(T.plan_case(T.GROUPS["D5000_d600_fpp0.3"], x["orifice_diameter"],
+        assert x["params_hash"] == TC.params_hash(TC.plan_case(TC.GROUPS["D5000_d600_fpp0.3"], x["orifice_diameter"],
                                                              "tiny")["params"])
     assert (docs / "README.md").exists() and (docs / "results.json").exists()
     # a second run finds every record and runs nothing
@@ -398,11 +399,11 @@ def test_flow_rate_ratio_of_one_orifice_covers():
 
 def test_rows_from_a_partial_group_are_at_most_not_resolved():
     g = "D10922_d600"
-    done = T.GROUPS[g].orifices[-4:]
+    done = TC.GROUPS[g].orifices[-4:]
     recs = {g: [dict(group=g, orifice_diameter=o, status="ok", _file=f"{g}/o{o}.json",
                      run=dict(mass_flow_rate=1e-3)) for o in done],
             "D7747_d600": [dict(group="D7747_d600", orifice_diameter=o, status="ok", _file=f"D7747_d600/o{o}.json",
-                                run=dict(mass_flow_rate=1e-3)) for o in T.GROUPS["D7747_d600"].orifices]}
+                                run=dict(mass_flow_rate=1e-3)) for o in TC.GROUPS["D7747_d600"].orifices]}
     rows = [dict(id="a", verdict="reproduced", files=[f"{g}/o{done[0]}.json"], note="x"),
             dict(id="b", verdict="not reproduced", files=["D7747_d600/o0.0024.json"]),
             dict(id="c", verdict="not run")]
@@ -496,7 +497,7 @@ def test_particle_sizes_are_compared_at_a_common_flow_rate(tmp_path):
     rng = np.random.default_rng(3)
     recs = []
     for name, d, offset in (("D7747_d600", 0.0006, 0.0), ("D7747_d300", 0.0003, 5e4)):
-        for Do in T.GROUPS[name].orifices:
+        for Do in TC.GROUPS[name].orifices:
             W = _beverloo(Do, 0.6, 1.5, d) * (1 + 0.01 * rng.standard_normal())
             cpa = 5e6 + offset - 2e8 * W
             cpa *= 1 + 0.002 * rng.standard_normal()
@@ -516,7 +517,7 @@ def test_packing_by_particle_size_row_at_common_flow_rate(tmp_path):
     rng = np.random.default_rng(5)
     recs = []
     for name, d, phi0 in (("D7747_d600", 0.0006, 0.6 * 0.97), ("D7747_d300", 0.0003, 0.6)):
-        for Do in T.GROUPS[name].orifices:
+        for Do in TC.GROUPS[name].orifices:
             W = _beverloo(Do, 0.6, 1.5, d)
             phi = phi0 * (1 - 2.0 * W) * (1 + 0.001 * rng.standard_normal())
             recs.append(_record(name, Do, W * (1 + 0.01 * rng.standard_normal()), 0.02 * W, d, 0.007747, phi=phi))
@@ -533,7 +534,7 @@ def test_contact_area_and_inertial_number_trend_rows(tmp_path):
     def campaign(folder, slope_scale, seed):
         rng = np.random.default_rng(seed)
         recs = []
-        for Do in T.GROUPS["D7747_d600"].orifices:
+        for Do in TC.GROUPS["D7747_d600"].orifices:
             W = _beverloo(Do, 0.6, 1.5, 0.0006)
             r = _record("D7747_d600", Do, W * (1 + 0.01 * rng.standard_normal()), 0.02 * W, 0.0006, 0.007747)
             c = r["run"]["contacts"]
@@ -563,7 +564,7 @@ def test_wall_slip_row(tmp_path):
     for folder, ratio, want in (("slip", 0.4, "reproduced"), ("noslip", 0.0, "not resolved")):
         rng = np.random.default_rng(12)
         recs = []
-        for Do in T.GROUPS["D7747_d600"].orifices:
+        for Do in TC.GROUPS["D7747_d600"].orifices:
             W = _beverloo(Do, 0.6, 1.5, 0.0006)
             r = _record("D7747_d600", Do, W, 0.02 * W, 0.0006, 0.007747)
             r["run"]["velocity"] = dict(centre_velocity=0.03, slip_velocity=0.03 * (ratio + 0.05 * rng.standard_normal()))
@@ -639,7 +640,7 @@ def test_the_475_um_group_gets_its_own_rows(tmp_path):
     recs = []
     D = 0.007747
     for name, d, cpa_scale, apc_scale in (("D7747_d600", 0.0006, 1.0, 1.0), ("D7747_d475", 0.000475, 1.05, 1 / 1.232)):
-        for Do in T.GROUPS[name].orifices:
+        for Do in TC.GROUPS[name].orifices:
             W = _beverloo(min(Do, 0.8 * D), 0.6, 1.5, d) * (1 + 0.01 * rng.standard_normal())
             phi = 0.6 if Do <= 0.85 * D else 0.5
             cpa = cpa_scale * (5e6 - 2e8 * W) * (1 + 0.002 * rng.standard_normal())

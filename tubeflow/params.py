@@ -213,12 +213,12 @@ PRESETS: Dict[str, Dict[str, Any]] = {
         wall_segments=25, facets_per_circle=48, sample_interval=0.002, snapshot_interval=0.02,
         discharge_time_max=5.0, settle_time_max=2.0,
     ),
-    # The thesis' run cases at scaled cost (issue 11, drivers/thesis.py): Table 4.1's material
+    # The thesis' run cases at scaled cost (issue 11, drivers/thesis_cases.py): Table 4.1's material
     # (rolling friction 0.001) with E softened to 2 MPa (docs/study.md: the flow rate converged
     # at 2 MPa at D/d = 8; the campaign's 'stiffness' figure checks it at d = 600 um), the
     # study's recirculating short tube (L = 2 D under a 0.5 D head: the flow rate needs L >= 2 D).
     # Base: d = 600 um (the thesis' largest and cheapest size) in the 7.747 mm tube; the groups
-    # of drivers.thesis set d, D, L, the facets, the friction and the orifice, and each case's
+    # of drivers.thesis_cases set d, D, L, the facets, the friction and the orifice, and each case's
     # time budget (discharge_time_max, warm-up and window turnovers from the CPU-hour budget).
     # One turnover of warm-up, >= 2 turnovers of window where the budget allows, +-3 %.
     "thesis_scaled": dict(

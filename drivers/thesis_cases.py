@@ -1,0 +1,303 @@
+"""The thesis campaign's cases (issue 11): its groups (one filled state and its orifices each),
+the figures they serve, each case's parameters, time budget and cost estimate, and the store of
+the compact case records (``docs/thesis/cases/GROUP/orifice_X.json``, reused only for the same
+parameters). No YADE, no running: :mod:`drivers.thesis` runs the cases and writes the records,
+:mod:`drivers.thesis_map` reads them into the figure map; both import this module.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from dataclasses import dataclass
+from typing import Dict, List, Optional, Sequence
+
+from drivers import campaign
+from tubeflow import params as P
+from tubeflow.runfiles import orifice_run_name, write_json
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DOCS = os.path.join(ROOT, "docs", "thesis")
+PRESET = "thesis_scaled"
+#: particle-steps per CPU second of one job of the discharge scene on this machine (the study's
+#: reference runs, 864 particles, 2.17e5 beside other jobs on 2026-12-17): sets the time budgets
+SPEED_PARTICLE_STEPS = 2.0e5
+#: Table 4.1's Young's modulus: the thesis-faithful cost comparison
+THESIS_YOUNG_MODULUS = 75.8e9
+#: Beverloo estimate for planning only (C, k of the quick sweep): the expected flow rate of a case
+PLAN_C, PLAN_K = 0.6, 1.5
+SCALES = ("thesis", "tiny")
+#: the recirculating feed's capacity at reinsertion_velocity 0.3 m/s per unit area of the
+#: insertion zone (pi r_w², r_w = R cos(pi / n) - 0.55 d), measured in the 5 mm tube at d = 600 um
+#: (r_w = 2.158 mm): random placement saturated at D_o = 3.7 mm (W about 2.6 g/s: stopped
+#: 'feed_saturated'); lattice placement held the un-choked 4.7 mm case (W = 6.24 g/s, at most 8
+#: particles pending, runs/feedtest2 of 2026-12-18) -- a lower bound of its capacity
+FEED_CAPACITY_PER_AREA = {"random": 2.6e-3 / 1.463e-5, "lattice": 6.24e-3 / 1.463e-5}
+FEED_SPEED = 0.3           # m/s, the parameter's default
+#: largest re-insertion speed: at 0.6 m/s the rain's impacts reached 0.043 d of overlap (guard
+#: 0.05 d), at 1.0 m/s 0.059 d (stopped 'unstable_overlap'); at 0.45 m/s about 0.036 d
+FEED_SPEED_MAX = 0.45
+#: the flow rate the feed must carry, eq. 1 with this C (the largest measured in the 5 mm tube,
+#: the un-choked 4.7 mm case: 6.24 g/s) and k = 1.5 -- above the choked cases' C of 0.7-0.8
+FEED_C = 0.95
+#: pending re-insertions tolerated by the lattice-fed cases (the default 0.05 stops a run): the
+#: insertion zone sits 1.5 d above the bed's top at the opening, and the flowing bed dilates
+#: towards it; at D_o = 3.7 mm (W = 2.9 g/s, lattice feed) a 53-particle queue built up after
+#: 4.9 s although the feed held 6.2 g/s at 4.7 mm. A queue lowers the bed (15 % of the inventory:
+#: 0.4 D of a bed 2.5 D tall), which clears the zone again; the orifice flow does not depend on
+#: the head above ~1 D (eq. 1), and the record keeps the largest queue (``feed_max_pending``)
+FEED_PENDING_FRACTION = 0.15
+
+
+class ThesisError(ValueError):
+    """Bad input to the thesis driver (unknown figure or group, bad budget)."""
+
+
+def facets_for(tube_diameter: float, particle_diameter: float, max_sagitta: float = 0.035) -> int:
+    """Facets per circle so that a facet's flat lies at most ``max_sagitta`` d inside the circle:
+    R (1 - cos(pi / n)) <= max_sagitta d, rounded up to a multiple of 8. The study converged at
+    24 facets for D/d = 8 (sagitta 0.034 d) and not at 12 (0.136 d: wall stress -17 %); the
+    thesis' smaller particles need more facets for the same wall smoothness."""
+    R = 0.5 * tube_diameter
+    n = math.pi / math.acos(1.0 - max_sagitta * particle_diameter / R)
+    return int(8 * math.ceil(n / 8.0 - 1e-9))
+
+
+def orifice_set(tube_diameter: float, particle_diameter: float, n: int, lo_d: float = 4.0,
+                hi_fraction: float = 0.93) -> List[float]:
+    """``n`` orifices from D_o = lo_d d up to hi_fraction D (past un-choking: the thesis saw it at
+    D_o / D = 0.90 and 0.92), rounded to 0.1 mm."""
+    lo, hi = lo_d * particle_diameter, hi_fraction * tube_diameter
+    return [round((lo + (hi - lo) * k / (n - 1)) * 1e4) / 1e4 for k in range(n)]
+
+
+def short_tube(D: float, d: float) -> Dict[str, object]:
+    """The short recirculating tube of a flow-rate group: L = 2 D under a 0.5 D head."""
+    return dict(tube_diameter=D, tube_length=2.0 * D, reservoir_height=0.5 * D, particle_diameter=d,
+                facets_per_circle=facets_for(D, d))
+
+
+@dataclass
+class Group:
+    """One filled state (overrides on the ``thesis_scaled`` preset) and its orifices."""
+    name: str
+    label: str
+    overrides: Dict[str, object]
+    orifices: List[float]
+    case_cpu_hours: float = 1.0
+    long_tube: bool = False          # Janssen tube: warm-up by time (a turnover is longer than the run)
+    notes: str = ""
+
+    def params(self, orifice: float, scale: str = "thesis") -> Dict[str, object]:
+        """The case's parameters before its time budget (:func:`plan_case` adds that)."""
+        return P.resolve(PRESET, dict(self.overrides, **(TINY if scale == "tiny" else {}), orifice_diameters=[orifice]))
+
+
+#: the tiny scale of every group (tests): d = 1 mm in a 6 mm tube, seconds per case
+TINY = dict(particle_diameter=0.001, tube_diameter=0.006, tube_length=0.008, reservoir_height=0.003,
+            facets_per_circle=12, wall_segments=2, young_modulus=5e6, fill_rounds=2, settle_time_max=0.3,
+            warmup_turnovers=0.0, warmup_time=0.05, min_window_turnovers=0.0, min_discharge_time=0.1,
+            target_ci95_fraction=0.0, sample_interval=0.01, snapshot_interval=0.0, checkpoint_interval=0.0,
+            clog_time=0.15, rolling_friction_pp=0.0, rolling_friction_pw=0.0)
+TINY_ORIFICES = [0.0032, 0.0038, 0.0044]
+TINY_DISCHARGE_TIME = 0.25
+
+
+def _groups() -> Dict[str, Group]:
+    g: Dict[str, Group] = {}
+
+    def add(grp: Group) -> None:
+        g[grp.name] = grp
+
+    # Beverloo curves: three tubes at d = 600 um, three particle sizes in the 7.747 mm tube
+    for D, n in ((0.005, 8), (0.007747, 9), (0.010922, 10)):
+        add(Group(f"D{D * 1e6:.0f}_d600", f"D = {D * 1e3:g} mm, d = 600 um", short_tube(D, 0.0006),
+                  orifice_set(D, 0.0006, n)))
+    # the smaller particles cost (600/d)^4: within 1 CPU-h a d = 300 um case holds 0.17 s (less than
+    # the opening transient), so these two groups take 2 and 4 CPU-h per case (checkpointed every
+    # 0.25 s: a killed case resumes on the same machine) and d = 300 um six orifices
+    for d, n, hours in ((0.000475, 9, 2.0), (0.0003, 6, 4.0)):
+        add(Group(f"D7747_d{d * 1e6:.0f}", f"D = 7.747 mm, d = {d * 1e6:.0f} um", short_tube(0.007747, d),
+                  orifice_set(0.007747, d, n), case_cpu_hours=hours,
+                  notes=f"{hours:g} CPU-h per case: 1 CPU-h would hold too short a window"))
+    # friction sweeps at the cheapest system (d = 600 um in the 5 mm tube, D/d = 8.3): three
+    # choked orifices each, C with k held at the base group's free-fit k
+    base = short_tube(0.005, 0.0006)
+    # three of the base group's choked orifices (measured: the 5 mm tube un-chokes between 3.4 and
+    # 3.7 mm, W 1.52 -> 3.3 g/s; 2.4 mm flows intermittently, +-10 % after 6 s)
+    fr_orifices = [0.0027, 0.003, 0.0034]
+    for mu in (0.1, 0.3, 0.7, 0.9):
+        add(Group(f"D5000_d600_fpw{mu:g}", f"mu_pw = {mu:g} (mu_pp 0.8)", dict(base, friction_pw=mu), fr_orifices))
+    for mu in (0.3, 0.55):
+        add(Group(f"D5000_d600_fpp{mu:g}", f"mu_pp = {mu:g} (mu_pw 0.5)", dict(base, friction_pp=mu), fr_orifices))
+    # the stiffness check at this scale: 2 vs 20 MPa, one orifice, six fills each (three gave W
+    # +2.4 +- 7.4 %: the fill-to-fill sd of 3.2 % needs six for the +-5 % resolution)
+    for E in (2e6, 2e7):
+        for seed in (1, 2, 3, 4, 5, 6):
+            add(Group(f"D5000_d600_E{E:.0e}_s{seed}".replace("+0", ""), f"E = {E / 1e6:g} MPa, seed {seed}",
+                      dict(base, young_modulus=E, seed=seed), [0.0034]))
+    # the wall stress along the thesis' 75 mm tube (Janssen), d = 600 um, two flow rates
+    jan = dict(short_tube(0.007747, 0.0006), tube_length=0.075, wall_segments=25)
+    add(Group("D7747_d600_L75", "D = 7.747 mm, L = 75 mm, d = 600 um", jan, [0.0036, 0.0054], long_tube=True,
+              case_cpu_hours=2.0, notes="2 CPU-h per case (checkpointed every 0.25 s, so a killed case resumes): "
+                                        "1 CPU-h holds 0.37 s, too short a window after the 0.25 s warm-up"))
+    return g
+
+
+GROUPS: Dict[str, Group] = _groups()
+
+#: thesis figure -> the groups it needs (``./run_all.sh thesis FIGURE``)
+FIGURES: Dict[str, List[str]] = {
+    "stiffness": [n for n in GROUPS if "_E" in n],
+    "beverloo_tube_diameter": ["D5000_d600", "D7747_d600", "D10922_d600"],
+    "beverloo_particle_size": ["D7747_d600", "D7747_d475", "D7747_d300"],
+    "friction_pw": ["D5000_d600"] + [n for n in GROUPS if "_fpw" in n],
+    "friction_pp": ["D5000_d600"] + [n for n in GROUPS if "_fpp" in n],
+    "janssen": ["D7747_d600_L75"],
+    "profiles": ["D5000_d600", "D7747_d600", "D10922_d600"],
+    "contacts": ["D7747_d600", "D7747_d475", "D7747_d300"],
+}
+#: the order ``./run_all.sh thesis`` runs the figures in (cheapest first)
+FIGURE_ORDER = ("stiffness", "friction_pp", "friction_pw", "beverloo_tube_diameter", "profiles",
+                "beverloo_particle_size", "contacts", "janssen")
+
+
+def figure_groups(figures: Sequence[str]) -> List[str]:
+    """The groups of ``figures`` (in order, each once); raises ThesisError for an unknown figure."""
+    out: List[str] = []
+    for f in figures:
+        if f not in FIGURES:
+            raise ThesisError(f"unknown figure {f!r}; allowed: {', '.join(FIGURES)}")
+        out += [g for g in FIGURES[f] if g not in out]
+    return out
+
+
+# ---------------------------------------------------------------------------------- budgets
+def planned_flow_rate(p: Dict[str, object], orifice: float, C: float) -> float:
+    """Eq. 1 for planning: C 0.6 rho_p sqrt(g) (D_o - 1.5 d)^2.5 (D_o - k d at least d / 2)."""
+    d = p["particle_diameter"]
+    return C * 0.6 * p["density"] * math.sqrt(9.81) * max(orifice - PLAN_K * d, 0.5 * d) ** 2.5
+
+
+def insertion_area(p: Dict[str, object]) -> float:
+    """Cross-section pi r_w² of the feed's insertion zone, r_w = R cos(pi / n) - 0.55 d."""
+    r_w = 0.5 * p["tube_diameter"] * math.cos(math.pi / p["facets_per_circle"]) - 0.55 * p["particle_diameter"]
+    return math.pi * r_w ** 2
+
+
+def feed_settings(p: Dict[str, object], orifice: float) -> Dict[str, object]:
+    """The feed's placement and speed for a case: the default (random points, 0.3 m/s: no
+    override, so the records made before the option stay valid) while its capacity
+    :data:`FEED_CAPACITY_PER_AREA` x area holds the flow rate eq. 1 gives with C = FEED_C; else
+    the lattice placement, at a speed raised in proportion to the shortfall (capacity taken
+    proportional to the speed) up to FEED_SPEED_MAX. A case the feed still cannot carry stops
+    'feed_saturated' (the scene's check), it is not reported as a flow rate."""
+    w_need = planned_flow_rate(p, min(orifice, p["tube_diameter"]), FEED_C)
+    area = insertion_area(p)
+    if w_need <= FEED_CAPACITY_PER_AREA["random"] * area:
+        return {}
+    speed = FEED_SPEED * max(1.0, w_need / (FEED_CAPACITY_PER_AREA["lattice"] * area))
+    speed = min(FEED_SPEED_MAX, math.ceil(speed / 0.05 - 1e-9) * 0.05)
+    return dict(reinsertion_placement="lattice", reinsertion_velocity=round(speed, 3),
+                max_pending_fraction=FEED_PENDING_FRACTION)
+
+
+def plan_case(group: Group, orifice: float, scale: str = "thesis") -> Dict[str, object]:
+    """The case's parameters with its time budget, and its cost estimate.
+
+    Budget: t_max = case_cpu_hours * 3600 s * SPEED / (N / dt) simulated seconds. The expected
+    turnover T = M / W (inventory M = N m, W from Beverloo with C = 0.6, k = 1.5) sets the
+    warm-up (one turnover, at most 30 % of t_max) and the minimum window (two turnovers, at most
+    60 % of t_max); the long tube warms up for a fixed 0.25 s instead (its turnover is longer
+    than any affordable run; the opening's dilation front has crossed 75 mm by then).
+    """
+    p = group.params(orifice, scale)
+    est = campaign.particles_and_time_step(p)
+    n, dt = est["particles"], est["dt"]
+    d = p["particle_diameter"]
+    m = p["density"] * math.pi * d ** 3 / 6.0
+    w_plan = planned_flow_rate(p, orifice, PLAN_C)
+    turnover = n * m / w_plan
+    over = dict(feed_settings(p, orifice)) if scale != "tiny" else {}
+    if scale == "tiny":
+        over.update(discharge_time_max=TINY_DISCHARGE_TIME)
+        t_max = TINY_DISCHARGE_TIME
+    else:
+        t_max = group.case_cpu_hours * 3600.0 * SPEED_PARTICLE_STEPS * dt / n
+        t_max = float(min(t_max, 12.0))
+        if group.long_tube:
+            over.update(warmup_turnovers=0.0, warmup_time=0.25, min_window_turnovers=0.0, target_ci95_fraction=0.0,
+                        min_discharge_time=0.0)
+        else:
+            over.update(warmup_turnovers=round(min(1.0, 0.3 * t_max / turnover), 3),
+                        min_window_turnovers=round(min(2.0, 0.6 * t_max / turnover), 3))
+        over["discharge_time_max"] = round(t_max, 3)
+    explicit = dict(group.overrides, **(TINY if scale == "tiny" else {}), orifice_diameters=[orifice], **over)
+    params = P.resolve(PRESET, explicit)
+    # expected simulated time: the warm-up and the minimum window (the +-3 % target is usually met by
+    # then), at least min_discharge_time, at most the budget
+    if scale == "tiny" or group.long_tube:
+        t_expected = t_max
+    else:
+        t_expected = min(t_max, max(p["min_discharge_time"],
+                                    (over["warmup_turnovers"] + over["min_window_turnovers"]) * turnover))
+    cpu = n * (t_expected / dt) / SPEED_PARTICLE_STEPS
+    return dict(group=group.name, orifice_diameter=orifice, params=params, explicit=explicit,
+                particles=n, dt=dt, t_max=t_max, t_expected=t_expected, expected_turnover=turnover, cpu_seconds_estimate=cpu,
+                thesis_stiffness_cpu_seconds_estimate=cpu * math.sqrt(THESIS_YOUNG_MODULUS / p["young_modulus"]))
+
+
+#: parameters added after the first records, with the value that reproduces the code the records
+#: were made with: they enter the hash only when set to something else, so adding an option that
+#: a case does not use leaves its record valid (tests/test_thesis.py checks the values are the
+#: parameters' defaults)
+ADDED_AFTER_RECORDS: Dict[str, object] = {"reinsertion_placement": "random"}
+
+
+def params_hash(params: Dict[str, object]) -> str:
+    """Hash of every parameter of a case (those of :data:`ADDED_AFTER_RECORDS` only when set away
+    from their old behaviour): a stored record is reused only for exactly these."""
+    keyed = {k: v for k, v in params.items() if not (k in ADDED_AFTER_RECORDS and v == ADDED_AFTER_RECORDS[k])}
+    return hashlib.sha256(json.dumps(keyed, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+# ---------------------------------------------------------------------------------- records
+def record_path(records: str, group: str, orifice: float) -> str:
+    return os.path.join(records, group, orifice_run_name(orifice) + ".json")
+
+
+def load_record(records: Optional[str], plan: Dict[str, object]) -> Optional[Dict[str, object]]:
+    """The committed record of a case if it was made with the same parameters, else None."""
+    if not records:
+        return None
+    path = record_path(records, plan["group"], plan["orifice_diameter"])
+    if not os.path.exists(path):
+        return None
+    with open(path) as fh:
+        rec = json.load(fh)
+    return rec if rec.get("params_hash") == params_hash(plan["params"]) else None
+
+
+def save_record(records: str, rec: Dict[str, object]) -> str:
+    """Write one case record to its place under ``records`` (atomically)."""
+    path = record_path(records, rec["group"], rec["orifice_diameter"])
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    write_json(path, rec)
+    return path
+
+def plan_table(figures: Sequence[str], scale: str = "thesis", records: Optional[str] = DOCS + "/cases") -> List[Dict[str, object]]:
+    """One row per case of ``figures``: budget, estimate, and whether a record is stored."""
+    rows = []
+    for name in figure_groups(figures):
+        grp = GROUPS[name]
+        for o in (TINY_ORIFICES if scale == "tiny" else grp.orifices):
+            pl = plan_case(grp, o, scale)
+            rows.append(dict(group=name, orifice_diameter=o, particles=round(pl["particles"]), dt=pl["dt"],
+                             t_max=pl["t_max"], expected_turnover=pl["expected_turnover"],
+                             warmup_turnovers=pl["params"]["warmup_turnovers"],
+                             min_window_turnovers=pl["params"]["min_window_turnovers"],
+                             cpu_hours_estimate=pl["cpu_seconds_estimate"] / 3600,
+                             thesis_stiffness_cpu_hours_estimate=pl["thesis_stiffness_cpu_seconds_estimate"] / 3600,
+                             stored=load_record(records, pl) is not None))
+    return rows
