@@ -36,7 +36,7 @@ from drivers.thesis_cases import FIGURES, GROUPS, THESIS_YOUNG_MODULUS, plan_tab
 from tubeflow.flowrate import CI_DOF
 from tubeflow.hertz_theory import effective_modulus
 from tubeflow.runfiles import write_json
-from tubeflow.stats import one_way_pool, t975
+from tubeflow.stats import mean_ci95, one_way_pool, t975
 
 VERDICTS = ("reproduced", "not reproduced", "not resolved", "not run", "not comparable")
 
@@ -173,8 +173,8 @@ def run_means(recs: Sequence[Dict[str, object]], path: Sequence[str], only: Opti
     if n == 1:
         return dict(available=cis[0] is not None, value=vals[0], ci95=cis[0], n=1, files=files,
                     reason=None if cis[0] is not None else "one run, no interval")
-    return dict(available=True, value=float(np.mean(vals)), ci95=float(t975(n - 1) * np.std(vals, ddof=1) / math.sqrt(n)),
-                n=n, files=files, min=float(min(vals)), max=float(max(vals)))
+    m = mean_ci95(vals)
+    return dict(available=True, value=m["mean"], ci95=m["ci95"], n=n, files=files, min=float(min(vals)), max=float(max(vals)))
 
 
 def _points(recs: Sequence[Dict[str, object]], y_path: Sequence[str], x_path: Sequence[str],
@@ -664,7 +664,8 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     q = "wall slip: velocity at the wall over the centre velocity, mean of the choked runs, D = 7.747 mm"
     if len(slips) >= 2:
         v = np.array([a for a, _ in slips])
-        mean, half = float(v.mean()), float(t975(v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
+        m = mean_ci95(v)   # over the orifices of one fill: a plain t interval (coverage: tests/test_thesis.py)
+        mean, half = m["mean"], m["ci95"]
         row("wall_slip", "profiles", q, "slip at the wall (> 0)", value=mean, ci95=half, files=[f for _, f in slips],
             **sign_verdict(mean, half, +1), note=f"{v.size} runs, {v.min():.2f}-{v.max():.2f}; interval from their scatter")
     else:

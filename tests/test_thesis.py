@@ -266,10 +266,11 @@ def _recs_with(values, path=("packing_fraction",)):
     return out
 
 
-@pytest.mark.parametrize("n", [3, 5])
+@pytest.mark.parametrize("n", [3, 5, 8])
 def test_run_mean_interval_covers_the_planted_mean(n):
-    """The mean over runs (t_{0.975, n-1} s / sqrt(n)) and the difference of two such means
-    (half-widths combined in quadrature): coverage on planted normal runs with a known answer."""
+    """The mean over runs (t_{0.975, n-1} s / sqrt(n), tubeflow.stats.mean_ci95, also the wall
+    slip's interval over 8 runs) and the difference of two such means (half-widths combined in
+    quadrature): coverage on planted normal runs with a known answer."""
     rng = np.random.default_rng(7 + n)
     reps, hit, hit_d = 1000, 0, 0
     for _ in range(reps):
