@@ -730,7 +730,9 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         _size_row(row, f"contact_area_vs_d{sfx}", f"total contact area per wall area, d = 600 minus {um} um",
                   "less for larger particles (< 0)", recs, groups, plans, ("contacts", "contact_area_fraction"),
                   lambda a, b: difference_ci95(a["value"], a["ci95"], b["value"], b["ci95"]),
-                  lambda v, h: sign_verdict(v, h, -1), small=small)
+                  lambda v, h: sign_verdict(v, h, -1), small=small,
+                  note=lambda a, b: "; Hertz at one wall stress and a similar packing expects no difference "
+                                    "(contacts per area ~ d^-2, force per contact ~ d^2, area ~ (F d)^(2/3) ~ d^2)")
     for x in ("D7747_d300", "D7747_d475", "D7747_d600"):
         thesis = area_thesis[x]
         m = run_means(recs.get(x, []), ("contacts", "area_per_contact"))
@@ -765,7 +767,9 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         _size_row(row, f"area_ratio{sfx}", f"area per contact, d = 600 / {um} um (the stiffness cancels)",
                   f"{r_th:.3g} (2.01e-8 / {area_thesis[small]:.3g})", recs, groups, plans, ("contacts", "area_per_contact"),
                   lambda a, b: ratio_ci95(a["value"], a["ci95"], b["value"], b["ci95"]),
-                  lambda v, h, r_th=r_th: value_verdict(v, h, r_th, 0.005), small=small)
+                  lambda v, h, r_th=r_th: value_verdict(v, h, r_th, 0.005), small=small,
+                  note=lambda a, b, um=um: f"; Hertz at one wall stress and a similar packing: (600 / {um})^2 = "
+                                           f"{(600.0 / um) ** 2:.3g} (force per contact ~ d^2, area ~ (F d)^(2/3))")
     # --- Janssen ---------------------------------------------------------------------------
     g = "D7747_d600_L75"
     # the thesis: the wall stress "saturates to a constant value at ~0.03 m from the tube inlet":
