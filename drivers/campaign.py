@@ -168,7 +168,7 @@ def expected_stop_time(p: Dict[str, object], t: float, n_out: int, n_present: in
     (warmup_turnovers + min_window_turnovers) x the inventory at the crossing rate seen so far
     (n_out / t); and the time the half-width, shrinking like 1 / sqrt(time), reaches the rule's
     internal target kappa f W (kappa = StoppingRule.factor(dof), 0.81-0.86)."""
-    from tubeflow.flowrate import StoppingRule
+    from tubeflow.flowrate import CI_DOF, StoppingRule
     t_max = float(p["discharge_time_max"])
     f = float(p.get("target_ci95_fraction") or 0.0)
     if f <= 0 or t <= 0:
@@ -177,7 +177,7 @@ def expected_stop_time(p: Dict[str, object], t: float, n_out: int, n_present: in
     t_cross = t * need / n_out if n_out > 0 else (t_max if need > 0 else t)
     t_ci = t_max
     if w and ci:
-        kappa = StoppingRule(f).factor(int(dof) if dof else 19)
+        kappa = StoppingRule(f).factor(int(dof) if dof else CI_DOF)
         t_ci = t * (ci / (kappa * f * w)) ** 2
     return min(t_max, max(t, float(p.get("min_discharge_time") or 0.0), t_cross, t_ci))
 

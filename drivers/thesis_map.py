@@ -33,6 +33,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from drivers.thesis_cases import FIGURES, GROUPS, THESIS_YOUNG_MODULUS, plan_table
+from postproc.beverloo import beverloo_mass_flow_rate
 from tubeflow.flowrate import CI_DOF
 from tubeflow.hertz_theory import effective_modulus
 from tubeflow.runfiles import write_json
@@ -645,7 +646,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     for g, fig, sfx in (("D7747_d600", "profiles", ""), ("D7747_d475", "beverloo_particle_size", "_D7747_d475"),
                         ("D7747_d300", "beverloo_particle_size", "_D7747_d300")):
         lab = GROUPS[g].label
-        choked = groups.get(g, {}).get("beverloo", {}).get("included_orifices")
+        choked = _choked(groups, g)
         m = run_means(recs.get(g, []), ("packing_fraction",), only=choked)
         _mean_row(row, f"phi_mean{sfx}", fig, f"mean tube packing fraction of the choked runs, {lab}",
                   "0.60", m, lambda v, h: value_verdict(v, h, 0.60, 0.005), [g], plans)
@@ -656,7 +657,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         _trend_row(row, f"band_vs_W{sfx}", fig, f"slope of the shear band thickness with the flow rate, {lab}",
                    "widens (> 0)", t, +1, [g], plans, unit="d s/kg")
     g = "D7747_d600"
-    choked = groups.get(g, {}).get("beverloo", {}).get("included_orifices")
+    choked = _choked(groups, g)
     # "plug core + shear band ...; slip at the wall": the velocity extrapolated to the wall
     # (postproc.velocity: slip_velocity) over the centre velocity, per choked run
     centre, slip, _ci, slip_files = _points(recs.get(g, []), ("velocity", "slip_velocity"), ("velocity", "centre_velocity"), choked)
@@ -683,7 +684,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                           f"orifices) is not in the fit: the slope's interval covers mu_eff's noise only; independent errors in I "
                           f"attenuate the slope towards zero, so they cannot make a rise")
     bands = {x: run_means(recs.get(x, []), ("shear_band_thickness_d",),
-                          only=groups.get(x, {}).get("beverloo", {}).get("included_orifices")) for x in ("D5000_d600", "D10922_d600")}
+                          only=_choked(groups, x)) for x in ("D5000_d600", "D10922_d600")}
     if all(b.get("available") and b.get("ci95") is not None for b in bands.values()):
         a, b = bands["D5000_d600"], bands["D10922_d600"]
         d, h = difference_ci95(a["value"], a["ci95"], b["value"], b["ci95"])
@@ -719,8 +720,9 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     # "increased almost linearly from 1.10E-08 m2 to 2.01E-08 m2 for particle diameters varying
     # from 300microns to 600microns": read at 475 um on that line
     area_thesis = {"D7747_d300": 1.10e-8, "D7747_d600": 2.01e-8}
-    area_thesis["D7747_d475"] = 1.10e-8 + (2.01e-8 - 1.10e-8) * (475.0 - 300.0) / (600.0 - 300.0)
-    for small, um, sfx in (("D7747_d300", 300, ""), ("D7747_d475", 475, "_475")):
+    area_thesis["D7747_d475"] = 1.10e-8 + (2.01e-8 - 1.10e-8) * (_um("D7747_d475") - 300.0) / (600.0 - 300.0)
+    sizes = [(small, _um(small), "" if small == "D7747_d300" else f"_{_um(small)}") for small in ("D7747_d300", "D7747_d475")]
+    for small, um, sfx in sizes:
         _size_row(row, f"contacts_vs_d{sfx}", f"wall contacts per area, d = 600 minus {um} um (m^-2)",
                   "fewer for larger particles (< 0)", recs, groups, plans, ("contacts", "contacts_per_area"),
                   lambda a, b: difference_ci95(a["value"], a["ci95"], b["value"], b["ci95"]),
@@ -762,7 +764,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
               lambda v, h: sign_verdict(v, h, -1),
               lambda a, b: f"; phi {a['value']:.3f} +- {a['ci95']:.3f} (600 um), {b['value']:.3f} +- {b['ci95']:.3f} (475 um)",
               small="D7747_d475")
-    for small, um, sfx in (("D7747_d300", 300, ""), ("D7747_d475", 475, "_475")):
+    for small, um, sfx in sizes:
         r_th = area_thesis["D7747_d600"] / area_thesis[small]
         _size_row(row, f"area_ratio{sfx}", f"area per contact, d = 600 / {um} um (the stiffness cancels)",
                   f"{r_th:.3g} (2.01e-8 / {area_thesis[small]:.3g})", recs, groups, plans, ("contacts", "area_per_contact"),
@@ -920,6 +922,16 @@ def mark_partial_groups(rows: List[Dict[str, object]], recs: Dict[str, List[Dict
             r.pop("difference", None)
 
 
+def _choked(groups: Dict[str, Dict[str, object]], name: str) -> Optional[List[float]]:
+    """The orifices of group ``name`` that its Beverloo analysis counts as choked (None: no fit)."""
+    return groups.get(name, {}).get("beverloo", {}).get("included_orifices")
+
+
+def _um(name: str) -> int:
+    """A group's particle diameter in um."""
+    return int(round(GROUPS[name].overrides["particle_diameter"] * 1e6))
+
+
 def _minus_one(pair):
     return pair[0] - 1.0, pair[1]
 
@@ -929,14 +941,13 @@ def _size_row(row, rid, q, thesis_text, recs, groups, plans, y_path, combine, ju
     tube at one flow rate (:func:`at_common_flow_rate` over each group's choked runs):
     ``combine(a, b)`` gives the value and its half-width from the two groups' y(W0) (a: 600 um,
     b: ``small``), ``judge(value, half)`` the verdict, ``note(a, b)`` extra words."""
-    choked = lambda x: groups.get(x, {}).get("beverloo", {}).get("included_orifices")
     c = at_common_flow_rate(recs.get("D7747_d600", []), recs.get(small, []), y_path,
-                            choked("D7747_d600"), choked(small))
+                            _choked(groups, "D7747_d600"), _choked(groups, small))
     if not c.get("available"):
         return row(rid, "contacts", q, thesis_text, verdict="not run", note=_missing_note([small, "D7747_d600"], plans))
     a, b = c["a"], c["b"]
     value, half = combine(a, b)
-    um = f"{GROUPS[small].overrides['particle_diameter'] * 1e6:.0f}"
+    um = _um(small)
     r = row(rid, "contacts", q, thesis_text, value=value, ci95=half, files=c["files"], **judge(value, half),
             note=f"at W = {c['flow_rate'] * 1e3:.3g} g/s from each group's line in W (choked runs: {a['n']} at 600 um, "
                  f"{b['n']} at {um} um)" + (note(a, b) if note else ""))
@@ -1138,7 +1149,7 @@ def figure_beverloo(result: Dict[str, object], path: str, groups: Sequence[str],
         if rho_b and d:
             lo, hi, _ = thesis_drawn.get(d, (math.inf, 0.0, 0.0))
             thesis_drawn[d] = (min(lo, x.min()), max(hi, x.max()), rho_b / (b.get("packing_fraction") or 0.6))
-            scale = rho_b * math.sqrt(9.81) * np.clip(x - 1.5 * d, 1e-12, None) ** 2.5
+            scale = beverloo_mass_flow_rate(x, 1.0, 1.5, rho_b, d)      # eq. 1 with C = 1: W / scale = C
             ax2.errorbar(x[inc] / d, y[inc] / scale[inc], yerr=h[inc] / scale[inc], fmt="o", ms=4, capsize=2, color=colour,
                          label=f"{GROUPS[name].label}: C(k = 1.5) = {b['C_k_fixed']:.3g} +- {b['C_k_fixed_ci95']:.2g}"
                          if b.get("C_k_fixed") is not None else GROUPS[name].label)
@@ -1149,7 +1160,7 @@ def figure_beverloo(result: Dict[str, object], path: str, groups: Sequence[str],
     for d, (lo, hi, rho_p) in thesis_drawn.items():
         # the thesis' curve (C = 0.75, k = 1.5) at phi = 0.6 of the same particles
         xs = np.linspace(max(2.0 * d, 0.95 * lo), 1.02 * hi, 80)
-        ax.plot(xs * 1e3, 0.75 * 0.6 * rho_p * math.sqrt(9.81) * (xs - 1.5 * d) ** 2.5 * 1e3, "--", color="0.5", lw=1,
+        ax.plot(xs * 1e3, beverloo_mass_flow_rate(xs, 0.75, 1.5, 0.6 * rho_p, d) * 1e3, "--", color="0.5", lw=1,
                 label=f"thesis: C = 0.75, k = 1.5, phi 0.6 (d = {d * 1e6:.0f} um)")
     ax.set_xlabel("orifice diameter D_o (mm)")
     ax.set_ylabel("mass flow rate W (g/s)")
