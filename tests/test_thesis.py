@@ -661,7 +661,9 @@ def test_the_475_um_group_gets_its_own_rows(tmp_path):
     assert c["value"] < 0 and c["verdict"] == "reproduced" and "475 um" in c["note"], c
     ratio = rows["area_ratio_475"]
     assert abs(ratio["value"] - 1.232) <= ratio["ci95"] + 0.005 and ratio["verdict"] == "reproduced", ratio
-    assert rows["contact_area_vs_d_475"]["verdict"] in ("reproduced", "not reproduced", "not resolved")
+    # total area planted 1.05 / 1.232 = 0.852 x at 475 um: 600 minus 475 > 0, against the thesis' sign
+    ca = rows["contact_area_vs_d_475"]
+    assert ca["value"] > ca["ci95"] and ca["verdict"] == "not reproduced", ca
     # profiles of the 475 um runs (planted: a constant 1.5 d band, phi 0.6 when choked)
     assert rows["band_width_D7747_d475"]["verdict"] == "reproduced", rows["band_width_D7747_d475"]
     assert rows["band_vs_W_D7747_d475"]["verdict"] == "not resolved", rows["band_vs_W_D7747_d475"]
