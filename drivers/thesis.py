@@ -3,7 +3,7 @@ thesis figure one command, compact results committed under ``docs/thesis/``.
 
     /usr/bin/python3 -m drivers.thesis run [FIGURE ...] [--jobs 2] [--out runs/thesis]
                                            [--docs docs/thesis] [--scale thesis|tiny] [--groups G,...]
-                                           [--orifices MM,...]
+                                           [--orifices MM,...] [--carry campaigns/carry]
     /usr/bin/python3 -m drivers.thesis plan [FIGURE ...]     (cases, budgets, cost estimates; runs nothing)
     /usr/bin/python3 -m drivers.thesis map                   (the figure map from the stored records only)
     /usr/bin/python3 -m drivers.thesis records [FIGURE ...]  (rewrite the records of finished run folders)
@@ -39,7 +39,7 @@ from typing import Dict, List, Optional, Sequence
 
 os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")   # as drivers.campaign: SWMR readers need no locks
 
-from drivers import campaign  # noqa: E402
+from drivers import campaign, carry  # noqa: E402
 from tubeflow import params as P  # noqa: E402
 from tubeflow.provenance import git_commit  # noqa: E402
 from tubeflow.runfiles import orifice_run_name  # noqa: E402
@@ -191,10 +191,12 @@ def write_group_table(plans: List[Dict[str, object]], out: str, path: str) -> No
 
 def run(figures: Sequence[str], out_root: str, jobs: int = 2, records: Optional[str] = DOCS + "/cases",
         scale: str = "thesis", only_groups: Optional[Sequence[str]] = None,
-        only_orifices: Optional[Sequence[float]] = None) -> int:
+        only_orifices: Optional[Sequence[float]] = None, carry_root: Optional[str] = None) -> int:
     """Run the groups of ``figures`` (skipping cases with a stored record), record every finished
     case; ``only_orifices`` (m) restricts every group to those of its orifices (each must belong
-    to at least one of the groups). Returns 0 when every case has a record, 1 otherwise."""
+    to at least one of the groups); the state carried in ``carry_root`` (:mod:`drivers.carry`)
+    for the cases to run is unpacked first (thesis scale only: the carried state is the campaign's).
+    Returns 0 when every case has a record, 1 otherwise."""
     names = figure_groups(figures)
     if only_groups:
         unknown = [g for g in only_groups if g not in GROUPS]
@@ -223,6 +225,11 @@ def run(figures: Sequence[str], out_root: str, jobs: int = 2, records: Optional[
             print(f"[thesis] {name}: every case has a stored record", flush=True)
             continue
         os.makedirs(out, exist_ok=True)
+        if carry_root and scale == "thesis" and os.path.isdir(carry_root):
+            # a fresh machine: the fill and checkpoints an earlier machine packed (drivers.carry)
+            wanted = {name: [orifice_run_name(pl["orifice_diameter"]) for pl in todo]}
+            for line in carry.unpack(carry_root, out_root, only=wanted):
+                print(f"[thesis] carry: {line}", flush=True)
         table = os.path.join(out, "cases.table")
         write_group_table(todo, out, table)
         est = sum(pl["cpu_seconds_estimate"] for pl in todo)
@@ -291,6 +298,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--groups", default="", help="comma-separated groups to run or re-record (default: the figures' groups)")
     ap.add_argument("--orifices", default="", help="comma-separated orifice diameters in mm: run only these "
                     "of each group (default: all)")
+    ap.add_argument("--carry", default=carry.CARRY, help="state carried from another machine (drivers.carry), "
+                    "unpacked before the cases run ('' for none; never at --scale tiny)")
     args = ap.parse_args(argv)
     figures = args.figures or list(FIGURE_ORDER)
     if args.docs is None:
@@ -322,7 +331,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                               [g for g in args.groups.split(",") if g] or None, orifices or None)
         if args.command == "run":
             status = run(figures, args.out, args.jobs, records, args.scale,
-                         [g for g in args.groups.split(",") if g] or None, orifices or None)
+                         [g for g in args.groups.split(",") if g] or None, orifices or None,
+                         carry_root=(args.carry or None) if args.scale == "thesis" else None)
         write_map(records, args.docs, scale=args.scale)
         return status
     except ThesisError as exc:

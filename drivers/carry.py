@@ -1,0 +1,259 @@
+"""Carry a long campaign's resumable state across fresh machines, in the repository.
+
+A thesis group at d = 300 um costs a 45-60 min fill and about 2 CPU-h per case, so on a fresh
+two-core machine whose session lasts three hours neither a fill plus a case, nor a case begun
+late, can finish before the session ends, and a killed case's checkpoint lives in ``runs/``, which
+the next (fresh) machine does not have. ``pack`` copies what a campaign needs to resume into a
+committed folder (default ``campaigns/carry/``); ``unpack`` puts it back under a run root:
+
+* each group's filled state (``fill/filled.yade.gz``, ``fill_meta.json``, ``summary.json``);
+* each unfinished case's last checkpoint: ``checkpoint.json``, the state it names, and its
+  ``samples.h5`` cut to the checkpoint's table lengths (:func:`tubeflow.h5io.copy_for_resume`,
+  gzip, read in SWMR mode, so a case still running yields a consistent copy).
+
+A case whose record is stored (``docs/thesis/cases/GROUP/orifice_X.json``) is dropped from the
+carry folder, and so is a group's fill once no carried case and no missing record needs it.
+``unpack`` never replaces newer state: a run folder whose own checkpoint is at a later simulated
+time, or a finished one, is left alone; a fill is copied only where none is present.
+
+    /usr/bin/python3 -m drivers.carry pack   --out runs/thesisB [--carry campaigns/carry]
+    /usr/bin/python3 -m drivers.carry unpack --out runs/thesisB [--carry campaigns/carry]
+    /usr/bin/python3 -m drivers.carry list   [--carry campaigns/carry]
+
+``drivers.thesis run`` unpacks the carried state of the cases it is about to run by itself, so
+on a fresh machine the campaign command resumes where the last machine's ``pack`` left it.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+from typing import Dict, List, Optional, Sequence
+
+os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
+
+from drivers.campaign import checkpoint_problem  # noqa: E402
+from drivers.thesis_cases import DOCS, GROUPS  # noqa: E402
+from tubeflow import h5io  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CARRY = os.path.join(ROOT, "campaigns", "carry")
+FILL_FILES = ("filled.yade.gz", "fill_meta.json", "summary.json")
+#: largest file carried (git keeps every version): a d = 300 um state is a few MB
+MAX_FILE_BYTES = 50 * 2 ** 20
+
+
+class CarryError(Exception):
+    """Bad input to pack / unpack (missing folder, a file too large to commit)."""
+
+
+def _checkpoint(run_dir: str) -> Optional[Dict[str, object]]:
+    path = os.path.join(run_dir, "checkpoint.json")
+    if not os.path.isfile(path):
+        return None
+    with open(path) as fh:
+        return json.load(fh)
+
+
+def _copy(src: str, dst: str) -> None:
+    """Copy one file atomically (to ``dst.tmp``, then rename)."""
+    if os.path.getsize(src) > MAX_FILE_BYTES:
+        raise CarryError(f"{src}: {os.path.getsize(src) / 2 ** 20:.1f} MB, above the carry limit "
+                         f"{MAX_FILE_BYTES / 2 ** 20:.0f} MB")
+    os.makedirs(os.path.dirname(dst), exist_ok=True)
+    shutil.copyfile(src, dst + ".tmp")
+    os.replace(dst + ".tmp", dst)
+
+
+def _record_exists(records: Optional[str], group: str, case: str) -> bool:
+    return bool(records) and os.path.isfile(os.path.join(records, group, case + ".json"))
+
+
+def _groups_under(root: str) -> List[str]:
+    return sorted(g for g in os.listdir(root) if os.path.isdir(os.path.join(root, g))) if os.path.isdir(root) else []
+
+
+def _cases_under(group_dir: str) -> List[str]:
+    return sorted(c for c in os.listdir(group_dir)
+                  if c.startswith("orifice_") and os.path.isdir(os.path.join(group_dir, c)))
+
+
+def pack(out_root: str, carry_root: str = CARRY, records: Optional[str] = DOCS + "/cases") -> List[str]:
+    """Copy the resumable state under ``out_root`` into ``carry_root``; drop carried cases that
+    have a record, and fills nothing needs any more. Returns one line per action."""
+    if not os.path.isdir(out_root):
+        raise CarryError(f"--out {out_root!r}: no such folder")
+    done: List[str] = []
+    for group in _groups_under(out_root):
+        gdir, cdir = os.path.join(out_root, group), os.path.join(carry_root, group)
+        fill = os.path.join(gdir, "fill")
+        if all(os.path.isfile(os.path.join(fill, f)) for f in FILL_FILES[:2]):
+            for f in FILL_FILES:
+                src, dst = os.path.join(fill, f), os.path.join(cdir, "fill", f)
+                if os.path.isfile(src) and not (os.path.isfile(dst) and _same(src, dst)):
+                    _copy(src, dst)
+                    done.append(f"{group}/fill/{f}: carried")
+        for case in _cases_under(gdir):
+            run_dir, dst = os.path.join(gdir, case), os.path.join(cdir, case)
+            if os.path.isfile(os.path.join(run_dir, "summary.json")) or _record_exists(records, group, case):
+                continue
+            if checkpoint_problem(run_dir) is not None:
+                continue
+            old = _checkpoint(dst)
+            for attempt in range(3):      # a running case may replace its checkpoint meanwhile: retry
+                ck = _checkpoint(run_dir)
+                if old is not None and old.get("state_file") == ck["state_file"]:
+                    break                                   # this checkpoint is carried already
+                try:
+                    _pack_case(run_dir, dst, ck)
+                except FileNotFoundError:
+                    if attempt == 2:
+                        raise
+                    continue
+                done.append(f"{group}/{case}: checkpoint at t = {_time(ck)} carried")
+                break
+    done += prune(carry_root, records)
+    return done
+
+
+def _pack_case(run_dir: str, dst: str, ck: Dict[str, object]) -> None:
+    """Copy one case's checkpoint pair and its cut sample file into ``dst`` (via ``dst.packing``)."""
+    tmp = dst + ".packing"
+    shutil.rmtree(tmp, ignore_errors=True)
+    os.makedirs(tmp)
+    try:
+        _copy(os.path.join(run_dir, ck["state_file"]), os.path.join(tmp, ck["state_file"]))
+        h5io.copy_for_resume(os.path.join(run_dir, "samples.h5"), os.path.join(tmp, "samples.h5"),
+                             ck["table_lengths"])
+        if os.path.getsize(os.path.join(tmp, "samples.h5")) > MAX_FILE_BYTES:
+            raise CarryError(f"{run_dir}/samples.h5: its compact copy is above the carry limit "
+                             f"{MAX_FILE_BYTES / 2 ** 20:.0f} MB")
+        with open(os.path.join(tmp, "checkpoint.json"), "w") as fh:
+            json.dump(ck, fh, indent=1, sort_keys=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    shutil.rmtree(dst, ignore_errors=True)
+    os.replace(tmp, dst)
+
+
+def _time(ck: Dict[str, object]) -> str:
+    t = ck.get("time", ck.get("t"))
+    return f"{float(t):.3f} s" if t is not None else "?"
+
+
+def _same(a: str, b: str) -> bool:
+    if os.path.getsize(a) != os.path.getsize(b):
+        return False
+    with open(a, "rb") as fa, open(b, "rb") as fb:
+        while True:
+            x, y = fa.read(1 << 20), fb.read(1 << 20)
+            if x != y:
+                return False
+            if not x:
+                return True
+
+
+def prune(carry_root: str, records: Optional[str]) -> List[str]:
+    """Drop carried cases that have a record, and a group's fill when every orifice of the group
+    has a record (a fill is still needed while any orifice of its group lacks one)."""
+    done = []
+    for group in _groups_under(carry_root):
+        cdir = os.path.join(carry_root, group)
+        for case in _cases_under(cdir):
+            if _record_exists(records, group, case):
+                shutil.rmtree(os.path.join(cdir, case))
+                done.append(f"{group}/{case}: has a record, dropped from the carry")
+        grp = GROUPS.get(group)
+        if grp is not None and all(_record_exists(records, group, _case_name(o)) for o in grp.orifices):
+            shutil.rmtree(cdir)
+            done.append(f"{group}: every case has a record, fill dropped from the carry")
+    return done
+
+
+def _case_name(orifice: float) -> str:
+    from tubeflow.runfiles import orifice_run_name
+    return orifice_run_name(orifice)
+
+
+def unpack(carry_root: str, out_root: str, only: Optional[Dict[str, Sequence[str]]] = None) -> List[str]:
+    """Put the carried state under ``out_root`` where nothing newer is there; ``only`` (group ->
+    case folder names) restricts it to those groups and cases (a driver unpacks what it runs)."""
+    if not os.path.isdir(carry_root):
+        raise CarryError(f"--carry {carry_root!r}: no such folder")
+    done: List[str] = []
+    for group in _groups_under(carry_root):
+        if only is not None and group not in only:
+            continue
+        cdir, gdir = os.path.join(carry_root, group), os.path.join(out_root, group)
+        src_fill, dst_fill = os.path.join(cdir, "fill"), os.path.join(gdir, "fill")
+        if os.path.isdir(src_fill):
+            if os.path.isfile(os.path.join(dst_fill, "filled.yade.gz")):
+                done.append(f"{group}/fill: present, left alone")
+            else:
+                for f in FILL_FILES:
+                    if os.path.isfile(os.path.join(src_fill, f)):
+                        _copy(os.path.join(src_fill, f), os.path.join(dst_fill, f))
+                done.append(f"{group}/fill: restored")
+        for case in _cases_under(cdir):
+            if only is not None and case not in only[group]:
+                continue
+            src, dst = os.path.join(cdir, case), os.path.join(gdir, case)
+            ck = _checkpoint(src)
+            if ck is None:
+                continue
+            if os.path.isfile(os.path.join(dst, "summary.json")):
+                done.append(f"{group}/{case}: finished here, left alone")
+                continue
+            here = _checkpoint(dst) if checkpoint_problem(dst) is None else None
+            if here is not None and float(here.get("time", 0.0)) >= float(ck.get("time", 0.0)):
+                done.append(f"{group}/{case}: a checkpoint at t = {_time(here)} is here, left alone")
+                continue
+            os.makedirs(dst, exist_ok=True)
+            for name in os.listdir(dst):          # an older or torn pair: the carried one replaces it
+                if name == "checkpoint.json" or (name.startswith("checkpoint") and name.endswith(".yade.gz")):
+                    os.remove(os.path.join(dst, name))
+            _copy(os.path.join(src, ck["state_file"]), os.path.join(dst, ck["state_file"]))
+            _copy(os.path.join(src, "samples.h5"), os.path.join(dst, "samples.h5"))
+            _copy(os.path.join(src, "checkpoint.json"), os.path.join(dst, "checkpoint.json"))
+            done.append(f"{group}/{case}: checkpoint at t = {_time(ck)} restored")
+    return done
+
+
+def listing(carry_root: str) -> List[str]:
+    rows = []
+    for group in _groups_under(carry_root):
+        cdir = os.path.join(carry_root, group)
+        size = sum(os.path.getsize(os.path.join(dp, f)) for dp, _, fs in os.walk(cdir) for f in fs)
+        cases = [f"{c} (t = {_time(_checkpoint(os.path.join(cdir, c)) or {})})" for c in _cases_under(cdir)]
+        rows.append(f"{group}: {'fill, ' if os.path.isdir(os.path.join(cdir, 'fill')) else ''}"
+                    f"{', '.join(cases) or 'no cases'}; {size / 2 ** 20:.1f} MB")
+    return rows
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="python3 -m drivers.carry", description=__doc__.splitlines()[0])
+    ap.add_argument("command", choices=("pack", "unpack", "list"))
+    ap.add_argument("--out", default=os.path.join(ROOT, "runs", "thesis"), help="the run root (drivers.thesis --out)")
+    ap.add_argument("--carry", default=CARRY, help="the committed carry folder")
+    ap.add_argument("--records", default=DOCS + "/cases", help="the stored records (a recorded case is not carried)")
+    args = ap.parse_args(argv)
+    try:
+        if args.command == "pack":
+            lines = pack(args.out, args.carry, args.records)
+        elif args.command == "unpack":
+            lines = unpack(args.carry, args.out)
+        else:
+            lines = listing(args.carry)
+    except (CarryError, ValueError, OSError) as exc:
+        print(f"[carry] {exc}", file=sys.stderr)
+        return 2
+    for line in lines or ["nothing to do"]:
+        print(f"[carry] {line}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
