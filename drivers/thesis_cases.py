@@ -116,9 +116,13 @@ def _groups() -> Dict[str, Group]:
                   orifice_set(D, 0.0006, n)))
     # the smaller particles cost (600/d)^4: within 1 CPU-h a d = 300 um case holds 0.17 s (less than
     # the opening transient), so these two groups take 2 and 4 CPU-h per case (checkpointed every
-    # 0.25 s: a killed case resumes on the same machine) and d = 300 um six orifices
-    for d, n, hours in ((0.000475, 9, 2.0), (0.0003, 6, 4.0)):
-        add(Group(f"D7747_d{d * 1e6:.0f}", f"D = 7.747 mm, d = {d * 1e6:.0f} um", short_tube(0.007747, d),
+    # 0.25 s: a killed case resumes on the same machine) and d = 300 um six orifices. A 300 um case
+    # (2.5-3.5 h of one core beside another job) outlasts a session, so it is carried to the next
+    # machine (drivers.carry): it checkpoints every 0.05 s of simulated time (a 40 MB state, about
+    # 25 min of CPU apart on the slower machine, ~1.5 % of the run spent writing), so a pack at a
+    # session's end loses at most that much
+    for d, n, hours, extra in ((0.000475, 9, 2.0, {}), (0.0003, 6, 4.0, dict(checkpoint_interval=0.05))):
+        add(Group(f"D7747_d{d * 1e6:.0f}", f"D = 7.747 mm, d = {d * 1e6:.0f} um", dict(short_tube(0.007747, d), **extra),
                   orifice_set(0.007747, d, n), case_cpu_hours=hours,
                   notes=f"{hours:g} CPU-h per case: 1 CPU-h would hold too short a window"))
     # friction sweeps at the cheapest system (d = 600 um in the 5 mm tube, D/d = 8.3): three
