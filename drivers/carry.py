@@ -7,7 +7,8 @@ the next (fresh) machine does not have. ``pack`` copies what a campaign needs to
 committed folder (default ``campaigns/carry/``); ``unpack`` puts it back under a run root:
 
 * each group's filled state (``fill/filled.yade.gz``, ``fill_meta.json``, ``summary.json``);
-* each unfinished case's last checkpoint: ``checkpoint.json``, the state it names, and its
+* each unfinished case's last checkpoint (with ``--fresh`` one written on request first, so a
+  running case loses nothing since its last periodic one; then stop the drivers): ``checkpoint.json``, the state it names, and its
   ``samples.h5`` cut to the checkpoint's table lengths (:func:`tubeflow.h5io.copy_for_resume`,
   gzip, read in SWMR mode, so a case still running yields a consistent copy).
 
@@ -16,7 +17,7 @@ carry folder, and so is a group's fill once no carried case and no missing recor
 ``unpack`` never replaces newer state: a run folder whose own checkpoint is at a later simulated
 time, or a finished one, is left alone; a fill is copied only where none is present.
 
-    /usr/bin/python3 -m drivers.carry pack   --out runs/thesisB [--carry campaigns/carry]
+    /usr/bin/python3 -m drivers.carry pack   --out runs/thesisB [--carry campaigns/carry] [--fresh]
     /usr/bin/python3 -m drivers.carry unpack --out runs/thesisB [--carry campaigns/carry]
     /usr/bin/python3 -m drivers.carry list   [--carry campaigns/carry]
 
@@ -30,6 +31,7 @@ import json
 import os
 import shutil
 import sys
+import time
 from typing import Dict, List, Optional, Sequence
 
 os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
@@ -37,12 +39,16 @@ os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 from drivers.campaign import checkpoint_problem  # noqa: E402
 from drivers.thesis_cases import DOCS, GROUPS  # noqa: E402
 from tubeflow import h5io  # noqa: E402
+from tubeflow.runfiles import CHECKPOINT_REQUEST  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CARRY = os.path.join(ROOT, "campaigns", "carry")
 FILL_FILES = ("filled.yade.gz", "fill_meta.json", "summary.json")
 #: largest file carried (git keeps every version): a d = 300 um state is a few MB
 MAX_FILE_BYTES = 50 * 2 ** 20
+#: a case whose samples.h5 was written this recently counts as running (a 300 um case samples
+#: every ~1 min of wall time on the slower machine)
+ALIVE_SECONDS = 300.0
 
 
 class CarryError(Exception):
@@ -80,12 +86,56 @@ def _cases_under(group_dir: str) -> List[str]:
                   if c.startswith("orifice_") and os.path.isdir(os.path.join(group_dir, c)))
 
 
-def pack(out_root: str, carry_root: str = CARRY, records: Optional[str] = DOCS + "/cases") -> List[str]:
+def _unfinished_cases(out_root: str) -> List[str]:
+    return [os.path.join(out_root, g, c) for g in _groups_under(out_root) for c in _cases_under(os.path.join(out_root, g))
+            if not os.path.isfile(os.path.join(out_root, g, c, "summary.json"))
+            and os.path.isfile(os.path.join(out_root, g, c, "samples.h5"))]
+
+
+def request_checkpoints(out_root: str, wait_seconds: float = 600.0, alive_seconds: float = ALIVE_SECONDS,
+                        poll: float = 1.0) -> List[str]:
+    """Ask every running case under ``out_root`` (no summary, its ``samples.h5`` written within
+    ``alive_seconds``) for a checkpoint now (:data:`tubeflow.runfiles.CHECKPOINT_REQUEST`, which
+    the scene looks for every 2 s of wall time) and wait until each has written it or finished."""
+    now = time.time()
+    asked = {}
+    for run_dir in _unfinished_cases(out_root):
+        if now - os.path.getmtime(os.path.join(run_dir, "samples.h5")) <= alive_seconds:
+            with open(os.path.join(run_dir, CHECKPOINT_REQUEST), "w") as fh:
+                fh.write(f"asked at {now}\n")
+            asked[run_dir] = now
+    done: List[str] = []
+    deadline = now + wait_seconds
+    while asked and time.time() < deadline:
+        for run_dir in list(asked):
+            ck = os.path.join(run_dir, "checkpoint.json")
+            written = os.path.isfile(ck) and os.path.getmtime(ck) >= asked[run_dir] \
+                and not os.path.exists(os.path.join(run_dir, CHECKPOINT_REQUEST))
+            if written or os.path.isfile(os.path.join(run_dir, "summary.json")):
+                done.append(f"{os.path.relpath(run_dir, out_root)}: "
+                            + ("checkpoint written on request" if written else "finished meanwhile"))
+                del asked[run_dir]
+        if asked:
+            time.sleep(poll)
+    for run_dir in asked:                      # not answered: carry its last periodic checkpoint
+        try:
+            os.remove(os.path.join(run_dir, CHECKPOINT_REQUEST))
+        except FileNotFoundError:
+            pass
+        done.append(f"{os.path.relpath(run_dir, out_root)}: no checkpoint within {wait_seconds:g} s "
+                    f"(not running?), its last one is carried")
+    return done
+
+
+def pack(out_root: str, carry_root: str = CARRY, records: Optional[str] = DOCS + "/cases",
+         fresh: bool = False, wait_seconds: float = 600.0) -> List[str]:
     """Copy the resumable state under ``out_root`` into ``carry_root``; drop carried cases that
-    have a record, and fills nothing needs any more. Returns one line per action."""
+    have a record, and fills nothing needs any more. ``fresh``: first ask the running cases for a
+    checkpoint now (:func:`request_checkpoints`), so nothing since their last periodic one is
+    lost. Returns one line per action."""
     if not os.path.isdir(out_root):
         raise CarryError(f"--out {out_root!r}: no such folder")
-    done: List[str] = []
+    done: List[str] = request_checkpoints(out_root, wait_seconds) if fresh else []
     for group in _groups_under(out_root):
         gdir, cdir = os.path.join(out_root, group), os.path.join(carry_root, group)
         fill = os.path.join(gdir, "fill")
@@ -239,10 +289,15 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--out", default=os.path.join(ROOT, "runs", "thesis"), help="the run root (drivers.thesis --out)")
     ap.add_argument("--carry", default=CARRY, help="the committed carry folder")
     ap.add_argument("--records", default=DOCS + "/cases", help="the stored records (a recorded case is not carried)")
+    ap.add_argument("--fresh", action="store_true", help="pack: ask the running cases for a checkpoint now first")
+    ap.add_argument("--wait", type=float, default=600.0, help="pack --fresh: longest wait for the checkpoints (s)")
     args = ap.parse_args(argv)
+    if args.wait <= 0:
+        print(f"[carry] --wait {args.wait}: allowed range (0, +inf) s", file=sys.stderr)
+        return 2
     try:
         if args.command == "pack":
-            lines = pack(args.out, args.carry, args.records)
+            lines = pack(args.out, args.carry, args.records, fresh=args.fresh, wait_seconds=args.wait)
         elif args.command == "unpack":
             lines = unpack(args.carry, args.out)
         else:

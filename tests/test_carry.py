@@ -166,3 +166,43 @@ def test_thesis_run_unpacks_the_carried_state_of_its_cases_first(tmp_path, monke
     thesis.run(["beverloo_particle_size"], str(tmp_path / "tiny"), jobs=1, records=str(tmp_path / "rec2"),
                scale="tiny", only_groups=[GROUP], carry_root=str(tmp_path / "carry"))
     assert seen["fill"] is False and seen["cases"] == []
+
+
+def test_fresh_pack_asks_running_cases_for_a_checkpoint_and_waits(tmp_path):
+    """pack --fresh: a running case (samples.h5 just written) gets the request file and is
+    waited for; a case that stopped long ago is not asked; one that never answers is reported
+    and its last periodic checkpoint carried, the request file removed."""
+    import threading
+    import time as _time
+    from tubeflow.runfiles import CHECKPOINT_REQUEST
+    root = str(tmp_path / "runs")
+    live, w1 = _running_case(root, case="orifice_0.00720")
+    dead, w2 = _running_case(root, case="orifice_0.00600")
+    mute, w3 = _running_case(root, case="orifice_0.00480")
+    for w in (w1, w2, w3):
+        w.f.close()
+    old = _time.time() - 3600
+    os.utime(os.path.join(dead, "samples.h5"), (old, old))
+
+    def scene():                 # answers like the scene's checkpoint_request runner
+        req = os.path.join(live, CHECKPOINT_REQUEST)
+        for _ in range(200):
+            if os.path.exists(req):
+                with open(os.path.join(live, "checkpoint.json")) as fh:
+                    ck = json.load(fh)
+                ck["time"] = 0.3
+                with open(os.path.join(live, "checkpoint.json"), "w") as fh:
+                    json.dump(ck, fh)
+                os.remove(req)
+                return
+            _time.sleep(0.02)
+    th = threading.Thread(target=scene)
+    th.start()
+    lines = carry.request_checkpoints(root, wait_seconds=1.5, poll=0.05)
+    th.join()
+    assert f"{GROUP}/orifice_0.00720: checkpoint written on request" in lines
+    assert any(x.startswith(f"{GROUP}/orifice_0.00480: no checkpoint within 1.5 s") for x in lines)
+    assert not any("orifice_0.00600" in x for x in lines)               # not running: not asked
+    assert not any(os.path.exists(os.path.join(d, CHECKPOINT_REQUEST)) for d in (live, dead, mute))
+    lines = carry.pack(root, str(tmp_path / "carry"), records=None)
+    assert f"{GROUP}/orifice_0.00720: checkpoint at t = 0.300 s carried" in lines

@@ -257,6 +257,50 @@ def test_killed_discharge_resumes_without_gaps_or_duplicates(tiny_sweep, tmp_pat
     assert abs(res["mass_flow_rate"] - ref["mass_flow_rate"]) < 2 * (res["mass_flow_rate_ci95"] + ref["mass_flow_rate_ci95"])
 
 
+def test_a_checkpoint_on_request_resumes_like_a_periodic_one(tiny_sweep, tmp_path):
+    """drivers.carry's request file (tubeflow.runfiles.CHECKPOINT_REQUEST) makes a running
+    discharge write a checkpoint now, between periodic ones (here none is due: the interval is
+    longer than the run); killed right after it, the run resumes to the uninterrupted steps with
+    identical crossings up to the checkpoint."""
+    import signal
+    import subprocess
+    import time as _time
+    from conftest import YADE
+    from tubeflow.runfiles import CHECKPOINT_REQUEST
+    args = lambda out: [a.replace("checkpoint_interval=0.05", "checkpoint_interval=1.0") for a in _resume_args(tiny_sweep, out)]
+    full = tmp_path / "full"
+    proc = run_yade("yade_scripts/tube_discharge.py", *args(full))
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    ref = load_json(full / "orifice_0.00600" / "summary.json")
+    assert not (full / "orifice_0.00600" / "checkpoint.json").exists()        # no periodic checkpoint
+    killed = tmp_path / "killed"
+    run_dir = killed / "orifice_0.00600"
+    p = subprocess.Popen([YADE, "-n", "-x", os.path.join(ROOT, "yade_scripts/tube_discharge.py"), *args(killed)],
+                         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = _time.time() + 120
+    while not (run_dir / "samples.h5").exists() and _time.time() < deadline and p.poll() is None:
+        _time.sleep(0.05)
+    (run_dir / CHECKPOINT_REQUEST).write_text("now")
+    while not (run_dir / "checkpoint.json").exists() and _time.time() < deadline and p.poll() is None:
+        _time.sleep(0.05)
+    _time.sleep(0.3)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert (run_dir / "checkpoint.json").exists(), "no checkpoint written on request"
+    assert not (run_dir / CHECKPOINT_REQUEST).exists()                       # seen and removed
+    assert not (run_dir / "summary.json").exists()
+    t_ck = load_json(run_dir / "checkpoint.json")["time"]
+    assert 0.0 < t_ck < 0.2
+    proc = run_yade("yade_scripts/tube_discharge.py", *args(killed), "--resume")
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    res = load_json(run_dir / "summary.json")
+    assert res["status"] == "ok" and res["steps"] == ref["steps"]
+    with h5py.File(run_dir / "samples.h5", "r") as f, h5py.File(full / "orifice_0.00600" / "samples.h5", "r") as g:
+        _assert_no_gaps_or_duplicates(f)
+        a, b = f["orifice_crossings/time"][:], g["orifice_crossings/time"][:]
+        assert np.array_equal(np.sort(a[a < t_ck - 1e-9]), np.sort(b[b < t_ck - 1e-9]))
+
+
 def test_scene_runs_as_a_yade_batch_table_line(tmp_path):
     """Parameters arrive through readParamsFromTable: same names as --set, plus run control."""
     import subprocess

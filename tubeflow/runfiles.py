@@ -8,6 +8,11 @@ from typing import Dict
 import numpy as np
 
 
+#: a file that asks a running discharge for a checkpoint now (``drivers.carry pack --fresh``); the
+#: scene looks for it every few seconds of wall time, writes the checkpoint and deletes the file
+CHECKPOINT_REQUEST = "checkpoint.request"
+
+
 def orifice_run_name(orifice_diameter: float) -> str:
     """Folder of one orifice run inside a sweep folder, e.g. ``orifice_0.00350``."""
     return f"orifice_{orifice_diameter:.5f}"

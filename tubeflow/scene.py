@@ -38,7 +38,7 @@ from . import coarse, params as P, sampling
 from .feed import RecirculatingFeed
 from .flowrate import StoppingRule, steady_flow_rate
 from .geometry import TubeGeometry, orifice_hole
-from .runfiles import orifice_run_name, write_json
+from .runfiles import CHECKPOINT_REQUEST, orifice_run_name, write_json
 from .scenecore import GRAVITY, SceneAbort, SceneCore, Timer, read_checkpoint
 from .tracking import ParticleTracker
 
@@ -248,6 +248,14 @@ class TubeScene(SceneCore):
         if O.iter > self.iter0:
             self.checkpoint_due = True   # written by the main loop between steps
             O.pause()
+
+    def _cb_checkpoint_request(self) -> None:
+        """A checkpoint now when ``CHECKPOINT_REQUEST`` is in the run folder (drivers.carry asks
+        before it packs a case for the next machine); the file is deleted once seen."""
+        request = os.path.join(self.run_dir, CHECKPOINT_REQUEST)
+        if os.path.exists(request) and not self.stop_reason:
+            os.remove(request)
+            self._cb_checkpoint()
 
     # ------------------------------------------------------------------ stage: fill
     def _insert(self, points: np.ndarray) -> List[int]:
@@ -467,6 +475,8 @@ class TubeScene(SceneCore):
             runners.append(self.runner("snapshots", self._cb_snapshot, self.steps(p.snapshot_interval)))
         if p.record and p.checkpoint_interval > 0 and self.writer is not None:
             runners.append(self.runner("checkpointer", self._cb_checkpoint, self.steps(p.checkpoint_interval)))
+            # by wall time: looks for a file only, so the dynamics stay deterministic
+            runners.append(self.runner("checkpoint_request", self._cb_checkpoint_request, real_period=2.0))
         self.restore_runner_grid(runners, iter_last)
         extra = self.vtk_recorders(os.path.join(self.run_dir, "vtk"), self.steps(p.vtk_interval)) \
             if p.vtk_interval > 0 else []
