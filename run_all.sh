@@ -22,7 +22,7 @@
 #                           FIGURE: stiffness friction_pp friction_pw beverloo_tube_diameter profiles
 #                           beverloo_particle_size contacts janssen); it resumes from the state a
 #                           fresh machine's predecessor packed into campaigns/carry/ with
-#                           /usr/bin/python3 -m drivers.carry pack --out runs/thesis (drivers/carry.py)
+#                           /usr/bin/python3 -m drivers.carry pack --fresh --out runs/thesis (drivers/carry.py)
 #
 #   ./run_all.sh calibrate  angle of repose -> p-p friction, p-w friction tuning, sensitivity;
 #                           writes runs/calibration/material.json, which later sweeps then use
