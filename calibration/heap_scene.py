@@ -37,7 +37,7 @@ from yade import O, geom, utils
 from yade.minieigenHP import Vector3
 from yade.wrapper import TranslationEngine
 
-from tubeflow.scenecore import GRAVITY, SceneCore, Timer
+from tubeflow.scenecore import GRAVITY, SceneCore, Timer, pause_after_step
 from tubeflow.tracking import ParticleSet
 
 from . import heap_params as HP
@@ -185,10 +185,10 @@ class HeapScene(SceneCore):
         self.last_top = top
         if t >= 0.03 and not dropping and self.ke_ratio < 10 * self.p["settle_kinetic_energy"]:
             self.stop_reason = "collapsed"
-            O.pause()
+            pause_after_step()
         elif t >= self.p["settle_time_max"]:
             self.stop_reason = "settle_time_max"
-            O.pause()
+            pause_after_step()
 
     def _rule_settle(self, top: float) -> None:
         self.settle_rule(self.ke_ratio, self.p["settle_kinetic_energy"])
@@ -197,11 +197,11 @@ class HeapScene(SceneCore):
         self.wall_lift = self.p["lift_speed"] * (O.time - self.stage_t0)
         if self.wall_lift >= top + self.radius + self.d["lift_clearance"]:
             self.stop_reason = "cleared"
-            O.pause()
+            pause_after_step()
         elif O.time - self.stage_t0 > self.p["rest_time_max"] + (self.d["container_height"] + 0.1) / \
                 max(self.p["lift_speed"], 1e-9):
             self.stop_reason = "lift_time_max"
-            O.pause()
+            pause_after_step()
 
     def _rule_rest(self, top: float) -> None:
         t = O.time - self.stage_t0
@@ -211,10 +211,10 @@ class HeapScene(SceneCore):
             self.quiet_since = O.time
         if self.quiet_since is not None and O.time - self.quiet_since >= self.p["rest_hold_time"] - 0.5 * self.dt:
             self.stop_reason = "at_rest"
-            O.pause()
+            pause_after_step()
         elif t >= self.p["rest_time_max"]:
             self.stop_reason = "rest_time_max"
-            O.pause()
+            pause_after_step()
 
     # ------------------------------------------------------------------ stages
     def _run_stage(self, stage: str, damping: float, extra: Optional[list] = None) -> None:

@@ -339,3 +339,31 @@ def test_dry_run_estimates_without_running(tmp_path):
     assert info["dt"] <= min(info["dt_limits"].values())
     assert info["cpu_hours_estimate"] > 0
     assert not out.exists()
+
+
+def test_pause_after_step_lets_the_step_finish_before_run_returns(tmp_path):
+    """The stop every stage rule and guard uses: the engines after the stopping callback finish
+    their step before O.run(N, True) returns in the main thread (O.pause() inside a PyRunner does
+    not wait for them: the race that emptied a sample-file buffer under a flush)."""
+    script = tmp_path / "stop.py"
+    script.write_text(f"""
+import sys, time, builtins
+sys.path.insert(0, {ROOT!r})
+from yade import O
+from yade.wrapper import PyRunner
+from tubeflow.scenecore import pause_after_step
+seen = []
+builtins.stop_now = lambda: pause_after_step() if O.iter == 5 else None
+def late():
+    if O.iter == 5:
+        time.sleep(0.3)
+        seen.append(O.iter)
+builtins.late = late
+O.dt = 1e-3
+O.engines = [PyRunner(command="stop_now()", iterPeriod=1), PyRunner(command="late()", iterPeriod=1)]
+O.run(100, True)
+print("RESULT", seen, O.iter)
+""")
+    proc = run_yade(str(script))
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "RESULT [5] 6" in proc.stdout          # the late runner ran before run() returned; one step only

@@ -39,7 +39,7 @@ from .feed import RecirculatingFeed
 from .flowrate import StoppingRule, steady_flow_rate
 from .geometry import TubeGeometry, orifice_hole
 from .runfiles import CHECKPOINT_REQUEST, orifice_run_name, write_json
-from .scenecore import GRAVITY, SceneAbort, SceneCore, Timer, read_checkpoint
+from .scenecore import GRAVITY, SceneAbort, SceneCore, Timer, pause_after_step, read_checkpoint
 from .tracking import ParticleTracker
 
 PARTICLE_COLOR = (0.85, 0.7, 0.3)
@@ -232,7 +232,7 @@ class TubeScene(SceneCore):
             if stop:
                 self.stop_reason = "ci_target"
         if self.stop_reason:
-            O.pause()
+            pause_after_step()
         elif t >= self.next_progress:
             self.next_progress += 0.1
             self.say(f"  t = {t:.2f} s: {len(self.crossing_times)} crossings, {self.tracker.n_present} present")
@@ -247,7 +247,7 @@ class TubeScene(SceneCore):
     def _cb_checkpoint(self) -> None:
         if O.iter > self.iter0:
             self.checkpoint_due = True   # written by the main loop between steps
-            O.pause()
+            pause_after_step()
 
     def _cb_checkpoint_request(self) -> None:
         """A checkpoint now when ``CHECKPOINT_REQUEST`` is in the run folder (drivers.carry asks
@@ -475,8 +475,8 @@ class TubeScene(SceneCore):
             runners.append(self.runner("snapshots", self._cb_snapshot, self.steps(p.snapshot_interval)))
         if p.record and p.checkpoint_interval > 0 and self.writer is not None:
             runners.append(self.runner("checkpointer", self._cb_checkpoint, self.steps(p.checkpoint_interval)))
-            # by wall time: looks for a file only, so the dynamics stay deterministic
-            runners.append(self.runner("checkpoint_request", self._cb_checkpoint_request, real_period=2.0))
+            # looks for a file only (every 1 ms of simulated time), so the dynamics are untouched
+            runners.append(self.runner("checkpoint_request", self._cb_checkpoint_request, self.steps(0.001)))
         self.restore_runner_grid(runners, iter_last)
         extra = self.vtk_recorders(os.path.join(self.run_dir, "vtk"), self.steps(p.vtk_interval)) \
             if p.vtk_interval > 0 else []

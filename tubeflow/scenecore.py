@@ -56,6 +56,17 @@ def _install_dispatcher() -> None:
     __main__.tf_call = _dispatch
 
 
+def pause_after_step() -> None:
+    """Stop the running loop once the current step is complete: every stage rule, guard and
+    checkpoint callback stops the simulation with this, never with ``O.pause()``. Measured on
+    this machine (YADE 2023.02a): ``O.pause()`` inside a PyRunner lets ``O.run(N, True)`` return
+    in the main thread while the step's later engines are still running, so the main thread's
+    summary, sample-file flush or checkpoint raced the remaining callbacks (a flush saw a table
+    buffer emptied under it: "Can't broadcast (0,) -> (344,)", about one run in three once a
+    runner followed the guard). ``O.stopAtIter`` is checked by the loop itself after the step."""
+    O.stopAtIter = O.iter + 1
+
+
 class SceneAbort(RuntimeError):
     """An invariant was violated outside a callback; ``status`` says which."""
 
@@ -164,7 +175,7 @@ class SceneCore:
         if self.status == "running":
             self.status, self.message = status, message
             self.say(f"ABORT {status}: {message}")
-        O.pause()
+        pause_after_step()
 
     @staticmethod
     def read_overlaps_pp() -> float:
@@ -204,10 +215,10 @@ class SceneCore:
         t = O.time - self.stage_t0
         if t >= min_time and ratio < threshold:
             self.stop_reason = done_reason
-            O.pause()
+            pause_after_step()
         elif t >= self.p.settle_time_max:
             self.stop_reason = "settle_time_max"
-            O.pause()
+            pause_after_step()
 
     # ------------------------------------------------------------------ output
     def provenance(self, stage: str, run_hash: str, extra: Dict) -> Dict:
