@@ -96,7 +96,7 @@ def request_checkpoints(out_root: str, wait_seconds: float = 600.0, alive_second
                         poll: float = 1.0) -> List[str]:
     """Ask every running case under ``out_root`` (no summary, its ``samples.h5`` written within
     ``alive_seconds``) for a checkpoint now (:data:`tubeflow.runfiles.CHECKPOINT_REQUEST`, which
-    the scene looks for every 2 s of wall time) and wait until each has written it or finished."""
+    the scene looks for every 1 ms of simulated time) and wait until each has written it or finished."""
     now = time.time()
     asked = {}
     for run_dir in _unfinished_cases(out_root):

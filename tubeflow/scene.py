@@ -253,7 +253,7 @@ class TubeScene(SceneCore):
         """A checkpoint now when ``CHECKPOINT_REQUEST`` is in the run folder (drivers.carry asks
         before it packs a case for the next machine); the file is deleted once seen."""
         request = os.path.join(self.run_dir, CHECKPOINT_REQUEST)
-        if os.path.exists(request) and not self.stop_reason:
+        if O.iter > self.iter0 and not self.stop_reason and os.path.exists(request):   # not at the start: no state yet
             os.remove(request)
             self._cb_checkpoint()
 

@@ -127,13 +127,9 @@ class SceneCore:
         self.mat_p, self.mat_w = contacts.add_materials(self.p, wall_young_modulus)
         O.dt = self.dt
 
-    def runner(self, label: str, callback: Callable[[], None], period_steps: int = 0,
-               real_period: float = 0.0) -> PyRunner:
-        """A labelled PyRunner that calls ``callback`` every ``period_steps`` steps, or every
-        ``real_period`` seconds of wall time (only for callbacks that leave the dynamics alone)."""
+    def runner(self, label: str, callback: Callable[[], None], period_steps: int) -> PyRunner:
+        """A labelled PyRunner that calls ``callback`` every ``period_steps`` steps."""
         _CALLBACKS[label] = callback
-        if real_period > 0:
-            return PyRunner(command=f"tf_call({label!r})", realPeriod=float(real_period), label=label)
         return PyRunner(command=f"tf_call({label!r})", iterPeriod=int(period_steps), label=label)
 
     def set_engines(self, damping: float, runners: Sequence[PyRunner] = (), extra: Sequence = ()) -> None:
@@ -293,7 +289,7 @@ class SceneCore:
         """Keep resumed PyRunners on the uninterrupted run's grid (a fresh PeriodicEngine
         re-bases iterLast on its first call; firstIterRun pins it)."""
         for r in runners:
-            if iter_last and r.label in iter_last and r.iterPeriod > 0:     # wall-time runners have no grid
+            if iter_last and r.label in iter_last:
                 r.iterLast = iter_last[r.label]
                 r.firstIterRun = iter_last[r.label] + r.iterPeriod
 
