@@ -27,6 +27,7 @@ on a fresh machine the campaign command resumes where the last machine's ``pack`
 from __future__ import annotations
 
 import argparse
+import filecmp
 import json
 import os
 import shutil
@@ -39,7 +40,7 @@ os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 from drivers.campaign import checkpoint_problem  # noqa: E402
 from drivers.thesis_cases import DOCS, GROUPS  # noqa: E402
 from tubeflow import h5io  # noqa: E402
-from tubeflow.runfiles import CHECKPOINT_REQUEST  # noqa: E402
+from tubeflow.runfiles import CHECKPOINT_REQUEST, orifice_run_name  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CARRY = os.path.join(ROOT, "campaigns", "carry")
@@ -142,7 +143,7 @@ def pack(out_root: str, carry_root: str = CARRY, records: Optional[str] = DOCS +
         if all(os.path.isfile(os.path.join(fill, f)) for f in FILL_FILES[:2]):
             for f in FILL_FILES:
                 src, dst = os.path.join(fill, f), os.path.join(cdir, "fill", f)
-                if os.path.isfile(src) and not (os.path.isfile(dst) and _same(src, dst)):
+                if os.path.isfile(src) and not (os.path.isfile(dst) and filecmp.cmp(src, dst, shallow=False)):
                     _copy(src, dst)
                     done.append(f"{group}/fill/{f}: carried")
         for case in _cases_under(gdir):
@@ -194,18 +195,6 @@ def _time(ck: Dict[str, object]) -> str:
     return f"{float(t):.3f} s" if t is not None else "?"
 
 
-def _same(a: str, b: str) -> bool:
-    if os.path.getsize(a) != os.path.getsize(b):
-        return False
-    with open(a, "rb") as fa, open(b, "rb") as fb:
-        while True:
-            x, y = fa.read(1 << 20), fb.read(1 << 20)
-            if x != y:
-                return False
-            if not x:
-                return True
-
-
 def prune(carry_root: str, records: Optional[str]) -> List[str]:
     """Drop carried cases that have a record, and a group's fill when every orifice of the group
     has a record (a fill is still needed while any orifice of its group lacks one)."""
@@ -217,15 +206,10 @@ def prune(carry_root: str, records: Optional[str]) -> List[str]:
                 shutil.rmtree(os.path.join(cdir, case))
                 done.append(f"{group}/{case}: has a record, dropped from the carry")
         grp = GROUPS.get(group)
-        if grp is not None and all(_record_exists(records, group, _case_name(o)) for o in grp.orifices):
+        if grp is not None and all(_record_exists(records, group, orifice_run_name(o)) for o in grp.orifices):
             shutil.rmtree(cdir)
             done.append(f"{group}: every case has a record, fill dropped from the carry")
     return done
-
-
-def _case_name(orifice: float) -> str:
-    from tubeflow.runfiles import orifice_run_name
-    return orifice_run_name(orifice)
 
 
 def unpack(carry_root: str, out_root: str, only: Optional[Dict[str, Sequence[str]]] = None) -> List[str]:

@@ -332,7 +332,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         if args.command == "run":
             status = run(figures, args.out, args.jobs, records, args.scale,
                          [g for g in args.groups.split(",") if g] or None, orifices or None,
-                         carry_root=(args.carry or None) if args.scale == "thesis" else None)
+                         carry_root=args.carry or None)
         write_map(records, args.docs, scale=args.scale)
         return status
     except ThesisError as exc:

@@ -236,65 +236,50 @@ def _rewrite_after_crash(path: str) -> None:
     os.replace(tmp, path)
 
 
-def _copy_group(src: h5py.Group, dst: h5py.Group) -> None:
-    """Element-wise copy (HDF5's object copy crashes on files left open by a SWMR writer)."""
+def _copy_group(src: h5py.Group, dst: h5py.Group, table_lengths: Optional[Dict[str, int]] = None,
+                compress: bool = False, table: Optional[str] = None) -> None:
+    """Element-wise copy (HDF5's object copy crashes on files left open by a SWMR writer); with
+    ``table_lengths`` every table of :data:`schema.TABLES` is cut to its length there (ValueError
+    if it is shorter), with ``compress`` chunked datasets are gzipped."""
     for name, obj in src.items():
         if isinstance(obj, h5py.Group):
             g = dst.create_group(name)
             for k, v in obj.attrs.items():
                 g.attrs[k] = v
-            _copy_group(obj, g)
+            _copy_group(obj, g, table_lengths, compress, name if (table is None and name in schema.TABLES) else table)
+            continue
+        if table_lengths is not None and table is not None:
+            n = int(table_lengths.get(table, 0))
+            if obj.shape[0] < n:
+                raise ValueError(f"{obj.file.filename}: table {table}/{name} has {obj.shape[0]} rows, "
+                                 f"the checkpoint says {n}")
+            data = obj[:n]
         else:
             data = obj[()]
-            ds = dst.create_dataset(name, data=data, maxshape=obj.maxshape, chunks=obj.chunks, dtype=obj.dtype)
-            for k, v in obj.attrs.items():
-                ds.attrs[k] = v
+        ds = dst.create_dataset(name, data=data, maxshape=obj.maxshape, chunks=obj.chunks, dtype=obj.dtype,
+                                compression="gzip" if compress and obj.chunks is not None else None)
+        for k, v in obj.attrs.items():
+            ds.attrs[k] = v
 
 
-def copy_for_resume(src_path: str, dst_path: str, table_lengths: Dict[str, int]) -> Dict[str, int]:
+def copy_for_resume(src_path: str, dst_path: str, table_lengths: Dict[str, int]) -> None:
     """A compact copy of a sample file as its checkpoint left it: every table of
     :data:`schema.TABLES` cut to ``table_lengths`` (rows written after the checkpoint are
     dropped, as :meth:`SampleWriter.open_for_resume` would drop them), everything else whole,
     gzip-compressed, still resizable. The source is read in SWMR mode, so a file a scene is
-    writing yields a consistent copy. Written to ``dst_path + '.tmp'`` then renamed; returns the
-    copied table lengths. Raises ValueError if a table is shorter than the checkpoint says."""
+    writing yields a consistent copy. Written to ``dst_path + '.tmp'`` then renamed. Raises
+    ValueError if a table is shorter than the checkpoint says."""
     tmp = dst_path + ".tmp"
-    copied: Dict[str, int] = {}
     with h5py.File(src_path, "r", swmr=True) as src, h5py.File(tmp, "w", libver="latest") as dst:
         for k, v in src.attrs.items():
             dst.attrs[k] = v
-
-        def copy(sg: h5py.Group, dg: h5py.Group, table: Optional[str]) -> None:
-            for name, obj in sg.items():
-                if isinstance(obj, h5py.Group):
-                    g = dg.create_group(name)
-                    for k, v in obj.attrs.items():
-                        g.attrs[k] = v
-                    copy(obj, g, name if (table is None and name in schema.TABLES) else table)
-                    continue
-                if table is not None:
-                    n = int(table_lengths.get(table, 0))
-                    if obj.shape[0] < n:
-                        raise ValueError(f"{src_path}: table {table}/{name} has {obj.shape[0]} rows, "
-                                         f"the checkpoint says {n}")
-                    data = obj[:n]
-                    copied[table] = n
-                else:
-                    data = obj[()]
-                chunked = obj.chunks is not None
-                ds = dg.create_dataset(name, data=data, maxshape=obj.maxshape if chunked else None,
-                                       chunks=obj.chunks if chunked else None, dtype=obj.dtype,
-                                       compression="gzip" if chunked else None)
-                for k, v in obj.attrs.items():
-                    ds.attrs[k] = v
         try:
-            copy(src, dst, None)
+            _copy_group(src, dst, table_lengths, compress=True)
         except BaseException:
             dst.close()
             os.remove(tmp)
             raise
     os.replace(tmp, dst_path)
-    return copied
 
 
 def checkpoint_row(writer: SampleWriter, step: int, time: float, state_file: str) -> None:

@@ -9,7 +9,7 @@ import numpy as np
 
 
 #: a file that asks a running discharge for a checkpoint now (``drivers.carry pack --fresh``); the
-#: scene looks for it every few seconds of wall time, writes the checkpoint and deletes the file
+#: scene looks for it every 1 ms of simulated time, writes the checkpoint and deletes the file
 CHECKPOINT_REQUEST = "checkpoint.request"
 
 
