@@ -11,7 +11,7 @@ import json
 import math
 import os
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 from drivers import campaign
 from tubeflow import params as P
@@ -104,6 +104,19 @@ TINY_ORIFICES = [0.0032, 0.0038, 0.0044]
 TINY_DISCHARGE_TIME = 0.25
 
 
+#: the friction sweeps (tube label -> base group, its choked orifices the sweep runs). The 5 mm
+#: tube (D/d 8.3, the cheapest) un-chokes between 3.4 and 3.7 mm (W 1.52 -> 3.3 g/s) and flows
+#: intermittently near its small orifices (2.4 mm +-10 % after 6 s; measured W 0.90 g/s at 2.7 mm
+#: above 0.84 g/s at 3.0 mm), so its sweep's C scatters between orifices; the thesis' own
+#: 7.747 mm tube (D/d 12.9) has a smooth choked curve (2.4-6.6 mm) and is swept at 4.2, 4.8 and
+#: 5.4 mm (D_o/D 0.54-0.70, well below its un-choking at 6.6-7.2 mm; 0.5 CPU-h per friction at
+#: the Intel speed of the base group's records)
+FRICTION_SWEEPS: Dict[str, Tuple[str, List[float]]] = {
+    "5 mm": ("D5000_d600", [0.0027, 0.003, 0.0034]),
+    "7.747 mm": ("D7747_d600", [0.0042, 0.0048, 0.0054]),
+}
+
+
 def _groups() -> Dict[str, Group]:
     g: Dict[str, Group] = {}
 
@@ -125,16 +138,17 @@ def _groups() -> Dict[str, Group]:
         add(Group(f"D7747_d{d * 1e6:.0f}", f"D = 7.747 mm, d = {d * 1e6:.0f} um", dict(short_tube(0.007747, d), **extra),
                   orifice_set(0.007747, d, n), case_cpu_hours=hours,
                   notes=f"{hours:g} CPU-h per case: 1 CPU-h would hold too short a window"))
-    # friction sweeps at the cheapest system (d = 600 um in the 5 mm tube, D/d = 8.3): three
-    # choked orifices each, C with k held at the base group's free-fit k
+    # friction sweeps at the cheapest particle size (d = 600 um), in two tubes (FRICTION_SWEEPS):
+    # three choked orifices each, C with k held at the base group's free-fit k
+    for tube, (base_name, orifices) in FRICTION_SWEEPS.items():
+        sweep_base = g[base_name].overrides
+        for mu in (0.1, 0.3, 0.7, 0.9):
+            add(Group(f"{base_name}_fpw{mu:g}", f"mu_pw = {mu:g} (mu_pp 0.8), D = {tube}", dict(sweep_base, friction_pw=mu),
+                      orifices))
+        for mu in (0.3, 0.55):
+            add(Group(f"{base_name}_fpp{mu:g}", f"mu_pp = {mu:g} (mu_pw 0.5), D = {tube}", dict(sweep_base, friction_pp=mu),
+                      orifices))
     base = short_tube(0.005, 0.0006)
-    # three of the base group's choked orifices (measured: the 5 mm tube un-chokes between 3.4 and
-    # 3.7 mm, W 1.52 -> 3.3 g/s; 2.4 mm flows intermittently, +-10 % after 6 s)
-    fr_orifices = [0.0027, 0.003, 0.0034]
-    for mu in (0.1, 0.3, 0.7, 0.9):
-        add(Group(f"D5000_d600_fpw{mu:g}", f"mu_pw = {mu:g} (mu_pp 0.8)", dict(base, friction_pw=mu), fr_orifices))
-    for mu in (0.3, 0.55):
-        add(Group(f"D5000_d600_fpp{mu:g}", f"mu_pp = {mu:g} (mu_pw 0.5)", dict(base, friction_pp=mu), fr_orifices))
     # the stiffness check at this scale: 2 vs 20 MPa, one orifice, six fills each (three gave W
     # +2.4 +- 7.4 %: the fill-to-fill sd of 3.2 % needs six for the +-5 % resolution)
     for E in (2e6, 2e7):
@@ -156,8 +170,8 @@ FIGURES: Dict[str, List[str]] = {
     "stiffness": [n for n in GROUPS if "_E" in n],
     "beverloo_tube_diameter": ["D5000_d600", "D7747_d600", "D10922_d600"],
     "beverloo_particle_size": ["D7747_d600", "D7747_d475", "D7747_d300"],
-    "friction_pw": ["D5000_d600"] + [n for n in GROUPS if "_fpw" in n],
-    "friction_pp": ["D5000_d600"] + [n for n in GROUPS if "_fpp" in n],
+    "friction_pw": [b for b, _o in FRICTION_SWEEPS.values()] + [n for n in GROUPS if "_fpw" in n],
+    "friction_pp": [b for b, _o in FRICTION_SWEEPS.values()] + [n for n in GROUPS if "_fpp" in n],
     "janssen": ["D7747_d600_L75"],
     "profiles": ["D5000_d600", "D7747_d600", "D10922_d600"],
     "contacts": ["D7747_d600", "D7747_d475", "D7747_d300"],

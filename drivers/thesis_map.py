@@ -32,7 +32,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from drivers.thesis_cases import FIGURES, GROUPS, THESIS_YOUNG_MODULUS, plan_table
+from drivers.thesis_cases import FIGURES, FRICTION_SWEEPS, GROUPS, THESIS_YOUNG_MODULUS, plan_table
 from postproc.beverloo import beverloo_mass_flow_rate
 from tubeflow.flowrate import CI_DOF
 from tubeflow.hertz_theory import effective_modulus
@@ -579,65 +579,9 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
             r["note"] = (r.get("note", "") + "; " if r.get("note") else "") + f"runs without a result: {fails}"
             if br[1] is None:
                 r["verdict"] = "not resolved" if thesis else r["verdict"]
-    # --- C vs friction --------------------------------------------------------------------
-    base = groups.get("D5000_d600", {}).get("beverloo", {})
-    fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"])
-    for fig, key, values, thesis_ends, fixed in (
-            ("friction_pw", "fpw", (0.1, 0.3, 0.5, 0.7, 0.9), (1.15, 0.69), "mu_pp = 0.8"),
-            ("friction_pp", "fpp", (0.3, 0.55, 0.8), (0.95, 0.77), "mu_pw = 0.5")):
-        curve = []
-        # like for like: the base group at the sweep's orifices only
-        sweep_orifices = GROUPS[f"D5000_d600_{key}0.3"].orifices
-        # k held at the base group's free-fit k where that fit resolves k (+-0.5), else at 1.5
-        k_ref = None
-        if base.get("available"):
-            k_ref = base["k"] if (base.get("k_ci95") or math.inf) <= 0.5 else 1.5
-        for mu in values:
-            g = "D5000_d600" if mu == (0.5 if key == "fpw" else 0.8) else f"D5000_d600_{key}{mu:g}"
-            if k_ref is None or g not in recs:
-                curve.append(dict(mu=mu, group=g, available=False))
-                continue
-            c = c_at_k([r for r in recs[g] if r["orifice_diameter"] in sweep_orifices], k_ref,
-                       dense_packing_fraction=base.get("packing_fraction"))
-            curve.append(dict(c, mu=mu, group=g))
-        groups[f"C_vs_{fig}"] = dict(k_ref=k_ref, curve=curve)
-        lo, hi = curve[0], curve[-1]
-        label = "mu_pw" if key == "fpw" else "mu_pp"
-        for end, thesis in ((lo, thesis_ends[0]), (hi, thesis_ends[1])):
-            rid = f"C_{key}{end['mu']:g}"
-            q = (f"C (k held at the 5 mm tube's free-fit k if resolved, else 1.5) at {label} = {end['mu']:g} ({fixed}), "
-                 f"D = 5 mm, d = 600 um")
-            if end.get("available"):
-                row(rid, fig, q, f"{thesis}", value=end["C"], ci95=end["C_ci95"], files=end["files"],
-                    **value_verdict(end["C"], end["C_ci95"], thesis, 0.005),
-                    note=f"k = {end['k']:.3g}; {end['n_points']} orifices")
-            else:
-                row(rid, fig, q, f"{thesis}", verdict="not run",
-                    note=end.get("reason") or _missing_note([end["group"], "D5000_d600"], plans))
-        rid = f"C_ratio_{key}"
-        q = f"fall of C over the sweep: C({label} = {hi['mu']:g}) / C({label} = {lo['mu']:g})"
-        ratio_t = thesis_ends[1] / thesis_ends[0]
-        phi_dense = base.get("packing_fraction")
-        # paired at each orifice (k held: C ratio = (W / phi) ratio), not the ratio of the two
-        # fitted C's, which would carry the orifice-to-orifice scatter of C twice
-        for c in curve:
-            if c is lo:          # the reference itself: 1 by definition, no interval
-                c["paired_ratio_to_lowest"] = dict(available=c["group"] in recs, value=1.0, ci95=0.0, reference=True)
-                continue
-            c["paired_ratio_to_lowest"] = (paired_c_ratio(recs[c["group"]], recs[lo["group"]], sweep_orifices, phi_dense, **fill_kw)
-                                           if c["group"] in recs and lo["group"] in recs else dict(available=False))
-        pr = hi["paired_ratio_to_lowest"]
-        if pr.get("available"):
-            row(rid, fig, q, f"{ratio_t:.2f} ({thesis_ends[1]} / {thesis_ends[0]})", value=pr["value"], ci95=pr["ci95"],
-                files=pr["files"], **value_verdict(pr["value"], pr["ci95"], ratio_t, 0.005),
-                note=f"paired at {pr['n']} orifices: " + ", ".join(
-                    f"{p['orifice_diameter'] * 1e3:.1f} mm {p['ratio']:.3f}" for p in pr["per_orifice"])
-                     + f"; ± {pr['ci95_orifices']:.3g} between orifices, ± {pr['ci95_fills']:.3g} fill to fill"
-                     + (f" (sd {fills['sd_rel']:.1%} of one run, {fills['dof']} dof, stiffness fills)"
-                        if fills["available"] else " (no fill replicates yet: not counted)"))
-        else:
-            row(rid, fig, q, f"{ratio_t:.2f}", verdict="not run",
-                note=pr.get("reason") or _missing_note([c["group"] for c in (lo, hi) if c["group"] not in recs], plans))
+    # --- C vs friction (each tube of FRICTION_SWEEPS: its base group and the sweep's orifices) ---
+    for tube, (base_name, sweep_orifices) in FRICTION_SWEEPS.items():
+        _friction_rows(row, groups, recs, plans, fills, tube, base_name, sweep_orifices)
     # --- packing, profiles ------------------------------------------------------------
     # the 600 um tube is the profiles figure's; Figs. 5.11-5.12 say the same of 475 and 300 um
     # ("the shear band thickness for all the flowrates is always between 1-2 particle
@@ -1176,28 +1120,101 @@ def figure_beverloo(result: Dict[str, object], path: str, groups: Sequence[str],
     return _save(plt, fig, path)
 
 
+def _friction_rows(row, groups: Dict[str, object], recs: Dict[str, List[Dict[str, object]]], plans, fills,
+                   tube: str, base_name: str, sweep_orifices: Sequence[float]) -> None:
+    """The rows of one tube's friction sweeps (issue 11): C with k held at each end of a sweep
+    and the fall of C over it, paired per orifice. Row ids carry the base group (none for the
+    5 mm tube, whose ids predate the second tube); ``groups['C_vs_friction_pw' + suffix]`` keeps
+    the curve for the figure."""
+    sfx = "" if base_name == "D5000_d600" else f"_{base_name}"
+    base = groups.get(base_name, {}).get("beverloo", {})
+    fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"])
+    for fig, key, values, thesis_ends, fixed in (
+            ("friction_pw", "fpw", (0.1, 0.3, 0.5, 0.7, 0.9), (1.15, 0.69), "mu_pp = 0.8"),
+            ("friction_pp", "fpp", (0.3, 0.55, 0.8), (0.95, 0.77), "mu_pw = 0.5")):
+        curve = []
+        # like for like: the base group at the sweep's orifices only
+        # k held at the base group's free-fit k where that fit resolves k (+-0.5), else at 1.5
+        k_ref = None
+        if base.get("available"):
+            k_ref = base["k"] if (base.get("k_ci95") or math.inf) <= 0.5 else 1.5
+        for mu in values:
+            g = base_name if mu == (0.5 if key == "fpw" else 0.8) else f"{base_name}_{key}{mu:g}"
+            if k_ref is None or g not in recs:
+                curve.append(dict(mu=mu, group=g, available=False))
+                continue
+            c = c_at_k([r for r in recs[g] if r["orifice_diameter"] in sweep_orifices], k_ref,
+                       dense_packing_fraction=base.get("packing_fraction"))
+            curve.append(dict(c, mu=mu, group=g))
+        groups[f"C_vs_{fig}{sfx}"] = dict(k_ref=k_ref, curve=curve, tube=tube)
+        lo, hi = curve[0], curve[-1]
+        label = "mu_pw" if key == "fpw" else "mu_pp"
+        for end, thesis in ((lo, thesis_ends[0]), (hi, thesis_ends[1])):
+            rid = f"C_{key}{end['mu']:g}{sfx}"
+            q = (f"C (k held at the {tube} tube's free-fit k if resolved, else 1.5) at {label} = {end['mu']:g} ({fixed}), "
+                 f"D = {tube}, d = 600 um")
+            if end.get("available"):
+                row(rid, fig, q, f"{thesis}", value=end["C"], ci95=end["C_ci95"], files=end["files"],
+                    **value_verdict(end["C"], end["C_ci95"], thesis, 0.005),
+                    note=f"k = {end['k']:.3g}; {end['n_points']} orifices")
+            else:
+                row(rid, fig, q, f"{thesis}", verdict="not run",
+                    note=end.get("reason") or _missing_note([end["group"], base_name], plans))
+        rid = f"C_ratio_{key}{sfx}"
+        q = f"fall of C over the sweep: C({label} = {hi['mu']:g}) / C({label} = {lo['mu']:g}), D = {tube}"
+        ratio_t = thesis_ends[1] / thesis_ends[0]
+        phi_dense = base.get("packing_fraction")
+        # paired at each orifice (k held: C ratio = (W / phi) ratio), not the ratio of the two
+        # fitted C's, which would carry the orifice-to-orifice scatter of C twice
+        for c in curve:
+            if c is lo:          # the reference itself: 1 by definition, no interval
+                c["paired_ratio_to_lowest"] = dict(available=c["group"] in recs, value=1.0, ci95=0.0, reference=True)
+                continue
+            c["paired_ratio_to_lowest"] = (paired_c_ratio(recs[c["group"]], recs[lo["group"]], sweep_orifices, phi_dense, **fill_kw)
+                                           if c["group"] in recs and lo["group"] in recs else dict(available=False))
+        pr = hi["paired_ratio_to_lowest"]
+        if pr.get("available"):
+            row(rid, fig, q, f"{ratio_t:.2f} ({thesis_ends[1]} / {thesis_ends[0]})", value=pr["value"], ci95=pr["ci95"],
+                files=pr["files"], **value_verdict(pr["value"], pr["ci95"], ratio_t, 0.005),
+                note=f"paired at {pr['n']} orifices: " + ", ".join(
+                    f"{p['orifice_diameter'] * 1e3:.1f} mm {p['ratio']:.3f}" for p in pr["per_orifice"])
+                     + f"; ± {pr['ci95_orifices']:.3g} between orifices, ± {pr['ci95_fills']:.3g} fill to fill"
+                     + (f" (sd {fills['sd_rel']:.1%} of one run, {fills['dof']} dof, stiffness fills)"
+                        if fills["available"] else " (no fill replicates yet: not counted)"))
+        else:
+            row(rid, fig, q, f"{ratio_t:.2f}", verdict="not run",
+                note=pr.get("reason") or _missing_note([c["group"] for c in (lo, hi) if c["group"] not in recs], plans))
+
+
 def figure_friction(result: Dict[str, object], path: str) -> Optional[str]:
     """Left: C with k held per friction; right: the paired C ratio to the sweep's lowest friction."""
     plt = _plt()
     fig, (ax, axr) = plt.subplots(1, 2, figsize=(10, 4))
     any_ = False
-    for key, label, thesis in (("C_vs_friction_pw", "mu_pw (mu_pp 0.8)", [(0.1, 1.15), (0.9, 0.69)]),
-                               ("C_vs_friction_pp", "mu_pp (mu_pw 0.5)", [(0.3, 0.95), (0.8, 0.77)])):
-        c = result["groups"].get(key, {}).get("curve", [])
+    sweeps = [(key, label, thesis, tube, "" if base_name == "D5000_d600" else f"_{base_name}")
+              for key, label, thesis in (("C_vs_friction_pw", "mu_pw (mu_pp 0.8)", [(0.1, 1.15), (0.9, 0.69)]),
+                                         ("C_vs_friction_pp", "mu_pp (mu_pw 0.5)", [(0.3, 0.95), (0.8, 0.77)]))
+              for tube, (base_name, _o) in FRICTION_SWEEPS.items()]
+    thesis_drawn = set()
+    for key, label, thesis, tube, sfx in sweeps:
+        c = result["groups"].get(key + sfx, {}).get("curve", [])
         pts = [p for p in c if p.get("available")]
         prs = [(p["mu"], p["paired_ratio_to_lowest"]) for p in c if (p.get("paired_ratio_to_lowest") or {}).get("available")]
         if pts or prs:
             any_ = True
-        color = None
+        color = "C0" if "_pw" in key else "C1"
+        fmt = "o-" if tube == "5 mm" else "^-"
+        draw_thesis = key not in thesis_drawn and bool(pts or prs)
         if pts:
-            e = ax.errorbar([p["mu"] for p in pts], [p["C"] for p in pts], yerr=[p["C_ci95"] for p in pts], fmt="o-",
-                            capsize=2, label=f"package: {label}")
-            color = e[0].get_color()
-            ax.plot(*zip(*thesis), "s--", color=color, mfc="none", label=f"thesis: {label}")
+            ax.errorbar([p["mu"] for p in pts], [p["C"] for p in pts], yerr=[p["C_ci95"] for p in pts], fmt=fmt,
+                        capsize=2, color=color, label=f"package: {label}, D = {tube}")
         if prs:
-            e = axr.errorbar([m for m, _ in prs], [r["value"] for _, r in prs], yerr=[r["ci95"] for _, r in prs],
-                             fmt="o-", capsize=2, color=color, label=f"package: {label}")
-            axr.plot([thesis[0][0], thesis[1][0]], [1.0, thesis[1][1] / thesis[0][1]], "s--", color=e[0].get_color(),
+            axr.errorbar([m for m, _ in prs], [r["value"] for _, r in prs], yerr=[r["ci95"] for _, r in prs],
+                         fmt=fmt, capsize=2, color=color, label=f"package: {label}, D = {tube}")
+        if draw_thesis:
+            thesis_drawn.add(key)
+            ax.plot(*zip(*thesis), "s--", color=color, mfc="none", label=f"thesis: {label}")
+            axr.plot([thesis[0][0], thesis[1][0]], [1.0, thesis[1][1] / thesis[0][1]], "s--", color=color,
                      mfc="none", label=f"thesis: {label}")
     if not any_:
         plt.close(fig)

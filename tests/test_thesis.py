@@ -55,15 +55,24 @@ def test_every_case_of_every_figure_is_a_valid_parameter_set(scale):
 
 
 def test_groups_of_a_figure_share_nothing_but_what_they_vary():
-    base = TC.GROUPS["D5000_d600"].params(0.0034)
-    for name in TC.FIGURES["friction_pw"][1:]:
-        p = TC.GROUPS[name].params(0.0034)
-        differ = {k for k in p if p[k] != base[k]}
-        assert differ == {"friction_pw"}, (name, differ)
-    for name in TC.FIGURES["friction_pp"][1:]:
-        p = TC.GROUPS[name].params(0.0034)
-        assert {k for k in p if p[k] != base[k]} == {"friction_pp"}
-    assert set(TC.GROUPS["D5000_d600_fpw0.1"].orifices) <= set(TC.GROUPS["D5000_d600"].orifices)
+    bases = [b for b, _o in TC.FRICTION_SWEEPS.values()]
+    for fig, varied in (("friction_pw", "friction_pw"), ("friction_pp", "friction_pp")):
+        assert TC.FIGURES[fig][:len(bases)] == bases
+        swept = TC.FIGURES[fig][len(bases):]
+        assert len(swept) == len(bases) * (4 if fig == "friction_pw" else 2)
+        for name in swept:
+            base_name = next(b for b in bases if name.startswith(b + "_"))
+            o = TC.GROUPS[name].orifices[0]
+            base, p = TC.GROUPS[base_name].params(o), TC.GROUPS[name].params(o)
+            differ = {k for k in p if p[k] != base[k]}
+            assert differ == {varied}, (name, differ)
+    # each sweep runs orifices of its base group (paired per orifice), all below its tube's un-choking
+    for tube, (base_name, orifices) in TC.FRICTION_SWEEPS.items():
+        assert set(orifices) <= set(TC.GROUPS[base_name].orifices), tube
+        assert max(orifices) <= 0.72 * TC.GROUPS[base_name].overrides["tube_diameter"], tube
+        for name in TC.GROUPS:
+            if name.startswith(base_name + "_fp"):
+                assert TC.GROUPS[name].orifices == orifices
 
 
 def test_unknown_figure_is_a_clear_error():
@@ -162,11 +171,12 @@ def _planted_campaign(records_dir, C=0.6, k=1.5, rng=None):
             phi = 0.6 if Do <= 0.85 * D else 0.5
             W = W * (1 + 0.01 * rng.standard_normal())
             recs.append(_record(name, Do, W, 0.02 * W, d, D, phi=phi, band=1.2 + 200 * W, cpa=5e5 - 2e7 * W))
-    for mu, Cmu in ((0.1, 0.8), (0.3, 0.7), (0.7, 0.5), (0.9, 0.4)):
-        name = f"D5000_d600_fpw{mu:g}"
-        for Do in TC.GROUPS[name].orifices:
-            W = _beverloo(Do, Cmu, k, d) * (1 + 0.005 * rng.standard_normal())
-            recs.append(_record(name, Do, W, 0.02 * W, d, 0.005))
+    for base_name, D in (("D5000_d600", 0.005), ("D7747_d600", 0.007747)):
+        for mu, Cmu in ((0.1, 0.8), (0.3, 0.7), (0.7, 0.5), (0.9, 0.4)):
+            name = f"{base_name}_fpw{mu:g}"
+            for Do in TC.GROUPS[name].orifices:
+                W = _beverloo(Do, Cmu, k, d) * (1 + 0.005 * rng.standard_normal())
+                recs.append(_record(name, Do, W, 0.02 * W, d, D))
     _write(records_dir, recs)
     return recs
 
@@ -183,9 +193,14 @@ def test_planted_beverloo_is_recovered_and_judged(tmp_path):
     br = rows["unchoking_D7747_d600"]["bracket"]
     assert br[0] <= 0.85 * 0.007747 and br[1] >= 0.8 * 0.007747
     # the friction sweep: C falls 0.8 -> 0.4 in the planted data, k held at the base's k
-    ratio = rows["C_ratio_fpw"]
-    assert abs(ratio["value"] - 0.5) <= ratio["ci95"] + 0.02
-    assert ratio["verdict"] == "not reproduced" or abs(0.5 - 0.69 / 1.15) <= ratio["ci95"] + 0.005
+    for rid in ("C_ratio_fpw", "C_ratio_fpw_D7747_d600"):      # both tubes' sweeps
+        ratio = rows[rid]
+        assert abs(ratio["value"] - 0.5) <= ratio["ci95"] + 0.02, rid
+        assert ratio["verdict"] == "not reproduced" or abs(0.5 - 0.69 / 1.15) <= ratio["ci95"] + 0.005
+        assert rows[rid.replace("ratio_fpw", "fpw0.1")]["note"].endswith("3 orifices")
+    # the mu_pp sweep has no planted records: its rows say what they need
+    assert rows["C_ratio_fpp_D7747_d600"]["verdict"] == "not run"
+    assert "D7747_d600_fpp0.3" in rows["C_ratio_fpp_D7747_d600"]["note"]
     # the band widens with W (planted slope 200 d s/kg) and contacts fall (planted -2e7)
     assert rows["band_vs_W"]["verdict"] == "reproduced"
     assert rows["contacts_vs_W"]["verdict"] == "reproduced"
