@@ -346,14 +346,19 @@ RESOLUTION_FRACTION = 0.25
 STIFFNESS_RESOLUTION = {"mass_flow_rate": 0.05, "packing_fraction": 0.01}
 
 
-def value_verdict(value, ci95, thesis, tolerance, resolution: Optional[float] = None) -> Dict[str, object]:
+def value_verdict(value, ci95, thesis, tolerance, resolution: Optional[float] = None,
+                  null: Optional[float] = None) -> Dict[str, object]:
     """Package value +- ci95 against thesis +- tolerance (module docstring). An interval that
     holds the thesis value but is wider than ``resolution`` (default RESOLUTION_FRACTION x
-    |thesis|) is ``not resolved``: it would hold very different values too."""
+    |thesis|) is ``not resolved``: it would hold very different values too. For an effect
+    (``null``: its value without the effect, e.g. a ratio of 1), an interval that holds both the
+    thesis value and the null is ``not resolved`` too: it cannot tell the thesis' effect from none."""
     diff = value - thesis
     overlap = abs(diff) <= ci95 + tolerance
     res = resolution if resolution is not None else RESOLUTION_FRACTION * abs(thesis)
     verdict = ("not reproduced" if not overlap else "reproduced" if ci95 <= res else "not resolved")
+    if verdict == "reproduced" and null is not None and abs(value - null) <= ci95:
+        verdict = "not resolved"
     return dict(verdict=verdict, difference=diff, difference_ci95=ci95, resolution=res)
 
 
@@ -1175,8 +1180,9 @@ def _friction_rows(row, groups: Dict[str, object], recs: Dict[str, List[Dict[str
         pr = hi["paired_ratio_to_lowest"]
         if pr.get("available"):
             row(rid, fig, q, f"{ratio_t:.2f} ({thesis_ends[1]} / {thesis_ends[0]})", value=pr["value"], ci95=pr["ci95"],
-                files=pr["files"], **value_verdict(pr["value"], pr["ci95"], ratio_t, 0.005),
-                note=f"paired at {pr['n']} orifices: " + ", ".join(
+                files=pr["files"], **value_verdict(pr["value"], pr["ci95"], ratio_t, 0.005, null=1.0),
+                note=("no friction effect (ratio 1) " + ("excluded" if abs(pr["value"] - 1.0) > pr["ci95"] else "not excluded")
+                      + f" (1 - ratio = {1.0 - pr['value']:+.3g} ± {pr['ci95']:.3g}); paired at {pr['n']} orifices: ") + ", ".join(
                     f"{p['orifice_diameter'] * 1e3:.1f} mm {p['ratio']:.3f}" for p in pr["per_orifice"])
                      + f"; ± {pr['ci95_orifices']:.3g} between orifices, ± {pr['ci95_fills']:.3g} fill to fill"
                      + (f" (sd {fills['sd_rel']:.1%} of one run, {fills['dof']} dof, stiffness fills)"

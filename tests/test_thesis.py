@@ -125,6 +125,11 @@ def test_value_verdict_uses_interval_and_quoted_precision():
     assert M.value_verdict(0.71, 0.04, 0.75, 0.005)["verdict"] == "reproduced"      # 0.75 - 0.71 <= 0.045
     r = M.value_verdict(0.60, 0.02, 0.75, 0.005)
     assert r["difference"] == pytest.approx(-0.15)
+    # an effect (ratio, null 1): an interval holding the thesis' 0.81 and 1 cannot tell them apart
+    assert M.value_verdict(0.85, 0.16, 0.81, 0.005)["verdict"] == "reproduced"
+    assert M.value_verdict(0.85, 0.16, 0.81, 0.005, null=1.0)["verdict"] == "not resolved"
+    assert M.value_verdict(0.80, 0.10, 0.81, 0.005, null=1.0)["verdict"] == "reproduced"
+    assert M.value_verdict(1.20, 0.14, 0.60, 0.005, null=1.0)["verdict"] == "not reproduced"
     assert M.range_verdict(2.3, 0.2, 1.0, 2.0)["verdict"] == "not reproduced"
     assert M.range_verdict(2.15, 0.2, 1.0, 2.0)["verdict"] == "reproduced"
     assert M.sign_verdict(0.5, 0.6, +1)["verdict"] == "not resolved"
