@@ -138,6 +138,8 @@ def pack(out_root: str, carry_root: str = CARRY, records: Optional[str] = DOCS +
         raise CarryError(f"--out {out_root!r}: no such folder")
     done: List[str] = request_checkpoints(out_root, wait_seconds) if fresh else []
     for group in _groups_under(out_root):
+        if _group_complete(records, group):          # nothing of it is needed: prune would drop it
+            continue
         gdir, cdir = os.path.join(out_root, group), os.path.join(carry_root, group)
         fill = os.path.join(gdir, "fill")
         if all(os.path.isfile(os.path.join(fill, f)) for f in FILL_FILES[:2]):
@@ -195,6 +197,12 @@ def _time(ck: Dict[str, object]) -> str:
     return f"{float(t):.3f} s" if t is not None else "?"
 
 
+def _group_complete(records: Optional[str], group: str) -> bool:
+    """Every orifice of a known campaign group has a stored record."""
+    grp = GROUPS.get(group)
+    return grp is not None and all(_record_exists(records, group, orifice_run_name(o)) for o in grp.orifices)
+
+
 def prune(carry_root: str, records: Optional[str]) -> List[str]:
     """Drop carried cases that have a record, and a group's fill when every orifice of the group
     has a record (a fill is still needed while any orifice of its group lacks one)."""
@@ -205,8 +213,7 @@ def prune(carry_root: str, records: Optional[str]) -> List[str]:
             if _record_exists(records, group, case):
                 shutil.rmtree(os.path.join(cdir, case))
                 done.append(f"{group}/{case}: has a record, dropped from the carry")
-        grp = GROUPS.get(group)
-        if grp is not None and all(_record_exists(records, group, orifice_run_name(o)) for o in grp.orifices):
+        if _group_complete(records, group):
             shutil.rmtree(cdir)
             done.append(f"{group}: every case has a record, fill dropped from the carry")
     return done

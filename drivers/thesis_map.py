@@ -1125,24 +1125,30 @@ def figure_beverloo(result: Dict[str, object], path: str, groups: Sequence[str],
     return _save(plt, fig, path)
 
 
+def _sweep_suffix(base_name: str) -> str:
+    """Row-id / curve-key suffix of a friction sweep's tube: none for the 5 mm tube (its ids
+    predate the second tube), else ``_<base group>``."""
+    return "" if base_name == "D5000_d600" else f"_{base_name}"
+
+
 def _friction_rows(row, groups: Dict[str, object], recs: Dict[str, List[Dict[str, object]]], plans, fills,
                    tube: str, base_name: str, sweep_orifices: Sequence[float]) -> None:
     """The rows of one tube's friction sweeps (issue 11): C with k held at each end of a sweep
     and the fall of C over it, paired per orifice. Row ids carry the base group (none for the
     5 mm tube, whose ids predate the second tube); ``groups['C_vs_friction_pw' + suffix]`` keeps
     the curve for the figure."""
-    sfx = "" if base_name == "D5000_d600" else f"_{base_name}"
+    sfx = _sweep_suffix(base_name)
     base = groups.get(base_name, {}).get("beverloo", {})
     fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"])
+    # k held at the base group's free-fit k where that fit resolves k (+-0.5), else at 1.5
+    k_ref = None
+    if base.get("available"):
+        k_ref = base["k"] if (base.get("k_ci95") or math.inf) <= 0.5 else 1.5
     for fig, key, values, thesis_ends, fixed in (
             ("friction_pw", "fpw", (0.1, 0.3, 0.5, 0.7, 0.9), (1.15, 0.69), "mu_pp = 0.8"),
             ("friction_pp", "fpp", (0.3, 0.55, 0.8), (0.95, 0.77), "mu_pw = 0.5")):
         curve = []
         # like for like: the base group at the sweep's orifices only
-        # k held at the base group's free-fit k where that fit resolves k (+-0.5), else at 1.5
-        k_ref = None
-        if base.get("available"):
-            k_ref = base["k"] if (base.get("k_ci95") or math.inf) <= 0.5 else 1.5
         for mu in values:
             g = base_name if mu == (0.5 if key == "fpw" else 0.8) else f"{base_name}_{key}{mu:g}"
             if k_ref is None or g not in recs:
@@ -1197,19 +1203,18 @@ def figure_friction(result: Dict[str, object], path: str) -> Optional[str]:
     plt = _plt()
     fig, (ax, axr) = plt.subplots(1, 2, figsize=(10, 4))
     any_ = False
-    sweeps = [(key, label, thesis, tube, "" if base_name == "D5000_d600" else f"_{base_name}")
+    sweeps = [(key, label, thesis, tube, _sweep_suffix(base_name), ("o-", "^-", "v-")[i % 3])
               for key, label, thesis in (("C_vs_friction_pw", "mu_pw (mu_pp 0.8)", [(0.1, 1.15), (0.9, 0.69)]),
                                          ("C_vs_friction_pp", "mu_pp (mu_pw 0.5)", [(0.3, 0.95), (0.8, 0.77)]))
-              for tube, (base_name, _o) in FRICTION_SWEEPS.items()]
+              for i, (tube, (base_name, _o)) in enumerate(FRICTION_SWEEPS.items())]
     thesis_drawn = set()
-    for key, label, thesis, tube, sfx in sweeps:
+    for key, label, thesis, tube, sfx, fmt in sweeps:
         c = result["groups"].get(key + sfx, {}).get("curve", [])
         pts = [p for p in c if p.get("available")]
         prs = [(p["mu"], p["paired_ratio_to_lowest"]) for p in c if (p.get("paired_ratio_to_lowest") or {}).get("available")]
         if pts or prs:
             any_ = True
         color = "C0" if "_pw" in key else "C1"
-        fmt = "o-" if tube == "5 mm" else "^-"
         draw_thesis = key not in thesis_drawn and bool(pts or prs)
         if pts:
             ax.errorbar([p["mu"] for p in pts], [p["C"] for p in pts], yerr=[p["C_ci95"] for p in pts], fmt=fmt,
