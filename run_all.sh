@@ -34,7 +34,7 @@ cd "$(dirname "$0")"
 ROOT=$(pwd)
 PY=/usr/bin/python3
 JOBS=${JOBS:-2}
-DEB_PACKAGES="yade python3-numpy python3-scipy python3-matplotlib python3-h5py python3-pytest"
+DEB_PACKAGES="yade python3-numpy python3-scipy python3-matplotlib python3-h5py python3-pytest python3-pytest-xdist"
 
 log() { echo "[run_all] $*"; }
 
@@ -46,6 +46,7 @@ check_deps() {
         for mod in numpy scipy matplotlib h5py pytest; do
             "$PY" -c "import $mod" >/dev/null 2>&1 || missing="$missing python3-$mod"
         done
+        "$PY" -c "import xdist" >/dev/null 2>&1 || missing="$missing python3-pytest-xdist"
     else
         missing="$missing python3"
     fi

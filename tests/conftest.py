@@ -1,4 +1,5 @@
 """Shared helpers for tests that run real (tiny) YADE scenes."""
+import fcntl
 import json
 import os
 import shutil
@@ -32,11 +33,30 @@ def load_json(path):
 requires_yade = pytest.mark.skipif(not os.path.exists(YADE), reason="YADE is not installed")
 
 
+def shared_tmp_dir(tmp_path_factory, name):
+    """A folder ``name`` shared by every pytest-xdist worker of one test run (the run's own
+    temporary base without xdist), and the lock file that serialises building it."""
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent                  # pytest-N/popen-gwK -> pytest-N, one per run
+    return base / name, base / (name + ".lock")
+
+
 @pytest.fixture(scope="session")
 def tiny_sweep(tmp_path_factory):
-    """One tiny fill + two orifice discharges (the shared real-scene fixture)."""
-    out = tmp_path_factory.mktemp("tiny_sweep")
-    proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny", "--out", str(out))
-    if proc.returncode != 0:
-        raise RuntimeError(f"tiny sweep failed (rc={proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    """One tiny fill + two orifice discharges (the shared real-scene fixture), built once per test
+    run even when several xdist workers ask for it (the first builds it under a lock, the others
+    wait and reuse it; a failed build is retried by the next worker, never half-reused)."""
+    out, lock_path = shared_tmp_dir(tmp_path_factory, "tiny_sweep")
+    done = out / ".complete"
+    with open(lock_path, "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            if out.exists():
+                shutil.rmtree(out)
+            proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny", "--out", str(out))
+            if proc.returncode != 0:
+                raise RuntimeError(f"tiny sweep failed (rc={proc.returncode}):\n{proc.stdout[-3000:]}\n"
+                                   f"{proc.stderr[-3000:]}")
+            done.touch()
     return out
