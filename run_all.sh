@@ -43,10 +43,11 @@ check_deps() {
     command -v yade >/dev/null 2>&1 || missing="$missing yade"
     command -v yade-batch >/dev/null 2>&1 || missing="$missing yade"
     if [ -x "$PY" ]; then
-        for mod in numpy scipy matplotlib h5py pytest; do
-            "$PY" -c "import $mod" >/dev/null 2>&1 || missing="$missing python3-$mod"
+        # module:Debian package
+        for pair in numpy:python3-numpy scipy:python3-scipy matplotlib:python3-matplotlib h5py:python3-h5py \
+                    pytest:python3-pytest xdist:python3-pytest-xdist; do
+            "$PY" -c "import ${pair%%:*}" >/dev/null 2>&1 || missing="$missing ${pair#*:}"
         done
-        "$PY" -c "import xdist" >/dev/null 2>&1 || missing="$missing python3-pytest-xdist"
     else
         missing="$missing python3"
     fi
