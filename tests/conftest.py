@@ -44,9 +44,15 @@ def shared_tmp_dir(tmp_path_factory, name):
 
 @pytest.fixture(scope="session")
 def tiny_sweep(tmp_path_factory):
-    """One tiny fill + two orifice discharges (the shared real-scene fixture), built once per test
-    run even when several xdist workers ask for it (the first builds it under a lock, the others
-    wait and reuse it; a failed build is retried by the next worker, never half-reused)."""
+    """One tiny fill + two orifice discharges (5 and 6 mm), the shared real-scene fixture: it is
+    the regression reference's ``batch`` scene run with the reference seed
+    (:func:`drivers.regression_reference.run_scene`), so ``test_regression.py`` pins these very
+    numbers instead of running the scene again. Built once per test run even when several xdist
+    workers ask for it (the first builds it under a lock, the others wait and reuse it; a failed
+    build is retried by the next worker, never half-reused)."""
+    from drivers import regression_reference as RR
+    with open(RR.REFERENCE) as fh:
+        seed = json.load(fh)["reference_seed"]
     out, lock_path = shared_tmp_dir(tmp_path_factory, "tiny_sweep")
     done = out / ".complete"
     with open(lock_path, "w") as lock:
@@ -54,7 +60,7 @@ def tiny_sweep(tmp_path_factory):
         if not done.exists():
             if out.exists():
                 shutil.rmtree(out)
-            proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny", "--out", str(out))
+            proc = RR.run_scene("batch", str(out), seed)
             if proc.returncode != 0:
                 raise RuntimeError(f"tiny sweep failed (rc={proc.returncode}):\n{proc.stdout[-3000:]}\n"
                                    f"{proc.stderr[-3000:]}")

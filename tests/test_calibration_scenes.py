@@ -88,7 +88,9 @@ def test_tiny_tuning_loop_moves_the_misfit_towards_zero(tmp_path):
     19.1 +- 0.5 g/s at friction_pw = 0 and 16.0 +- 0.5 at 0.9; a flat orifice plate's rate
     hardly depends on wall friction, see docs/calibration.md). Target 16.5 g/s from
     friction_pw = 0: two iterations, more wall friction, |misfit| shrinks; recorded; a rerun
-    costs nothing."""
+    costs nothing. The fills stop settling after 0.1 s (settle_kinetic_energy 10: the loop is
+    tested, not the settled packing; 18.7 g/s at friction_pw = 0 and 15.5 at 0.54 that way, 77 s
+    for both iterations against 166 s with the full settle, beside one other job)."""
     targets = tmp_path / "targets.csv"
     targets.write_text("# test target for the tiny hopper\n"
                        "orifice_diameter,mass_flow_rate,particle_diameter,tube_diameter\n"
@@ -98,7 +100,8 @@ def test_tiny_tuning_loop_moves_the_misfit_towards_zero(tmp_path):
             "--bounds", "0.0,1.5", "--prior-slope", "-0.25", "--max-step", "1.0", "--max-iterations", "2",
             "--tolerance", "0.01", "--out", str(out),
             "--set", "tube_length=0.003", "--set", "funnel_diameter=0.022", "--set", "wall_segments=1",
-            "--set", "discharge_time_max=0.2", "--set", "min_discharge_time=0.08", "--set", "snapshot_interval=0.0"]
+            "--set", "discharge_time_max=0.2", "--set", "min_discharge_time=0.08", "--set", "snapshot_interval=0.0",
+            "--set", "settle_kinetic_energy=10.0", "--set", "settle_time_max=0.1"]
     env = dict(os.environ, OMP_NUM_THREADS="1")
     proc = subprocess.run([PY, *args], cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]

@@ -124,12 +124,14 @@ def test_shipped_tables_are_valid():
 
 # ---------------------------------------------------------------------------------- real runs
 def _table(path, prefix, extra_cols="", extra_vals=("", "", "", ""), n_cases=4, discharge_time=0.2):
-    cols = ("description preset out stage fill_rounds seed orifice_diameters checkpoint_interval "
-            "target_ci95_fraction discharge_time_max " + extra_cols)
+    # quick fills (one round, settled after settle_time_max): the campaign's
+    # bookkeeping is tested, not the packing
+    cols = ("description preset out stage fill_rounds settle_time_max settle_kinetic_energy seed "
+            "orifice_diameters checkpoint_interval target_ci95_fraction discharge_time_max " + extra_cols)
     rows = []
     for k, (seed, do) in enumerate([(1, 0.005), (1, 0.006), (2, 0.005), (2, 0.006)][:n_cases]):
-        rows.append(f"s{seed}_do{int(do * 1e3)} 'tiny' '{prefix}/s{seed}' 'discharge' 1 {seed} [{do}] 0.05 0 "
-                    f"{discharge_time} " + extra_vals[k])
+        rows.append(f"s{seed}_do{int(do * 1e3)} 'tiny' '{prefix}/s{seed}' 'discharge' 1 0.1 10.0 {seed} [{do}] "
+                    f"0.05 0 {discharge_time} " + extra_vals[k])
     path.write_text(cols.strip() + "\n" + "\n".join(rows) + "\n")
     return str(path)
 
@@ -239,9 +241,19 @@ def test_failed_case_is_reported_and_does_not_stop_the_others(tmp_path):
 
 @requires_yade
 def test_slurm_array_task_runs_exactly_its_line(tmp_path):
+    # the shipped table, each line made quick (one fill round, a short tube, a 0.06 s discharge):
+    # what is tested is which line a task runs, not the flow
     src = os.path.join(ROOT, "campaigns", "tiny.table")
     table = tmp_path / "tiny.table"
-    table.write_text(open(src).read().replace("'runs/campaign_tiny/", "'out/"))
+    quick_cols = " fill_rounds settle_time_max settle_kinetic_energy tube_length discharge_time_max"
+    quick_vals = " 1 0.1 10.0 0.008 0.06"
+    lines, header_seen = [], False
+    for line in open(src).read().replace("'runs/campaign_tiny/", "'out/").splitlines():
+        if line.strip() and not line.lstrip().startswith("#"):
+            line += quick_vals if header_seen else quick_cols
+            header_seen = True
+        lines.append(line)
+    table.write_text("\n".join(lines) + "\n")
     proc = _campaign("run", str(table), "--slurm", "--state", str(tmp_path / "st"), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     sdir = tmp_path / "st" / "slurm"
@@ -251,25 +263,25 @@ def test_slurm_array_task_runs_exactly_its_line(tmp_path):
     cases = read_campaign(str(table), cwd=str(tmp_path))
     assert f"#SBATCH --array=1-{len(cases)}" in job and "#SBATCH --cpus-per-task=1" in job
     assert re.search(r"^#SBATCH --mem=\d+M$", job, re.M) and re.search(r"^#SBATCH --time=\d-\d\d:\d\d:00$", job, re.M)
-    env = dict(os.environ, SLURM_ARRAY_TASK_ID="3", PYTHONPATH=ROOT)
+    env = dict(os.environ, SLURM_ARRAY_TASK_ID="2", PYTHONPATH=ROOT)
     env.pop("YADE_BATCH", None)
     run = subprocess.run(["bash", str(sdir / "job.sh")], cwd=tmp_path, env=env, capture_output=True, text=True,
                          timeout=600)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    third = cases[2]
+    task = cases[1]          # a 6 mm orifice: flows in the quick setting (the 4 mm ones may clog)
     made = sorted(os.path.relpath(os.path.join(r, d), tmp_path / "out")
                   for r, ds, _ in os.walk(tmp_path / "out") for d in ds)
-    assert made == sorted([os.path.relpath(third.out, tmp_path / "out"),
-                           os.path.relpath(third.fill_dir, tmp_path / "out"),
-                           os.path.relpath(third.run_dir, tmp_path / "out")])     # exactly line 3
-    s = load_json(os.path.join(third.run_dir, "summary.json"))
-    assert s["status"] == "ok" and s["parameters"] == third.params
+    assert made == sorted([os.path.relpath(task.out, tmp_path / "out"),
+                           os.path.relpath(task.fill_dir, tmp_path / "out"),
+                           os.path.relpath(task.run_dir, tmp_path / "out")])     # exactly line 2
+    s = load_json(os.path.join(task.run_dir, "summary.json"))
+    assert s["status"] == "ok" and s["parameters"] == task.params
     # a second run of the same task finds it finished; collect reports the 7 others as failed
     again = subprocess.run(["bash", str(sdir / "job.sh")], cwd=tmp_path, env=env, capture_output=True, text=True)
-    assert again.returncode == 0 and f"case {third.description}: done" in again.stdout
+    assert again.returncode == 0 and f"case {task.description}: done" in again.stdout
     col = subprocess.run(["bash", str(sdir / "collect.sh")], cwd=tmp_path, env=dict(env, PYTHONPATH=ROOT),
                          capture_output=True, text=True)
-    assert col.returncode == 1 and re.search(rf"^{third.description}\s+ok", col.stdout, re.M)
+    assert col.returncode == 1 and re.search(rf"^{task.description}\s+ok", col.stdout, re.M)
 
 
 def test_case_plan_and_torn_checkpoint_pair(tmp_path):

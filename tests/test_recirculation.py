@@ -100,7 +100,7 @@ def test_a_filled_state_is_reused_for_another_wall_friction(recirculating, tmp_p
     the flow rate of a fresh 0.2 fill within the intervals (the steady state forgets the fill);
     without the option, or with a batch feed, the mismatch is refused (exit 2)."""
     fill = str(recirculating / "fill")
-    common = ("--preset", "tiny_recirculating", "--set", "friction_pw=0.2", "--set", "discharge_time_max=0.8")
+    common = ("--preset", "tiny_recirculating", "--set", "friction_pw=0.2", "--set", "discharge_time_max=0.5")
     refused = run_yade("yade_scripts/tube_discharge.py", *common, "--stage", "discharge", "--filled", fill,
                        "--out", str(tmp_path / "refused"))
     assert refused.returncode == 2 and "friction_pw" in refused.stderr and "reuse_fill_material" in refused.stderr

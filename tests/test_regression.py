@@ -35,15 +35,19 @@ PLANT = float(os.environ.get("TUBEFLOW_PLANT_FLOW_FACTOR", "1") or 1)
 
 
 @pytest.fixture(scope="module")
-def measured(tmp_path_factory):
-    """Every scene once, with the reference seed (lazily, one per scene)."""
+def measured(tmp_path_factory, request):
+    """Every scene once, with the reference seed (lazily, one per scene); the ``batch`` scene is
+    the shared ``tiny_sweep`` fixture (conftest: the same command, the same seed)."""
     cache = {}
 
     def get(scene):
         if scene not in cache:
-            out = str(tmp_path_factory.mktemp("regression_" + scene))
-            proc = RR.run_scene(scene, out, REF["reference_seed"])
-            assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+            if scene == "batch":
+                out = str(request.getfixturevalue("tiny_sweep"))
+            else:
+                out = str(tmp_path_factory.mktemp("regression_" + scene))
+                proc = RR.run_scene(scene, out, REF["reference_seed"])
+                assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
             vals = RR.measure(scene, out)
             for k in vals:
                 if k.startswith("mass_flow_rate"):

@@ -51,7 +51,7 @@ def test_open_orifice_flow_is_positive_steady_and_grows_with_orifice(tiny_sweep)
     rates = [r["mass_flow_rate"] for r in runs]
     assert all(r["status"] == "ok" for r in runs), [(r["status"], r["message"]) for r in runs]
     assert all(w > 0 for w in rates)
-    assert rates[1] > 1.5 * rates[0]           # 4 mm -> 6 mm: Beverloo predicts ~3x
+    assert rates[1] > 1.5 * rates[0]           # 5 mm -> 6 mm: Beverloo (k = 1.5) predicts 1.9x; 2.3-3.0x over seeds 1-5
     for r in runs:
         t0, t1 = r["steady_window"]
         assert 0 < t0 < t1 <= r["t_simulated"] + 1e-9
