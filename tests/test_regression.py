@@ -3,7 +3,8 @@ fractions and the heap angle within tolerances derived from the measured seed no
 
 Each scene of :data:`drivers.regression_reference.SCENES` (the tiny fill + 6 mm batch discharge,
 the tiny recirculating discharge, the tiny angle-of-repose heap) runs once with the reference
-seed on one thread and its numbers (:func:`drivers.regression_reference.measure`, the report's
+seed on one thread (the ``batch`` scene is the shared ``tiny_sweep`` fixture, built by the same
+command) and its numbers (:func:`drivers.regression_reference.measure`, the report's
 numbers) are compared with ``tests/data/regression_reference.json``: particle counts must be
 equal (the same seed on one thread is bitwise deterministic), every other number within its
 stored ``tolerance`` = max(3 x the standard deviation over seeds 1..N, a small floor). The
