@@ -123,14 +123,18 @@ def test_shipped_tables_are_valid():
 
 
 # ---------------------------------------------------------------------------------- real runs
+# Quick fills for the tests where the campaign's bookkeeping is tested, not the packing: one fill
+# round, settling cut at 0.1 s (columns and values of a table line).
+QUICK_FILL_COLS = "fill_rounds settle_time_max settle_kinetic_energy"
+QUICK_FILL_VALS = "1 0.1 10.0"
+
+
 def _table(path, prefix, extra_cols="", extra_vals=("", "", "", ""), n_cases=4, discharge_time=0.2):
-    # quick fills (one round, settled after settle_time_max): the campaign's
-    # bookkeeping is tested, not the packing
-    cols = ("description preset out stage fill_rounds settle_time_max settle_kinetic_energy seed "
+    cols = (f"description preset out stage {QUICK_FILL_COLS} seed "
             "orifice_diameters checkpoint_interval target_ci95_fraction discharge_time_max " + extra_cols)
     rows = []
     for k, (seed, do) in enumerate([(1, 0.005), (1, 0.006), (2, 0.005), (2, 0.006)][:n_cases]):
-        rows.append(f"s{seed}_do{int(do * 1e3)} 'tiny' '{prefix}/s{seed}' 'discharge' 1 0.1 10.0 {seed} [{do}] "
+        rows.append(f"s{seed}_do{int(do * 1e3)} 'tiny' '{prefix}/s{seed}' 'discharge' {QUICK_FILL_VALS} {seed} [{do}] "
                     f"0.05 0 {discharge_time} " + extra_vals[k])
     path.write_text(cols.strip() + "\n" + "\n".join(rows) + "\n")
     return str(path)
@@ -245,8 +249,8 @@ def test_slurm_array_task_runs_exactly_its_line(tmp_path):
     # what is tested is which line a task runs, not the flow
     src = os.path.join(ROOT, "campaigns", "tiny.table")
     table = tmp_path / "tiny.table"
-    quick_cols = " fill_rounds settle_time_max settle_kinetic_energy tube_length discharge_time_max"
-    quick_vals = " 1 0.1 10.0 0.008 0.06"
+    quick_cols = f" {QUICK_FILL_COLS} tube_length discharge_time_max"
+    quick_vals = f" {QUICK_FILL_VALS} 0.008 0.06"
     lines, header_seen = [], False
     for line in open(src).read().replace("'runs/campaign_tiny/", "'out/").splitlines():
         if line.strip() and not line.lstrip().startswith("#"):
