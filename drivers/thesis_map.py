@@ -28,7 +28,7 @@ import glob
 import json
 import math
 import os
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -981,6 +981,12 @@ def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> 
                       f"{cal['q75']:.2f}) of their planned CPU time, which puts what is still to run at ≈ "
                       f"{cal['median'] * sum(est.values()):.1f} CPU-h ({cal['q25'] * sum(est.values()):.1f}-"
                       f"{cal['q75'] * sum(est.values()):.1f}).")
+        total, used = calibrated_estimate(est, cal)
+        own = {g: r for g, r in used.items() if g in cal["group_median"]}
+        if own:
+            lines[-1] += (f" At each group's own median ratio where it has records ("
+                          + ", ".join(f"{g} {r:.2f}" for g, r in own.items())
+                          + f"), else all records' median: ≈ {total:.1f} CPU-h.")
         if cal["wall_costed"]:
             lines[-1] += (f" {cal['wall_costed']} case(s) resumed before CPU seconds were checkpointed are costed "
                           f"from their last session's CPU per simulated second (or, without a logged resume time, "
@@ -1041,18 +1047,29 @@ def cost_calibration(recs: Dict[str, List[Dict[str, object]]]) -> Optional[Dict[
     quartiles (the plan assumes drivers.thesis_cases.SPEED_PARTICLE_STEPS; runs stop early on their
     interval target, and the speed depends on how many jobs share the cores), and the records
     costed by wall time (drivers.thesis.resumed_without_cpu)."""
-    ratios, wall = [], []
+    ratios, wall, by_group = [], [], {}
     for rs in recs.values():
         for r in rs:
             c, pl = r.get("cost") or {}, r.get("plan") or {}
             if c.get("cpu_seconds") and pl.get("cpu_seconds_estimate"):
                 ratios.append(c["cpu_seconds"] / pl["cpu_seconds_estimate"])
+                by_group.setdefault(r.get("group"), []).append(ratios[-1])
             if str(c.get("cpu_seconds_source", "")).startswith(("wall", "estimated")):
                 wall.append(f"{r['group']} {r['orifice_diameter'] * 1e3:g} mm")
     if not ratios:
         return None
     q25, med, q75 = (float(x) for x in np.percentile(ratios, [25, 50, 75]))
-    return dict(n=len(ratios), median=med, q25=q25, q75=q75, wall_costed=len(wall), wall_costed_files=wall)
+    return dict(n=len(ratios), median=med, q25=q25, q75=q75, wall_costed=len(wall), wall_costed_files=wall,
+                group_median={g: float(np.median(v)) for g, v in by_group.items()})
+
+
+def calibrated_estimate(planned_hours: Dict[str, float], cal: Dict[str, object]) -> Tuple[float, Dict[str, float]]:
+    """What is still to run (CPU-h): each group's planned hours times its own records' median
+    measured / planned ratio where it has records (a group's particle count and step set its
+    speed, e.g. 34 320 particles ran slower per particle-step than the plan's speed), else all
+    records' median. Returns the total and the ratio used per group with planned hours."""
+    used = {g: cal["group_median"].get(g, cal["median"]) for g, h in planned_hours.items() if h > 0}
+    return sum(planned_hours[g] * r for g, r in used.items()), used
 
 
 def _plt():

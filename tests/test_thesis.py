@@ -487,6 +487,11 @@ def test_cost_calibration_reports_the_measured_to_planned_ratio():
     assert cal["n"] == 6 and cal["median"] == pytest.approx(0.45) and cal["q25"] < cal["median"] < cal["q75"]
     assert cal["wall_costed"] == 1 and cal["wall_costed_files"] == ["B 5 mm"]
     assert M.cost_calibration({"A": [dict(cost={}, plan={})]}) is None
+    # what is still to run: a group with records at its own median ratio, one without at everyone's
+    assert cal["group_median"] == {"A": pytest.approx(0.4), "B": pytest.approx(0.5)}
+    total, used = M.calibrated_estimate({"A": 10.0, "C": 4.0, "B": 0.0}, cal)
+    assert used == {"A": pytest.approx(0.4), "C": pytest.approx(0.45)}
+    assert total == pytest.approx(10.0 * 0.4 + 4.0 * 0.45)
 
 
 def test_hertz_area_check_round_trips_a_planted_hertz_contact():
