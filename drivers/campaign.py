@@ -167,19 +167,23 @@ def expected_stop_time(p: Dict[str, object], t: float, n_out: int, n_present: in
     ``min_discharge_time``; the crossings of the warm-up and of the minimum window,
     (warmup_turnovers + min_window_turnovers) x the inventory at the crossing rate seen so far
     (n_out / t); and the time the half-width, shrinking like 1 / sqrt(time), reaches the rule's
-    internal target kappa f W (kappa = StoppingRule.factor(dof), 0.81-0.86)."""
+    internal target kappa f W (kappa = StoppingRule.factor(dof), 0.81-0.86). The minimum time
+    counts from the warm-up's end (the rule's ``t_open``), taken as warmup_turnovers x the
+    inventory at the rate so far."""
     from tubeflow.flowrate import CI_DOF, StoppingRule
     t_max = float(p["discharge_time_max"])
     f = float(p.get("target_ci95_fraction") or 0.0)
     if f <= 0 or t <= 0:
         return t_max
-    need = (float(p.get("warmup_turnovers") or 0.0) + float(p.get("min_window_turnovers") or 0.0)) * n_present
+    warm = float(p.get("warmup_turnovers") or 0.0) * n_present
+    need = warm + float(p.get("min_window_turnovers") or 0.0) * n_present
     t_cross = t * need / n_out if n_out > 0 else (t_max if need > 0 else t)
+    t_warm = t * warm / n_out if n_out > 0 else (t_max if warm > 0 else 0.0)
     t_ci = t_max
     if w and ci:
         kappa = StoppingRule(f).factor(int(dof) if dof else CI_DOF)
         t_ci = t * (ci / (kappa * f * w)) ** 2
-    return min(t_max, max(t, float(p.get("min_discharge_time") or 0.0), t_cross, t_ci))
+    return min(t_max, max(t, t_warm + float(p.get("min_discharge_time") or 0.0), t_cross, t_ci))
 
 
 class Progress:

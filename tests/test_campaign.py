@@ -344,12 +344,17 @@ def test_expected_stop_time_honours_every_condition_of_the_stopping_rule():
     p = dict(discharge_time_max=2.0, target_ci95_fraction=0.03, min_discharge_time=0.5,
              warmup_turnovers=1.0, min_window_turnovers=2.0)
     # interval already met, but only 1 of the 3 turnovers crossed at t = 0.2 s: the floor binds
-    assert math.isclose(expected_stop_time(p, 0.2, 1000, 1000, 1.0, 0.01, 19), 0.6)
+    # (min_discharge_time 0.3 s after the warm-up's end at 0.2 s: 0.5 s, before the floor)
+    assert math.isclose(expected_stop_time(dict(p, min_discharge_time=0.3), 0.2, 1000, 1000, 1.0, 0.01, 19), 0.6)
     # crossings plenty, interval 2x too wide: t x (2 / kappa)^2
     kappa = StoppingRule(0.03).factor(19)
     assert math.isclose(expected_stop_time(p, 0.3, 10000, 1000, 1.0, 0.06, 19), min(2.0, 0.3 * (2 / kappa) ** 2))
     # a slow orifice: capped by the budget; no rule: the budget
     assert expected_stop_time(p, 0.3, 10, 1000, 1.0, 0.5, 19) == 2.0
     assert expected_stop_time(dict(p, target_ci95_fraction=0.0), 0.3, 10000, 1000, 1.0, 0.01) == 2.0
-    # the minimum time binds when everything else is met early
-    assert expected_stop_time(p, 0.1, 100000, 1000, 1.0, 0.001, 19) == 0.5
+    # the minimum time binds when everything else is met early; it counts from the warm-up's end
+    # (here 1000 of 100000 crossings: t = 0.001 s)
+    assert math.isclose(expected_stop_time(p, 0.1, 100000, 1000, 1.0, 0.001, 19), 0.501)
+    # the 300 um 6.0 mm case: a warm-up ending at t = 0.1 s puts the minimum at 0.6 s, past the
+    # crossing floor (0.3 s) and the interval (met)
+    assert math.isclose(expected_stop_time(p, 0.2, 2000, 1000, 1.0, 0.001, 19), 0.6)
