@@ -175,10 +175,13 @@ def expected_stop_time(p: Dict[str, object], t: float, n_out: int, n_present: in
     f = float(p.get("target_ci95_fraction") or 0.0)
     if f <= 0 or t <= 0:
         return t_max
+
+    def time_of(crossings: float) -> float:
+        """When ``crossings`` will have crossed at the rate so far (t_max if none yet)."""
+        return t * crossings / n_out if n_out > 0 else (t_max if crossings > 0 else 0.0)
     warm = float(p.get("warmup_turnovers") or 0.0) * n_present
-    need = warm + float(p.get("min_window_turnovers") or 0.0) * n_present
-    t_cross = t * need / n_out if n_out > 0 else (t_max if need > 0 else t)
-    t_warm = t * warm / n_out if n_out > 0 else (t_max if warm > 0 else 0.0)
+    t_warm = time_of(warm)
+    t_cross = time_of(warm + float(p.get("min_window_turnovers") or 0.0) * n_present)
     t_ci = t_max
     if w and ci:
         kappa = StoppingRule(f).factor(int(dof) if dof else CI_DOF)

@@ -1047,15 +1047,15 @@ def cost_calibration(recs: Dict[str, List[Dict[str, object]]]) -> Optional[Dict[
     quartiles (the plan assumes drivers.thesis_cases.SPEED_PARTICLE_STEPS; runs stop early on their
     interval target, and the speed depends on how many jobs share the cores), and the records
     costed by wall time (drivers.thesis.resumed_without_cpu)."""
-    ratios, wall, by_group = [], [], {}
+    wall, by_group = [], {}
     for rs in recs.values():
         for r in rs:
             c, pl = r.get("cost") or {}, r.get("plan") or {}
             if c.get("cpu_seconds") and pl.get("cpu_seconds_estimate"):
-                ratios.append(c["cpu_seconds"] / pl["cpu_seconds_estimate"])
-                by_group.setdefault(r.get("group"), []).append(ratios[-1])
+                by_group.setdefault(r.get("group"), []).append(c["cpu_seconds"] / pl["cpu_seconds_estimate"])
             if str(c.get("cpu_seconds_source", "")).startswith(("wall", "estimated")):
                 wall.append(f"{r['group']} {r['orifice_diameter'] * 1e3:g} mm")
+    ratios = [x for v in by_group.values() for x in v]
     if not ratios:
         return None
     q25, med, q75 = (float(x) for x in np.percentile(ratios, [25, 50, 75]))
