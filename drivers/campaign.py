@@ -165,11 +165,12 @@ def expected_stop_time(p: Dict[str, object], t: float, n_out: int, n_present: in
     earlier of ``discharge_time_max`` and the first time the stopping rule
     (:class:`tubeflow.flowrate.StoppingRule`) can fire, which is the latest of
     ``min_discharge_time``; the crossings of the warm-up and of the minimum window,
-    (warmup_turnovers + min_window_turnovers) x the inventory at the crossing rate seen so far
+    the warm-up's end plus min_window_turnovers x the inventory at the crossing rate seen so far
     (n_out / t); and the time the half-width, shrinking like 1 / sqrt(time), reaches the rule's
     internal target kappa f W (kappa = StoppingRule.factor(dof), 0.81-0.86). The minimum time
-    counts from the warm-up's end (the rule's ``t_open``), taken as warmup_turnovers x the
-    inventory at the rate so far."""
+    counts from the warm-up's end (the rule's ``t_open``): the later of ``warmup_time`` and
+    warmup_turnovers x the inventory at the rate so far (the turnovers only with the
+    recirculating feed, as in the scene)."""
     from tubeflow.flowrate import CI_DOF, StoppingRule
     t_max = float(p["discharge_time_max"])
     f = float(p.get("target_ci95_fraction") or 0.0)
@@ -179,9 +180,10 @@ def expected_stop_time(p: Dict[str, object], t: float, n_out: int, n_present: in
     def time_of(crossings: float) -> float:
         """When ``crossings`` will have crossed at the rate so far (t_max if none yet)."""
         return t * crossings / n_out if n_out > 0 else (t_max if crossings > 0 else 0.0)
-    warm = float(p.get("warmup_turnovers") or 0.0) * n_present
-    t_warm = time_of(warm)
-    t_cross = time_of(warm + float(p.get("min_window_turnovers") or 0.0) * n_present)
+    recirculating = p.get("feed", "recirculate") == "recirculate"
+    warm = float(p.get("warmup_turnovers") or 0.0) * n_present if recirculating else 0.0
+    t_warm = max(float(p.get("warmup_time") or 0.0), time_of(warm))
+    t_cross = t_warm + time_of(float(p.get("min_window_turnovers") or 0.0) * n_present)
     t_ci = t_max
     if w and ci:
         kappa = StoppingRule(f).factor(int(dof) if dof else CI_DOF)
@@ -195,7 +197,30 @@ class Progress:
     def __init__(self, case: Case, fill: bool = False):
         self.case = case
         self.fill = fill
-        self.first: Optional[Tuple[float, float]] = None     # (wall, simulated) at first sight
+        self.seen: Optional[Tuple[float, float]] = None      # (wall, simulated) at first sight
+        self.first: Optional[Tuple[float, float]] = None     # ... at the first advance after it
+        self.last: Optional[Tuple[float, float]] = None      # ... at the latest advance
+
+    def _clock(self, now: float, t: float) -> None:
+        """Track the simulated time against the wall clock. The rate is timed from the first
+        advance after the first sight, not from the first sight itself: a resumed case first
+        shows the samples its last run left (written before its checkpoint), and its first
+        advance comes after the restart, not after simulation at the running speed."""
+        if self.seen is None or t < self.seen[1]:
+            self.seen, self.first, self.last = (now, t), None, None
+        elif t > (self.last or self.seen)[1]:
+            self.last = (now, t)
+            if self.first is None:
+                self.first = self.last
+
+    def eta(self, now: float, t: float, t_end: float) -> Optional[float]:
+        """Wall seconds to ``t_end`` at the rate between the first and the latest advance,
+        counting down from the latest (the samples advance in steps of the sample interval);
+        None until two advances have been seen."""
+        if self.first is None or self.last is None or self.last[1] <= self.first[1]:
+            return None
+        (w0, s0), (w1, s1) = self.first, self.last
+        return max(0.0, (t_end - s1) * (w1 - w0) / (s1 - s0) - (now - w1))
 
     def line(self) -> str:
         c = self.case
@@ -225,8 +250,7 @@ class Progress:
         n_out = int(sysd["n_discharged"][-1])
         n_present = int(sysd["n_present"][-1])
         now = time.time()
-        if self.first is None or t < self.first[1]:
-            self.first = (now, t)
+        self._clock(now, t)
         p = c.params
         rate_text, w, ci, dof = "W = -", None, None, None
         try:
@@ -236,10 +260,8 @@ class Progress:
         except (ValueError, IndexError):
             pass
         t_end = expected_stop_time(p, t, n_out, n_present, w, ci, dof)
-        eta = "ETA -"
-        w0, s0 = self.first
-        if now - w0 > 1.0 and t > s0:
-            eta = f"ETA {max(0.0, (t_end - t) * (now - w0) / (t - s0)):.0f} s"
+        eta = self.eta(now, t, t_end)
+        eta = "ETA -" if eta is None else f"ETA {eta:.0f} s"
         return (f"{name}: t = {t:.3f} / {p['discharge_time_max']:.3g} s, {n_out} discharged, {rate_text}, {eta}")
 
 

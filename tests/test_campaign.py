@@ -358,3 +358,30 @@ def test_expected_stop_time_honours_every_condition_of_the_stopping_rule():
     # the 300 um 6.0 mm case: a warm-up ending at t = 0.1 s puts the minimum at 0.6 s, past the
     # crossing floor (0.3 s) and the interval (met)
     assert math.isclose(expected_stop_time(p, 0.2, 2000, 1000, 1.0, 0.001, 19), 0.6)
+    # warmup_time later than the turnovers' end: the warm-up ends at 0.4 s, the minimum at 0.9 s,
+    # the window floor (2 turnovers at 1000 per 0.1 s) at 0.6 s
+    assert math.isclose(expected_stop_time(dict(p, warmup_time=0.4), 0.2, 2000, 1000, 1.0, 0.001, 19), 0.9)
+    # ... and with a long window, the floor counts from the warm-up's end too: 0.4 + 1.0 s
+    assert math.isclose(expected_stop_time(dict(p, warmup_time=0.4, min_window_turnovers=10.0),
+                                           0.2, 2000, 1000, 1.0, 0.001, 19), 1.4)
+    # the batch feed has no turnovers to wait for (the scene ignores them there): 0.5 s minimum
+    # after a warm-up of warmup_time = 0, floor 2 turnovers at 0.1 s each = 0.2 s
+    assert math.isclose(expected_stop_time(dict(p, feed="batch"), 0.2, 2000, 1000, 1.0, 0.001, 19), 0.5)
+
+
+def test_progress_eta_is_timed_from_the_first_advance_and_counts_down_between_samples():
+    """A resumed case first shows the samples its previous run left; the restart's jump to the
+    checkpoint's time is not simulation at the running speed. The rate is timed from the first
+    advance on, and between two sample writes the ETA counts down instead of growing."""
+    from drivers.campaign import Progress
+    pr = Progress(None)                           # the clock needs no case
+    pr._clock(1000.0, 0.525)                      # the stale file from the last run
+    assert pr.eta(1000.0, 0.525, 0.669) is None
+    pr._clock(1010.0, 0.530)                      # the restart's jump: starts the clock only
+    assert pr.eta(1010.0, 0.530, 0.669) is None
+    pr._clock(1130.0, 0.535)                      # 0.005 s simulated in 120 s of wall time
+    assert math.isclose(pr.eta(1130.0, 0.535, 0.669), (0.669 - 0.535) / 0.005 * 120.0)
+    pr._clock(1160.0, 0.535)                      # no new sample yet: 30 s less to go
+    assert math.isclose(pr.eta(1160.0, 0.535, 0.669), (0.669 - 0.535) / 0.005 * 120.0 - 30.0)
+    pr._clock(1200.0, 0.100)                      # a fresh run in the same directory: start over
+    assert pr.eta(1200.0, 0.100, 0.669) is None
