@@ -1,7 +1,8 @@
 """Scaling measurements: OpenMP threads and MPI ranks on one large discharge, campaign jobs on one table.
 
     /usr/bin/python3 -m drivers.scaling [--out runs/scaling] [--time 0.02] [--repeats 2]
-        [--table campaigns/tiny.table] [--mpi-steps 500] [--skip-mpi] [--skip-campaign] [--smoke]
+        [--table campaigns/tiny.table] [--mpi-steps 500] [--skip-threads] [--skip-mpi] [--skip-campaign]
+        [--case TABLE[:DESCRIPTION] [--case-time 0.0054]] [--smoke]
     (./run_all.sh scaling)
 
 Run it on an idle machine: every figure is a wall-clock ratio, and other load on the cores
@@ -22,6 +23,17 @@ makes it meaningless (this module only measures; nothing here was run for figure
    under ``--out``) run with ``--jobs 1`` and with ``--jobs 2`` (``--force``: fills and cases
    from scratch, one run each); cases per hour from the driver's wall time and their ratio.
 
+4. **Jobs or threads on one large case** (``--case TABLE[:DESCRIPTION]``, the table's first case
+   by default): the campaign case itself, from its existing fill (``Case.fill_dir``), with no
+   stopping rule, checkpoints or snapshots, in three settings: one job on one thread, two
+   copies at once on one thread each, one job on two threads. Each setting runs a short
+   (``--case-time`` / 10) and a long (``--case-time``) discharge; the marginal rate
+   N (steps_long - steps_short) / (wall_long - wall_short) removes the load and the first
+   steps, and the machine's throughput is the sum over the setting's jobs. Reported: each
+   setting's particle-steps per wall second and the ratios two jobs / one job, two threads /
+   one job, two jobs / two threads (one invocation, like for like). A run that a physics guard
+   stopped fails the measurement; a run too short for a flow rate (not_settled, clogged) is timed.
+
 Prints the figures and writes ``OUT/scaling.json``. ``--smoke`` swaps the large scene for the
 tiny preset (seconds): it checks the commands, its figures mean nothing.
 """
@@ -37,6 +49,7 @@ import time
 from typing import Dict, List
 
 from tubeflow import params as P
+from tubeflow.schema import GUARD_STATUSES
 from drivers.campaign import PY, ROOT, SCENE, write_batch_table
 from drivers.campaign_table import read_campaign
 from tubeflow.runfiles import orifice_run_name, write_json
@@ -163,6 +176,81 @@ def measure_campaign(out: str, table: str) -> Dict[str, object]:
     return res
 
 
+def _pick_case(spec: str):
+    """The case named by ``TABLE[:DESCRIPTION]`` (the table's first case without a name)."""
+    table, _, desc = spec.partition(":")
+    if not os.path.isfile(table):
+        raise SystemExit(f"--case: table {table!r} does not exist (allowed: a campaign table file[:case description])")
+    cases = read_campaign(table, check_existing=False)
+    if not desc:
+        return cases[0]
+    named = [c for c in cases if c.description == desc]
+    if not named:
+        raise SystemExit(f"--case: no case {desc!r} in {table} (allowed: {', '.join(c.description for c in cases)})")
+    return named[0]
+
+
+def _time_runs(case, outs: List[str], threads: int, discharge_time: float) -> List[Dict[str, object]]:
+    """Run the case's discharge in each of ``outs`` at once (``threads`` each); their summaries."""
+    over = dict(case.explicit, discharge_time_max=discharge_time, target_ci95_fraction=0.0, checkpoint_interval=0.0,
+                snapshot_interval=0.0)
+    args = ["--preset", case.preset] + (["--material", case.material] if case.material else []) + _sets(over)
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+    env.pop("YADE_BATCH", None)
+    procs = []
+    for run_out in outs:
+        fh = open(run_out + ".log", "w")
+        cmd = ["yade", "-n", f"-j{threads}", "-x", SCENE] + args + ["--stage", "discharge", "--filled", case.fill_dir,
+                                                                    "--overwrite", "--out", run_out]
+        fh.write("$ " + " ".join(cmd) + "\n")
+        fh.flush()
+        procs.append((run_out, fh, subprocess.Popen(cmd, cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT, env=env)))
+    res = []
+    for run_out, fh, proc in procs:
+        rc = proc.wait()
+        fh.close()
+        path = os.path.join(run_out, orifice_run_name(case.orifice), "summary.json")
+        s = json.load(open(path)) if os.path.isfile(path) else {}
+        if rc not in (0, 3) or not s or s.get("status") in GUARD_STATUSES:
+            raise RuntimeError(f"timing run {run_out}: exit {rc}, status {s.get('status')!r} "
+                               f"(a guard or an error: no timing)\n{_tail(run_out + '.log')}")
+        res.append(dict(exit=rc, status=s["status"], steps=s["steps"], wall_seconds=s["wall_seconds"],
+                        cpu_seconds=s.get("cpu_seconds"), n_particles=s["n_inserted"], log=run_out + ".log"))
+    return res
+
+
+def measure_case(out: str, spec: str, long_time: float) -> Dict[str, object]:
+    """Jobs or threads on one large campaign case (module docstring, item 4)."""
+    case = _pick_case(spec)
+    if not os.path.isfile(os.path.join(case.fill_dir, "fill_meta.json")):
+        raise SystemExit(f"--case: {case.description} has no fill at {case.fill_dir}: run its campaign "
+                         f"(the fill stage) first")
+    base = os.path.join(out, "case", case.description)
+    os.makedirs(base, exist_ok=True)
+    settings = {}
+    for name, jobs, threads in (("one_job", 1, 1), ("two_jobs", 2, 1), ("two_threads", 1, 2)):
+        runs = {length: _time_runs(case, [os.path.join(base, f"{name}_{length}_{k}") for k in range(jobs)], threads, t)
+                for length, t in (("short", long_time / 10.0), ("long", long_time))}
+        rates = []
+        for short, long in zip(runs["short"], runs["long"]):
+            d_steps, d_wall = long["steps"] - short["steps"], long["wall_seconds"] - short["wall_seconds"]
+            if d_steps <= 0 or d_wall <= 0:
+                raise RuntimeError(f"{name}: the long run ({long['steps']} steps, {long['wall_seconds']:.1f} s) is not "
+                                   f"longer than the short one ({short['steps']}, {short['wall_seconds']:.1f} s): "
+                                   f"raise --case-time")
+            rates.append(long["n_particles"] * d_steps / d_wall)
+        settings[name] = dict(jobs=jobs, threads=threads, runs=runs, particle_steps_per_second_per_job=rates,
+                              throughput_particle_steps_per_second=sum(rates))
+        print(f"[scaling] case {case.description}, {name} ({jobs} job(s) x {threads} thread(s)): "
+              + ", ".join(f"{r:.4g}" for r in rates) + f" particle-steps/s per job, {sum(rates):.4g} in all", flush=True)
+    thr = {k: v["throughput_particle_steps_per_second"] for k, v in settings.items()}
+    return dict(case=case.description, table=case.table, fill=case.fill_dir, discharge_time=long_time,
+                n_particles=settings["one_job"]["runs"]["long"][0]["n_particles"], settings=settings,
+                ratio_two_jobs_over_one=thr["two_jobs"] / thr["one_job"],
+                ratio_two_threads_over_one=thr["two_threads"] / thr["one_job"],
+                ratio_two_jobs_over_two_threads=thr["two_jobs"] / thr["two_threads"])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python3 -m drivers.scaling", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(ROOT, "runs", "scaling"))
@@ -170,8 +258,13 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--mpi-steps", type=int, default=500)
     ap.add_argument("--table", default=os.path.join(ROOT, "campaigns", "tiny.table"))
+    ap.add_argument("--skip-threads", action="store_true", help="skip the large scene's -j1/-j2 runs (and its fill)")
     ap.add_argument("--skip-mpi", action="store_true")
     ap.add_argument("--skip-campaign", action="store_true")
+    ap.add_argument("--case", default=None, metavar="TABLE[:DESCRIPTION]",
+                    help="also time one campaign case from its fill: one job, two jobs, two threads")
+    ap.add_argument("--case-time", type=float, default=0.0054,
+                    help="simulated discharge of the long timing runs of --case (s; the short ones: a tenth)")
     ap.add_argument("--smoke", action="store_true", help="tiny scene instead of the large one: checks the commands only")
     ap.add_argument("--fill-only", action="store_true",
                     help="make (or check) the large fill and stop: the long part, which needs no idle machine")
@@ -186,16 +279,28 @@ def main(argv=None) -> int:
         n = ensure_fill(out, preset, over)
         print(f"[scaling] large fill ready: {n} particles in {os.path.join(out, 'big', 'fill')}")
         return 0
-    result["threads"] = measure_threads(out, preset, over, a.repeats)
+    if a.case_time <= 0:
+        raise SystemExit(f"--case-time = {a.case_time!r} s: must be > 0")
+    if not a.skip_threads:
+        result["threads"] = measure_threads(out, preset, over, a.repeats)
+    if a.case:
+        result["case"] = measure_case(out, a.case, a.case_time)
     if not a.skip_mpi:
+        ensure_fill(out, preset, over)
         result["mpi"] = measure_mpi(out, a.mpi_steps, over["orifice_diameters"][0])
     if not a.skip_campaign:
         result["campaign"] = measure_campaign(out, a.table)
     result["load_average_after"] = os.getloadavg()
     write_json(os.path.join(out, "scaling.json"), result)
-    th = result["threads"]
-    print(f"[scaling] {th['n_particles']} particles: -j1 {th['best_particle_steps_per_second'][1]:.4g}, "
-          f"-j2 {th['best_particle_steps_per_second'][2]:.4g} particle-steps/s, speed-up {th['speedup_2_threads'] or 0:.2f}x")
+    if "threads" in result:
+        th = result["threads"]
+        print(f"[scaling] {th['n_particles']} particles: -j1 {th['best_particle_steps_per_second'][1]:.4g}, "
+              f"-j2 {th['best_particle_steps_per_second'][2]:.4g} particle-steps/s, speed-up {th['speedup_2_threads'] or 0:.2f}x")
+    if "case" in result:
+        c = result["case"]
+        print(f"[scaling] case {c['case']} ({c['n_particles']} particles): two jobs / one job "
+              f"{c['ratio_two_jobs_over_one']:.2f}x, two threads / one job {c['ratio_two_threads_over_one']:.2f}x, "
+              f"two jobs / two threads {c['ratio_two_jobs_over_two_threads']:.2f}x")
     if "mpi" in result:
         print(f"[scaling] MPI np=3 / serial: {result['mpi']['speedup_np3'] or float('nan'):.2f}x")
     if "campaign" in result:

@@ -35,13 +35,11 @@ from yade.wrapper import (Bo1_Facet_Aabb, Bo1_Sphere_Aabb, ForceResetter, Insert
 
 from . import contacts, h5io, params as P, provenance
 from .runfiles import write_json
+from .schema import GUARD_STATUSES  # noqa: F401 - the scene exit statuses, listed once in the schema
 from .timestep import choose_time_step, free_fall_velocity
 from .tracking import ParticleSet
 
 GRAVITY = 9.81
-#: statuses a guard sets (the scene then exits 3 and writes no result)
-GUARD_STATUSES = ("unstable_energy", "unstable_overlap", "leak", "conservation_violated", "escaped",
-                  "feed_saturated")
 
 _CALLBACKS: Dict[str, Callable[[], None]] = {}
 

@@ -340,6 +340,10 @@ PROVENANCE_ATTRS = (
 # root attributes
 ROOT_ATTRS = ("schema_version", "file_kind", "stage")
 
+#: statuses a scene's physics guard sets (the scene then exits 3 and writes no result)
+GUARD_STATUSES = ("unstable_energy", "unstable_overlap", "leak", "conservation_violated", "escaped",
+                  "feed_saturated")
+
 STATUSES = ("running", "ok", "clogged", "unstable_energy", "unstable_overlap", "leak",
             "conservation_violated", "not_settled", "error", "feed_saturated",
             # heap / calibration scenes
