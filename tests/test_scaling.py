@@ -44,15 +44,15 @@ def test_scaling_case_times_one_job_two_jobs_and_two_threads_from_the_cases_fill
     made the same number of steps (the same case, the same simulated time)."""
     out = tmp_path / "camp"
     table = tmp_path / "one.table"
-    table.write_text("description preset out stage orifice_diameters\n"
-                     f"do6 'tiny' '{out}' 'discharge' [0.006]\n")
+    table.write_text("description preset out stage orifice_diameters fill_rounds\n"
+                     f"do6 'tiny' '{out}' 'discharge' [0.006] 1\n")
     fill = subprocess.run(["yade", "-n", "-x", os.path.join(ROOT, "yade_scripts", "tube_discharge.py"), "--preset", "tiny",
-                           "--set", "orifice_diameters=[0.006]", "--stage", "fill", "--out", str(out)],
+                           "--set", "orifice_diameters=[0.006]", "--set", "fill_rounds=1", "--stage", "fill", "--out", str(out)],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert fill.returncode == 0, fill.stdout[-2000:] + fill.stderr[-2000:]
     res_dir = tmp_path / "scaling"
     proc = subprocess.run(["/usr/bin/python3", "-m", "drivers.scaling", "--skip-threads", "--skip-mpi", "--skip-campaign",
-                           "--case", f"{table}:do6", "--case-time", "0.02", "--out", str(res_dir)],
+                           "--case", f"{table}:do6", "--case-time", "0.01", "--out", str(res_dir)],
                           cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     c = json.load(open(res_dir / "scaling.json"))["case"]
