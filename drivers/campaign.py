@@ -213,7 +213,7 @@ class Progress:
             if self.first is None:
                 self.first = self.last
 
-    def eta(self, now: float, t: float, t_end: float) -> Optional[float]:
+    def eta(self, now: float, t_end: float) -> Optional[float]:
         """Wall seconds to ``t_end`` at the rate between the first and the latest advance,
         counting down from the latest (the samples advance in steps of the sample interval);
         None until two advances have been seen."""
@@ -260,7 +260,7 @@ class Progress:
         except (ValueError, IndexError):
             pass
         t_end = expected_stop_time(p, t, n_out, n_present, w, ci, dof)
-        eta = self.eta(now, t, t_end)
+        eta = self.eta(now, t_end)
         eta = "ETA -" if eta is None else f"ETA {eta:.0f} s"
         return (f"{name}: t = {t:.3f} / {p['discharge_time_max']:.3g} s, {n_out} discharged, {rate_text}, {eta}")
 

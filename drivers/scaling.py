@@ -70,14 +70,19 @@ def _sets(over: Dict[str, object]) -> List[str]:
     return out
 
 
-def _yade(args: List[str], threads: int, log: str, prefix: List[str] = ()) -> int:
+def _start_yade(args: List[str], threads: int, log: str, prefix: List[str] = ()) -> subprocess.Popen:
+    """Start ``yade -n -jN -x ARGS`` with its output (after the command line) in ``log``."""
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
     env.pop("YADE_BATCH", None)
     cmd = list(prefix) + ["yade", "-n", f"-j{threads}", "-x"] + args
     with open(log, "w") as fh:
         fh.write("$ " + " ".join(cmd) + "\n")
         fh.flush()
-        return subprocess.run(cmd, cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT, env=env).returncode
+        return subprocess.Popen(cmd, cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT, env=env)
+
+
+def _yade(args: List[str], threads: int, log: str, prefix: List[str] = ()) -> int:
+    return _start_yade(args, threads, log, prefix).wait()
 
 
 def _tail(path: str, n: int = 15) -> str:
@@ -194,21 +199,12 @@ def _time_runs(case, outs: List[str], threads: int, discharge_time: float) -> Li
     """Run the case's discharge in each of ``outs`` at once (``threads`` each); their summaries."""
     over = dict(case.explicit, discharge_time_max=discharge_time, target_ci95_fraction=0.0, checkpoint_interval=0.0,
                 snapshot_interval=0.0)
-    args = ["--preset", case.preset] + (["--material", case.material] if case.material else []) + _sets(over)
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
-    env.pop("YADE_BATCH", None)
-    procs = []
-    for run_out in outs:
-        fh = open(run_out + ".log", "w")
-        cmd = ["yade", "-n", f"-j{threads}", "-x", SCENE] + args + ["--stage", "discharge", "--filled", case.fill_dir,
-                                                                    "--overwrite", "--out", run_out]
-        fh.write("$ " + " ".join(cmd) + "\n")
-        fh.flush()
-        procs.append((run_out, fh, subprocess.Popen(cmd, cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT, env=env)))
+    args = [SCENE, "--preset", case.preset] + (["--material", case.material] if case.material else []) + _sets(over)
+    procs = [(run_out, _start_yade(args + ["--stage", "discharge", "--filled", case.fill_dir, "--overwrite",
+                                           "--out", run_out], threads, run_out + ".log")) for run_out in outs]
     res = []
-    for run_out, fh, proc in procs:
+    for run_out, proc in procs:
         rc = proc.wait()
-        fh.close()
         path = os.path.join(run_out, orifice_run_name(case.orifice), "summary.json")
         s = json.load(open(path)) if os.path.isfile(path) else {}
         if rc not in (0, 3) or not s or s.get("status") in GUARD_STATUSES:

@@ -376,12 +376,12 @@ def test_progress_eta_is_timed_from_the_first_advance_and_counts_down_between_sa
     from drivers.campaign import Progress
     pr = Progress(None)                           # the clock needs no case
     pr._clock(1000.0, 0.525)                      # the stale file from the last run
-    assert pr.eta(1000.0, 0.525, 0.669) is None
+    assert pr.eta(1000.0, 0.669) is None
     pr._clock(1010.0, 0.530)                      # the restart's jump: starts the clock only
-    assert pr.eta(1010.0, 0.530, 0.669) is None
+    assert pr.eta(1010.0, 0.669) is None
     pr._clock(1130.0, 0.535)                      # 0.005 s simulated in 120 s of wall time
-    assert math.isclose(pr.eta(1130.0, 0.535, 0.669), (0.669 - 0.535) / 0.005 * 120.0)
+    assert math.isclose(pr.eta(1130.0, 0.669), (0.669 - 0.535) / 0.005 * 120.0)
     pr._clock(1160.0, 0.535)                      # no new sample yet: 30 s less to go
-    assert math.isclose(pr.eta(1160.0, 0.535, 0.669), (0.669 - 0.535) / 0.005 * 120.0 - 30.0)
+    assert math.isclose(pr.eta(1160.0, 0.669), (0.669 - 0.535) / 0.005 * 120.0 - 30.0)
     pr._clock(1200.0, 0.100)                      # a fresh run in the same directory: start over
-    assert pr.eta(1200.0, 0.100, 0.669) is None
+    assert pr.eta(1200.0, 0.669) is None

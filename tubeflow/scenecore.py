@@ -19,7 +19,7 @@ lives here, once:
 * the sample writer with provenance (:meth:`SceneCore.open_writer`), particle snapshots;
 * checkpoints written as a consistent pair (a state file with a unique name, then the JSON that
   names it, then the older state is deleted: a kill at any moment leaves the last good pair);
-* summaries (:meth:`SceneCore.finish`) and the scene exit statuses (:data:`GUARD_STATUSES`).
+* summaries (:meth:`SceneCore.finish`) and the scene exit statuses (:data:`tubeflow.schema.GUARD_STATUSES`).
 """
 from __future__ import annotations
 
@@ -35,7 +35,6 @@ from yade.wrapper import (Bo1_Facet_Aabb, Bo1_Sphere_Aabb, ForceResetter, Insert
 
 from . import contacts, h5io, params as P, provenance
 from .runfiles import write_json
-from .schema import GUARD_STATUSES  # noqa: F401 - the scene exit statuses, listed once in the schema
 from .timestep import choose_time_step, free_fall_velocity
 from .tracking import ParticleSet
 
