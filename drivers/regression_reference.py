@@ -10,9 +10,10 @@ The scenes (:data:`SCENES`, the ones ``tests/test_regression.py`` runs with the 
 - ``batch``: the ``tiny`` preset with orifices 5 and 6 mm: its fill (particle count, packing
   fraction of the settled bed, bed top) and the two batch discharges (flow rate over the steady
   window, tube packing fraction over that window);
-- ``recirculating``: ``tiny_recirculating`` cut to an 8 mm tube (two fill rounds, ~440
-  particles) and one 6 mm orifice for 0.8 s (about 8 turnovers of the inventory, ~3 000
-  crossings): its fill's particle count, the flow rate and the tube packing fraction;
+- ``recirculating``: ``tiny_recirculating`` (an 8 mm tube, two fill rounds, ~440 particles:
+  stated again on its command line, as when the reference was made) with one 6 mm orifice for
+  0.8 s (about 8 turnovers of the inventory, ~3 000 crossings): its fill's particle count, the
+  flow rate and the tube packing fraction;
 - ``heap``: the ``tiny`` angle-of-repose heap (``calibration/angle_of_repose.py``): particles
   left in the heap and its angle.
 

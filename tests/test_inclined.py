@@ -20,7 +20,7 @@ from tubeflow import params as P
 
 ORIFICE = "orifice_0.00500"
 ANGLES = (30.0, 45.0)
-# tiny_recirculating cut down: an 8 mm tube under the same 4 mm head, one fill round settled to a
+# tiny_recirculating cut down (its 8 mm tube and 4 mm head stated again): one fill round settled to a
 # looser criterion, 0.3 s of discharge (~400 crossings; ~20 s per angle on one core)
 SMALL = ["--preset", "tiny_recirculating", "--set", "tube_length=0.008", "--set", "fill_rounds=1",
          "--set", "settle_kinetic_energy=1e-3", "--set", "discharge_time_max=0.3"]

@@ -79,7 +79,7 @@ def test_free_surface_stays_within_two_diameters(recirculating):
     assert np.all(np.isfinite(h))
     h0 = h[0]
     assert np.max(np.abs(h - h0)) <= 2 * d, f"free surface moved by {np.max(np.abs(h - h0)) / d:.2f} d"
-    assert t[-1] > 1.0
+    assert t[-1] > 0.7
 
 
 def test_recirculating_flow_rate_matches_the_batch_run(recirculating, batch_of_same_scene):

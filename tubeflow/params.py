@@ -241,12 +241,14 @@ PRESETS: Dict[str, Dict[str, Any]] = {
         rolling_friction_pp=0.001, rolling_friction_pw=0.001,
     ),
     # A recirculating short tube (no funnel): a straight head of one diameter keeps the tube
-    # full; particles leaving the orifice are put back on top. Small enough for a test.
+    # full; particles leaving the orifice are put back on top. Small enough for a test: ~440
+    # particles, 0.75 s = about 2.3 turnovers of the inventory at D_o = 5 mm (fill + discharge
+    # ~50 CPU s; the 12 mm tube with four fill rounds took 190 s for the same two turnovers).
     "tiny_recirculating": dict(
-        tube_diameter=0.008, tube_length=0.012, reservoir="tube", reservoir_height=0.004, funnel_diameter=0.012,
+        tube_diameter=0.008, tube_length=0.008, reservoir="tube", reservoir_height=0.004, funnel_diameter=0.012,
         particle_diameter=0.001, orifice_diameters=[0.005], wall_segments=3, facets_per_circle=16,
-        feed="recirculate", fill_rounds=4, fill_collapse_time=0.1, settle_time_max=0.4,
-        dt_safety=0.25, discharge_time_max=1.2,
+        feed="recirculate", fill_rounds=2, fill_collapse_time=0.1, settle_time_max=0.4,
+        dt_safety=0.25, discharge_time_max=0.75,
         target_ci95_fraction=0.0, sample_interval=0.01, snapshot_interval=0.0, checkpoint_interval=0.0,
         young_modulus=5e6, clog_time=0.15, funnel_low_fraction=0.0,
     ),
