@@ -221,6 +221,17 @@ def feed_settings(p: Dict[str, object], orifice: float) -> Dict[str, object]:
                 max_pending_fraction=FEED_PENDING_FRACTION)
 
 
+def expected_discharge_time(params: Dict[str, object], turnover: float, t_max: float) -> float:
+    """Simulated time a recirculating case is expected to run: the warm-up ends at
+    t_w = max(warmup_time, warmup_turnovers T) (T: the expected turnover), the window then lasts
+    max(min_discharge_time, min_window_turnovers T) -- the scene's stopping rule counts
+    ``min_discharge_time`` from the warm-up's end, not from the opening -- and the budget t_max
+    caps it: t = min(t_max, t_w + max(min_discharge_time, min_window_turnovers T))."""
+    t_warm = max(float(params.get("warmup_time") or 0.0), float(params["warmup_turnovers"]) * turnover)
+    window = max(float(params.get("min_discharge_time") or 0.0), float(params["min_window_turnovers"]) * turnover)
+    return min(t_max, t_warm + window)
+
+
 def plan_case(group: Group, orifice: float, scale: str = "thesis") -> Dict[str, object]:
     """The case's parameters with its time budget, and its cost estimate.
 
@@ -253,13 +264,13 @@ def plan_case(group: Group, orifice: float, scale: str = "thesis") -> Dict[str, 
         over["discharge_time_max"] = round(t_max, 3)
     explicit = dict(group.overrides, **(TINY if scale == "tiny" else {}), orifice_diameters=[orifice], **over)
     params = P.resolve(PRESET, explicit)
-    # expected simulated time: the warm-up and the minimum window (the +-3 % target is usually met by
-    # then), at least min_discharge_time, at most the budget
+    # expected simulated time: the warm-up, then the minimum window (the +-3 % target is usually met
+    # by then) -- at least min_discharge_time long, since the scene counts that time from the
+    # warm-up's end (tubeflow.scene: StoppingRule's t_open is the estimate's start) -- at most the budget
     if scale == "tiny" or group.long_tube:
         t_expected = t_max
     else:
-        t_expected = min(t_max, max(p["min_discharge_time"],
-                                    (over["warmup_turnovers"] + over["min_window_turnovers"]) * turnover))
+        t_expected = expected_discharge_time(params, turnover, t_max)
     cpu = n * (t_expected / dt) / SPEED_PARTICLE_STEPS
     return dict(group=group.name, orifice_diameter=orifice, params=params, explicit=explicit,
                 particles=n, dt=dt, t_max=t_max, t_expected=t_expected, expected_turnover=turnover, cpu_seconds_estimate=cpu,

@@ -28,11 +28,11 @@ import glob
 import json
 import math
 import os
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from drivers.thesis_cases import FIGURES, FRICTION_SWEEPS, GROUPS, THESIS_YOUNG_MODULUS, plan_table
+from drivers.thesis_cases import FIGURES, FRICTION_SWEEPS, GROUPS, THESIS_YOUNG_MODULUS, plan_case, plan_table
 from postproc.beverloo import beverloo_mass_flow_rate
 from tubeflow.flowrate import CI_DOF
 from tubeflow.hertz_theory import effective_modulus
@@ -975,10 +975,10 @@ def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> 
     tot = sum(e.get("cpu_seconds", 0.0) for e in g.values() if isinstance(e, dict) and "cpu_seconds" in e) / 3600
     lines += ["", f"Total measured: {tot:.2f} CPU-h; still to run: {sum(est.values()):.1f} CPU-h (estimate at the "
                   f"planning speed)."]
-    cal = cost_calibration(result.get("records") or {})
+    cal = cost_calibration(result.get("records") or {}, replan=current_estimate)
     if cal:
         lines[-1] += (f" The {cal['n']} records so far cost a median {cal['median']:.2f} (quartiles {cal['q25']:.2f}-"
-                      f"{cal['q75']:.2f}) of their planned CPU time, which puts what is still to run at ≈ "
+                      f"{cal['q75']:.2f}) of the CPU time the planner estimates for them, which puts what is still to run at ≈ "
                       f"{cal['median'] * sum(est.values()):.1f} CPU-h ({cal['q25'] * sum(est.values()):.1f}-"
                       f"{cal['q75'] * sum(est.values()):.1f}).")
         total, used = calibrated_estimate(est, cal)
@@ -1042,17 +1042,30 @@ def hertz_area_note(recs: Sequence[Dict[str, object]], thesis_area: float) -> st
             f"area must be defined otherwise (not stated in its text)")
 
 
-def cost_calibration(recs: Dict[str, List[Dict[str, object]]]) -> Optional[Dict[str, object]]:
+def current_estimate(group: str, orifice: float) -> Optional[float]:
+    """The current planner's CPU-second estimate of a recorded case (None for an unknown group)."""
+    grp = GROUPS.get(group)
+    return plan_case(grp, orifice)["cpu_seconds_estimate"] if grp is not None else None
+
+
+def cost_calibration(recs: Dict[str, List[Dict[str, object]]],
+                     replan: Optional[Callable[[str, float], Optional[float]]] = None) -> Optional[Dict[str, object]]:
     """Measured CPU seconds over the plan's estimate, over the records that have both: median and
     quartiles (the plan assumes drivers.thesis_cases.SPEED_PARTICLE_STEPS; runs stop early on their
     interval target, and the speed depends on how many jobs share the cores), and the records
-    costed by wall time (drivers.thesis.resumed_without_cpu)."""
+    costed by wall time (drivers.thesis.resumed_without_cpu). With ``replan`` (group, orifice ->
+    CPU seconds, e.g. :func:`current_estimate`) the ratio is taken against the planner that
+    estimates the missing cases, so that the calibrated estimate does not mix two planners (a
+    record keeps the plan it was made with; the record's own plan is the fallback)."""
     wall, by_group = [], {}
     for rs in recs.values():
         for r in rs:
             c, pl = r.get("cost") or {}, r.get("plan") or {}
-            if c.get("cpu_seconds") and pl.get("cpu_seconds_estimate"):
-                by_group.setdefault(r.get("group"), []).append(c["cpu_seconds"] / pl["cpu_seconds_estimate"])
+            est = pl.get("cpu_seconds_estimate")
+            if replan is not None and r.get("group") is not None and r.get("orifice_diameter") is not None:
+                est = replan(r["group"], r["orifice_diameter"]) or est
+            if c.get("cpu_seconds") and est:
+                by_group.setdefault(r.get("group"), []).append(c["cpu_seconds"] / est)
             if str(c.get("cpu_seconds_source", "")).startswith(("wall", "estimated")):
                 wall.append(f"{r['group']} {r['orifice_diameter'] * 1e3:g} mm")
     ratios = [x for v in by_group.values() for x in v]

@@ -492,6 +492,26 @@ def test_cost_calibration_reports_the_measured_to_planned_ratio():
     total, used = M.calibrated_estimate({"A": 10.0, "C": 4.0, "B": 0.0}, cal)
     assert used == {"A": pytest.approx(0.4), "C": pytest.approx(0.45)}
     assert total == pytest.approx(10.0 * 0.4 + 4.0 * 0.45)
+    # against the current planner (replan): its estimate replaces the stored one, which stays the fallback
+    cal2 = M.cost_calibration(recs, replan=lambda g, o: 200.0 if g == "A" else None)
+    assert cal2["group_median"] == {"A": pytest.approx(0.2), "B": pytest.approx(0.5)}
+
+
+def test_expected_discharge_time_counts_the_minimum_time_from_the_warm_up():
+    """The planner's expected stop (drivers.thesis_cases.expected_discharge_time) follows the scene:
+    min_discharge_time is a minimum *window* (StoppingRule's t_open is the warm-up's end), the
+    window is at least min_window_turnovers, the budget caps it."""
+    p = dict(warmup_time=0.0, warmup_turnovers=0.5, min_window_turnovers=1.0, min_discharge_time=0.5)
+    assert TC.expected_discharge_time(p, 0.2, 5.0) == pytest.approx(0.1 + 0.5)       # min_discharge_time binds
+    assert TC.expected_discharge_time(p, 1.0, 5.0) == pytest.approx(0.5 + 1.0)       # the turnovers bind
+    assert TC.expected_discharge_time(dict(p, warmup_time=0.3), 0.2, 5.0) == pytest.approx(0.3 + 0.5)
+    assert TC.expected_discharge_time(p, 1.0, 1.2) == pytest.approx(1.2)             # the budget caps it
+    # the scene's own rule on the same numbers: no stop before t_open + min_time
+    from tubeflow.flowrate import StoppingRule
+    rule = StoppingRule(0.5, min_time=0.5, min_crossings=1)
+    times = list(np.sort(np.random.default_rng(1).uniform(0.0, 0.69, 700)))    # a steady stream, +-50 % target
+    assert not rule.check(times, 1e-6, 0.2, 0.69)[0]     # 0.49 s after the warm-up: too early at any precision
+    assert rule.check(times, 1e-6, 0.1, 0.69)[0]         # 0.59 s after it: stops
 
 
 def test_hertz_area_check_round_trips_a_planted_hertz_contact():

@@ -425,7 +425,8 @@ class StoppingRule:
     so the reported batch-means interval covers the true rate less often than 95 %.
 
     Remedy (stricter internal target + widened reported interval): the rule stops at the
-    first check t >= ``min_time`` (after the opening) with at least ``min_crossings``
+    first check t >= ``min_time`` after ``t_open`` (the scene passes the warm-up's end: the
+    estimate window is at least ``min_time`` long) with at least ``min_crossings``
     crossings in all and ``min_window_crossings`` in the window (after ``t_open``; the scene sets
     it to ``min_window_turnovers`` x the inventory: shorter windows miss the flow's slow
     fluctuation, docs/window_study.md) where the batch-means half-width h (dof = n_batches - 1) satisfies

@@ -110,7 +110,7 @@ SPECS: List[Spec] = [
     _s("discharge_time_max", 0.6, "s", "longest simulated discharge time", lo=0, open_lo=True),
     _s("funnel_low_fraction", 0.1, "1", "stop when particles above the tube fall below this fraction of those there at opening", lo=0, hi=1),
     _s("target_ci95_fraction", 0.03, "1", "stop when the flow rate's 95% half-width / rate <= this; 0 = off", lo=0, hi=1),
-    _s("min_discharge_time", 0.25, "s", "no interval-based stop before this simulated time", lo=0),
+    _s("min_discharge_time", 0.25, "s", "no interval-based stop before the estimate window (from the warm-up's end) is this long", lo=0),
     _s("min_window_turnovers", 0.0, "1", "no interval-based stop before the measuring window (after the warm-up) holds this many inventory turnovers of crossings (docs/window_study.md: shorter windows under-cover)", lo=0, hi=100),
     _s("clog_time", 0.2, "s", "no orifice crossing for this long after opening = clogged", lo=0, open_lo=True),
     _s("stop_check_interval", 0.02, "s", "how often the stopping rule is evaluated", lo=0, open_lo=True),
