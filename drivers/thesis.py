@@ -333,7 +333,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             status = run(figures, args.out, args.jobs, records, args.scale,
                          [g for g in args.groups.split(",") if g] or None, orifices or None,
                          carry_root=args.carry or None)
-        write_map(records, args.docs, scale=args.scale)
+        write_map(records, args.docs, scale=args.scale, carry_root=args.carry or None)
         return status
     except ThesisError as exc:
         print(f"[thesis] {exc}", file=sys.stderr)

@@ -323,7 +323,7 @@ def plan_table(figures: Sequence[str], scale: str = "thesis", records: Optional[
         for o in (TINY_ORIFICES if scale == "tiny" else grp.orifices):
             pl = plan_case(grp, o, scale)
             rows.append(dict(group=name, orifice_diameter=o, particles=round(pl["particles"]), dt=pl["dt"],
-                             t_max=pl["t_max"], expected_turnover=pl["expected_turnover"],
+                             t_max=pl["t_max"], t_expected=pl["t_expected"], expected_turnover=pl["expected_turnover"],
                              warmup_turnovers=pl["params"]["warmup_turnovers"],
                              min_window_turnovers=pl["params"]["min_window_turnovers"],
                              cpu_hours_estimate=pl["cpu_seconds_estimate"] / 3600,

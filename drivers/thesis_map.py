@@ -36,7 +36,7 @@ from drivers.thesis_cases import FIGURES, FRICTION_SWEEPS, GROUPS, THESIS_YOUNG_
 from postproc.beverloo import beverloo_mass_flow_rate
 from tubeflow.flowrate import CI_DOF
 from tubeflow.hertz_theory import effective_modulus
-from tubeflow.runfiles import write_json
+from tubeflow.runfiles import orifice_run_name, write_json
 from tubeflow.stats import mean_ci95, one_way_pool, t975
 
 VERDICTS = ("reproduced", "not reproduced", "not resolved", "not run", "not comparable")
@@ -987,6 +987,19 @@ def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> 
             lines[-1] += (f" At each group's own median ratio where it has records ("
                           + ", ".join(f"{g} {r:.2f}" for g, r in own.items())
                           + f"), else all records' median: ≈ {total:.1f} CPU-h.")
+        carried = result.get("carried") or []
+        if carried:
+            rest = dict(est)
+            for c in carried:
+                rest[c["group"]] = rest.get(c["group"], 0.0) - c["planned_cpu_hours"]
+            rest_total, _ = calibrated_estimate({k: max(0.0, v) for k, v in rest.items()}, cal)
+            lines[-1] += (" Part-runs carried to the next machine (`campaigns/carry`): "
+                          + ", ".join(f"{c['group']} {c['orifice_diameter'] * 1e3:g} mm at t = {c['time']:.3f} of "
+                                      f"{c['t_expected']:.3f} s ({c['cpu_seconds']:.0f} CPU s, "
+                                      f"{c['cpu_per_simulated_second']:.0f} per simulated s: ≈ {c['left_cpu_hours']:.1f} CPU-h left)"
+                                      for c in carried)
+                          + f"; counting them at their own rate and the rest as above: ≈ "
+                            f"{rest_total + sum(c['left_cpu_hours'] for c in carried):.1f} CPU-h.")
         if cal["wall_costed"]:
             lines[-1] += (f" {cal['wall_costed']} case(s) resumed before CPU seconds were checkpointed are costed "
                           f"from their last session's CPU per simulated second (or, without a logged resume time, "
@@ -1074,6 +1087,31 @@ def cost_calibration(recs: Dict[str, List[Dict[str, object]]],
     q25, med, q75 = (float(x) for x in np.percentile(ratios, [25, 50, 75]))
     return dict(n=len(ratios), median=med, q25=q25, q75=q75, wall_costed=len(wall), wall_costed_files=wall,
                 group_median={g: float(np.median(v)) for g, v in by_group.items()})
+
+
+def carried_cases(plans_rows: Sequence[Dict[str, object]], carry_root: Optional[str]) -> List[Dict[str, object]]:
+    """The missing cases that a stop carried part-run (``carry_root``/GROUP/orifice_X/checkpoint.json,
+    drivers.carry): simulated time and CPU seconds so far, and what is left at the case's own
+    rate, cpu / t x (t_expected - t) (the opening's transient is in that rate: a slight overestimate)."""
+    out: List[Dict[str, object]] = []
+    if not carry_root:
+        return out
+    for p in plans_rows:
+        if p["stored"]:
+            continue
+        path = os.path.join(carry_root, p["group"], orifice_run_name(p["orifice_diameter"]), "checkpoint.json")
+        if not os.path.isfile(path):
+            continue
+        with open(path) as fh:
+            ck = json.load(fh)
+        t, cpu = float(ck.get("time") or 0.0), float(ck.get("cpu_seconds") or 0.0)
+        if t <= 0 or cpu <= 0:
+            continue
+        t_exp = float(p.get("t_expected") or p["t_max"])
+        out.append(dict(group=p["group"], orifice_diameter=p["orifice_diameter"], time=t, cpu_seconds=cpu,
+                        t_expected=t_exp, cpu_per_simulated_second=cpu / t,
+                        left_cpu_hours=cpu / t * max(0.0, t_exp - t) / 3600.0, planned_cpu_hours=p["cpu_hours_estimate"]))
+    return out
 
 
 def calibrated_estimate(planned_hours: Dict[str, float], cal: Dict[str, object]) -> Tuple[float, Dict[str, float]]:
@@ -1363,8 +1401,9 @@ def figure_contacts(recs: Dict[str, List[Dict[str, object]]], path: str,
 G = 9.81
 
 
-def compute(records: Optional[str], scale: str = "thesis") -> Dict[str, object]:
-    """The figure map's numbers from the stored records (no YADE, no HDF5)."""
+def compute(records: Optional[str], scale: str = "thesis", carry_root: Optional[str] = None) -> Dict[str, object]:
+    """The figure map's numbers from the stored records (no YADE, no HDF5); with ``carry_root``
+    also the part-runs carried there (:func:`carried_cases`, for the cost estimate)."""
     plans_rows = plan_table(list(FIGURES), scale, records)
     plans: Dict[str, float] = {}
     for p in plans_rows:
@@ -1374,12 +1413,14 @@ def compute(records: Optional[str], scale: str = "thesis") -> Dict[str, object]:
     result = build_rows(recs, plans)
     result["plans"] = plans_rows
     result["records"] = recs
+    result["carried"] = carried_cases(plans_rows, carry_root) if scale == "thesis" else []
     return result
 
 
-def write_map(records: Optional[str], docs: Optional[str], scale: str = "thesis") -> Dict[str, object]:
+def write_map(records: Optional[str], docs: Optional[str], scale: str = "thesis",
+              carry_root: Optional[str] = None) -> Dict[str, object]:
     """results.json, README.md and the figures into ``docs``."""
-    result = compute(records, scale)
+    result = compute(records, scale, carry_root)
     if docs:
         os.makedirs(docs, exist_ok=True)
         write_json(os.path.join(docs, "results.json"), dict(rows=result["rows"], groups=result["groups"]))

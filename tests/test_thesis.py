@@ -730,3 +730,21 @@ def test_map_writes_one_beverloo_figure_per_thesis_figure(tmp_path):
     assert "beverloo_particle_size.png" in res["figures"]
     text = (tmp_path / "docs" / "README.md").read_text()
     assert "![beverloo_particle_size.png](beverloo_particle_size.png)" in text
+
+
+def test_carried_part_runs_are_costed_at_their_own_rate(tmp_path):
+    """drivers.thesis_map.carried_cases: a missing case with a carried checkpoint is left at its own
+    CPU per simulated second x (t_expected - t); a stored case or one without a checkpoint is not
+    listed; without a carry folder nothing is."""
+    rows = [dict(group="G", orifice_diameter=0.0036, stored=False, t_max=0.7, t_expected=0.6, cpu_hours_estimate=4.0),
+            dict(group="G", orifice_diameter=0.0048, stored=True, t_max=0.7, t_expected=0.6, cpu_hours_estimate=4.0),
+            dict(group="G", orifice_diameter=0.0060, stored=False, t_max=0.7, t_expected=0.6, cpu_hours_estimate=4.0)]
+    for o in (0.0036, 0.0048):
+        d = tmp_path / "G" / f"orifice_{o:.5f}"
+        d.mkdir(parents=True)
+        (d / "checkpoint.json").write_text(json.dumps(dict(time=0.2, cpu_seconds=7200.0)))
+    c = M.carried_cases(rows, str(tmp_path))
+    assert [x["orifice_diameter"] for x in c] == [0.0036]
+    assert c[0]["cpu_per_simulated_second"] == pytest.approx(36000.0)
+    assert c[0]["left_cpu_hours"] == pytest.approx(36000.0 * 0.4 / 3600)
+    assert M.carried_cases(rows, None) == [] and M.carried_cases(rows, str(tmp_path / "none")) == []
