@@ -989,17 +989,16 @@ def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> 
                           + f"), else all records' median: ≈ {total:.1f} CPU-h.")
         carried = result.get("carried") or []
         if carried:
-            rest = dict(est)
-            for c in carried:
-                rest[c["group"]] = rest.get(c["group"], 0.0) - c["planned_cpu_hours"]
-            rest_total, _ = calibrated_estimate({k: max(0.0, v) for k, v in rest.items()}, cal)
+            ce = carried_estimate(plans_rows, carried, est, cal)
             lines[-1] += (" Part-runs carried to the next machine (`campaigns/carry`): "
                           + ", ".join(f"{c['group']} {c['orifice_diameter'] * 1e3:g} mm at t = {c['time']:.3f} of "
                                       f"{c['t_expected']:.3f} s ({c['cpu_seconds']:.0f} CPU s, "
                                       f"{c['cpu_per_simulated_second']:.0f} per simulated s: ≈ {c['left_cpu_hours']:.1f} CPU-h left)"
                                       for c in carried)
-                          + f"; counting them at their own rate and the rest as above: ≈ "
-                            f"{rest_total + sum(c['left_cpu_hours'] for c in carried):.1f} CPU-h.")
+                          + f"; counting them at their own rate and the rest as above: ≈ {ce['total']:.1f} CPU-h; "
+                            f"with the same groups' other missing cases at their part-runs' mean rate ("
+                          + ", ".join(f"{g} {r:.0f} CPU s per simulated s" for g, r in ce["group_rate"].items())
+                          + f"): ≈ {ce['total_at_part_run_rate']:.1f} CPU-h.")
         if cal["wall_costed"]:
             lines[-1] += (f" {cal['wall_costed']} case(s) resumed before CPU seconds were checkpointed are costed "
                           f"from their last session's CPU per simulated second (or, without a logged resume time, "
@@ -1112,6 +1111,29 @@ def carried_cases(plans_rows: Sequence[Dict[str, object]], carry_root: Optional[
                         t_expected=t_exp, cpu_per_simulated_second=cpu / t,
                         left_cpu_hours=cpu / t * max(0.0, t_exp - t) / 3600.0, planned_cpu_hours=p["cpu_hours_estimate"]))
     return out
+
+
+def carried_estimate(plans_rows: Sequence[Dict[str, object]], carried: Sequence[Dict[str, object]],
+                     planned_hours: Dict[str, float], cal: Dict[str, object]) -> Dict[str, object]:
+    """What is still to run with the carried part-runs at their own rate (:func:`carried_cases`):
+    ``total`` = their hours left + the other missing cases at :func:`calibrated_estimate`;
+    ``total_at_part_run_rate`` costs a group's other missing cases at the mean CPU per simulated
+    second of its part-runs x their expected simulated time (same particles and step: closer to
+    their cost than a ratio taken from the group's larger, faster orifices)."""
+    carried_keys = {(c["group"], c["orifice_diameter"]) for c in carried}
+    rest = dict(planned_hours)
+    for c in carried:
+        rest[c["group"]] = rest.get(c["group"], 0.0) - c["planned_cpu_hours"]
+    left = sum(c["left_cpu_hours"] for c in carried)
+    rest_total, _ = calibrated_estimate({k: max(0.0, v) for k, v in rest.items()}, cal)
+    group_rate = {g: float(np.mean([c["cpu_per_simulated_second"] for c in carried if c["group"] == g]))
+                  for g in dict.fromkeys(c["group"] for c in carried)}
+    others = [p for p in plans_rows if not p["stored"] and (p["group"], p["orifice_diameter"]) not in carried_keys]
+    at_rate = {g: sum(float(p.get("t_expected") or p["t_max"]) for p in others if p["group"] == g) * r / 3600.0
+               for g, r in group_rate.items()}
+    rest_other, _ = calibrated_estimate({k: max(0.0, v) for k, v in rest.items() if k not in group_rate}, cal)
+    return dict(total=left + rest_total, total_at_part_run_rate=left + sum(at_rate.values()) + rest_other,
+                group_rate=group_rate)
 
 
 def calibrated_estimate(planned_hours: Dict[str, float], cal: Dict[str, object]) -> Tuple[float, Dict[str, float]]:

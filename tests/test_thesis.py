@@ -748,3 +748,10 @@ def test_carried_part_runs_are_costed_at_their_own_rate(tmp_path):
     assert c[0]["cpu_per_simulated_second"] == pytest.approx(36000.0)
     assert c[0]["left_cpu_hours"] == pytest.approx(36000.0 * 0.4 / 3600)
     assert M.carried_cases(rows, None) == [] and M.carried_cases(rows, str(tmp_path / "none")) == []
+    # what is left in all: the part-run at its own rate, the group's other missing case at the
+    # calibrated ratio or at the part-run's rate x its expected time
+    cal = dict(median=0.5, group_median={"G": 1.0})
+    ce = M.carried_estimate(rows, c, {"G": 8.0}, cal)
+    assert ce["total"] == pytest.approx(4.0 + 4.0 * 1.0)
+    assert ce["group_rate"] == {"G": pytest.approx(36000.0)}
+    assert ce["total_at_part_run_rate"] == pytest.approx(4.0 + 0.6 * 36000.0 / 3600)
