@@ -330,3 +330,14 @@ def plan_table(figures: Sequence[str], scale: str = "thesis", records: Optional[
                              thesis_stiffness_cpu_hours_estimate=pl["thesis_stiffness_cpu_seconds_estimate"] / 3600,
                              stored=load_record(records, pl) is not None))
     return rows
+
+
+def record_ok(rec: Dict[str, object]) -> bool:
+    """A stored case record that holds a flow rate (status ok)."""
+    return rec.get("status") == "ok" and bool(rec.get("run")) and rec["run"].get("mass_flow_rate") is not None
+
+
+def sweep_suffix(base_name: str) -> str:
+    """Row-id / curve-key suffix of a friction sweep's tube: none for the 5 mm tube (its ids
+    predate the second tube), else ``_<base group>``."""
+    return "" if base_name == "D5000_d600" else f"_{base_name}"

@@ -28,15 +28,18 @@ import glob
 import json
 import math
 import os
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from drivers.thesis_cases import FIGURES, FRICTION_SWEEPS, GROUPS, THESIS_YOUNG_MODULUS, plan_case, plan_table
-from postproc.beverloo import beverloo_mass_flow_rate
+from drivers.thesis_cases import (FIGURES, FRICTION_SWEEPS, GROUPS, THESIS_YOUNG_MODULUS, plan_table, record_ok,
+                                  sweep_suffix)
+from drivers.thesis_cost import carried_cases, cost_section
+from drivers.thesis_figures import write_figures
 from tubeflow.flowrate import CI_DOF
 from tubeflow.hertz_theory import effective_modulus
-from tubeflow.runfiles import orifice_run_name, write_json
+from tubeflow.params import GRAVITY
+from tubeflow.runfiles import write_json
 from tubeflow.stats import mean_ci95, one_way_pool, t975
 
 VERDICTS = ("reproduced", "not reproduced", "not resolved", "not run", "not comparable")
@@ -58,10 +61,6 @@ def load_records(records: Optional[str]) -> Dict[str, List[Dict[str, object]]]:
     return out
 
 
-def _ok(rec: Dict[str, object]) -> bool:
-    return rec.get("status") == "ok" and bool(rec.get("run")) and rec["run"].get("mass_flow_rate") is not None
-
-
 def _num(x) -> Optional[float]:
     try:
         v = float(x)
@@ -76,9 +75,9 @@ def group_beverloo(recs: Sequence[Dict[str, object]], k_fixed: float = 1.5,
     """Eq. 1 fitted to one group's runs (free C, k; C at k = ``k_fixed``; un-choking: a run is
     un-choked when its tube packing lies more than ``dilute_drop`` below the dense value)."""
     from postproc.beverloo import beverloo_analysis
-    ok = [r for r in recs if _ok(r)]
+    ok = [r for r in recs if record_ok(r)]
     failed = [dict(orifice_diameter=r["orifice_diameter"], status=r.get("status"), message=r.get("message", ""))
-              for r in recs if not _ok(r)]
+              for r in recs if not record_ok(r)]
     pts = [dict(orifice_diameter=r["orifice_diameter"], mass_flow_rate=r["run"]["mass_flow_rate"],
                 mass_flow_rate_ci95=r["run"].get("mass_flow_rate_ci95") or float("nan"),
                 mass_flow_rate_dof=r["run"].get("mass_flow_rate_dof"),
@@ -113,7 +112,7 @@ def c_at_k(recs: Sequence[Dict[str, object]], k: float, bulk_density: Optional[f
     whose tube packing fraction lies more than ``dilute_drop`` below ``dense_packing_fraction``
     (the base group's choked value) are un-choked and left out, as in the Beverloo analysis."""
     from postproc.beverloo import fit_beverloo_k_fixed
-    ok = [r for r in recs if _ok(r)]
+    ok = [r for r in recs if record_ok(r)]
     if dense_packing_fraction is not None:
         ok = [r for r in ok if (_num(r["run"].get("packing_fraction")) or 0.0) >= dense_packing_fraction - dilute_drop]
     if len(ok) < 2:
@@ -146,9 +145,9 @@ def janssen_datum(recs: Sequence[Dict[str, object]]):
     written, zero stress at the free surface and depth from it; else the tube-top fit with its
     inlet stress sigma_0 (the thesis' datum, a full tube under a funnel). Returns (key prefix,
     words for the note)."""
-    js = [(r["run"].get("janssen") or {}) for r in recs if _ok(r)]
+    js = [(r["run"].get("janssen") or {}) for r in recs if record_ok(r)]
     if js and all(j.get("free_surface_saturation_length") is not None for j in js):
-        below = [r["run"]["tube_length"] - r["run"]["janssen"]["free_surface_height"] for r in recs if _ok(r)]
+        below = [r["run"]["tube_length"] - r["run"]["janssen"]["free_surface_height"] for r in recs if record_ok(r)]
         span = f"{min(below) * 1e3:.1f}" + (f"-{max(below) * 1e3:.1f}" if max(below) - min(below) >= 5e-5 else "")
         return "free_surface_", (f"the bed's free surface ({span} mm below the tube top: eq. 24 as written, "
                                  f"zero stress there)")
@@ -160,7 +159,7 @@ def run_means(recs: Sequence[Dict[str, object]], path: Sequence[str], only: Opti
     (t_{0.975, n-1} s / sqrt(n)); with one run, that run's own interval."""
     vals, cis, files = [], [], []
     for r in recs:
-        if not _ok(r) or (only is not None and r["orifice_diameter"] not in only):
+        if not record_ok(r) or (only is not None and r["orifice_diameter"] not in only):
             continue
         x = _at(r["run"], path)
         if x is None:
@@ -183,7 +182,7 @@ def _points(recs: Sequence[Dict[str, object]], y_path: Sequence[str], x_path: Se
     """(x, y, y's ci95 or NaN, file) of a group's ok runs (those at ``only`` orifices) that have both."""
     xs, ys, cis, files = [], [], [], []
     for r in recs:
-        if not _ok(r) or (only is not None and r["orifice_diameter"] not in only):
+        if not record_ok(r) or (only is not None and r["orifice_diameter"] not in only):
             continue
         x, y, ci = _at(r["run"], x_path), _at(r["run"], y_path), _at(r["run"], y_path, "_ci95")
         if x is None or y is None:
@@ -261,7 +260,7 @@ def fill_scatter(recs: Dict[str, List[Dict[str, object]]]) -> Dict[str, object]:
     :func:`tubeflow.stats.one_way_pool`). It holds each run's own error too. Returns the relative
     sd ``sd_rel``, its ``dof`` (0: no replicated configuration)."""
     pool = one_way_pool({E: [math.log(r["run"]["mass_flow_rate"]) for n, rs in recs.items() if "_E" in n
-                             for r in rs if _ok(r) and r["young_modulus"] == E] for E in (2e6, 2e7)})
+                             for r in rs if record_ok(r) and r["young_modulus"] == E] for E in (2e6, 2e7)})
     if pool["dof"] < 1:
         return dict(available=False, sd_rel=None, dof=0)
     return dict(available=True, sd_rel=math.sqrt(pool["s2"]), dof=pool["dof"], counts=pool["counts"])
@@ -300,8 +299,8 @@ def paired_c_ratio(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[st
     def dense(r):
         return dense_packing_fraction is None or \
             (_num(r["run"].get("packing_fraction")) or 0.0) >= dense_packing_fraction - dilute_drop
-    by_a = {r["orifice_diameter"]: r for r in recs_a if _ok(r) and dense(r)}
-    by_b = {r["orifice_diameter"]: r for r in recs_b if _ok(r) and dense(r)}
+    by_a = {r["orifice_diameter"]: r for r in recs_a if record_ok(r) and dense(r)}
+    by_b = {r["orifice_diameter"]: r for r in recs_b if record_ok(r) and dense(r)}
     common = sorted(o for o in by_a if o in by_b and (orifices is None or o in orifices))
     ys, ses, per, files, ws_dofs = [], [], [], [], []
     for o in common:
@@ -401,7 +400,7 @@ def eq1_shape_test(recs: Sequence[Dict[str, object]], orifices: Sequence[float],
     tests/test_thesis.py)."""
     from scipy.stats import chi2 as chi2_dist
     from postproc.beverloo import fit_beverloo, flow_rate_sigma
-    ok = [r for r in recs if _ok(r) and r["orifice_diameter"] in set(orifices)]
+    ok = [r for r in recs if record_ok(r) and r["orifice_diameter"] in set(orifices)]
     if len(ok) < 4:
         return dict(available=False, reason=f"{len(ok)} choked run(s); the test needs 4 (2 dof)")
     W = np.array([r["run"]["mass_flow_rate"] for r in ok])
@@ -421,7 +420,7 @@ def unchoking_packing_note(b: Dict[str, object], recs: Sequence[Dict[str, object
     dense = _num(b.get("dense_packing_fraction"))
     if dense is None:
         return ""
-    by = {r["orifice_diameter"]: r["run"] for r in recs if _ok(r)}
+    by = {r["orifice_diameter"]: r["run"] for r in recs if record_ok(r)}
     parts = []
     for Do in b["unchoking_bracket"]:
         run = by.get(Do)
@@ -456,7 +455,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     """Every group's analysis and one row per thesis result."""
     groups: Dict[str, Dict[str, object]] = {}
     for name, rs in recs.items():
-        groups[name] = dict(beverloo=group_beverloo(rs), n_records=len(rs), n_ok=sum(1 for r in rs if _ok(r)),
+        groups[name] = dict(beverloo=group_beverloo(rs), n_records=len(rs), n_ok=sum(1 for r in rs if record_ok(r)),
                             cpu_seconds=sum((r.get("cost") or {}).get("cpu_seconds") or 0.0 for r in rs),
                             thesis_stiffness_cpu_seconds=sum((r.get("cost") or {}).get("thesis_stiffness_cpu_seconds") or 0.0
                                                              for r in rs))
@@ -575,7 +574,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         # tube (the constant inventory partly airborne), their low tube packing is not a dilute tube
         sunk = [f"{rr['orifice_diameter'] * 1e3:g} mm (surface down to {fs['min'] * 1e3:.1f} mm, tube top "
                 f"{rr['run']['tube_length'] * 1e3:g} mm)"
-                for rr in recs.get(g, []) if _ok(rr) and rr["orifice_diameter"] in (b.get("excluded_orifices") or [])
+                for rr in recs.get(g, []) if record_ok(rr) and rr["orifice_diameter"] in (b.get("excluded_orifices") or [])
                 for fs in [rr.get("free_surface") or {}] if fs.get("tube_full") is False and rr["run"].get("tube_length")]
         if sunk:
             r["note"] = (r.get("note", "") + "; " if r.get("note") else "") + \
@@ -731,7 +730,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     # one row per run: lambda is expected to move with the flow rate (mu_eff does), so the runs
     # are judged one by one rather than averaged over flow rates
     pre, datum = janssen_datum(recs.get(g, []))
-    runs = sorted([x for x in recs.get(g, []) if _ok(x) and (x["run"].get("janssen") or {}).get(pre + "saturation_length")
+    runs = sorted([x for x in recs.get(g, []) if record_ok(x) and (x["run"].get("janssen") or {}).get(pre + "saturation_length")
                    is not None and (x["run"]["janssen"].get(pre + "saturation_length_ci95") is not None)],
                   key=lambda x: x["run"]["mass_flow_rate"])
     for x in runs:
@@ -755,7 +754,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         if run.get("saturated_shear_stress") is not None and run.get("bulk_density") and run.get("tube_diameter"):
             r["note"] += (f"; force balance of the saturated zone: tau_w {run['saturated_shear_stress']:.3g} +- "
                           f"{run.get('saturated_shear_stress_ci95') or float('nan'):.2g} Pa against rho_b g R / 2 = "
-                          f"{run['bulk_density'] * G * run['tube_diameter'] / 4.0:.3g} Pa")
+                          f"{run['bulk_density'] * GRAVITY * run['tube_diameter'] / 4.0:.3g} Pa")
         # the orifice zone's cut is an analysis choice (postproc.walls): if it changes the verdict,
         # the answer is limited by the choice, not by the noise
         alts = [(n_d, 3.0 * j[f"{pre}saturation_length_exclude_{n_d}D"], 3.0 * j[f"{pre}saturation_length_exclude_{n_d}D_ci95"])
@@ -788,7 +787,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     else:
         row("tube_length_W", "janssen", q, "0 (no effect when choked)", verdict="not run",
             note=tl.get("reason") if recs.get(g) else _missing_note([g], plans))
-    rs = [r for r in recs.get(g, []) if _ok(r) and (r["run"].get("janssen") or {}).get(pre + "mu_eff") is not None]
+    rs = [r for r in recs.get(g, []) if record_ok(r) and (r["run"].get("janssen") or {}).get(pre + "mu_eff") is not None]
     if len(rs) >= 2:
         a, b = sorted(rs, key=lambda r: r["run"]["mass_flow_rate"])[::len(rs) - 1]
         ja, jb = a["run"]["janssen"], b["run"]["janssen"]
@@ -805,7 +804,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     # stress at the highest over the lowest flow rate (in the saturated zone the wall carries the
     # weight, tau_w = rho_b g R / 2, so only the bulk density can move it)
     q = "saturated wall shear stress, highest over lowest flow rate, L = 75 mm, tau_hi / tau_lo - 1"
-    rs = [r for r in recs.get(g, []) if _ok(r) and r["run"].get("saturated_shear_stress") is not None
+    rs = [r for r in recs.get(g, []) if record_ok(r) and r["run"].get("saturated_shear_stress") is not None
           and r["run"].get("saturated_shear_stress_ci95") is not None]
     if len(rs) >= 2:
         a, b = sorted(rs, key=lambda r: r["run"]["mass_flow_rate"])[::len(rs) - 1]
@@ -821,7 +820,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
             note=_missing_note([g], plans))
     # --- the package's own check: stiffness at this scale -------------------------------
     from tubeflow.stats import group_relative_difference
-    stiff = [r for n, rs in recs.items() if "_E" in n for r in rs if _ok(r)]
+    stiff = [r for n, rs in recs.items() if "_E" in n for r in rs if record_ok(r)]
     files = [r["_file"] for r in stiff]
     for key, label in (("mass_flow_rate", "flow rate"), ("packing_fraction", "tube packing fraction")):
         pool = one_way_pool({E: [r["run"][key] for r in stiff if r["young_modulus"] == E and _num(r["run"].get(key)) is not None]
@@ -855,7 +854,7 @@ def mark_partial_groups(rows: List[Dict[str, object]], recs: Dict[str, List[Dict
     for g, rs in recs.items():
         if g not in GROUPS:
             continue
-        done = {round(r["orifice_diameter"], 7) for r in rs if _ok(r)}
+        done = {round(r["orifice_diameter"], 7) for r in rs if record_ok(r)}
         missing = [o for o in GROUPS[g].orifices if round(o, 7) not in done]
         if missing:
             partial[g] = (len(GROUPS[g].orifices) - len(missing), len(GROUPS[g].orifices), missing)
@@ -951,58 +950,7 @@ def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> 
             note = r.get("note", "")
         unit = f" {r['unit']}" if r.get("unit") and val != "-" else ""
         lines.append(f"| {r['quantity']} | `{r['command']}` | {val}{unit} | {r['thesis']} | {r['verdict']} | {note} |")
-    g = result["groups"]
-    lines += ["", "## Groups and their cost", "",
-              "CPU seconds of the discharges as measured (CPU s per simulated s × simulated s; fills not included), "
-              "and the same particles and simulated time at Table 4.1's E = 75.8 GPa (Rayleigh step √(E_T/E) "
-              "shorter): like for like.", "",
-              "| group | records (ok) | CPU-h measured | CPU-h at 75.8 GPa | estimate of the missing cases (CPU-h) |", "|---|---|---|---|---|"]
-    est: Dict[str, float] = {}
-    for p in plans_rows:
-        if not p["stored"]:
-            est[p["group"]] = est.get(p["group"], 0.0) + p["cpu_hours_estimate"]
-    for name in GROUPS:
-        e = g.get(name)
-        lines.append(f"| {name} | {e['n_records'] if e else 0} ({e['n_ok'] if e else 0}) | "
-                     f"{(e['cpu_seconds'] / 3600) if e else 0:.2f} | {(e['thesis_stiffness_cpu_seconds'] / 3600) if e else 0:.1f} | "
-                     f"{est.get(name, 0.0):.2f} |")
-    lines += ["", "Per figure (a group shared by several figures counts in each):", "",
-              "| figure | groups | CPU-h measured | CPU-h at 75.8 GPa | still to run (CPU-h, estimate) |", "|---|---|---|---|---|"]
-    for fig, names in FIGURES.items():
-        meas = sum(g[n]["cpu_seconds"] for n in names if n in g) / 3600
-        thes = sum(g[n]["thesis_stiffness_cpu_seconds"] for n in names if n in g) / 3600
-        lines.append(f"| `{fig}` | {len(names)} | {meas:.2f} | {thes:.1f} | {sum(est.get(n, 0.0) for n in names):.2f} |")
-    tot = sum(e.get("cpu_seconds", 0.0) for e in g.values() if isinstance(e, dict) and "cpu_seconds" in e) / 3600
-    lines += ["", f"Total measured: {tot:.2f} CPU-h; still to run: {sum(est.values()):.1f} CPU-h (estimate at the "
-                  f"planning speed)."]
-    cal = cost_calibration(result.get("records") or {}, replan=current_estimate)
-    if cal:
-        lines[-1] += (f" The {cal['n']} records so far cost a median {cal['median']:.2f} (quartiles {cal['q25']:.2f}-"
-                      f"{cal['q75']:.2f}) of the CPU time the planner estimates for them, which puts what is still to run at ≈ "
-                      f"{cal['median'] * sum(est.values()):.1f} CPU-h ({cal['q25'] * sum(est.values()):.1f}-"
-                      f"{cal['q75'] * sum(est.values()):.1f}).")
-        total, used = calibrated_estimate(est, cal)
-        own = {g: r for g, r in used.items() if g in cal["group_median"]}
-        if own:
-            lines[-1] += (f" At each group's own median ratio where it has records ("
-                          + ", ".join(f"{g} {r:.2f}" for g, r in own.items())
-                          + f"), else all records' median: ≈ {total:.1f} CPU-h.")
-        carried = result.get("carried") or []
-        if carried:
-            ce = carried_estimate(plans_rows, carried, est, cal)
-            lines[-1] += (" Part-runs carried to the next machine (`campaigns/carry`): "
-                          + ", ".join(f"{c['group']} {c['orifice_diameter'] * 1e3:g} mm at t = {c['time']:.3f} of "
-                                      f"{c['t_expected']:.3f} s ({c['cpu_seconds']:.0f} CPU s, "
-                                      f"{c['cpu_per_simulated_second']:.0f} per simulated s: ≈ {c['left_cpu_hours']:.1f} CPU-h left)"
-                                      for c in carried)
-                          + f"; counting them at their own rate and the rest as above: ≈ {ce['total']:.1f} CPU-h; "
-                            f"with the same groups' other missing cases at their part-runs' mean rate ("
-                          + ", ".join(f"{g} {r:.0f} CPU s per simulated s" for g, r in ce["group_rate"].items())
-                          + f"): ≈ {ce['total_at_part_run_rate']:.1f} CPU-h.")
-        if cal["wall_costed"]:
-            lines[-1] += (f" {cal['wall_costed']} case(s) resumed before CPU seconds were checkpointed are costed "
-                          f"from their last session's CPU per simulated second (or, without a logged resume time, "
-                          f"by their wall time, an upper bound): {', '.join(cal['wall_costed_files'])}.")
+    lines += cost_section(result, plans_rows)
     lines.append("")
     return "\n".join(lines) + "\n"
 
@@ -1040,7 +988,7 @@ def hertz_area_check(rec: Dict[str, object], thesis_area: Optional[float] = None
 def hertz_area_note(recs: Sequence[Dict[str, object]], thesis_area: float) -> str:
     """The note's Hertz check over a group's runs (:func:`hertz_area_check`): the range of the
     mean force per contact, measured / Hertz, and the force the thesis' area needs."""
-    ck = [h for h in (hertz_area_check(r, thesis_area) for r in recs if _ok(r)) if h]
+    ck = [h for h in (hertz_area_check(r, thesis_area) for r in recs if record_ok(r)) if h]
     if not ck:
         return ""
     f = [h["force"] for h in ck]
@@ -1054,180 +1002,13 @@ def hertz_area_note(recs: Sequence[Dict[str, object]], thesis_area: float) -> st
             f"area must be defined otherwise (not stated in its text)")
 
 
-def current_estimate(group: str, orifice: float) -> Optional[float]:
-    """The current planner's CPU-second estimate of a recorded case (None for an unknown group)."""
-    grp = GROUPS.get(group)
-    return plan_case(grp, orifice)["cpu_seconds_estimate"] if grp is not None else None
-
-
-def cost_calibration(recs: Dict[str, List[Dict[str, object]]],
-                     replan: Optional[Callable[[str, float], Optional[float]]] = None) -> Optional[Dict[str, object]]:
-    """Measured CPU seconds over the plan's estimate, over the records that have both: median and
-    quartiles (the plan assumes drivers.thesis_cases.SPEED_PARTICLE_STEPS; runs stop early on their
-    interval target, and the speed depends on how many jobs share the cores), and the records
-    costed by wall time (drivers.thesis.resumed_without_cpu). With ``replan`` (group, orifice ->
-    CPU seconds, e.g. :func:`current_estimate`) the ratio is taken against the planner that
-    estimates the missing cases, so that the calibrated estimate does not mix two planners (a
-    record keeps the plan it was made with; the record's own plan is the fallback)."""
-    wall, by_group = [], {}
-    for rs in recs.values():
-        for r in rs:
-            c, pl = r.get("cost") or {}, r.get("plan") or {}
-            est = pl.get("cpu_seconds_estimate")
-            if replan is not None and r.get("group") is not None and r.get("orifice_diameter") is not None:
-                est = replan(r["group"], r["orifice_diameter"]) or est
-            if c.get("cpu_seconds") and est:
-                by_group.setdefault(r.get("group"), []).append(c["cpu_seconds"] / est)
-            if str(c.get("cpu_seconds_source", "")).startswith(("wall", "estimated")):
-                wall.append(f"{r['group']} {r['orifice_diameter'] * 1e3:g} mm")
-    ratios = [x for v in by_group.values() for x in v]
-    if not ratios:
-        return None
-    q25, med, q75 = (float(x) for x in np.percentile(ratios, [25, 50, 75]))
-    return dict(n=len(ratios), median=med, q25=q25, q75=q75, wall_costed=len(wall), wall_costed_files=wall,
-                group_median={g: float(np.median(v)) for g, v in by_group.items()})
-
-
-def carried_cases(plans_rows: Sequence[Dict[str, object]], carry_root: Optional[str]) -> List[Dict[str, object]]:
-    """The missing cases that a stop carried part-run (``carry_root``/GROUP/orifice_X/checkpoint.json,
-    drivers.carry): simulated time and CPU seconds so far, and what is left at the case's own
-    rate, cpu / t x (t_expected - t) (the opening's transient is in that rate: a slight overestimate)."""
-    out: List[Dict[str, object]] = []
-    if not carry_root:
-        return out
-    for p in plans_rows:
-        if p["stored"]:
-            continue
-        path = os.path.join(carry_root, p["group"], orifice_run_name(p["orifice_diameter"]), "checkpoint.json")
-        if not os.path.isfile(path):
-            continue
-        with open(path) as fh:
-            ck = json.load(fh)
-        t, cpu = float(ck.get("time") or 0.0), float(ck.get("cpu_seconds") or 0.0)
-        if t <= 0 or cpu <= 0:
-            continue
-        t_exp = float(p.get("t_expected") or p["t_max"])
-        out.append(dict(group=p["group"], orifice_diameter=p["orifice_diameter"], time=t, cpu_seconds=cpu,
-                        t_expected=t_exp, cpu_per_simulated_second=cpu / t,
-                        left_cpu_hours=cpu / t * max(0.0, t_exp - t) / 3600.0, planned_cpu_hours=p["cpu_hours_estimate"]))
-    return out
-
-
-def carried_estimate(plans_rows: Sequence[Dict[str, object]], carried: Sequence[Dict[str, object]],
-                     planned_hours: Dict[str, float], cal: Dict[str, object]) -> Dict[str, object]:
-    """What is still to run with the carried part-runs at their own rate (:func:`carried_cases`):
-    ``total`` = their hours left + the other missing cases at :func:`calibrated_estimate`;
-    ``total_at_part_run_rate`` costs a group's other missing cases at the mean CPU per simulated
-    second of its part-runs x their expected simulated time (same particles and step: closer to
-    their cost than a ratio taken from the group's larger, faster orifices)."""
-    carried_keys = {(c["group"], c["orifice_diameter"]) for c in carried}
-    rest = dict(planned_hours)
-    for c in carried:
-        rest[c["group"]] = rest.get(c["group"], 0.0) - c["planned_cpu_hours"]
-    left = sum(c["left_cpu_hours"] for c in carried)
-    rest_total, _ = calibrated_estimate({k: max(0.0, v) for k, v in rest.items()}, cal)
-    group_rate = {g: float(np.mean([c["cpu_per_simulated_second"] for c in carried if c["group"] == g]))
-                  for g in dict.fromkeys(c["group"] for c in carried)}
-    others = [p for p in plans_rows if not p["stored"] and (p["group"], p["orifice_diameter"]) not in carried_keys]
-    at_rate = {g: sum(float(p.get("t_expected") or p["t_max"]) for p in others if p["group"] == g) * r / 3600.0
-               for g, r in group_rate.items()}
-    rest_other, _ = calibrated_estimate({k: max(0.0, v) for k, v in rest.items() if k not in group_rate}, cal)
-    return dict(total=left + rest_total, total_at_part_run_rate=left + sum(at_rate.values()) + rest_other,
-                group_rate=group_rate)
-
-
-def calibrated_estimate(planned_hours: Dict[str, float], cal: Dict[str, object]) -> Tuple[float, Dict[str, float]]:
-    """What is still to run (CPU-h): each group's planned hours times its own records' median
-    measured / planned ratio where it has records (a group's particle count and step set its
-    speed, e.g. 34 320 particles ran slower per particle-step than the plan's speed), else all
-    records' median. Returns the total and the ratio used per group with planned hours."""
-    used = {g: cal["group_median"].get(g, cal["median"]) for g, h in planned_hours.items() if h > 0}
-    return sum(planned_hours[g] * r for g, r in used.items()), used
-
-
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
-def _save(plt, fig, path: str) -> str:
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
-
-
-def figure_beverloo(result: Dict[str, object], path: str, groups: Sequence[str], title: str) -> Optional[str]:
-    """One thesis Beverloo figure (5.18: tube diameters, 5.19: particle sizes) for ``groups``.
-    Left: W against D_o with each group's free fit through its choked points (x: left out) and
-    the thesis' curve (C = 0.75, k = 1.5, phi 0.6). Right: the collapse eq. 1 predicts, each
-    run's C at k = 1.5, W / (rho_b sqrt(g) (D_o - 1.5 d)^2.5), against D_o / d: one flat line at
-    0.75 if the thesis holds for every group (its error bar is the run's W interval)."""
-    plt = _plt()
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 4.2))
-    any_ = False
-    thesis_drawn: Dict[float, tuple] = {}
-    for name in groups:
-        e = result["groups"].get(name)
-        b = e.get("beverloo") if isinstance(e, dict) else None
-        if not b or not b.get("available"):
-            continue
-        pts = b["points"]
-        x = np.array([p["orifice_diameter"] for p in pts])
-        y = np.array([p["mass_flow_rate"] for p in pts])
-        h = np.array([p["mass_flow_rate_ci95"] for p in pts])
-        inc = np.array([p["included"] for p in pts], dtype=bool)
-        line = ax.errorbar(x * 1e3, y * 1e3, yerr=h * 1e3, fmt="o", ms=4, capsize=2, label=GROUPS[name].label)
-        colour = line[0].get_color()
-        ax.plot(x[inc] * 1e3, np.array([p["beverloo_prediction"] for p in pts])[inc] * 1e3, "-", color=colour, lw=1)
-        ax.plot(x[~inc] * 1e3, y[~inc] * 1e3, "x", color="k", ms=7)
-        any_ = True
-        rho_b, d = b.get("bulk_density"), GROUPS[name].overrides.get("particle_diameter")
-        if rho_b and d:
-            lo, hi, _ = thesis_drawn.get(d, (math.inf, 0.0, 0.0))
-            thesis_drawn[d] = (min(lo, x.min()), max(hi, x.max()), rho_b / (b.get("packing_fraction") or 0.6))
-            scale = beverloo_mass_flow_rate(x, 1.0, 1.5, rho_b, d)      # eq. 1 with C = 1: W / scale = C
-            ax2.errorbar(x[inc] / d, y[inc] / scale[inc], yerr=h[inc] / scale[inc], fmt="o", ms=4, capsize=2, color=colour,
-                         label=f"{GROUPS[name].label}: C(k = 1.5) = {b['C_k_fixed']:.3g} +- {b['C_k_fixed_ci95']:.2g}"
-                         if b.get("C_k_fixed") is not None else GROUPS[name].label)
-            ax2.plot(x[~inc] / d, y[~inc] / scale[~inc], "x", color=colour, ms=7)
-    if not any_:
-        plt.close(fig)
-        return None
-    for d, (lo, hi, rho_p) in thesis_drawn.items():
-        # the thesis' curve (C = 0.75, k = 1.5) at phi = 0.6 of the same particles
-        xs = np.linspace(max(2.0 * d, 0.95 * lo), 1.02 * hi, 80)
-        ax.plot(xs * 1e3, beverloo_mass_flow_rate(xs, 0.75, 1.5, 0.6 * rho_p, d) * 1e3, "--", color="0.5", lw=1,
-                label=f"thesis: C = 0.75, k = 1.5, phi 0.6 (d = {d * 1e6:.0f} um)")
-    ax.set_xlabel("orifice diameter D_o (mm)")
-    ax.set_ylabel("mass flow rate W (g/s)")
-    ax.set_yscale("log")
-    ax.legend(fontsize=6)
-    ax.set_title(title, fontsize=9)
-    ax2.axhline(0.75, ls="--", color="0.5", lw=1, label="thesis C = 0.75")
-    ax2.set_xlabel("D_o / d")
-    ax2.set_ylabel("W / (rho_b sqrt(g) (D_o - 1.5 d)^2.5)")
-    ax2.set_title("eq. 1's collapse at k = 1.5 (x: un-choked, not fitted)", fontsize=9)
-    ax2.legend(fontsize=6)
-    fig.tight_layout()
-    return _save(plt, fig, path)
-
-
-def _sweep_suffix(base_name: str) -> str:
-    """Row-id / curve-key suffix of a friction sweep's tube: none for the 5 mm tube (its ids
-    predate the second tube), else ``_<base group>``."""
-    return "" if base_name == "D5000_d600" else f"_{base_name}"
-
-
 def _friction_rows(row, groups: Dict[str, object], recs: Dict[str, List[Dict[str, object]]], plans, fills,
                    tube: str, base_name: str, sweep_orifices: Sequence[float]) -> None:
     """The rows of one tube's friction sweeps (issue 11): C with k held at each end of a sweep
     and the fall of C over it, paired per orifice. Row ids carry the base group (none for the
     5 mm tube, whose ids predate the second tube); ``groups['C_vs_friction_pw' + suffix]`` keeps
     the curve for the figure."""
-    sfx = _sweep_suffix(base_name)
+    sfx = sweep_suffix(base_name)
     base = groups.get(base_name, {}).get("beverloo", {})
     fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"])
     # k held at the base group's free-fit k where that fit resolves k (+-0.5), else at 1.5
@@ -1288,141 +1069,6 @@ def _friction_rows(row, groups: Dict[str, object], recs: Dict[str, List[Dict[str
                 note=pr.get("reason") or _missing_note([c["group"] for c in (lo, hi) if c["group"] not in recs], plans))
 
 
-def figure_friction(result: Dict[str, object], path: str) -> Optional[str]:
-    """Left: C with k held per friction; right: the paired C ratio to the sweep's lowest friction."""
-    plt = _plt()
-    fig, (ax, axr) = plt.subplots(1, 2, figsize=(10, 4))
-    any_ = False
-    sweeps = [(key, label, thesis, tube, _sweep_suffix(base_name), ("o-", "^-", "v-")[i % 3])
-              for key, label, thesis in (("C_vs_friction_pw", "mu_pw (mu_pp 0.8)", [(0.1, 1.15), (0.9, 0.69)]),
-                                         ("C_vs_friction_pp", "mu_pp (mu_pw 0.5)", [(0.3, 0.95), (0.8, 0.77)]))
-              for i, (tube, (base_name, _o)) in enumerate(FRICTION_SWEEPS.items())]
-    thesis_drawn = set()
-    for key, label, thesis, tube, sfx, fmt in sweeps:
-        c = result["groups"].get(key + sfx, {}).get("curve", [])
-        pts = [p for p in c if p.get("available")]
-        prs = [(p["mu"], p["paired_ratio_to_lowest"]) for p in c if (p.get("paired_ratio_to_lowest") or {}).get("available")]
-        if pts or prs:
-            any_ = True
-        color = "C0" if "_pw" in key else "C1"
-        draw_thesis = key not in thesis_drawn and bool(pts or prs)
-        if pts:
-            ax.errorbar([p["mu"] for p in pts], [p["C"] for p in pts], yerr=[p["C_ci95"] for p in pts], fmt=fmt,
-                        capsize=2, color=color, label=f"package: {label}, D = {tube}")
-        if prs:
-            axr.errorbar([m for m, _ in prs], [r["value"] for _, r in prs], yerr=[r["ci95"] for _, r in prs],
-                         fmt=fmt, capsize=2, color=color, label=f"package: {label}, D = {tube}")
-        if draw_thesis:
-            thesis_drawn.add(key)
-            ax.plot(*zip(*thesis), "s--", color=color, mfc="none", label=f"thesis: {label}")
-            axr.plot([thesis[0][0], thesis[1][0]], [1.0, thesis[1][1] / thesis[0][1]], "s--", color=color,
-                     mfc="none", label=f"thesis: {label}")
-    if not any_:
-        plt.close(fig)
-        return None
-    ax.set_xlabel("friction coefficient")
-    ax.set_ylabel("Beverloo C (k held)")
-    ax.legend(fontsize=7)
-    axr.set_xlabel("friction coefficient")
-    axr.set_ylabel("C / C(lowest friction), paired per orifice")
-    axr.axhline(1.0, color="0.7", lw=0.8)
-    axr.legend(fontsize=7)
-    return _save(plt, fig, path)
-
-
-def figure_profiles(recs: Dict[str, List[Dict[str, object]]], path: str,
-                    groups: Sequence[str] = ("D5000_d600", "D7747_d600", "D10922_d600")) -> Optional[str]:
-    """Normalised ring velocity profiles (v / v_centre vs distance from the wall in d) of each
-    group's runs, one panel per group (the thesis' Fig. 5.x: plug core, shear band, slip)."""
-    have = [g for g in groups if any((r.get("profiles") or {}).get("velocity") for r in recs.get(g, []))]
-    if not have:
-        return None
-    plt = _plt()
-    fig, axes = plt.subplots(1, len(have), figsize=(4.2 * len(have), 3.6), squeeze=False)
-    for ax, g in zip(axes[0], have):
-        for r in recs[g]:
-            v = (r.get("profiles") or {}).get("velocity")
-            if not v or not _ok(r):
-                continue
-            R = 0.5 * r["run"]["tube_diameter"]
-            d = r["run"]["particle_diameter"]
-            vel = np.array([np.nan if x is None else x for x in v["velocity"]], float)
-            ci = np.array([np.nan if x is None else x for x in v["velocity_ci95"]], float)
-            vc = np.nanmax(vel)
-            if not np.isfinite(vc) or vc <= 0:
-                continue
-            x = (R - np.asarray(v["r"], float)) / d
-            ax.errorbar(x, vel / vc, yerr=ci / vc, fmt=".-", ms=3, lw=0.8, capsize=1,
-                        label=f"D_o {r['orifice_diameter'] * 1e3:.1f} mm, W {r['run']['mass_flow_rate'] * 1e3:.2g} g/s")
-        ax.set_xlabel("distance from the wall (R - r) / d")
-        ax.set_ylabel("v / v_max")
-        ax.set_title(GROUPS[g].label if g in GROUPS else g, fontsize=9)
-        ax.legend(fontsize=6)
-    return _save(plt, fig, path)
-
-
-def figure_janssen(recs: Dict[str, List[Dict[str, object]]], path: str, group: str = "D7747_d600_L75") -> Optional[str]:
-    """Wall normal stress vs depth along the 75 mm tube with the fitted eq. 24 per run."""
-    from postproc.walls import janssen_wall_stress
-    rs = [r for r in recs.get(group, []) if _ok(r) and (r.get("profiles") or {}).get("walls")]
-    if not rs:
-        return None
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.5, 4))
-    for r in rs:
-        w = r["profiles"]["walls"]
-        z = np.asarray(w["depth"], float)
-        s = np.array([np.nan if x is None else x for x in w["normal_stress"]], float)
-        h = np.array([np.nan if x is None else x for x in w["normal_stress_ci95"]], float)
-        e = ax.errorbar(z * 1e3, s, yerr=h, fmt="o", ms=3, capsize=2,
-                        label=f"W {r['run']['mass_flow_rate'] * 1e3:.3g} g/s")
-        j = r["run"].get("janssen") or {}
-        if j.get("mu_eff") and j.get("saturation_length"):
-            zz = np.linspace(0, z.max(), 100)
-            ax.plot(zz * 1e3, janssen_wall_stress(zz, j["mu_eff"], j["saturation_length"], r["run"]["bulk_density"], G,
-                                                  0.5 * r["run"]["tube_diameter"], j.get("top_stress") or 0.0),
-                    "-", color=e[0].get_color(), lw=1, label="fit from the tube top, sigma_0 free")
-        if j.get("free_surface_mu_eff") and j.get("free_surface_saturation_length"):
-            top = r["run"]["tube_length"] - j["free_surface_height"]
-            zz = np.linspace(top, z.max(), 100)
-            ax.plot(zz * 1e3, janssen_wall_stress(zz - top, j["free_surface_mu_eff"], j["free_surface_saturation_length"],
-                                                  r["run"]["bulk_density"], G, 0.5 * r["run"]["tube_diameter"]),
-                    "--", color=e[0].get_color(), lw=1, label="eq. 24 from the free surface (dotted)")
-            ax.axvline(top * 1e3, color=e[0].get_color(), lw=0.6, ls=":")
-    ax.set_xlabel("depth below the tube top (mm)")
-    ax.set_ylabel("wall normal stress (Pa)")
-    ax.set_title("Janssen (eq. 24), D = 7.747 mm, L = 75 mm", fontsize=9)
-    ax.legend(fontsize=7)
-    return _save(plt, fig, path)
-
-
-def figure_contacts(recs: Dict[str, List[Dict[str, object]]], path: str,
-                    groups: Sequence[str] = ("D7747_d600", "D7747_d475", "D7747_d300", "D5000_d600", "D10922_d600")) -> Optional[str]:
-    """Wall contacts per area and area per contact vs flow rate, per group."""
-    have = [g for g in groups if any(_ok(r) and (r["run"].get("contacts") or {}).get("contacts_per_area") for r in recs.get(g, []))]
-    if not have:
-        return None
-    plt = _plt()
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
-    for g in have:
-        rs = [r for r in recs[g] if _ok(r) and (r["run"].get("contacts") or {}).get("contacts_per_area")]
-        W = [r["run"]["mass_flow_rate"] * 1e3 for r in rs]
-        c = [r["run"]["contacts"] for r in rs]
-        a1.errorbar(W, [x["contacts_per_area"] for x in c], yerr=[x.get("contacts_per_area_ci95") or 0 for x in c],
-                    fmt="o-", ms=3, capsize=2, label=GROUPS[g].label if g in GROUPS else g)
-        a2.errorbar(W, [x["area_per_contact"] for x in c], yerr=[x.get("area_per_contact_ci95") or 0 for x in c],
-                    fmt="o-", ms=3, capsize=2, label=GROUPS[g].label if g in GROUPS else g)
-    a1.set_xlabel("W (g/s)")
-    a1.set_ylabel("wall contacts per area (1/m²)")
-    a2.set_xlabel("W (g/s)")
-    a2.set_ylabel("area per contact at E = 2 MPa (m²)")
-    a1.legend(fontsize=6)
-    return _save(plt, fig, path)
-
-
-G = 9.81
-
-
 def compute(records: Optional[str], scale: str = "thesis", carry_root: Optional[str] = None) -> Dict[str, object]:
     """The figure map's numbers from the stored records (no YADE, no HDF5); with ``carry_root``
     also the part-runs carried there (:func:`carried_cases`, for the cost estimate)."""
@@ -1448,17 +1094,7 @@ def write_map(records: Optional[str], docs: Optional[str], scale: str = "thesis"
         write_json(os.path.join(docs, "results.json"), dict(rows=result["rows"], groups=result["groups"]))
         with open(os.path.join(docs, "README.md"), "w") as fh:
             fh.write(markdown(result, result["plans"]))
-        made = [figure_beverloo(result, os.path.join(docs, "beverloo_tube_diameter.png"), FIGURES["beverloo_tube_diameter"],
-                                "Fig. 5.18: tube diameters, d = 600 um"),
-                figure_beverloo(result, os.path.join(docs, "beverloo_particle_size.png"), FIGURES["beverloo_particle_size"],
-                                "Fig. 5.19: particle sizes, D = 7.747 mm"),
-                figure_friction(result, os.path.join(docs, "C_vs_friction.png")),
-                figure_profiles(result["records"], os.path.join(docs, "velocity_profiles.png")),
-                # Figs. 5.11-5.12: the same profiles for the particle sizes in the 7.747 mm tube
-                figure_profiles(result["records"], os.path.join(docs, "velocity_profiles_particle_size.png"),
-                                groups=("D7747_d300", "D7747_d475", "D7747_d600")),
-                figure_janssen(result["records"], os.path.join(docs, "janssen.png")),
-                figure_contacts(result["records"], os.path.join(docs, "contacts.png"))]
+        made = write_figures(result, docs)
         result["figures"] = [os.path.basename(f) for f in made if f]
         with open(os.path.join(docs, "README.md"), "a") as fh:
             if result["figures"]:

@@ -16,6 +16,7 @@ sys.path.insert(0, ROOT)
 from drivers import thesis as T  # noqa: E402
 from drivers import thesis_cases as TC  # noqa: E402
 from drivers import thesis_map as M  # noqa: E402
+from drivers import thesis_cost as COST  # noqa: E402
 from tubeflow.stats import t975  # noqa: E402
 from tubeflow import params as P  # noqa: E402
 
@@ -483,17 +484,17 @@ def test_cost_calibration_reports_the_measured_to_planned_ratio():
                   for x in (0.2, 0.3, 0.4, 0.5, 0.6)],
             "B": [dict(group="B", orifice_diameter=0.005, cost=dict(cpu_seconds=50.0, cpu_seconds_source="estimated: resumed"),
                        plan=dict(cpu_seconds_estimate=100.0)), dict(group="B", orifice_diameter=0.006, cost={}, plan={})]}
-    cal = M.cost_calibration(recs)
+    cal = COST.cost_calibration(recs)
     assert cal["n"] == 6 and cal["median"] == pytest.approx(0.45) and cal["q25"] < cal["median"] < cal["q75"]
     assert cal["wall_costed"] == 1 and cal["wall_costed_files"] == ["B 5 mm"]
-    assert M.cost_calibration({"A": [dict(cost={}, plan={})]}) is None
+    assert COST.cost_calibration({"A": [dict(cost={}, plan={})]}) is None
     # what is still to run: a group with records at its own median ratio, one without at everyone's
     assert cal["group_median"] == {"A": pytest.approx(0.4), "B": pytest.approx(0.5)}
-    total, used = M.calibrated_estimate({"A": 10.0, "C": 4.0, "B": 0.0}, cal)
+    total, used = COST.calibrated_estimate({"A": 10.0, "C": 4.0, "B": 0.0}, cal)
     assert used == {"A": pytest.approx(0.4), "C": pytest.approx(0.45)}
     assert total == pytest.approx(10.0 * 0.4 + 4.0 * 0.45)
     # against the current planner (replan): its estimate replaces the stored one, which stays the fallback
-    cal2 = M.cost_calibration(recs, replan=lambda g, o: 200.0 if g == "A" else None)
+    cal2 = COST.cost_calibration(recs, replan=lambda g, o: 200.0 if g == "A" else None)
     assert cal2["group_median"] == {"A": pytest.approx(0.2), "B": pytest.approx(0.5)}
 
 
@@ -743,15 +744,15 @@ def test_carried_part_runs_are_costed_at_their_own_rate(tmp_path):
         d = tmp_path / "G" / f"orifice_{o:.5f}"
         d.mkdir(parents=True)
         (d / "checkpoint.json").write_text(json.dumps(dict(time=0.2, cpu_seconds=7200.0)))
-    c = M.carried_cases(rows, str(tmp_path))
+    c = COST.carried_cases(rows, str(tmp_path))
     assert [x["orifice_diameter"] for x in c] == [0.0036]
     assert c[0]["cpu_per_simulated_second"] == pytest.approx(36000.0)
     assert c[0]["left_cpu_hours"] == pytest.approx(36000.0 * 0.4 / 3600)
-    assert M.carried_cases(rows, None) == [] and M.carried_cases(rows, str(tmp_path / "none")) == []
+    assert COST.carried_cases(rows, None) == [] and COST.carried_cases(rows, str(tmp_path / "none")) == []
     # what is left in all: the part-run at its own rate, the group's other missing case at the
     # calibrated ratio or at the part-run's rate x its expected time
     cal = dict(median=0.5, group_median={"G": 1.0})
-    ce = M.carried_estimate(rows, c, {"G": 8.0}, cal)
+    ce = COST.carried_estimate(rows, c, {"G": 8.0}, cal)
     assert ce["total"] == pytest.approx(4.0 + 4.0 * 1.0)
     assert ce["group_rate"] == {"G": pytest.approx(36000.0)}
     assert ce["total_at_part_run_rate"] == pytest.approx(4.0 + 0.6 * 36000.0 / 3600)

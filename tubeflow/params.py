@@ -136,6 +136,9 @@ SPECS: List[Spec] = [
 SPEC_BY_NAME: Dict[str, Spec] = {s.name: s for s in SPECS}
 
 #: Table 4.1 of the thesis (particle properties) as a parameter override set.
+#: standard gravity (m/s²), the one value the scenes and the analysis use
+GRAVITY = 9.81
+
 THESIS_MATERIAL = dict(
     particle_diameter=0.0003, density=3934.06, young_modulus=75.8e9, poisson_ratio=0.235,
     friction_pp=0.8, friction_pw=0.5, rolling_friction_pp=0.001, rolling_friction_pw=0.001,

@@ -38,7 +38,7 @@ from .runfiles import write_json
 from .timestep import choose_time_step, free_fall_velocity
 from .tracking import ParticleSet
 
-GRAVITY = 9.81
+GRAVITY = P.GRAVITY
 
 _CALLBACKS: Dict[str, Callable[[], None]] = {}
 
