@@ -135,14 +135,22 @@ def _window_for(rec: Dict, run: Run):
     return None
 
 
-def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] = None) -> RunResult:
-    """Per-run analyses of a discharge run (``steps`` from :data:`NEEDS`)."""
+def _open_result(run: Run):
+    """A run's blank result, its record and its samples (None without samples.h5), with the
+    data-completeness check already recorded."""
     rec = _blank_record(run)
     res = RunResult(run, rec)
     s = run.samples
+    if s is not None:
+        rec["data"] = _attempt(rec, "data", s.completeness)
+    return res, rec, s
+
+
+def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] = None) -> RunResult:
+    """Per-run analyses of a discharge run (``steps`` from :data:`NEEDS`)."""
+    res, rec, s = _open_result(run)
     if s is None:
         return res
-    rec["data"] = _attempt(rec, "data", s.completeness)
     if "flowrate" in steps:
         target = _stop_target(run)
         fr = _attempt(rec, "flowrate", lambda: analyse_flow_rate(s, n_batches=opts.flow_rate_batches,
@@ -313,12 +321,9 @@ def _walls_into(rec: Dict, res: RunResult, w: Dict) -> None:
 def analyse_fill(run: Run, steps: set, opts: Options) -> RunResult:
     """The static bed (stage "fill"): packing, the static Janssen profile, contacts, all from
     the last ``opts.static_fraction`` of the record."""
-    rec = _blank_record(run)
-    res = RunResult(run, rec)
-    s = run.samples
+    res, rec, s = _open_result(run)
     if s is None:
         return res
-    rec["data"] = _attempt(rec, "data", s.completeness)
     tail = _record_tail(s, opts)
     tp = _attempt(rec, "tube_packing", lambda: tube_packing_fraction(s, tail, n_batches=opts.n_batches))
     if tp is not None:
