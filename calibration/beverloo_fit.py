@@ -22,9 +22,10 @@ if ROOT not in sys.path:
 
 from postproc.beverloo import beverloo_mass_flow_rate, fit_beverloo  # noqa: E402,F401
 from tubeflow.flowrate import CI_DOF  # noqa: E402
+from tubeflow.params import GRAVITY  # noqa: E402
 from tubeflow.stats import sigma_from_ci95, t975  # noqa: E402
 
-G = 9.81
+G = GRAVITY
 THESIS_C, THESIS_K, THESIS_PHI = 0.75, 1.5, 0.6
 
 

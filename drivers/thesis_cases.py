@@ -195,7 +195,7 @@ def figure_groups(figures: Sequence[str]) -> List[str]:
 def planned_flow_rate(p: Dict[str, object], orifice: float, C: float) -> float:
     """Eq. 1 for planning: C 0.6 rho_p sqrt(g) (D_o - 1.5 d)^2.5 (D_o - k d at least d / 2)."""
     d = p["particle_diameter"]
-    return C * 0.6 * p["density"] * math.sqrt(9.81) * max(orifice - PLAN_K * d, 0.5 * d) ** 2.5
+    return C * 0.6 * p["density"] * math.sqrt(P.GRAVITY) * max(orifice - PLAN_K * d, 0.5 * d) ** 2.5
 
 
 def insertion_area(p: Dict[str, object]) -> float:

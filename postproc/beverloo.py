@@ -36,11 +36,12 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from tubeflow.flowrate import CI_DOF
+from tubeflow.params import GRAVITY
 from tubeflow.stats import clean_sigma, fit_curve, sigma_from_ci95, t975
 
 
 def beverloo_mass_flow_rate(orifice_diameter, C: float, k: float, bulk_density, particle_diameter,
-                            g: float = 9.81):
+                            g: float = GRAVITY):
     """Eq. 1: W = C rho_b sqrt(g) (D_o - k d_p)^(5/2) (kg/s); zero where D_o <= k d_p."""
     base = np.clip(np.asarray(orifice_diameter, dtype=float) - k * np.asarray(particle_diameter, dtype=float), 0, None)
     return C * np.asarray(bulk_density, dtype=float) * math.sqrt(g) * base ** 2.5
@@ -64,7 +65,7 @@ def flow_rate_sigma(mass_flow_rate_ci95, mass_flow_rate_dof=None, n: Optional[in
 
 
 def fit_beverloo(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle_diameter,
-                 bulk_density, g: float = 9.81, C0: float = 0.6, k0: float = 1.5,
+                 bulk_density, g: float = GRAVITY, C0: float = 0.6, k0: float = 1.5,
                  mass_flow_rate_dof=None) -> Dict[str, object]:
     """Joint weighted fit of eq. 1's C and k.
 
@@ -111,7 +112,7 @@ def fit_beverloo(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle
 
 
 def fit_beverloo_k_fixed(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle_diameter,
-                         bulk_density, k_fixed: float = 1.5, g: float = 9.81,
+                         bulk_density, k_fixed: float = 1.5, g: float = GRAVITY,
                          mass_flow_rate_dof=None) -> Dict[str, object]:
     """Eq. 1 with k held at ``k_fixed``: C by weighted least squares (module docstring).
 
@@ -147,7 +148,7 @@ def _prediction(fit: Dict[str, object], Do, rho, d, g):
 
 
 def detect_unchoking(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle_diameter,
-                     bulk_density, g: float = 9.81, packing_fraction=None, group=None,
+                     bulk_density, g: float = GRAVITY, packing_fraction=None, group=None,
                      n_sigma: float = 4.0, dilute_drop: float = 0.05, min_points: int = 3,
                      mass_flow_rate_dof=None) -> Dict[str, object]:
     """Iteratively exclude the un-choked take-off at the large-orifice end (module docstring).
@@ -252,7 +253,7 @@ def detect_unchoking(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, part
                 departures=[dp for dp in departures if included[dp["index"]]])
 
 
-def beverloo_analysis(points: Sequence[Dict[str, float]], g: float = 9.81,
+def beverloo_analysis(points: Sequence[Dict[str, float]], g: float = GRAVITY,
                       fallback_packing_fraction: float = 0.6, n_sigma: float = 4.0,
                       dilute_drop: float = 0.05, k_fixed: float = 1.5) -> Dict[str, object]:
     """Fit eq. 1 to per-run points (dicts with orifice_diameter, mass_flow_rate,

@@ -22,6 +22,7 @@ import h5py
 import numpy as np
 
 from tubeflow import schema
+from tubeflow.params import GRAVITY
 
 
 class SampleFileError(ValueError):
@@ -154,9 +155,9 @@ class SampleFile:
 
     @property
     def g(self) -> float:
-        """|gravity| (m/s²); 9.81 if /geometry has no gravity attributes."""
+        """|gravity| (m/s²); GRAVITY (9.81) if /geometry has no gravity attributes."""
         n = float(np.linalg.norm(self.gravity))
-        return n if n > 0 else 9.81
+        return n if n > 0 else GRAVITY
 
     @property
     def g_axial(self) -> float:

@@ -27,6 +27,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from tubeflow.flowrate import CI_DOF
+from tubeflow.params import GRAVITY
 
 from . import __version__, plots
 from .beverloo import beverloo_analysis
@@ -446,7 +447,7 @@ def build_report(paths: Sequence[str], out_dir: str, analyses: Sequence[str] = A
                     density=r.record["density"],
                     packing_fraction=r.record["packing_fraction"] if r.record["packing_fraction"] is not None else float("nan"))
                for r in ok if r.record["mass_flow_rate"] is not None and r.record["orifice_diameter"] is not None]
-        g = ok[0].run.samples.g if ok else 9.81
+        g = ok[0].run.samples.g if ok else GRAVITY
         try:
             bev = beverloo_analysis(pts, g=g, fallback_packing_fraction=opts.fallback_packing_fraction,
                                     n_sigma=opts.unchoke_sigma, dilute_drop=opts.unchoke_dilute_drop,

@@ -40,6 +40,8 @@ from __future__ import annotations
 import math
 from typing import Dict, Optional
 
+from .params import GRAVITY
+
 #: t_c = C delta_max / v for an elastic Hertz impact: C = 2 int_0^1 (1 - x^(5/2))^(-1/2) dx
 HERTZ_TIME_COEFFICIENT = 2.0 * math.sqrt(math.pi) * math.gamma(1.4) / math.gamma(0.9)
 #: the thesis' rounded value of that coefficient (eq. 19)
@@ -224,13 +226,13 @@ def incline_sticks(tilt_deg: float, mu: float) -> bool:
     return math.tan(math.radians(tilt_deg)) <= mu
 
 
-def incline_acceleration(tilt_deg: float, mu: float, g: float = 9.81) -> float:
+def incline_acceleration(tilt_deg: float, mu: float, g: float = GRAVITY) -> float:
     """Down-slope acceleration of a sliding block: g (sin a - mu cos a), 0 when it sticks."""
     a = math.radians(tilt_deg)
     return max(0.0, g * (math.sin(a) - mu * math.cos(a)))
 
 
-def sliding_deceleration(mu: float, g: float = 9.81) -> float:
+def sliding_deceleration(mu: float, g: float = GRAVITY) -> float:
     """Deceleration of a block sliding on a flat plane: mu g."""
     return mu * g
 

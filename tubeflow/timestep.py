@@ -4,6 +4,8 @@ from __future__ import annotations
 import math
 from typing import Dict
 
+from .params import GRAVITY
+
 
 def rayleigh_velocity(young_modulus: float, poisson_ratio: float, density: float) -> float:
     """Rayleigh surface-wave speed v_R = (0.1631 nu + 0.876605) sqrt(G / rho), G = E / (2 (1 + nu))."""
@@ -30,7 +32,7 @@ def travel_time(radius: float, particle_velocity: float) -> float:
     return radius / (10.0 * particle_velocity)
 
 
-def free_fall_velocity(height: float, gravity: float = 9.81) -> float:
+def free_fall_velocity(height: float, gravity: float = GRAVITY) -> float:
     """Velocity after falling ``height``: sqrt(2 g h) (the characteristic velocity of the domain)."""
     return math.sqrt(2.0 * gravity * height)
 

@@ -51,7 +51,7 @@ def main(argv):
         InsertionSortCollider([Bo1_Sphere_Aabb(), Bo1_Facet_Aabb()], verletDist=p["verlet_distance_fraction"] * radius,
                               label="collider"),
         contacts.interaction_loop(p, mat_p, mat_w),
-        NewtonIntegrator(gravity=(0, 0, -9.81), damping=0.0, label="newton"),
+        NewtonIntegrator(gravity=(0, 0, -P.GRAVITY), damping=0.0, label="newton"),
     ]
     spheres = [b for b in O.bodies if b is not None and isinstance(b.shape, Sphere)]
     result = dict(ranks=max(size, 1), steps=a.steps, n_spheres=len(spheres), n_bodies=len(O.bodies),
