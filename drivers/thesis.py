@@ -307,6 +307,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.jobs < 1:
         print(f"[thesis] --jobs {args.jobs}: allowed range [1, +inf)", file=sys.stderr)
         return 2
+    if args.carry and args.carry != carry.CARRY and not os.path.isdir(args.carry):
+        # the default folder may be absent (nothing carried, or pruned); a folder asked for must exist
+        print(f"[thesis] --carry {args.carry!r}: no such folder (allowed: an existing folder, or '' for none)",
+              file=sys.stderr)
+        return 2
     records = os.path.join(args.docs, "cases") if args.docs else None
     try:
         if args.command == "plan":

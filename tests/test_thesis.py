@@ -120,6 +120,16 @@ def test_orifices_option_runs_only_known_orifices():
     assert r.returncode == 2 and "comma-separated numbers" in r.stderr
 
 
+def test_a_carry_folder_asked_for_must_exist(tmp_path):
+    """--carry naming a folder that is not there is refused (exit 2, the option and the value
+    named), before anything runs or any map is rewritten."""
+    docs = tmp_path / "docs"
+    r = subprocess.run([sys.executable, "-m", "drivers.thesis", "map", "--carry", str(tmp_path / "nope"),
+                        "--docs", str(docs)], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 2 and "--carry" in r.stderr and "nope" in r.stderr and "no such folder" in r.stderr
+    assert not docs.exists()
+
+
 # ----------------------------------------------------------------------------- verdicts
 def test_value_verdict_uses_interval_and_quoted_precision():
     assert M.value_verdict(0.70, 0.04, 0.75, 0.005)["verdict"] == "not reproduced"
