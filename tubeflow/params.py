@@ -245,8 +245,8 @@ PRESETS: Dict[str, Dict[str, Any]] = {
     ),
     # A recirculating short tube (no funnel): a straight head of one diameter keeps the tube
     # full; particles leaving the orifice are put back on top. Small enough for a test: ~440
-    # particles, 0.75 s = about 2.3 turnovers of the inventory at D_o = 5 mm (fill + discharge
-    # ~50 CPU s; the 12 mm tube with four fill rounds took 190 s for the same two turnovers).
+    # particles, 0.75 s = about 2.2 turnovers of the inventory at D_o = 5 mm (fill + discharge
+    # 33 s in the idle test suite; the 12 mm tube with four fill rounds took 198 s for its two).
     "tiny_recirculating": dict(
         tube_diameter=0.008, tube_length=0.008, reservoir="tube", reservoir_height=0.004, funnel_diameter=0.012,
         particle_diameter=0.001, orifice_diameters=[0.005], wall_segments=3, facets_per_circle=16,
