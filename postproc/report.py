@@ -235,11 +235,7 @@ def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] =
             else:
                 rec["packing_profile"] = snap
     if "walls" in steps:
-        w = _attempt(rec, "walls", lambda: analyse_walls(s, rec["bulk_density"], window=window,
-                                                         exclude_bottom=opts.exclude_bottom, n_batches=opts.wall_batches,
-                                                         surface_height=_mean_surface(res, s, window)))
-        if w is not None:
-            _walls_into(rec, res, w)
+        _walls_step(rec, res, s, opts, window)
     if "velocity" in steps and "walls" in steps and rec.get("velocity") is not None:
         rh = run_rheology(rec["velocity"]["wall_shear_rate"], rec["velocity"]["wall_shear_rate_ci95"],
                           rec.get("saturated_pressure"), rec.get("saturated_pressure_ci95"), s.particle_diameter,
@@ -319,6 +315,15 @@ def _walls_into(rec: Dict, res: RunResult, w: Dict) -> None:
         rec[k] = w.get(k)
 
 
+def _walls_step(rec: Dict, res: RunResult, s, opts: Options, window) -> None:
+    """The wall analysis over ``window`` (the steady window of a run, the tail of a fill) into the record."""
+    w = _attempt(rec, "walls", lambda: analyse_walls(s, rec["bulk_density"], window=window,
+                                                     exclude_bottom=opts.exclude_bottom, n_batches=opts.wall_batches,
+                                                     surface_height=_mean_surface(res, s, window)))
+    if w is not None:
+        _walls_into(rec, res, w)
+
+
 def analyse_fill(run: Run, steps: set, opts: Options) -> RunResult:
     """The static bed (stage "fill"): packing, the static Janssen profile, contacts, all from
     the last ``opts.static_fraction`` of the record."""
@@ -340,11 +345,7 @@ def analyse_fill(run: Run, steps: set, opts: Options) -> RunResult:
                                           centroid_area_averaged=pp["centroid"]["area_averaged"],
                                           n_frames=pp["exact"]["n_frames"])
     if "walls" in steps:
-        w = _attempt(rec, "walls", lambda: analyse_walls(s, rec["bulk_density"], window=tail,
-                                                         exclude_bottom=opts.exclude_bottom, n_batches=opts.wall_batches,
-                                                         surface_height=_mean_surface(res, s, tail)))
-        if w is not None:
-            _walls_into(rec, res, w)
+        _walls_step(rec, res, s, opts, tail)
     if "contacts" in steps:
         c = _attempt(rec, "contacts", lambda: analyse_contacts(s, tail, exclude_bottom=opts.exclude_bottom))
         if c is not None:
