@@ -11,14 +11,8 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from drivers.thesis_cases import FIGURES, GROUPS, plan_case
+from drivers.thesis_cases import FIGURES, GROUPS
 from tubeflow.runfiles import orifice_run_name
-
-
-def current_estimate(group: str, orifice: float) -> Optional[float]:
-    """The current planner's CPU-second estimate of a recorded case (None for an unknown group)."""
-    grp = GROUPS.get(group)
-    return plan_case(grp, orifice)["cpu_seconds_estimate"] if grp is not None else None
 
 
 def cost_calibration(recs: Dict[str, List[Dict[str, object]]],
@@ -27,7 +21,7 @@ def cost_calibration(recs: Dict[str, List[Dict[str, object]]],
     quartiles (the plan assumes drivers.thesis_cases.SPEED_PARTICLE_STEPS; runs stop early on their
     interval target, and the speed depends on how many jobs share the cores), and the records
     costed by wall time (drivers.thesis.resumed_without_cpu). With ``replan`` (group, orifice ->
-    CPU seconds, e.g. :func:`current_estimate`) the ratio is taken against the planner that
+    CPU seconds, e.g. :func:`plan_lookup` of the current plan table) the ratio is taken against the planner that
     estimates the missing cases, so that the calibrated estimate does not mix two planners (a
     record keeps the plan it was made with; the record's own plan is the fallback)."""
     wall, by_group = [], {}
@@ -97,6 +91,12 @@ def carried_estimate(plans_rows: Sequence[Dict[str, object]], carried: Sequence[
                 group_rate=group_rate)
 
 
+def plan_lookup(plans_rows: Sequence[Dict[str, object]]) -> Callable[[str, float], Optional[float]]:
+    """(group, orifice) -> the plan table's CPU-second estimate of that case (None if not planned)."""
+    table = {(p["group"], p["orifice_diameter"]): p["cpu_hours_estimate"] * 3600.0 for p in plans_rows}
+    return lambda group, orifice: table.get((group, orifice))
+
+
 def calibrated_estimate(planned_hours: Dict[str, float], cal: Dict[str, object]) -> Tuple[float, Dict[str, float]]:
     """What is still to run (CPU-h): each group's planned hours times its own records' median
     measured / planned ratio where it has records (a group's particle count and step set its
@@ -117,10 +117,7 @@ def cost_section(result: Dict[str, object], plans_rows: Sequence[Dict[str, objec
               "and the same particles and simulated time at Table 4.1's E = 75.8 GPa (Rayleigh step √(E_T/E) "
               "shorter): like for like.", "",
               "| group | records (ok) | CPU-h measured | CPU-h at 75.8 GPa | estimate of the missing cases (CPU-h) |", "|---|---|---|---|---|"]
-    est: Dict[str, float] = {}
-    for p in plans_rows:
-        if not p["stored"]:
-            est[p["group"]] = est.get(p["group"], 0.0) + p["cpu_hours_estimate"]
+    est: Dict[str, float] = result["planned_hours"]
     for name in GROUPS:
         e = g.get(name)
         lines.append(f"| {name} | {e['n_records'] if e else 0} ({e['n_ok'] if e else 0}) | "
@@ -135,7 +132,7 @@ def cost_section(result: Dict[str, object], plans_rows: Sequence[Dict[str, objec
     tot = sum(e.get("cpu_seconds", 0.0) for e in g.values() if isinstance(e, dict) and "cpu_seconds" in e) / 3600
     lines += ["", f"Total measured: {tot:.2f} CPU-h; still to run: {sum(est.values()):.1f} CPU-h (estimate at the "
                   f"planning speed)."]
-    cal = cost_calibration(result.get("records") or {}, replan=current_estimate)
+    cal = cost_calibration(result.get("records") or {}, replan=plan_lookup(plans_rows))
     if cal:
         lines[-1] += (f" The {cal['n']} records so far cost a median {cal['median']:.2f} (quartiles {cal['q25']:.2f}-"
                       f"{cal['q75']:.2f}) of the CPU time the planner estimates for them, which puts what is still to run at ≈ "

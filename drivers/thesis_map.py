@@ -1080,6 +1080,7 @@ def compute(records: Optional[str], scale: str = "thesis", carry_root: Optional[
     recs = load_records(records)
     result = build_rows(recs, plans)
     result["plans"] = plans_rows
+    result["planned_hours"] = plans
     result["records"] = recs
     result["carried"] = carried_cases(plans_rows, carry_root) if scale == "thesis" else []
     return result
