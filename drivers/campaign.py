@@ -109,6 +109,15 @@ def fill_ready(case: Case) -> bool:
         return json.load(fh).get("fill_hash") == case.fill_hash
 
 
+def discharge_order(rows: List[tuple]) -> List[tuple]:
+    """The discharge rows (case, description, stage) with the resumed ones first, each kind in table order.
+
+    yade-batch runs its lines in order, so with ``-j`` smaller than the number of lines a case
+    resumed near its end would otherwise wait behind a fresh one that takes hours.
+    """
+    return [r for r in rows if r[2] == "resume"] + [r for r in rows if r[2] != "resume"]
+
+
 def case_plan(case: Case, force: bool = False) -> str:
     """'done' (finished: skip), 'resume' (killed after a checkpoint) or 'fresh'."""
     if read_summary(case.run_dir) is not None and not force:
@@ -432,6 +441,7 @@ def run(table: str, jobs: int = 1, force: bool = False, state: Optional[str] = N
     if n_skip:
         log(f"{n_skip} finished case(s) skipped (--force redoes them)")
     exits: Dict[str, int] = {}
+    rows = discharge_order(rows)
     if rows:
         ct = os.path.join(state, "cases.table")
         write_batch_table(ct, rows)

@@ -385,3 +385,13 @@ def test_progress_eta_is_timed_from_the_first_advance_and_counts_down_between_sa
     assert math.isclose(pr.eta(1160.0, 0.669), (0.669 - 0.535) / 0.005 * 120.0 - 30.0)
     pr._clock(1200.0, 0.100)                      # a fresh run in the same directory: start over
     assert pr.eta(1200.0, 0.669) is None
+
+
+def test_resumed_discharges_run_before_fresh_ones_in_table_order():
+    """yade-batch runs its lines in order: with -j 1 a case resumed near its end must not wait
+    hours behind a fresh one (it did: the 300 um group's carried 4.8 mm case queued behind 2.4 mm)."""
+    from drivers.campaign import discharge_order
+    rows = [("a", "fresh_small", "discharge"), ("b", "resumed_big", "resume"),
+            ("c", "fresh_mid", "discharge"), ("d", "resumed_mid", "resume")]
+    assert [r[1] for r in discharge_order(rows)] == ["resumed_big", "resumed_mid", "fresh_small", "fresh_mid"]
+    assert discharge_order([]) == [] and discharge_order(rows[:1]) == rows[:1]
