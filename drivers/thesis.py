@@ -7,6 +7,7 @@ thesis figure one command, compact results committed under ``docs/thesis/``.
     /usr/bin/python3 -m drivers.thesis plan [FIGURE ...]     (cases, budgets, cost estimates; runs nothing)
     /usr/bin/python3 -m drivers.thesis map                   (the figure map from the stored records only)
     /usr/bin/python3 -m drivers.thesis records [FIGURE ...]  (rewrite the records of finished run folders)
+    /usr/bin/python3 -m drivers.thesis restate               (stored records' flow-rate intervals by the current rule)
     (./run_all.sh thesis [FIGURE] calls ``run``)
 
 The system is the thesis' (section 4.2.3): d = 600 / 475 / 300 um in the 7.747 mm tube, tubes of
@@ -41,6 +42,7 @@ os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")   # as drivers.campaign:
 
 from drivers import campaign, carry  # noqa: E402
 from tubeflow import params as P  # noqa: E402
+from tubeflow.flowrate import StoppingRule, interval_statement  # noqa: E402
 from tubeflow.provenance import git_commit  # noqa: E402
 from tubeflow.runfiles import orifice_run_name  # noqa: E402
 from drivers.thesis_cases import (DOCS, FIGURE_ORDER, GROUPS, PRESET, ROOT, SCALES, THESIS_YOUNG_MODULUS,  # noqa: E402
@@ -174,6 +176,57 @@ def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
     return rec
 
 
+def restate_interval(rec: Dict[str, object], params: Dict[str, object]) -> bool:
+    """Re-derive a stored record's reported flow-rate interval from its stored batch-means
+    half-width by the current stopping rule (:meth:`tubeflow.flowrate.StoppingRule.report`):
+    a record made before the rule reported h itself for a stop at the first check the minimum
+    window time allowed (h well below the target) carries max(h, f W) instead. The stop time is
+    the record's simulated time, the warm-up end its window's start ``run.record[0]``; ``params``
+    are the case's (hash-checked by the caller). Returns True if the record changed; a second
+    call changes nothing."""
+    run = rec.get("run") or {}
+    h, w, dof = (run.get(k) for k in ("mass_flow_rate_ci95_batch_means", "mass_flow_rate", "mass_flow_rate_dof"))
+    cost = rec.get("cost") or {}
+    target = params.get("target_ci95_fraction")
+    if rec.get("stop_reason") != "ci_target" or None in (h, w, dof, target) or not run.get("record"):
+        return False
+    rule = StoppingRule(float(target), min_time=float(params["min_discharge_time"]))
+    first = rule.first_time_check(float(cost["t_simulated"]), float(run["record"][0]),
+                                  float(params["stop_check_interval"]), float(cost.get("dt") or 0.0))
+    rep = rule.report(dict(mass_flow_rate=w, mass_flow_rate_ci95=h, dof=dof), first)
+    chose = rep["stopping_rule"]["interval_chose_stop"]
+    new = dict(mass_flow_rate_ci95=rep["mass_flow_rate_ci95"], mass_flow_rate_interval=interval_statement(target, chose))
+    if all(run.get(k) == v for k, v in new.items()):
+        return False
+    if run.get("mass_flux") is not None and run.get("mass_flow_rate_ci95") != new["mass_flow_rate_ci95"]:
+        new["mass_flux_ci95"] = run["mass_flux"] * new["mass_flow_rate_ci95"] / w
+    run.update(new)
+    return True
+
+
+def restate(records: str, scale: str = "thesis") -> int:
+    """:func:`restate_interval` on every stored record whose parameters are its case's current
+    ones (others are left as they are: the map does not use them); prints what changed."""
+    from drivers.thesis_map import load_records
+    n = 0
+    for group, recs in load_records(records).items():
+        for rec in recs:
+            if group not in GROUPS:
+                continue
+            pl = plan_case(GROUPS[group], rec["orifice_diameter"], scale)
+            if rec.get("params_hash") != params_hash(pl["params"]):
+                continue
+            old = rec["run"].get("mass_flow_rate_ci95") if rec.get("run") else None
+            if restate_interval(rec, pl["params"]):
+                path = rec.pop("_file")
+                save_record(records, rec)
+                print(f"[thesis] {path}: W half-width {old * 1e3:.4g} -> {rec['run']['mass_flow_rate_ci95'] * 1e3:.4g} g/s "
+                      f"({rec['run']['mass_flow_rate_interval']})", flush=True)
+                n += 1
+    print(f"[thesis] {n} record(s) restated", flush=True)
+    return 0
+
+
 # ---------------------------------------------------------------------------------- running
 def write_group_table(plans: List[Dict[str, object]], out: str, path: str) -> None:
     """A campaign table (yade-batch format) with one line per case of one group."""
@@ -286,9 +339,10 @@ def rerecord(figures: Sequence[str], out_root: str, records: str, scale: str = "
 
 def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="python3 -m drivers.thesis", description=__doc__.splitlines()[0])
-    ap.add_argument("command", choices=("run", "plan", "map", "records"),
+    ap.add_argument("command", choices=("run", "plan", "map", "records", "restate"),
                     help="run: run and record; plan: list the cases; map: the figure map from the records; "
-                         "records: (re)write the records of finished run folders")
+                         "records: (re)write the records of finished run folders; restate: re-derive the stored "
+                         "records' reported flow-rate intervals by the current stopping rule")
     ap.add_argument("figures", nargs="*", help=f"figures (default: all): {', '.join(FIGURE_ORDER)}")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", default=os.path.join(ROOT, "runs", "thesis"))
@@ -334,6 +388,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         if args.command == "records":
             status = rerecord(figures, args.out, records, args.scale,
                               [g for g in args.groups.split(",") if g] or None, orifices or None)
+        if args.command == "restate":
+            status = restate(records, args.scale)
         if args.command == "run":
             status = run(figures, args.out, args.jobs, records, args.scale,
                          [g for g in args.groups.split(",") if g] or None, orifices or None,

@@ -94,8 +94,10 @@ def group_beverloo(recs: Sequence[Dict[str, object]], k_fixed: float = 1.5,
     inc = [p["orifice_diameter"] for p in bev["points"] if p["included"]]
     exc_ = [p["orifice_diameter"] for p in bev["points"] if not p["included"]]
     keep = ("C", "C_ci95", "k", "k_ci95", "C_k_correlation", "C_k_fixed", "C_k_fixed_ci95", "k_fixed",
-            "chi2_reduced", "dof", "r2", "n_points", "bulk_density", "packing_fraction", "unchoked_orifice_diameter")
+            "chi2_reduced", "dof", "r2", "n_points", "bulk_density", "packing_fraction", "unchoked_orifice_diameter",
+            "extra_scatter_rel")
     out = {k: bev.get(k) for k in keep}
+    out["extra_scatter_rel_k_fixed"] = (bev.get("k_fixed_fit") or {}).get("extra_scatter_rel")
     out.update(available=True, files=files, failed=failed, included_orifices=inc, excluded_orifices=exc_,
                excluded=bev.get("excluded"), departures=bev.get("departures"),
                dense_packing_fraction=next(iter(bev["dense_packing_fraction_per_tube_diameter"].values()), None),
@@ -110,7 +112,9 @@ def c_at_k(recs: Sequence[Dict[str, object]], k: float, bulk_density: Optional[f
            dense_packing_fraction: Optional[float] = None, dilute_drop: float = 0.05) -> Dict[str, object]:
     """C of eq. 1 with k held (the friction sweeps: k at the base group's free-fit value). Runs
     whose tube packing fraction lies more than ``dilute_drop`` below ``dense_packing_fraction``
-    (the base group's choked value) are un-choked and left out, as in the Beverloo analysis."""
+    (the base group's choked value) are un-choked and left out, as in the Beverloo analysis.
+    The points weigh by their intervals widened by the scatter about eq. 1 estimated from
+    themselves (``extra_scatter='auto'``, :func:`postproc.beverloo.fit_beverloo_k_fixed`)."""
     from postproc.beverloo import fit_beverloo_k_fixed
     ok = [r for r in recs if record_ok(r)]
     if dense_packing_fraction is not None:
@@ -124,11 +128,20 @@ def c_at_k(recs: Sequence[Dict[str, object]], k: float, bulk_density: Optional[f
         f = fit_beverloo_k_fixed([r["orifice_diameter"] for r in ok], [r["run"]["mass_flow_rate"] for r in ok],
                                  [r["run"].get("mass_flow_rate_ci95") or float("nan") for r in ok],
                                  [r["run"]["particle_diameter"] for r in ok], rho_b, k_fixed=k,
-                                 mass_flow_rate_dof=[r["run"].get("mass_flow_rate_dof") for r in ok])
+                                 mass_flow_rate_dof=[r["run"].get("mass_flow_rate_dof") for r in ok],
+                                 extra_scatter="auto")
     except ValueError as exc:
         return dict(available=False, reason=str(exc))
     return dict(available=True, C=f["C"], C_ci95=f["C_ci95"], k=k, n_points=f["n_points"], bulk_density=rho_b,
-                files=[r["_file"] for r in ok])
+                extra_scatter_rel=f["extra_scatter_rel"], files=[r["_file"] for r in ok])
+
+
+def scatter_note(tau: Optional[float]) -> str:
+    """How the fit weighed its points: the scatter about eq. 1 beyond the runs' own intervals."""
+    tau = _num(tau)
+    if not tau:
+        return "weights: the runs' own intervals (no scatter beyond them)"
+    return f"weights: the runs' intervals and the points' scatter about eq. 1, {100 * tau:.3g} % of W (chi2_red = 1)"
 
 
 def _at(run: Dict[str, object], path: Sequence[str], suffix: str = "") -> Optional[float]:
@@ -381,8 +394,8 @@ def beverloo_fit_note(b: Dict[str, object]) -> str:
     note = f"C-k correlation {b['C_k_correlation']:+.2f}; {b['n_points']} choked orifices"
     chi2 = _num(b.get("chi2_reduced"))
     if chi2 is not None and chi2 > 3.0:
-        note += (f"; chi2_red {chi2:.3g}: eq. 1 does not describe these points within their intervals "
-                 f"(the intervals carry sqrt(chi2_red))")
+        note += f"; chi2_red {chi2:.3g}: eq. 1 does not describe these points within their intervals"
+    note += "; " + scatter_note(b.get("extra_scatter_rel"))
     deps = b.get("departures") or []
     if deps:
         note += "; flow rate off the smaller orifices' curve with the tube dense (kept, not un-choked): " + ", ".join(
@@ -485,7 +498,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                         note=b.get("reason") or _missing_note([g], plans))
             if b.get("available"):
                 row(f"beverloo_Ck15_{g}", fig, f"Beverloo C at k = 1.5, {lab}", "0.75", value=b["C_k_fixed"],
-                    ci95=b["C_k_fixed_ci95"], files=b["files"],
+                    ci95=b["C_k_fixed_ci95"], files=b["files"], note=scatter_note(b.get("extra_scatter_rel_k_fixed")),
                     **value_verdict(b["C_k_fixed"], b["C_k_fixed_ci95"], 0.75, 0.005))
             else:
                 row(f"beverloo_Ck15_{g}", fig, f"Beverloo C at k = 1.5, {lab}", "0.75", verdict="not run",
@@ -1038,7 +1051,7 @@ def _friction_rows(row, groups: Dict[str, object], recs: Dict[str, List[Dict[str
             if end.get("available"):
                 row(rid, fig, q, f"{thesis}", value=end["C"], ci95=end["C_ci95"], files=end["files"],
                     **value_verdict(end["C"], end["C_ci95"], thesis, 0.005),
-                    note=f"k = {end['k']:.3g}; {end['n_points']} orifices")
+                    note=f"k = {end['k']:.3g}; {end['n_points']} orifices; {scatter_note(end.get('extra_scatter_rel'))}")
             else:
                 row(rid, fig, q, f"{thesis}", verdict="not run",
                     note=end.get("reason") or _missing_note([end["group"], base_name], plans))

@@ -37,7 +37,7 @@ import numpy as np
 
 from tubeflow.flowrate import CI_DOF
 from tubeflow.params import GRAVITY
-from tubeflow.stats import clean_sigma, fit_curve, sigma_from_ci95, t975
+from tubeflow.stats import clean_sigma, fit_curve, paule_mandel_scatter, sigma_from_ci95, t975
 
 
 def beverloo_mass_flow_rate(orifice_diameter, C: float, k: float, bulk_density, particle_diameter,
@@ -64,15 +64,50 @@ def flow_rate_sigma(mass_flow_rate_ci95, mass_flow_rate_dof=None, n: Optional[in
     return np.array([c / t975(k) if np.isfinite(c) else np.nan for c, k in zip(ci, dof)])
 
 
+def _scatter_choice(extra_scatter) -> Optional[float]:
+    """None for 'auto' (estimated), else the fixed relative scatter (>= 0)."""
+    if isinstance(extra_scatter, str) and extra_scatter == "auto":
+        return None
+    try:
+        tau = float(extra_scatter)
+    except (TypeError, ValueError):
+        tau = float("nan")
+    if not (math.isfinite(tau) and tau >= 0):
+        raise ValueError(f"extra_scatter = {extra_scatter!r}: allowed 'auto' or a number >= 0 (relative to W)")
+    return tau
+
+
+def _with_scatter(solve, W, sigma, extra_scatter):
+    """(fit at the stated sigmas, fit with the extra relative scatter, tau): sigma_i² + (tau W_i)²,
+    tau fixed or, for 'auto', :func:`tubeflow.stats.paule_mandel_scatter` (chi2_red = 1)."""
+    def total(tau):
+        return sigma if (tau == 0 or sigma is None) else np.sqrt(sigma ** 2 + (tau * W) ** 2)
+    fit0 = solve(sigma)
+    choice = _scatter_choice(extra_scatter)
+    if sigma is None:
+        return fit0, fit0, 0.0
+    tau = paule_mandel_scatter(lambda t: solve(total(t))["chi2_reduced"], rel_tol=1e-3) if choice is None else choice
+    return fit0, (fit0 if tau == 0 else solve(total(tau))), float(tau)
+
+
 def fit_beverloo(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle_diameter,
                  bulk_density, g: float = GRAVITY, C0: float = 0.6, k0: float = 1.5,
-                 mass_flow_rate_dof=None) -> Dict[str, object]:
+                 mass_flow_rate_dof=None, extra_scatter=0.0) -> Dict[str, object]:
     """Joint weighted fit of eq. 1's C and k.
 
     Arrays (or scalars broadcast over the points): orifice_diameter (m), mass_flow_rate (kg/s),
     mass_flow_rate_ci95 (kg/s, the weights), particle_diameter (m), bulk_density (kg/m³),
     mass_flow_rate_dof (the half-widths' dof; default CI_DOF). Returns C, k, C_ci95, k_ci95,
-    cov (2x2), C_k_correlation, chi2_reduced, dof, r2, n_points.
+    cov (2x2), C_k_correlation, chi2_reduced (at the stated sigmas), dof, r2, n_points,
+    extra_scatter_rel.
+
+    ``extra_scatter``: a relative scatter tau of the points about eq. 1 beyond their own
+    intervals, sigma_i² -> sigma_i² + (tau W_i)² (0: none, the weights are the runs' own
+    intervals; 'auto': tau estimated so that chi2_red = 1, Paule-Mandel,
+    :func:`tubeflow.stats.paule_mandel_scatter`). Where eq. 1 does not describe the points
+    (chi2_red >> 1) the stated-sigma weights let the runs that happened to run longest decide
+    C and k; with 'auto' each point weighs by its total uncertainty (coverage with planted
+    scatter: tests/test_coverage_beverloo.py).
     Raises ValueError with fewer than 3 points (no interval with 2 parameters and 2 points).
     """
     Do = np.asarray(orifice_diameter, dtype=float)
@@ -80,6 +115,7 @@ def fit_beverloo(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle
     W, ci, d, rho = _as_arrays(n, mass_flow_rate, mass_flow_rate_ci95, particle_diameter, bulk_density)
     if n < 3:
         raise ValueError(f"Beverloo fit needs at least 3 orifice sizes, got {n}")
+    _scatter_choice(extra_scatter)
     k_max = 0.999 * float(np.min(Do / d))
     sigma = clean_sigma(flow_rate_sigma(ci, mass_flow_rate_dof, n), n)
 
@@ -88,52 +124,70 @@ def fit_beverloo(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle
         return beverloo_mass_flow_rate(Do[i], C, k, rho[i], d[i], g)
 
     idx = np.arange(n, dtype=float)
-    best = None
-    for k_start in (min(k0, 0.9 * k_max), 0.5 * k_max, 0.1 * k_max):
-        base = np.clip(Do - k_start * d, 1e-12, None)
-        c_start = float(np.median(W / (rho * math.sqrt(g) * base ** 2.5)))
-        try:
-            fit = fit_curve(model, idx, W, p0=[c_start, k_start], sigma=sigma,
-                            bounds=([0.0, 0.0], [np.inf, k_max]), names=["C", "k"])
-        except ValueError:
-            continue
-        cost = float(np.sum((fit["residuals"] / (sigma if sigma is not None else 1.0)) ** 2))
-        if best is None or cost < best[0]:
-            best = (cost, fit)
-    if best is None:
-        raise ValueError("Beverloo fit did not converge")
-    fit = best[1]
+
+    first: List[Dict[str, object]] = []
+
+    def solve(sig):
+        # the refits with an extra scatter start from the stated-sigma solution (same minimum basin)
+        starts = [(first[0]["params"]["C"], first[0]["params"]["k"])] if first else \
+            [(None, k_start) for k_start in (min(k0, 0.9 * k_max), 0.5 * k_max, 0.1 * k_max)]
+        best = None
+        for c_start, k_start in starts:
+            if c_start is None:
+                base = np.clip(Do - k_start * d, 1e-12, None)
+                c_start = float(np.median(W / (rho * math.sqrt(g) * base ** 2.5)))
+            try:
+                fit = fit_curve(model, idx, W, p0=[c_start, k_start], sigma=sig,
+                                bounds=([0.0, 0.0], [np.inf, k_max]), names=["C", "k"])
+            except ValueError:
+                continue
+            cost = float(np.sum((fit["residuals"] / (sig if sig is not None else 1.0)) ** 2))
+            if best is None or cost < best[0]:
+                best = (cost, fit)
+        if best is None:
+            raise ValueError("Beverloo fit did not converge")
+        if not first:
+            first.append(best[1])
+        return best[1]
+
+    fit0, fit, tau = _with_scatter(solve, W, sigma, extra_scatter)
     cov = np.asarray(fit["cov"], dtype=float)
     corr = float(cov[0, 1] / math.sqrt(cov[0, 0] * cov[1, 1])) if (np.all(np.isfinite(cov)) and
                                                                     cov[0, 0] > 0 and cov[1, 1] > 0) else float("nan")
     return dict(C=fit["params"]["C"], k=fit["params"]["k"], C_ci95=fit["ci95"]["C"], k_ci95=fit["ci95"]["k"],
-                cov=fit["cov"].tolist(), C_k_correlation=corr, chi2_reduced=fit["chi2_reduced"], dof=fit["dof"],
-                r2=fit["r2"], n_points=int(n))
+                cov=fit["cov"].tolist(), C_k_correlation=corr, chi2_reduced=fit0["chi2_reduced"], dof=fit["dof"],
+                r2=fit["r2"], n_points=int(n), extra_scatter_rel=tau)
 
 
 def fit_beverloo_k_fixed(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle_diameter,
                          bulk_density, k_fixed: float = 1.5, g: float = GRAVITY,
-                         mass_flow_rate_dof=None) -> Dict[str, object]:
+                         mass_flow_rate_dof=None, extra_scatter=0.0) -> Dict[str, object]:
     """Eq. 1 with k held at ``k_fixed``: C by weighted least squares (module docstring).
 
     W_i = C B_i, B_i = rho_b sqrt(g) (D_o,i - k d)^(5/2); C = sum(w B W) / sum(w B²), w = 1/sigma²;
     half-width t_{0.975, n-1} sqrt(chi2_red / sum(w B²)) (the weights' scale set by the scatter,
-    as in the free fit). Points with D_o <= k d are skipped. Returns C, C_ci95, k (= k_fixed),
-    chi2_reduced, dof, r2, n_points. Raises ValueError with fewer than 2 usable points.
+    as in the free fit). Points with D_o <= k d are skipped. ``extra_scatter`` as in
+    :func:`fit_beverloo`. Returns C, C_ci95, k (= k_fixed), chi2_reduced (at the stated
+    sigmas), dof, r2, n_points, extra_scatter_rel. Raises ValueError with fewer than 2 usable points.
     """
     Do = np.asarray(orifice_diameter, dtype=float)
     n = Do.size
     W, ci, d, rho = _as_arrays(n, mass_flow_rate, mass_flow_rate_ci95, particle_diameter, bulk_density)
+    _scatter_choice(extra_scatter)
     B = beverloo_mass_flow_rate(Do, 1.0, k_fixed, rho, d, g)
     good = np.isfinite(W) & (B > 0)
     if good.sum() < 2:
         raise ValueError(f"Beverloo fit with k = {k_fixed} needs at least 2 orifices above k d, got {int(good.sum())}")
     sig = flow_rate_sigma(ci, mass_flow_rate_dof, n)[good]
     s = clean_sigma(sig, int(good.sum()))
-    fit = fit_curve(lambda x, C: C * x, B[good], W[good], p0=[float(np.median(W[good] / B[good]))], sigma=s,
-                    names=["C"])
-    return dict(C=fit["params"]["C"], C_ci95=fit["ci95"]["C"], k=float(k_fixed), chi2_reduced=fit["chi2_reduced"],
-                dof=fit["dof"], r2=fit["r2"], n_points=int(good.sum()))
+
+    def solve(sg):
+        return fit_curve(lambda x, C: C * x, B[good], W[good], p0=[float(np.median(W[good] / B[good]))], sigma=sg,
+                         names=["C"])
+
+    fit0, fit, tau = _with_scatter(solve, W[good], s, extra_scatter)
+    return dict(C=fit["params"]["C"], C_ci95=fit["ci95"]["C"], k=float(k_fixed), chi2_reduced=fit0["chi2_reduced"],
+                dof=fit["dof"], r2=fit["r2"], n_points=int(good.sum()), extra_scatter_rel=tau)
 
 
 def _prediction(fit: Dict[str, object], Do, rho, d, g):
@@ -255,7 +309,7 @@ def detect_unchoking(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, part
 
 def beverloo_analysis(points: Sequence[Dict[str, float]], g: float = GRAVITY,
                       fallback_packing_fraction: float = 0.6, n_sigma: float = 4.0,
-                      dilute_drop: float = 0.05, k_fixed: float = 1.5) -> Dict[str, object]:
+                      dilute_drop: float = 0.05, k_fixed: float = 1.5, extra_scatter="auto") -> Dict[str, object]:
     """Fit eq. 1 to per-run points (dicts with orifice_diameter, mass_flow_rate,
     mass_flow_rate_ci95, particle_diameter, tube_diameter, density, packing_fraction, and
     optionally mass_flow_rate_dof: the half-width's dof, else CI_DOF).
@@ -264,7 +318,14 @@ def beverloo_analysis(points: Sequence[Dict[str, float]], g: float = GRAVITY,
     (``fallback_packing_fraction`` if no run has packing data; stated in the result).
     Returns the report's ``beverloo`` block: C, k, C_ci95, k_ci95, C_k_correlation (free fit),
     C_k_fixed, C_k_fixed_ci95, k_fixed (the fit with k held), unchoked_orifice_diameter,
-    bulk_density, packing_fraction, packing_fraction_source, g, points (with ``included``).
+    bulk_density, packing_fraction, packing_fraction_source, g, points (with ``included``),
+    extra_scatter_rel (tau of the free fit; the k-fixed fit's in ``k_fixed_fit``).
+
+    The two fits of the choked runs weigh each point by sigma_i² + (tau W_i)² with tau estimated
+    (``extra_scatter`` 'auto', :func:`fit_beverloo`): the points' scatter about eq. 1 beyond their
+    own intervals; ``chi2_reduced`` is the free fit's at the stated sigmas (how far eq. 1 is
+    from describing them). ``extra_scatter`` = 0 weighs by the runs' own intervals alone.
+    The un-choking detection is unchanged by it (its residual test uses the stated sigmas).
     """
     if len(points) < 3:
         raise ValueError(f"Beverloo fit needs at least 3 runs with a flow rate, got {len(points)}")
@@ -291,12 +352,14 @@ def beverloo_analysis(points: Sequence[Dict[str, float]], g: float = GRAVITY,
         phi_used = float(phi[inc & have_phi].mean())
         rho_b = phi_used * P["density"]
     fit = fit_beverloo(P["orifice_diameter"][inc], P["mass_flow_rate"][inc], P["mass_flow_rate_ci95"][inc],
-                       P["particle_diameter"][inc], rho_b[inc], g, mass_flow_rate_dof=dof[inc])
+                       P["particle_diameter"][inc], rho_b[inc], g, mass_flow_rate_dof=dof[inc], extra_scatter=extra_scatter)
     try:
         fk = fit_beverloo_k_fixed(P["orifice_diameter"][inc], P["mass_flow_rate"][inc], P["mass_flow_rate_ci95"][inc],
-                                  P["particle_diameter"][inc], rho_b[inc], k_fixed, g, mass_flow_rate_dof=dof[inc])
+                                  P["particle_diameter"][inc], rho_b[inc], k_fixed, g, mass_flow_rate_dof=dof[inc],
+                                  extra_scatter=extra_scatter)
     except ValueError as exc:
-        fk = dict(C=None, C_ci95=None, chi2_reduced=None, dof=None, r2=None, n_points=0, reason=str(exc))
+        fk = dict(C=None, C_ci95=None, chi2_reduced=None, dof=None, r2=None, n_points=0, reason=str(exc),
+                  extra_scatter_rel=None)
     pts = []
     for i, p in enumerate(points):
         q = dict(p)
@@ -311,7 +374,9 @@ def beverloo_analysis(points: Sequence[Dict[str, float]], g: float = GRAVITY,
     return dict(C=fit["C"], k=fit["k"], C_ci95=fit["C_ci95"], k_ci95=fit["k_ci95"],
                 C_k_correlation=fit["C_k_correlation"], C_k_fixed=fk["C"], C_k_fixed_ci95=fk["C_ci95"],
                 k_fixed=float(k_fixed), k_fixed_fit=dict(chi2_reduced=fk["chi2_reduced"], dof=fk["dof"], r2=fk["r2"],
-                                                         n_points=fk["n_points"], reason=fk.get("reason")),
+                                                         n_points=fk["n_points"], reason=fk.get("reason"),
+                                                         extra_scatter_rel=fk["extra_scatter_rel"]),
+                extra_scatter_rel=fit["extra_scatter_rel"],
                 unchoked_orifice_diameter=unch["unchoked_orifice_diameter"],
                 unchoked_per_tube_diameter={str(k): v for k, v in unch["per_group"].items()},
                 excluded=unch["excluded"], departures=unch["departures"],
@@ -319,5 +384,6 @@ def beverloo_analysis(points: Sequence[Dict[str, float]], g: float = GRAVITY,
                 chi2_reduced=fit["chi2_reduced"], dof=fit["dof"], r2=fit["r2"],
                 cov=fit["cov"], n_points=fit["n_points"], bulk_density=float(np.mean(rho_b[inc])),
                 packing_fraction=phi_used, packing_fraction_source=source, g=g,
-                weights="1/sigma^2, sigma = mass_flow_rate_ci95 / t_{0.975, mass_flow_rate_dof} "
-                        f"(each run's batch-means dof; {CI_DOF} where not recorded)", points=pts)
+                weights="1/(sigma^2 + (tau W)^2), sigma = mass_flow_rate_ci95 / t_{0.975, mass_flow_rate_dof} "
+                        f"(each run's batch-means dof; {CI_DOF} where not recorded), tau = extra_scatter_rel "
+                        f"({'Paule-Mandel: chi2_red = 1' if extra_scatter == 'auto' else 'fixed'})", points=pts)

@@ -10,7 +10,7 @@ from tubeflow.flowrate import (N_BATCHES, StoppingRule, batch_means, cumulative_
 
 
 def analyse_flow_rate(samples, n_batches: Optional[int] = None,
-                      stopped_by_target: Optional[float] = None) -> Dict[str, object]:
+                      stopped_by_target: Optional[float] = None, first_time_check: bool = False) -> Dict[str, object]:
     """Flow rate of one discharge sample file (a :class:`postproc.io.SampleFile`).
 
     The opening time is the first ``/system_samples`` time (else the first crossing), the
@@ -22,7 +22,9 @@ def analyse_flow_rate(samples, n_batches: Optional[int] = None,
     count from the measured correlation time. ``stopped_by_target`` = f: the run was stopped
     by the interval rule with target fraction f (:class:`tubeflow.flowrate.StoppingRule`), so
     the reported half-width is widened the same way, max(h, f W) (the raw one is kept as
-    ``mass_flow_rate_ci95_batch_means``).
+    ``mass_flow_rate_ci95_batch_means``), unless ``first_time_check`` (the stop came at the
+    first check the minimum window time allowed) and h was well below the target: then h
+    (:meth:`tubeflow.flowrate.StoppingRule.report`).
     """
     samples.require("orifice_crossings", ["time", "mass"], min_rows=1, analysis="flowrate")
     oc = samples.read("orifice_crossings", ["time", "mass"])
@@ -38,7 +40,7 @@ def analyse_flow_rate(samples, n_batches: Optional[int] = None,
         t_open = float(warm)
     res = steady_flow_rate(t, m, t_start=t_open, t_end=t_end, n_batches=n_batches)
     if stopped_by_target:
-        res = StoppingRule(stopped_by_target).report(res)
+        res = StoppingRule(stopped_by_target).report(res, first_time_check)
     res["mass_flow_rate_dof"] = res["dof"]
     area = math.pi * samples.tube_diameter ** 2 / 4.0
     res["mass_flux"] = res["mass_flow_rate"] / area

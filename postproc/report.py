@@ -22,11 +22,11 @@ import json
 import math
 import os
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from tubeflow.flowrate import CI_DOF
+from tubeflow.flowrate import CI_DOF, StoppingRule, interval_statement
 from tubeflow.params import GRAVITY
 
 from . import __version__, plots
@@ -113,16 +113,27 @@ def _blank_record(run: Run) -> Dict[str, object]:
     return rec
 
 
-def _stop_target(run: Run) -> Optional[float]:
-    """The target fraction if the run was stopped by the interval rule (``stop_reason``
-    "ci_target" in summary.json or the file's provenance), else None."""
+def _stop_rule(run: Run) -> Optional[Tuple[float, bool]]:
+    """(target fraction, first_time_check) if the run was stopped by the interval rule
+    (``stop_reason`` "ci_target" in summary.json or the file's provenance), else None.
+    ``first_time_check``: the stop came at the first check the minimum window time allowed
+    (:meth:`tubeflow.flowrate.StoppingRule.first_time_check`, from the summary's stop time,
+    warm-up end and step and the run's ``min_discharge_time`` / ``stop_check_interval``)."""
     reason = run.summary.get("stop_reason") or (run.samples.provenance.get("stop_reason") if run.samples else None)
     if reason != "ci_target":
         return None
+    params = dict(run.samples.parameters) if run.samples is not None else {}
+    params.update(run.summary.get("parameters") or {})
     f = _num(run.summary.get("target_ci95_fraction"))
-    if f is None and run.samples is not None:
-        f = _num(run.samples.parameters.get("target_ci95_fraction"))
-    return f if f and f > 0 else None
+    if f is None:
+        f = _num(params.get("target_ci95_fraction"))
+    if not (f and f > 0):
+        return None
+    t_stop, t_open = _num(run.summary.get("t_simulated")), _num(run.summary.get("estimate_start_time"))
+    min_time, check = _num(params.get("min_discharge_time")), _num(params.get("stop_check_interval"))
+    first = None not in (t_stop, t_open, min_time, check) and check > 0 and \
+        StoppingRule(f, min_time=min_time).first_time_check(t_stop, t_open, check, _num(run.summary.get("dt")) or 0.0)
+    return f, bool(first)
 
 
 def _window_for(rec: Dict, run: Run):
@@ -153,9 +164,11 @@ def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] =
     if s is None:
         return res
     if "flowrate" in steps:
-        target = _stop_target(run)
+        rule = _stop_rule(run)
+        target = rule[0] if rule else None
         fr = _attempt(rec, "flowrate", lambda: analyse_flow_rate(s, n_batches=opts.flow_rate_batches,
-                                                                 stopped_by_target=target))
+                                                                 stopped_by_target=target,
+                                                                 first_time_check=bool(rule and rule[1])))
         if fr is not None:
             res.raw["flowrate"] = fr
             rec.update(mass_flow_rate=fr["mass_flow_rate"], mass_flow_rate_ci95=fr["mass_flow_rate_ci95"],
@@ -167,8 +180,7 @@ def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] =
                        record=fr["record"], flow_rate_source="orifice crossings")
             if target:
                 rec["mass_flow_rate_ci95_batch_means"] = fr["mass_flow_rate_ci95_batch_means"]
-                rec["mass_flow_rate_interval"] = (f"stopped by the interval rule (target {target}): reported "
-                                                  "half-width max(batch means, target x rate)")
+                rec["mass_flow_rate_interval"] = interval_statement(target, fr["stopping_rule"]["interval_chose_stop"])
         elif _num(run.summary.get("mass_flow_rate")) is not None:
             area = math.pi * s.tube_diameter ** 2 / 4
             w = float(run.summary["mass_flow_rate"])

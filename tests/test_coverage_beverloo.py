@@ -68,3 +68,61 @@ def test_per_point_dof_changes_the_weights():
     a = fit_beverloo_k_fixed(DO, W, ci, D_P, RHO_B, 1.5, G, mass_flow_rate_dof=dof)
     b = fit_beverloo_k_fixed(DO, W, ci, D_P, RHO_B, 1.5, G)                 # all at CI_DOF = 9
     assert a["C"] != pytest.approx(b["C"], rel=1e-12)
+
+
+# ---- points that scatter about eq. 1 beyond their own intervals --------------------------
+N_REP_SCATTER, TAU_TRUE = 200, 0.08
+
+
+def planted_with_scatter(rng, tau=TAU_TRUE):
+    """Eq. 1 times (1 + tau N(0,1)) per orifice (a scatter about the curve that no run's own
+    interval holds), plus each run's own error, 0.3-3 % of W (log-uniform: some runs ran much
+    longer than others)."""
+    W = beverloo_mass_flow_rate(DO, C_TRUE, K_TRUE, RHO_B, D_P, G)
+    dof = rng.integers(9, 20, size=DO.size)
+    sigma = np.exp(rng.uniform(np.log(0.003), np.log(0.03), DO.size)) * W
+    W_obs = W * (1 + tau * rng.standard_normal(W.size)) + sigma * rng.standard_normal(W.size)
+    return W_obs, np.array([t975(d) for d in dof]) * sigma, dof
+
+
+def test_extra_scatter_auto_restores_coverage_where_the_points_scatter_beyond_their_intervals():
+    """With 8 % scatter beyond the runs' intervals the stated-sigma weights let the longest runs
+    decide and the intervals undercover (measured 0.88 / 0.87 / 0.85 for C, k, C at k = 1.5);
+    with the Paule-Mandel scatter (extra_scatter='auto') they cover (0.945 / 0.955 / 0.950)."""
+    hits = {m: np.zeros(3) for m in ("stated", "auto")}
+    taus = []
+    for i in range(N_REP_SCATTER):
+        W, ci, dof = planted_with_scatter(np.random.default_rng([77, i]))
+        for m, es in (("stated", 0.0), ("auto", "auto")):
+            f = fit_beverloo(DO, W, ci, D_P, RHO_B, G, mass_flow_rate_dof=dof, extra_scatter=es)
+            fk = fit_beverloo_k_fixed(DO, W, ci, D_P, RHO_B, 1.5, G, mass_flow_rate_dof=dof, extra_scatter=es)
+            hits[m] += [abs(f["C"] - C_TRUE) <= f["C_ci95"], abs(f["k"] - K_TRUE) <= f["k_ci95"],
+                        abs(fk["C"] - C_TRUE) <= fk["C_ci95"]]
+            if m == "auto":
+                taus.append(f["extra_scatter_rel"])
+                assert f["chi2_reduced"] > 1 or f["extra_scatter_rel"] == 0      # chi2 at the stated sigmas
+    cov = {m: h / N_REP_SCATTER for m, h in hits.items()}
+    assert np.all(cov["auto"] >= 0.925), cov
+    assert np.all(cov["stated"] <= 0.90), cov            # the problem the scatter term solves
+    assert 0.5 * TAU_TRUE < np.median(taus) < 1.5 * TAU_TRUE
+
+
+def test_extra_scatter_is_zero_for_points_within_their_intervals_and_bad_values_are_refused():
+    W = beverloo_mass_flow_rate(DO, C_TRUE, K_TRUE, RHO_B, D_P, G)
+    f = fit_beverloo(DO, W * (1 + 1e-6 * np.arange(DO.size)), 0.03 * W, D_P, RHO_B, G, extra_scatter="auto")
+    assert f["extra_scatter_rel"] == 0.0 and f["C"] == pytest.approx(C_TRUE, rel=1e-4)
+    fixed = fit_beverloo_k_fixed(DO, W, 0.03 * W, D_P, RHO_B, 1.5, G, extra_scatter=0.05)
+    assert fixed["extra_scatter_rel"] == 0.05
+    for bad in (-0.1, "often", float("nan")):
+        with pytest.raises(ValueError, match="extra_scatter"):
+            fit_beverloo(DO, W, 0.03 * W, D_P, RHO_B, G, extra_scatter=bad)
+
+
+def test_paule_mandel_root_on_a_known_chi_square():
+    """chi2_red(tau) = 4 / (1 + (tau / 0.1)²) is 1 at tau = 0.1 * sqrt(3)."""
+    from tubeflow.stats import paule_mandel_scatter
+    tau = paule_mandel_scatter(lambda t: 4.0 / (1.0 + (t / 0.1) ** 2), rel_tol=1e-6)
+    assert tau == pytest.approx(0.1 * np.sqrt(3), rel=1e-5)
+    assert paule_mandel_scatter(lambda t: 0.7) == 0.0
+    with pytest.raises(ValueError, match="still > 1"):
+        paule_mandel_scatter(lambda t: 2.0, tau_max=1.0)

@@ -73,3 +73,55 @@ def test_min_window_crossings_holds_the_stop():
     assert stop and est["stopping_rule"]["min_window_crossings"] == n_after
     with pytest.raises(ValueError, match="min_window_crossings"):
         StoppingRule(0.03, min_window_crossings=-1)
+
+
+# ---- a stop the interval did not choose: the minimum window time set it -------------------
+MIN_TIME_BINDING, N_REP_BINDING = 1.5, 400
+
+
+@pytest.fixture(scope="module")
+def stopped_at_minimum():
+    """min_time = 1.5 s: the half-width there is ~0.5 (Poisson) to ~0.8 (correlated) of the
+    internal target, so the rule fires at its first allowed check in most runs."""
+    rule = StoppingRule(TARGET, min_time=MIN_TIME_BINDING)
+    return {name: [run_stopping_rule(rule, gen(np.random.default_rng([909, i])), 1.0, T_MAX, CHECK)
+                   for i in range(N_REP_BINDING)] for name, gen in STREAMS.items()}
+
+
+@pytest.mark.parametrize("name", list(STREAMS))
+def test_runs_stopped_by_the_minimum_time_report_their_batch_means_interval_honestly(stopped_at_minimum, name):
+    """Runs whose stop came at the first check min_time allows with h well below the target
+    report h itself (narrower than f W); the reported intervals of all runs still cover the
+    true rate in >= 94 % (measured 0.948 Poisson, 0.968 correlated)."""
+    runs = stopped_at_minimum[name]
+    assert all(st for _, _, st in runs)
+    exempt = [e for _, e, _ in runs if not e["stopping_rule"]["interval_chose_stop"]]
+    assert len(exempt) >= 0.4 * N_REP_BINDING, (name, len(exempt))        # the exemption is exercised
+    for t_stop, e, _ in runs:
+        if not e["stopping_rule"]["interval_chose_stop"]:
+            assert t_stop - CHECK < MIN_TIME_BINDING                       # the first check allowed
+            assert e["mass_flow_rate_ci95"] == e["mass_flow_rate_ci95_batch_means"] < TARGET * e["mass_flow_rate"]
+        else:
+            assert e["mass_flow_rate_ci95"] == pytest.approx(TARGET * e["mass_flow_rate"])
+    coverage = np.mean([abs(e["mass_flow_rate"] - RATE) <= e["mass_flow_rate_ci95"] for _, e, _ in runs])
+    assert 0.94 <= coverage <= 0.995, f"{name}: coverage {coverage:.3f} on {N_REP_BINDING} stopped runs"
+
+
+def test_first_time_check_and_the_margin():
+    rule = StoppingRule(0.03, min_time=0.5)
+    assert rule.first_time_check(0.5975 + 0.0024, 0.0975, 0.02, 9e-6)        # previous check at 0.58 < 0.5975
+    assert not rule.first_time_check(0.5975 + 0.021, 0.0975, 0.02, 9e-6)     # previous check at 0.5985: allowed
+    est = dict(mass_flow_rate=1.0, mass_flow_rate_ci95=0.004, dof=15)
+    assert not rule.interval_chose_stop(est, True) and rule.interval_chose_stop(est, False)
+    kappa = rule.factor(15)
+    edge = kappa * 0.03 / (1 + 2 / np.sqrt(30))                                # h at the margin
+    assert not rule.interval_chose_stop(dict(est, mass_flow_rate_ci95=0.999 * edge), True)
+    assert rule.interval_chose_stop(dict(est, mass_flow_rate_ci95=1.001 * edge), True)
+    rep = rule.report(dict(est, mass_flow_rate_ci95=1.001 * edge), True)
+    assert rep["mass_flow_rate_ci95"] == pytest.approx(0.03) and rep["stopping_rule"]["interval_chose_stop"]
+    rep = rule.report(est, True)
+    assert rep["mass_flow_rate_ci95"] == 0.004 and "batch-means half-width" in rep["stopping_rule"]["reported"]
+    with pytest.raises(ValueError, match="check_interval"):
+        rule.first_time_check(0.6, 0.1, 0.0)
+    with pytest.raises(ValueError, match="raw_margin_z"):
+        StoppingRule(0.03, raw_margin_z=-1)

@@ -74,3 +74,27 @@ def test_a_bed_running_out_inside_the_middle_third_is_cut():
     res = steady_flow_rate(t, 1.0, t_start=0.0, t_end=t_end)
     assert res["steady_window"][1] <= t_dry + 0.02
     assert abs(res["mass_flow_rate"] - rate) <= max(res["mass_flow_rate_ci95"], 0.05 * rate)
+
+
+@pytest.mark.parametrize("stop_after_minimum, widened", [(0.01, False), (0.03, True)])
+def test_a_run_stopped_by_the_interval_rule_reports_per_the_rule(tmp_path, stop_after_minimum, widened):
+    """postproc reads a stop by the interval rule from summary.json: at the first check the
+    minimum window time allowed (stop 0.01 s after it, checks every 0.02 s) with h well below
+    the 10 % target it reports h; one check later it reports max(h, f W) = f W."""
+    import json
+    from postproc.io import load_run
+    from postproc.report import Options, analyse_run
+    folder = S.discharge_run(str(tmp_path / "run"), 0.004, 4e-3, np.random.default_rng(5), duration=1.0)
+    path = os.path.join(folder, "summary.json")
+    with open(path) as fh:
+        summary = json.load(fh)
+    t_open, min_time = 0.05, 0.9 - stop_after_minimum
+    summary.update(stop_reason="ci_target", estimate_start_time=t_open, t_simulated=t_open + min_time + stop_after_minimum,
+                   parameters=dict(target_ci95_fraction=0.10, min_discharge_time=min_time, stop_check_interval=0.02))
+    with open(path, "w") as fh:
+        json.dump(summary, fh)
+    rec = analyse_run(load_run(folder), {"flowrate"}, Options()).record
+    h, w = rec["mass_flow_rate_ci95_batch_means"], rec["mass_flow_rate"]
+    assert h < 0.5 * 0.10 * w                                    # well below the target
+    assert rec["mass_flow_rate_ci95"] == pytest.approx(0.10 * w if widened else h)
+    assert ("max(batch means" in rec["mass_flow_rate_interval"]) == widened

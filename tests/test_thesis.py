@@ -213,7 +213,8 @@ def test_planted_beverloo_is_recovered_and_judged(tmp_path):
         ratio = rows[rid]
         assert abs(ratio["value"] - 0.5) <= ratio["ci95"] + 0.02, rid
         assert ratio["verdict"] == "not reproduced" or abs(0.5 - 0.69 / 1.15) <= ratio["ci95"] + 0.005
-        assert rows[rid.replace("ratio_fpw", "fpw0.1")]["note"].endswith("3 orifices")
+        assert "; 3 orifices; " in rows[rid.replace("ratio_fpw", "fpw0.1")]["note"]
+        assert "weights:" in rows[rid.replace("ratio_fpw", "fpw0.1")]["note"]   # how the C fit weighed
     # the mu_pp sweep has no planted records: its rows say what they need
     assert rows["C_ratio_fpp_D7747_d600"]["verdict"] == "not run"
     assert "D7747_d600_fpp0.3" in rows["C_ratio_fpp_D7747_d600"]["note"]
@@ -766,3 +767,40 @@ def test_carried_part_runs_are_costed_at_their_own_rate(tmp_path):
     assert ce["total"] == pytest.approx(4.0 + 4.0 * 1.0)
     assert ce["group_rate"] == {"G": pytest.approx(36000.0)}
     assert ce["total_at_part_run_rate"] == pytest.approx(4.0 + 0.6 * 36000.0 / 3600)
+
+
+def _ci_target_record(h_fraction, t_simulated, t_open=0.0975, w=0.0242):
+    return dict(stop_reason="ci_target", cost=dict(t_simulated=t_simulated, dt=9e-6),
+                run=dict(mass_flow_rate=w, mass_flow_rate_ci95=0.03 * w, mass_flow_rate_ci95_batch_means=h_fraction * w,
+                         mass_flow_rate_dof=15, record=[t_open, t_simulated], mass_flux=w / 4.7e-5,
+                         mass_flux_ci95=0.03 * w / 4.7e-5,
+                         mass_flow_rate_interval=T.interval_statement(0.03, True)))
+
+
+def test_restating_a_record_reports_the_raw_interval_only_where_the_minimum_time_set_the_stop():
+    """The 300 um 7.2 mm case stopped at the first check after its 0.5 s minimum window with
+    h = 0.39 % of W: its record's 3 % becomes 0.39 %; a stop one check later, a half-width near
+    the target, or a time-limited run keep what they had; a second restate changes nothing."""
+    params = dict(target_ci95_fraction=0.03, min_discharge_time=0.5, stop_check_interval=0.02)
+    rec = _ci_target_record(0.0039, 0.5999)
+    assert T.restate_interval(rec, params)
+    run = rec["run"]
+    assert run["mass_flow_rate_ci95"] == pytest.approx(0.0039 * 0.0242)
+    assert run["mass_flux_ci95"] == pytest.approx(run["mass_flux"] * 0.0039)
+    assert "batch-means half-width" in run["mass_flow_rate_interval"]
+    assert not T.restate_interval(rec, params)                        # idempotent
+    for kept in (_ci_target_record(0.0039, 0.5999 + 0.02),              # a later check: the interval chose
+                 _ci_target_record(0.024, 0.5999),                      # h near the target: not exempt
+                 dict(_ci_target_record(0.0039, 0.5999), stop_reason="time_limit")):
+        before = json.dumps(kept, sort_keys=True)
+        assert not T.restate_interval(kept, params)
+        assert json.dumps(kept, sort_keys=True) == before
+
+
+def test_committed_records_carry_the_current_rules_interval():
+    """Every committed record whose parameters are its case's current ones is already restated."""
+    for group, recs in M.load_records(os.path.join(ROOT, "docs", "thesis", "cases")).items():
+        for rec in recs:
+            pl = TC.plan_case(TC.GROUPS[group], rec["orifice_diameter"], "thesis")
+            if rec.get("params_hash") == TC.params_hash(pl["params"]):
+                assert not T.restate_interval(json.loads(json.dumps(rec)), pl["params"]), rec["_file"]

@@ -444,12 +444,28 @@ class StoppingRule:
     half-width is kept as ``mass_flow_rate_ci95_batch_means``. ``target_fraction`` <= 0
     switches the rule off.
 
+    Exception: a stop the interval did not choose. When the rule fires at the first check the
+    minimum window time allows (:meth:`first_time_check`: the check before it was earlier than
+    ``t_open + min_time``, so no earlier check could stop) and h was below the internal target
+    by ``raw_margin_z`` = 2 of its own relative standard deviations,
+
+        h (1 + raw_margin_z / sqrt(2 dof)) <= kappa f W,
+
+    the stop time was set by ``min_time`` (fixed in advance), not by looking at h: the test at
+    that one check passed with probability ~1, so the batch-means interval is reported as it is
+    (e.g. a 300 um run with h = 0.4 % of W at the 0.5 s minimum: reported 0.4 %, not 3 %). The
+    margin keeps the raw interval only where the passing was not in doubt; measured in
+    ``tests/test_coverage_stopping.py`` with the minimum binding for all, some or none of the
+    runs. A stop held by ``min_window_crossings`` is not exempted (the crossing count at the
+    earlier check is not in a run's summary).
+
     The scene calls :meth:`check` every ``stop_check_interval`` with the crossing times
     relative to the opening (``t_open`` = 0) and the current time ``t_now``.
     """
 
     def __init__(self, target_fraction: float, min_time: float = 0.0, internal_factor: Optional[float] = None,
-                 min_crossings: int = 60, selection_z: float = 1.0, min_window_crossings: int = 0):
+                 min_crossings: int = 60, selection_z: float = 1.0, min_window_crossings: int = 0,
+                 raw_margin_z: float = 2.0):
         if internal_factor is not None and not 0 < internal_factor <= 1:
             raise ValueError(f"StoppingRule: internal_factor = {internal_factor!r} must be in (0, 1]")
         self.target_fraction = float(target_fraction)
@@ -460,6 +476,9 @@ class StoppingRule:
         if min_window_crossings < 0:
             raise ValueError(f"StoppingRule: min_window_crossings = {min_window_crossings!r} must be >= 0")
         self.min_window_crossings = int(min_window_crossings)
+        if not raw_margin_z >= 0:
+            raise ValueError(f"StoppingRule: raw_margin_z = {raw_margin_z!r} must be >= 0")
+        self.raw_margin_z = float(raw_margin_z)
 
     def factor(self, dof: int) -> float:
         """The internal factor kappa: fixed if given, else 1 / (1 + z / sqrt(2 dof)) (z =
@@ -480,20 +499,46 @@ class StoppingRule:
         except ValueError:
             return None
 
-    def report(self, est: Dict[str, object]) -> Dict[str, object]:
-        """The estimate of a run stopped by this rule, with the widened reported interval."""
+    def first_time_check(self, t_stop: float, t_open: float, check_interval: float, dt: float = 0.0) -> bool:
+        """True if a check at ``t_stop`` is the first one ``min_time`` allows: the check before it
+        (``check_interval`` earlier, less ``2 dt`` for the step-rounded spacing) came before
+        ``t_open + min_time``, so no earlier check could have stopped the run."""
+        if not check_interval > 0:
+            raise ValueError(f"StoppingRule: check_interval = {check_interval!r} must be > 0")
+        return t_stop - check_interval + 2.0 * dt < t_open + self.min_time
+
+    def interval_chose_stop(self, est: Dict[str, object], first_time_check: bool) -> bool:
+        """False only for a stop at the first check ``min_time`` allows with the half-width h
+        clearly below the internal target: h (1 + raw_margin_z / sqrt(2 dof)) <= kappa f W."""
+        if not first_time_check:
+            return True
+        dof = int(est["dof"])
+        h, w = float(est["mass_flow_rate_ci95"]), float(est["mass_flow_rate"])
+        return not h * (1.0 + self.raw_margin_z / math.sqrt(2.0 * max(dof, 1))) <= \
+            self.factor(dof) * self.target_fraction * w
+
+    def report(self, est: Dict[str, object], first_time_check: bool = False) -> Dict[str, object]:
+        """The estimate of a run stopped by this rule: reported half-width max(h, f W), or h itself
+        when the interval did not choose the stop (:meth:`interval_chose_stop`; ``first_time_check``
+        from :meth:`first_time_check`)."""
         out = dict(est)
         f = self.target_fraction
+        chose = self.interval_chose_stop(est, first_time_check)
         out["mass_flow_rate_ci95_batch_means"] = est["mass_flow_rate_ci95"]
-        out["mass_flow_rate_ci95"] = max(float(est["mass_flow_rate_ci95"]), f * float(est["mass_flow_rate"]))
-        out["stopping_rule"] = dict(target_fraction=f, internal_factor=self.factor(est["dof"]), min_time=self.min_time,
-                                    min_window_crossings=self.min_window_crossings,
-                                    reported="max(batch-means half-width, target_fraction * rate)")
+        if chose:
+            out["mass_flow_rate_ci95"] = max(float(est["mass_flow_rate_ci95"]), f * float(est["mass_flow_rate"]))
+        out["stopping_rule"] = dict(
+            target_fraction=f, internal_factor=self.factor(est["dof"]), min_time=self.min_time,
+            min_window_crossings=self.min_window_crossings, interval_chose_stop=chose,
+            reported="max(batch-means half-width, target_fraction * rate)" if chose else
+            "batch-means half-width (the stop came at the first check min_time allows, h well below the target)")
         return out
 
-    def check(self, times: Sequence[float], masses, t_open: float, t_now: float) -> Tuple[bool, Optional[Dict]]:
+    def check(self, times: Sequence[float], masses, t_open: float, t_now: float,
+              check_interval: Optional[float] = None) -> Tuple[bool, Optional[Dict]]:
         """(stop, estimate): ``stop`` True when the rule is met; ``estimate`` is then the
-        reported estimate (:meth:`report`), otherwise the current raw estimate (or None)."""
+        reported estimate (:meth:`report`; with ``check_interval`` it knows whether this is the
+        first check ``min_time`` allows), otherwise the current raw estimate (or None)."""
         if not self.active or t_now - t_open < self.min_time or len(times) < self.min_crossings:
             return False, None
         if self.min_window_crossings and \
@@ -503,8 +548,19 @@ class StoppingRule:
         if est is None or not est["mass_flow_rate"] > 0 or est["short_batches"]:
             return False, est           # short batches: the window is too short for its correlation time
         if est["mass_flow_rate_ci95"] <= self.factor(est["dof"]) * self.target_fraction * est["mass_flow_rate"]:
-            return True, self.report(est)
+            first = check_interval is not None and self.first_time_check(t_now, t_open, check_interval)
+            return True, self.report(est, first)
         return False, est
+
+
+def interval_statement(target_fraction: float, interval_chose_stop: bool) -> str:
+    """How a run stopped by the interval rule reports its flow-rate half-width (a record's
+    ``mass_flow_rate_interval``; :meth:`StoppingRule.report`)."""
+    if interval_chose_stop:
+        return (f"stopped by the interval rule (target {target_fraction}): reported half-width "
+                "max(batch means, target x rate)")
+    return (f"stopped by the interval rule (target {target_fraction}) at the first check the minimum window "
+            "time allowed, its half-width well below the target: reported the batch-means half-width")
 
 
 def run_stopping_rule(rule: StoppingRule, times: Sequence[float], masses, t_max: float, check_interval: float,
@@ -521,7 +577,7 @@ def run_stopping_rule(rule: StoppingRule, times: Sequence[float], masses, t_max:
         if t_now > t_max + 1e-12:
             break
         n = int(np.searchsorted(t, t_now, side="right"))
-        stop, est = rule.check(t[:n], m[:n] if np.ndim(m) else m, t_open, t_now)
+        stop, est = rule.check(t[:n], m[:n] if np.ndim(m) else m, t_open, t_now, check_interval)
         if stop:
             return t_now, est, True
         k += 1

@@ -515,7 +515,8 @@ class TubeScene(SceneCore):
             self.status = "ok"
         est = self._flow_rate(t_sim) if self.status == "ok" else None
         if est is not None and self.stop_reason == "ci_target":
-            est = self.stopping_rule.report(est)
+            est = self.stopping_rule.report(est, self.stopping_rule.first_time_check(
+                t_sim, self.t_estimate_start, self.p.stop_check_interval, self.dt))
         if self.status == "ok" and est is None and self.t_estimate_start is None:
             self.status, self.message = "not_settled", (f"the run ended inside its warm-up ({self.p.warmup_turnovers:g} "
                                                          f"turnovers): raise discharge_time_max")
@@ -539,6 +540,7 @@ class TubeScene(SceneCore):
             mass_flow_rate_dof=est["dof"] if est else None,
             mass_flow_rate_ci95_batch_means=est.get("mass_flow_rate_ci95_batch_means", est["mass_flow_rate_ci95"])
             if est else None,
+            interval_chose_stop=est.get("stopping_rule", {}).get("interval_chose_stop") if est else None,
             flow_rate_correlation_time=est.get("correlation_time") if est else None,
             flow_rate_batches=est.get("n_batches") if est else None,
             feed=self.p.feed, estimate_start_time=self.t_estimate_start, fill_hash=self.fill_hash,

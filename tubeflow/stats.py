@@ -113,6 +113,34 @@ def fit_curve(func: Callable, x, y, p0: Sequence[float], sigma=None, bounds=(-np
                 residuals=resid)
 
 
+def paule_mandel_scatter(chi2_reduced_at: Callable[[float], float], rel_tol: float = 1e-4,
+                         tau_max: float = 100.0) -> float:
+    """The extra scatter tau >= 0 that makes a weighted fit's reduced chi-square 1 (Paule and
+    Mandel's estimator of the between-point variance, as in random-effects meta-analysis).
+
+    ``chi2_reduced_at(tau)``: the reduced chi-square of the fit refitted with each point's
+    sigma_i² + (tau s_i)² (the caller chooses the scale s_i, e.g. the value itself for a relative
+    scatter). It falls as tau grows (every sigma grows, so the minimum over the parameters does
+    too), so bisection finds the root. Returns 0 when the fit is already consistent with its
+    stated sigmas (chi2_red(0) <= 1); ``rel_tol`` is the relative precision of tau.
+    """
+    if not chi2_reduced_at(0.0) > 1.0:
+        return 0.0
+    hi = 1e-3
+    while chi2_reduced_at(hi) > 1.0:
+        hi *= 2.0
+        if hi > tau_max:
+            raise ValueError(f"paule_mandel_scatter: reduced chi-square still > 1 at tau = {tau_max:g}")
+    lo = 0.0 if hi <= 1e-3 else hi / 2.0
+    while hi - lo > rel_tol * hi:
+        mid = 0.5 * (lo + hi)
+        if chi2_reduced_at(mid) > 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
 def linear_fit(x, y, sigma=None) -> Dict[str, object]:
     """Straight line y = intercept + slope x with 95 % intervals (see :func:`fit_curve`)."""
     x = np.asarray(x, dtype=float)
