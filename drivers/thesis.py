@@ -115,6 +115,8 @@ def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
     rec: Dict[str, object] = dict(group=plan["group"], orifice_diameter=plan["orifice_diameter"],
                                   params_hash=params_hash(plan["params"]), git_commit=git_commit(),
                                   status=s["status"], stop_reason=s.get("stop_reason"), message=s.get("message", ""))
+    if s.get("stop_check_time") is not None:
+        rec["stop_check"] = dict(time=s["stop_check_time"], period=s.get("stop_check_period"))
     cost = {k: s.get(k) for k in ("n_inserted", "dt", "t_simulated", "cpu_seconds_per_simulated_second",
                                   "particle_steps_per_second", "max_overlap_fraction", "wall_seconds")}
     rec["feed"] = dict(placement=plan["params"].get("reinsertion_placement"),
@@ -181,7 +183,9 @@ def restate_interval(rec: Dict[str, object], params: Dict[str, object]) -> bool:
     half-width by the current stopping rule (:meth:`tubeflow.flowrate.StoppingRule.report`):
     a record made before the rule reported h itself for a stop at the first check the minimum
     window time allowed (h well below the target) carries max(h, f W) instead. The stop time is
-    the record's simulated time, the warm-up end its window's start ``run.record[0]``; ``params``
+    the record's ``stop_check`` (the scene's check) or else its simulated time (a step or two
+    later, with 2 dt of slack: errs towards "the interval chose"), the warm-up end its window's
+    start ``run.record[0]``; ``params``
     are the case's (hash-checked by the caller). Returns True if the record changed; a second
     call changes nothing."""
     run = rec.get("run") or {}
@@ -191,8 +195,12 @@ def restate_interval(rec: Dict[str, object], params: Dict[str, object]) -> bool:
     if rec.get("stop_reason") != "ci_target" or None in (h, w, dof, target) or not run.get("record"):
         return False
     rule = StoppingRule(float(target), min_time=float(params["min_discharge_time"]))
-    first = rule.first_time_check(float(cost["t_simulated"]), float(run["record"][0]),
-                                  float(params["stop_check_interval"]), float(cost.get("dt") or 0.0))
+    check = rec.get("stop_check") or {}
+    if check.get("time") is not None and check.get("period"):
+        first = rule.first_time_check(float(check["time"]), float(run["record"][0]), float(check["period"]))
+    else:       # records made before the scene kept its check time: as postproc.report._stop_rule
+        first = rule.first_time_check(float(cost["t_simulated"]), float(run["record"][0]),
+                                      float(params["stop_check_interval"]), float(cost.get("dt") or 0.0))
     rep = rule.report(dict(mass_flow_rate=w, mass_flow_rate_ci95=h, dof=dof), first)
     chose = rep["stopping_rule"]["interval_chose_stop"]
     new = dict(mass_flow_rate_ci95=rep["mass_flow_rate_ci95"], mass_flow_rate_interval=interval_statement(target, chose))

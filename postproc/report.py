@@ -117,8 +117,9 @@ def _stop_rule(run: Run) -> Optional[Tuple[float, bool]]:
     """(target fraction, first_time_check) if the run was stopped by the interval rule
     (``stop_reason`` "ci_target" in summary.json or the file's provenance), else None.
     ``first_time_check``: the stop came at the first check the minimum window time allowed
-    (:meth:`tubeflow.flowrate.StoppingRule.first_time_check`, from the summary's stop time,
-    warm-up end and step and the run's ``min_discharge_time`` / ``stop_check_interval``)."""
+    (:meth:`tubeflow.flowrate.StoppingRule.first_time_check`, from the summary's
+    ``stop_check_time`` / ``stop_check_period`` and warm-up end and the run's
+    ``min_discharge_time``)."""
     reason = run.summary.get("stop_reason") or (run.samples.provenance.get("stop_reason") if run.samples else None)
     if reason != "ci_target":
         return None
@@ -129,10 +130,16 @@ def _stop_rule(run: Run) -> Optional[Tuple[float, bool]]:
         f = _num(params.get("target_ci95_fraction"))
     if not (f and f > 0):
         return None
-    t_stop, t_open = _num(run.summary.get("t_simulated")), _num(run.summary.get("estimate_start_time"))
-    min_time, check = _num(params.get("min_discharge_time")), _num(params.get("stop_check_interval"))
+    t_open, min_time = _num(run.summary.get("estimate_start_time")), _num(params.get("min_discharge_time"))
+    t_stop, check = _num(run.summary.get("stop_check_time")), _num(run.summary.get("stop_check_period"))
+    slack = 0.0                  # the scene's own check time and spacing: exact
+    if t_stop is None or check is None:
+        # older summaries: the run's end (a step or two after the check) and the nominal spacing,
+        # with 2 dt of slack for the step-rounded spacing -- errs towards "the interval chose"
+        t_stop, check = _num(run.summary.get("t_simulated")), _num(params.get("stop_check_interval"))
+        slack = _num(run.summary.get("dt")) or 0.0
     first = None not in (t_stop, t_open, min_time, check) and check > 0 and \
-        StoppingRule(f, min_time=min_time).first_time_check(t_stop, t_open, check, _num(run.summary.get("dt")) or 0.0)
+        StoppingRule(f, min_time=min_time).first_time_check(t_stop, t_open, check, slack)
     return f, bool(first)
 
 

@@ -76,11 +76,14 @@ def test_a_bed_running_out_inside_the_middle_third_is_cut():
     assert abs(res["mass_flow_rate"] - rate) <= max(res["mass_flow_rate_ci95"], 0.05 * rate)
 
 
-@pytest.mark.parametrize("stop_after_minimum, widened", [(0.01, False), (0.03, True)])
-def test_a_run_stopped_by_the_interval_rule_reports_per_the_rule(tmp_path, stop_after_minimum, widened):
+@pytest.mark.parametrize("stop_after_minimum, widened, check_time", [(0.01, False, None), (0.03, True, None),
+                                                                    (0.021, True, None), (0.021, False, 0.019)])
+def test_a_run_stopped_by_the_interval_rule_reports_per_the_rule(tmp_path, stop_after_minimum, widened, check_time):
     """postproc reads a stop by the interval rule from summary.json: at the first check the
     minimum window time allowed (stop 0.01 s after it, checks every 0.02 s) with h well below
-    the 10 % target it reports h; one check later it reports max(h, f W) = f W."""
+    the 10 % target it reports h; one check later it reports max(h, f W) = f W. A run that ended
+    0.021 s after the minimum counts as a later check from its end time alone, but as the first
+    when the summary has the scene's own check time (0.019 s after the minimum)."""
     import json
     from postproc.io import load_run
     from postproc.report import Options, analyse_run
@@ -91,6 +94,8 @@ def test_a_run_stopped_by_the_interval_rule_reports_per_the_rule(tmp_path, stop_
     t_open, min_time = 0.05, 0.9 - stop_after_minimum
     summary.update(stop_reason="ci_target", estimate_start_time=t_open, t_simulated=t_open + min_time + stop_after_minimum,
                    parameters=dict(target_ci95_fraction=0.10, min_discharge_time=min_time, stop_check_interval=0.02))
+    if check_time is not None:
+        summary.update(stop_check_time=t_open + min_time + check_time, stop_check_period=0.02)
     with open(path, "w") as fh:
         json.dump(summary, fh)
     rec = analyse_run(load_run(folder), {"flowrate"}, Options()).record

@@ -151,3 +151,28 @@ def test_lattice_placement_conserves_and_keeps_the_flow_rate(recirculating, tmp_
     diff = s["mass_flow_rate"] - ref["mass_flow_rate"]
     ci = math.hypot(s["mass_flow_rate_ci95"], ref["mass_flow_rate_ci95"])
     assert abs(diff) <= ci, f"lattice {s['mass_flow_rate']:.4g} vs random {ref['mass_flow_rate']:.4g} kg/s (±{ci:.2g})"
+
+
+def test_a_stop_set_by_the_minimum_window_reports_its_own_interval(recirculating, tmp_path):
+    """The real scene with a loose target (50 %) and a 0.51 s minimum window: the first check it
+    allows (t = 0.52 s; checks every 0.02 s from the opening, no warm-up) finds the half-width far
+    below the target, so the stop was set by the minimum: the summary reports the batch-means
+    half-width itself (interval_chose_stop False), and postproc's record says the same from
+    summary.json. (With a 0.5 s minimum the check at 0.50 s fails on its short batches and the
+    stop at 0.52 s counts as chosen by the interval: reported 50 %, the conservative side.)"""
+    from postproc.io import load_run
+    from postproc.report import Options, analyse_run
+    out = tmp_path / "minimum"
+    proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny_recirculating", "--set",
+                    "target_ci95_fraction=0.5", "--set", "min_discharge_time=0.51", "--stage", "discharge",
+                    "--filled", str(recirculating / "fill"), "--out", str(out))
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    s = load_json(out / ORIFICE / "summary.json")
+    assert s["status"] == "ok" and s["stop_reason"] == "ci_target"
+    window = s["t_simulated"] - s["estimate_start_time"]
+    assert 0.51 <= window < 0.51 + s["parameters"]["stop_check_interval"]           # the first allowed check
+    assert s["interval_chose_stop"] is False
+    assert s["mass_flow_rate_ci95"] == s["mass_flow_rate_ci95_batch_means"] < 0.5 * s["mass_flow_rate"]
+    rec = analyse_run(load_run(str(out / ORIFICE)), {"flowrate"}, Options()).record
+    assert rec["mass_flow_rate_ci95"] == pytest.approx(rec["mass_flow_rate_ci95_batch_means"])
+    assert "batch-means half-width" in rec["mass_flow_rate_interval"]

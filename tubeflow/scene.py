@@ -76,6 +76,8 @@ class TubeScene(SceneCore):
         self.run_dir = out_dir
         self.material_changed: List[str] = []
         self.stopping_rule: Optional[StoppingRule] = None     # set per discharge (_discharge_engines)
+        self.stop_check_time: Optional[float] = None          # the check that stopped the run (ci_target)
+        self.stop_check_period: Optional[float] = None        # s between checks (whole steps)
         self.t_estimate_start: Optional[float] = 0.0     # None: still warming up (recirculating feed)
         self.slab_boundaries = self.domain.slab_edges()[:-1]   # lower edge of every slab
         self._reset_boundary_counts()
@@ -231,6 +233,7 @@ class TubeScene(SceneCore):
             stop, _ = self.stopping_rule.check(self.crossing_times, self.particle_mass, self.t_estimate_start, t)
             if stop:
                 self.stop_reason = "ci_target"
+                self.stop_check_time = t         # the run ends a step later: the rule needs the check's time
         if self.stop_reason:
             pause_after_step()
         elif t >= self.next_progress:
@@ -471,6 +474,7 @@ class TubeScene(SceneCore):
         if p.record:
             runners.append(self.runner("sampler", self._cb_sample, self.steps(p.sample_interval)))
         runners.append(self.runner("stop_rule", self._cb_stop_rule, self.steps(p.stop_check_interval)))
+        self.stop_check_period = self.steps(p.stop_check_interval) * self.dt
         if p.record and p.snapshot_interval > 0:
             runners.append(self.runner("snapshots", self._cb_snapshot, self.steps(p.snapshot_interval)))
         if p.record and p.checkpoint_interval > 0 and self.writer is not None:
@@ -516,7 +520,7 @@ class TubeScene(SceneCore):
         est = self._flow_rate(t_sim) if self.status == "ok" else None
         if est is not None and self.stop_reason == "ci_target":
             est = self.stopping_rule.report(est, self.stopping_rule.first_time_check(
-                t_sim, self.t_estimate_start, self.p.stop_check_interval, self.dt))
+                self.stop_check_time, self.t_estimate_start, self.stop_check_period))
         if self.status == "ok" and est is None and self.t_estimate_start is None:
             self.status, self.message = "not_settled", (f"the run ended inside its warm-up ({self.p.warmup_turnovers:g} "
                                                          f"turnovers): raise discharge_time_max")
@@ -541,6 +545,7 @@ class TubeScene(SceneCore):
             mass_flow_rate_ci95_batch_means=est.get("mass_flow_rate_ci95_batch_means", est["mass_flow_rate_ci95"])
             if est else None,
             interval_chose_stop=est.get("stopping_rule", {}).get("interval_chose_stop") if est else None,
+            stop_check_time=self.stop_check_time, stop_check_period=self.stop_check_period,
             flow_rate_correlation_time=est.get("correlation_time") if est else None,
             flow_rate_batches=est.get("n_batches") if est else None,
             feed=self.p.feed, estimate_start_time=self.t_estimate_start, fill_hash=self.fill_hash,
