@@ -196,11 +196,9 @@ def restate_interval(rec: Dict[str, object], params: Dict[str, object]) -> bool:
         return False
     rule = StoppingRule(float(target), min_time=float(params["min_discharge_time"]))
     check = rec.get("stop_check") or {}
-    if check.get("time") is not None and check.get("period"):
-        first = rule.first_time_check(float(check["time"]), float(run["record"][0]), float(check["period"]))
-    else:       # records made before the scene kept its check time: as postproc.report._stop_rule
-        first = rule.first_time_check(float(cost["t_simulated"]), float(run["record"][0]),
-                                      float(params["stop_check_interval"]), float(cost.get("dt") or 0.0))
+    first = rule.first_time_check_of(float(run["record"][0]), check.get("time"), check.get("period"),
+                                     float(cost["t_simulated"]), float(params["stop_check_interval"]),
+                                     float(cost.get("dt") or 0.0))
     rep = rule.report(dict(mass_flow_rate=w, mass_flow_rate_ci95=h, dof=dof), first)
     chose = rep["stopping_rule"]["interval_chose_stop"]
     new = dict(mass_flow_rate_ci95=rep["mass_flow_rate_ci95"], mass_flow_rate_interval=interval_statement(target, chose))

@@ -131,15 +131,11 @@ def _stop_rule(run: Run) -> Optional[Tuple[float, bool]]:
     if not (f and f > 0):
         return None
     t_open, min_time = _num(run.summary.get("estimate_start_time")), _num(params.get("min_discharge_time"))
-    t_stop, check = _num(run.summary.get("stop_check_time")), _num(run.summary.get("stop_check_period"))
-    slack = 0.0                  # the scene's own check time and spacing: exact
-    if t_stop is None or check is None:
-        # older summaries: the run's end (a step or two after the check) and the nominal spacing,
-        # with 2 dt of slack for the step-rounded spacing -- errs towards "the interval chose"
-        t_stop, check = _num(run.summary.get("t_simulated")), _num(params.get("stop_check_interval"))
-        slack = _num(run.summary.get("dt")) or 0.0
-    first = None not in (t_stop, t_open, min_time, check) and check > 0 and \
-        StoppingRule(f, min_time=min_time).first_time_check(t_stop, t_open, check, slack)
+    t_end, nominal = _num(run.summary.get("t_simulated")), _num(params.get("stop_check_interval"))
+    first = None not in (t_open, min_time, t_end, nominal) and nominal > 0 and \
+        StoppingRule(f, min_time=min_time).first_time_check_of(
+            t_open, _num(run.summary.get("stop_check_time")), _num(run.summary.get("stop_check_period")),
+            t_end, nominal, _num(run.summary.get("dt")) or 0.0)
     return f, bool(first)
 
 

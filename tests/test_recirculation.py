@@ -121,17 +121,22 @@ def test_a_filled_state_is_reused_for_another_wall_friction(recirculating, tmp_p
     assert abs(diff) <= ci, f"reused {a['mass_flow_rate']:.4g} vs fresh {b['mass_flow_rate']:.4g} kg/s (±{ci:.2g})"
 
 
+def _discharge_on_fill(recirculating, out, *settings):
+    """A tiny_recirculating discharge from the module's fill with ``--set`` ``settings``: its summary."""
+    args = [a for kv in settings for a in ("--set", kv)]
+    proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny_recirculating", *args, "--stage", "discharge",
+                    "--filled", str(recirculating / "fill"), "--out", str(out))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return load_json(out / ORIFICE / "summary.json")
+
+
 def test_lattice_placement_conserves_and_keeps_the_flow_rate(recirculating, tmp_path):
     """reinsertion_placement='lattice' on the same fill: exact conservation, no overlapping
     re-insertion, re-inserted particles on the zone's lattice sites first, and the flow rate of
     the random placement within the intervals (the feed must not change what it feeds)."""
     from tubeflow.packing import zone_lattice_sites
     out = tmp_path / "lattice"
-    proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny_recirculating", "--set",
-                    "reinsertion_placement='lattice'", "--set", "discharge_time_max=0.4", "--stage", "discharge",
-                    "--filled", str(recirculating / "fill"), "--out", str(out))
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    s = load_json(out / ORIFICE / "summary.json")
+    s = _discharge_on_fill(recirculating, out, "reinsertion_placement='lattice'", "discharge_time_max=0.4")
     ref = load_json(recirculating / ORIFICE / "summary.json")
     assert s["status"] == "ok" and s["parameters"]["reinsertion_placement"] == "lattice"
     n = s["n_inserted"]
@@ -158,16 +163,11 @@ def test_a_stop_set_by_the_minimum_window_reports_its_own_interval(recirculating
     allows (t = 0.52 s; checks every 0.02 s from the opening, no warm-up) finds the half-width far
     below the target, so the stop was set by the minimum: the summary reports the batch-means
     half-width itself (interval_chose_stop False), and postproc's record says the same from
-    summary.json. (With a 0.5 s minimum the check at 0.50 s fails on its short batches and the
-    stop at 0.52 s counts as chosen by the interval: reported 50 %, the conservative side.)"""
+    summary.json."""
     from postproc.io import load_run
     from postproc.report import Options, analyse_run
     out = tmp_path / "minimum"
-    proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny_recirculating", "--set",
-                    "target_ci95_fraction=0.5", "--set", "min_discharge_time=0.51", "--stage", "discharge",
-                    "--filled", str(recirculating / "fill"), "--out", str(out))
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    s = load_json(out / ORIFICE / "summary.json")
+    s = _discharge_on_fill(recirculating, out, "target_ci95_fraction=0.5", "min_discharge_time=0.51")
     assert s["status"] == "ok" and s["stop_reason"] == "ci_target"
     window = s["t_simulated"] - s["estimate_start_time"]
     assert 0.51 <= window < 0.51 + s["parameters"]["stop_check_interval"]           # the first allowed check

@@ -507,6 +507,16 @@ class StoppingRule:
             raise ValueError(f"StoppingRule: check_interval = {check_interval!r} must be > 0")
         return t_stop - check_interval + 2.0 * dt < t_open + self.min_time
 
+    def first_time_check_of(self, t_open: float, check_time: Optional[float], check_period: Optional[float],
+                            t_end: float, nominal_interval: float, dt: float) -> bool:
+        """:meth:`first_time_check` from what a run left: the scene's own stopping check
+        (``check_time``, ``check_period``: exact) if it recorded them, else the run's end ``t_end``
+        (a step or two after the check) with the ``nominal_interval`` and 2 ``dt`` of slack for
+        the step-rounded spacing, which errs towards "the interval chose"."""
+        if check_time is not None and check_period:
+            return self.first_time_check(check_time, t_open, check_period)
+        return self.first_time_check(t_end, t_open, nominal_interval, dt)
+
     def interval_chose_stop(self, est: Dict[str, object], first_time_check: bool) -> bool:
         """False only for a stop at the first check ``min_time`` allows with the half-width h
         clearly below the internal target: h (1 + raw_margin_z / sqrt(2 dof)) <= kappa f W."""
