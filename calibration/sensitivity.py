@@ -10,8 +10,10 @@ Sweep 1 varies particle-wall friction at fixed particle-particle friction (thesi
 friction (thesis: p-p 0.3 -> 0.8 at p-w 0.5, C 0.95 -> 0.77); k stayed 1.5 in the thesis.
 Each friction pair is one fill + one discharge per orifice of the discharge scene
 (reused when already run: DIR/runs/<settings hash>/fpp_<pp>_fpw_<pw>/). For each pair eq. 1
-is fitted with k held (calibration/beverloo_fit.py: fit_C_k_held, weights 1/sigma^2) and,
-with 3 or more orifices, with C and k both free (postproc.beverloo.fit_beverloo);
+is fitted with k held (calibration/beverloo_fit.py: fit_C_k_held) and, with 3 or more orifices,
+with C and k both free (postproc.beverloo.fit_beverloo), both weighing the points as the thesis
+map does (runs' intervals plus their scatter about eq. 1); the fall C(last) / C(first) of each
+sweep carries its 95 % interval (tubeflow.stats.relative_difference);
 rho_b = phi rho_p with phi = --phi (0.6, as for the thesis' targets).
 
 Writes DIR/sensitivity.json, DIR/sensitivity.h5 (tables sensitivity_runs, sensitivity_fits),
@@ -35,7 +37,7 @@ import numpy as np  # noqa: E402
 from calibration import common as C  # noqa: E402
 from calibration.beverloo_fit import fit_beverloo, fit_C_k_held  # noqa: E402
 from calibration.search import weighted_line, t975  # noqa: E402
-from tubeflow.stats import sigma_from_ci95  # noqa: E402
+from tubeflow.stats import relative_difference, sigma_from_ci95  # noqa: E402
 from tubeflow import cli, params as P  # noqa: E402
 from tubeflow.runfiles import orifice_run_name  # noqa: E402
 
@@ -90,27 +92,43 @@ def validate(a) -> dict:
 
 
 def fit_point(runs: dict, orifices, base, a) -> dict:
+    """Eq. 1 fits of one friction pair's orifices (calibration.beverloo_fit: the thesis map's weights)."""
     d, rho_b = base["particle_diameter"], a.phi * base["density"]
-    Do, W, ci = [], [], []
+    Do, W, ci, dof = [], [], [], []
     for do in orifices:
         s = runs[do]
         if s["status"] == "ok" and s.get("mass_flow_rate"):
             Do.append(do)
             W.append(s["mass_flow_rate"])
             ci.append(s["mass_flow_rate_ci95"])
+            dof.append(C.finite_or_nan(s.get("mass_flow_rate_dof")))
     out = dict(C_k_held=float("nan"), C_k_held_ci95=float("nan"), k_held=a.k, C_k_fitted=float("nan"),
                C_k_fitted_ci95=float("nan"), k_fitted=float("nan"), k_fitted_ci95=float("nan"), n_orifices=len(Do),
-               bulk_density=rho_b)
+               bulk_density=rho_b, extra_scatter_rel=float("nan"))
     if Do:
-        f = fit_C_k_held(Do, W, ci, d, rho_b, a.k)
-        out.update(C_k_held=f["C"], C_k_held_ci95=f["C_ci95"])
+        f = fit_C_k_held(Do, W, ci, d, rho_b, a.k, mass_flow_rate_dof=dof)
+        out.update(C_k_held=f["C"], C_k_held_ci95=f["C_ci95"], extra_scatter_rel=f["extra_scatter_rel"])
     if len(Do) >= 3:
         try:
-            g = fit_beverloo(Do, W, ci, d, rho_b)
+            g = fit_beverloo(Do, W, ci, d, rho_b, mass_flow_rate_dof=dof, extra_scatter="auto")
             out.update(C_k_fitted=g["C"], C_k_fitted_ci95=g["C_ci95"], k_fitted=g["k"], k_fitted_ci95=g["k_ci95"])
         except ValueError:
             pass
     return out
+
+
+def fall(C_first: float, h_first: float, C_last: float, h_last: float, thesis_ratio: float) -> dict:
+    """C_last / C_first of one sweep with its 95 % half-width (:func:`tubeflow.stats.relative_difference`,
+    independent fits), whether a friction effect (ratio 1) is excluded, and whether the thesis' ratio
+    lies inside the interval (NaN fields when a C is missing)."""
+    nan = dict(ratio=float("nan"), ratio_ci95=float("nan"), effect_distinguishable=False,
+               thesis_ratio=thesis_ratio, thesis_inside=False)
+    if not all(math.isfinite(x) for x in (C_first, h_first, C_last, h_last)) or C_first <= 0:
+        return nan
+    rd = relative_difference(C_last, h_last, C_first, h_first)
+    ratio = 1.0 + rd["difference"]
+    return dict(ratio=ratio, ratio_ci95=rd["ci95"], effect_distinguishable=rd["distinguishable"],
+                thesis_ratio=thesis_ratio, thesis_inside=bool(abs(ratio - thesis_ratio) <= rd["ci95"]))
 
 
 def trend(xs, Cs, cis) -> dict:
@@ -187,6 +205,8 @@ def main(argv=None) -> int:
                                        "k_fitted", "n_orifices")} for q in pts],
             C_first=first["C_k_held"], C_last=last["C_k_held"], x_first=first[sweep], x_last=last[sweep],
             ratio_last_first=last["C_k_held"] / first["C_k_held"] if first["C_k_held"] else float("nan"),
+            fall=fall(first["C_k_held"], first["C_k_held_ci95"], last["C_k_held"], last["C_k_held_ci95"],
+                      th["C"][1] / th["C"][0]),
             slope=tr["slope"], slope_ci95=tr["slope_ci95"],
             thesis=dict(th, ratio_last_first=th["C"][1] / th["C"][0],
                         slope=(th["C"][1] - th["C"][0]) / (th["x"][1] - th["x"][0])))
@@ -198,19 +218,22 @@ def main(argv=None) -> int:
         md.append(f"| {f['sweep']} | {f[f['sweep']]:.3f} | {f['C_k_held']:.3f} | {f['C_k_held_ci95']:.3f} | "
                   f"{f['C_k_fitted']:.3f} | {f['k_fitted']:.2f} |")
     md.append("")
-    md.append("| sweep | this package: C first -> last (ratio) | slope dC/dmu | thesis: C first -> last (ratio) | thesis slope |")
-    md.append("|---|---|---|---|---|")
+    md.append("| sweep | this package: C first -> last | ratio last / first (95 %) | friction effect | "
+              "slope dC/dmu | thesis: C first -> last (ratio) | thesis ratio inside | thesis slope |")
+    md.append("|---|---|---|---|---|---|---|---|")
     for sweep, r in result.items():
-        th = r["thesis"]
-        md.append(f"| {sweep} {r['x_first']:g} -> {r['x_last']:g} | {r['C_first']:.3f} -> {r['C_last']:.3f} "
-                  f"({r['ratio_last_first']:.2f}) | {r['slope']:+.3f} +- {r['slope_ci95']:.3f} | "
-                  f"{th['C'][0]} -> {th['C'][1]} ({th['ratio_last_first']:.2f}) | {th['slope']:+.3f} |")
+        th, fl = r["thesis"], r["fall"]
+        md.append(f"| {sweep} {r['x_first']:g} -> {r['x_last']:g} | {r['C_first']:.3f} -> {r['C_last']:.3f} | "
+                  f"{fl['ratio']:.3f} +- {fl['ratio_ci95']:.3f} | "
+                  f"{'excluded 0' if fl['effect_distinguishable'] else 'not distinguishable from none'} | "
+                  f"{r['slope']:+.3f} +- {r['slope_ci95']:.3f} | {th['C'][0]} -> {th['C'][1]} "
+                  f"({th['ratio_last_first']:.2f}) | {'yes' if fl['thesis_inside'] else 'no'} | {th['slope']:+.3f} |")
     with open(os.path.join(out, "sensitivity.md"), "w") as fh:
         fh.write("\n".join(md) + "\n")
     summary = dict(preset=a.preset, material_in=a.material, overrides=v["overrides"], orifices=v["orifices"],
                    k_held=a.k, phi=a.phi, fits=fits, sweeps=result, n_failed=bad, wall_seconds=time.time() - t0,
                    run_wall_seconds=cost,
-                   beverloo_fit="k held: calibration.beverloo_fit.fit_C_k_held; C and k: postproc.beverloo.fit_beverloo")
+                   beverloo_fit="k held: calibration.beverloo_fit.fit_C_k_held; C and k: postproc.beverloo.fit_beverloo; both with extra_scatter=auto")
     C.write_json(os.path.join(out, "sensitivity.json"), summary)
     C.write_records(os.path.join(out, "sensitivity.h5"), "sensitivity",
                     dict(sensitivity_runs=run_rows, sensitivity_fits=fits),

@@ -294,6 +294,36 @@ def test_C_with_k_held_recovers_the_coefficient():
     assert abs(f["C"] - 0.62) < 2 * f["C_ci95"] and f["C_ci95"] < 0.05
     one = fit_C_k_held(Do[:1], W[:1], ci[:1], D, rho_b)
     assert one["C"] == pytest.approx(0.62) and one["n_points"] == 1
+    assert one["C_ci95"] == pytest.approx(0.03 * 0.62)     # the run's own interval, scaled by 1 / B
+
+
+def test_C_with_k_held_is_the_thesis_maps_fit_and_widens_with_planted_scatter():
+    """The calibration weighs its points as postproc does (one fit, not a twin): with 10 % planted
+    scatter about eq. 1 and runs' intervals of 1 %, the k-held interval covers 0.62 and holds the
+    scatter (the stated-sigma-only interval would be ~10x narrower)."""
+    from postproc.beverloo import fit_beverloo_k_fixed
+    Do = np.linspace(0.0035, 0.0075, 6)
+    rho_b = 0.6 * 3934.06
+    W = beverloo_mass_flow_rate(Do, 0.62, 1.5, rho_b, D) * (1 + np.array([0.1, -0.1, 0.05, -0.12, 0.08, -0.02]))
+    ci = 0.01 * W
+    f = fit_C_k_held(Do, W, ci, D, rho_b, 1.5)
+    g = fit_beverloo_k_fixed(Do, W, ci, D, rho_b, k_fixed=1.5, extra_scatter="auto")
+    assert f["C"] == g["C"] and f["C_ci95"] == g["C_ci95"] and f["extra_scatter_rel"] == g["extra_scatter_rel"]
+    assert 0.05 < f["extra_scatter_rel"] < 0.15
+    assert abs(f["C"] - 0.62) < f["C_ci95"] and f["C_ci95"] > 0.03
+    with pytest.raises(ValueError, match="k d"):
+        fit_C_k_held([0.001, 0.0012], [1e-4, 1e-4], [1e-6, 1e-6], D, rho_b)
+
+
+def test_sensitivity_fall_interval_decides_the_friction_effect():
+    from calibration.sensitivity import fall
+    clear = fall(1.0, 0.05, 0.6, 0.04, 0.60)
+    assert clear["ratio"] == pytest.approx(0.6) and clear["effect_distinguishable"] and clear["thesis_inside"]
+    assert clear["ratio_ci95"] == pytest.approx(1.96 * 0.6 * math.hypot(0.05 / 1.96, 0.04 / 1.96 / 0.6))
+    flat = fall(0.58, 0.05, 0.57, 0.05, 0.60)
+    assert not flat["effect_distinguishable"] and not flat["thesis_inside"]
+    missing = fall(0.58, float("nan"), 0.57, 0.05, 0.60)
+    assert math.isnan(missing["ratio"]) and not missing["effect_distinguishable"]
 
 
 # ----------------------------------------------------------------------------- driver bad input
