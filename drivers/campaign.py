@@ -37,7 +37,7 @@ import subprocess
 import sys
 import threading
 import time
-from typing import Dict, List, Optional, Tuple
+from typing import Callable, Dict, List, Optional, Tuple
 
 # HDF5 (1.10) locks a file on every open, SWMR readers included: a progress read that holds
 # samples.h5 while its scene reopens it read-write (right after creating it, in close() for the
@@ -280,16 +280,29 @@ _FINISHED = re.compile(r"^#(\d+) \((\S+?)(?:/\d+)?\) (done|FAILED)\s+\(exit stat
 
 
 def run_batch(table: str, jobs: int, logs: str, batch_log: str, progress: Dict[str, Progress],
-              every: float) -> Dict[str, int]:
+              every: float, on_finished: Optional[Callable[[str, int], None]] = None) -> Dict[str, int]:
     """Run a generated table through yade-batch; print progress of the running jobs every
-    ``every`` s. Returns description -> exit status of each finished job."""
+    ``every`` s. ``on_finished(description, exit_status)`` is called (in this thread, within
+    ~0.2 s) as each job ends, while the others run on; an exception it raises is logged, not
+    raised. Returns description -> exit status of each finished job."""
     cmd = ["yade-batch", "--job-threads=1", "-j", str(jobs), "--nice", "0", "--plot-update=0",
            "--disable-pynotify", "--log", os.path.join(logs, "@.log"), table, SCENE]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     env.pop("YADE_BATCH", None)
     running: Dict[str, float] = {}
     finished: Dict[str, int] = {}
+    ended: List[str] = []           # jobs ended since on_finished was last called
     lock = threading.Lock()
+
+    def report_ended():
+        with lock:
+            names, ended[:] = list(ended), []
+        for n in names:
+            if on_finished is not None:
+                try:
+                    on_finished(n, finished[n])
+                except Exception as exc:  # a failing callback must not stop the running jobs
+                    log(f"{n}: the end-of-job step failed: {type(exc).__name__}: {exc}")
     with open(batch_log, "a") as blog:
         blog.write(f"\n$ {' '.join(cmd)}\n")
         blog.flush()
@@ -310,6 +323,7 @@ def run_batch(table: str, jobs: int, logs: str, batch_log: str, progress: Dict[s
                     with lock:
                         running.pop(m.group(2), None)
                         finished[m.group(2)] = int(m.group(4))
+                        ended.append(m.group(2))
                     log(f"{m.group(2)}: job ended ({'exit 0' if m.group(3) == 'done' else 'FAILED, exit ' + m.group(4)})")
 
         th = threading.Thread(target=reader, daemon=True)
@@ -317,6 +331,7 @@ def run_batch(table: str, jobs: int, logs: str, batch_log: str, progress: Dict[s
         next_tick = time.time() + every
         while proc.poll() is None:
             time.sleep(0.2)
+            report_ended()
             if time.time() >= next_tick:
                 next_tick += every
                 with lock:
@@ -325,6 +340,7 @@ def run_batch(table: str, jobs: int, logs: str, batch_log: str, progress: Dict[s
                     if n in progress:
                         log(progress[n].line())
         th.join(timeout=10)
+        report_ended()
     if proc.returncode != 0:
         raise RuntimeError(f"yade-batch itself failed (exit {proc.returncode}); see {batch_log}")
     return finished
@@ -378,7 +394,10 @@ def _rotate(path: str) -> None:
 
 # ------------------------------------------------------------------------------ run
 def run(table: str, jobs: int = 1, force: bool = False, state: Optional[str] = None,
-        every: float = 15.0) -> int:
+        every: float = 15.0, on_case_end: Optional[Callable[[Case, int], None]] = None) -> int:
+    """Run a campaign table: missing fills first, then the discharges (resumed before fresh),
+    skipping finished cases; ``on_case_end(case, exit_status)`` is called as each discharge job
+    ends (e.g. to store its result before the others finish). Returns the exit status."""
     t_start = time.time()
     try:
         cases = read_campaign(table)
@@ -446,7 +465,10 @@ def run(table: str, jobs: int = 1, force: bool = False, state: Optional[str] = N
         ct = os.path.join(state, "cases.table")
         write_batch_table(ct, rows)
         log(f"running {len(rows)} discharge(s) with yade-batch -j {jobs} (progress every {every:g} s)")
-        exits = run_batch(ct, jobs, logs, batch_log, progress, every)
+        by_name = {c.description: c for c, _, _ in rows}
+        exits = run_batch(ct, jobs, logs, batch_log, progress, every,
+                          on_finished=None if on_case_end is None else
+                          (lambda n, code: on_case_end(by_name[n], code) if n in by_name else None))
 
     # 3. status
     results = []

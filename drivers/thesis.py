@@ -251,8 +251,8 @@ def write_group_table(plans: List[Dict[str, object]], out: str, path: str) -> No
 def run(figures: Sequence[str], out_root: str, jobs: int = 2, records: Optional[str] = DOCS + "/cases",
         scale: str = "thesis", only_groups: Optional[Sequence[str]] = None,
         only_orifices: Optional[Sequence[float]] = None, carry_root: Optional[str] = None) -> int:
-    """Run the groups of ``figures`` (skipping cases with a stored record), record every finished
-    case; ``only_orifices`` (m) restricts every group to those of its orifices (each must belong
+    """Run the groups of ``figures`` (skipping cases with a stored record), record each case as
+    its job ends (not only when the whole campaign does); ``only_orifices`` (m) restricts every group to those of its orifices (each must belong
     to at least one of the groups); the state carried in ``carry_root`` (:mod:`drivers.carry`)
     for the cases to run is unpacked first (thesis scale only: the carried state is the campaign's).
     Returns 0 when every case has a record, 1 otherwise."""
@@ -294,21 +294,36 @@ def run(figures: Sequence[str], out_root: str, jobs: int = 2, records: Optional[
         est = sum(pl["cpu_seconds_estimate"] for pl in todo)
         print(f"[thesis] {name}: {len(todo)} case(s), ~{len(todo) and todo[0]['particles']:.0f} particles, "
               f"estimate {est / 3600:.2f} CPU-h", flush=True)
-        campaign.run(table, jobs=jobs, state=os.path.join(out, "campaign"))
-        for pl in todo:
-            run_dir = os.path.join(out, orifice_run_name(pl["orifice_diameter"]))
-            if not os.path.exists(os.path.join(run_dir, "summary.json")):
+        run_dirs = {os.path.realpath(os.path.join(out, orifice_run_name(pl["orifice_diameter"]))): pl for pl in todo}
+        recorded = set()
+
+        def record_now(case, _status, name=name, run_dirs=run_dirs, recorded=recorded):
+            # each case's record as its job ends: a driver stopped later (session end) loses none
+            pl = run_dirs.get(os.path.realpath(case.run_dir))
+            if pl is not None and _record_case(name, pl, out_root, records):
+                recorded.add(os.path.realpath(case.run_dir))
+        campaign.run(table, jobs=jobs, state=os.path.join(out, "campaign"), on_case_end=record_now)
+        for rd, pl in run_dirs.items():
+            if rd not in recorded and not _record_case(name, pl, out_root, records):
                 missing += 1
-                print(f"[thesis] {name} {orifice_run_name(pl['orifice_diameter'])}: no summary (see the campaign logs)",
-                      flush=True)
-                continue
-            rec = make_record(run_dir, pl)
-            if records:
-                save_record(records, rec)
-            print(f"[thesis] {name} {orifice_run_name(pl['orifice_diameter'])}: {rec['status']}"
-                  + (f", W = {rec['run']['mass_flow_rate'] * 1e3:.4g} +- {rec['run']['mass_flow_rate_ci95'] * 1e3:.2g} g/s"
-                     if rec.get("run") and rec["run"].get("mass_flow_rate") else ""), flush=True)
     return 1 if missing else 0
+
+
+def _record_case(name: str, pl: Dict[str, object], out_root: str, records: Optional[str]) -> bool:
+    """Store the record of one finished case of group ``name`` (False, and a message, when its run
+    left no summary)."""
+    run_dir = os.path.join(out_root, name, orifice_run_name(pl["orifice_diameter"]))
+    if not os.path.exists(os.path.join(run_dir, "summary.json")):
+        print(f"[thesis] {name} {orifice_run_name(pl['orifice_diameter'])}: no summary (see the campaign logs)",
+              flush=True)
+        return False
+    rec = make_record(run_dir, pl)
+    if records:
+        save_record(records, rec)
+    print(f"[thesis] {name} {orifice_run_name(pl['orifice_diameter'])}: {rec['status']}"
+          + (f", W = {rec['run']['mass_flow_rate'] * 1e3:.4g} +- {rec['run']['mass_flow_rate_ci95'] * 1e3:.2g} g/s"
+             if rec.get("run") and rec["run"].get("mass_flow_rate") else ""), flush=True)
+    return True
 
 
 def rerecord(figures: Sequence[str], out_root: str, records: str, scale: str = "thesis",

@@ -282,6 +282,12 @@ def test_tiny_group_runs_records_and_resumes(tmp_path):
         assert x["params_hash"] == TC.params_hash(TC.plan_case(TC.GROUPS["D5000_d600_fpp0.3"], x["orifice_diameter"],
                                                              "tiny")["params"])
     assert (docs / "README.md").exists() and (docs / "results.json").exists()
+    # each record is stored as its job ends, before the campaign's closing status (a driver
+    # stopped at a session's end keeps the cases that finished), and once
+    lines = r.stdout.splitlines()
+    rec_lines = [i for i, l in enumerate(lines) if re.match(r"\[thesis\] D5000_d600_fpp0\.3 orifice_\S+: ok", l)]
+    end_line = next(i for i, l in enumerate(lines) if re.search(r"\[campaign\] \d+ of \d+ case\(s\) ok", l))
+    assert len(rec_lines) == len(TC.TINY_ORIFICES) and max(rec_lines) < end_line, r.stdout[-3000:]
     # a second run finds every record and runs nothing
     r2 = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     assert r2.returncode == 0 and "every case has a stored record" in r2.stdout
