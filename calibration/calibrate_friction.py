@@ -17,7 +17,8 @@ Writes DIR/calibration.json, DIR/calibration.h5 (tables calibration_runs and
 calibration_estimates), DIR/angle_vs_friction.png and the material file (default
 DIR/material.json: the input material with the calibrated friction_pp) for
 ``tube_discharge.py --material``.
-Exit status: 0 an estimate with an interval, or 'plateau' (the target is never reached but
+Exit status: 0 an estimate with an interval, or 'plateau' / a budget stop with an unbounded
+interval (the target is never reached but
 lies within noise of the largest seed-mean angle: friction_pp is not identifiable from it and
 the starting value is kept, flagged 'identified': false); 2 bad input (nothing written); 3 the
 target lies clearly outside the reachable range or no heap settled (material file still
@@ -149,7 +150,7 @@ def plot(path: str, res: dict, target: float, title: str) -> None:
     for e in bad:
         ax.axvline(e["x"], color="0.8", lw=0.8)
     ax.axhline(target, color="k", lw=0.8, ls=":", label=f"target {target:g} deg")
-    if res["status"] == "plateau":
+    if res.get("kept_start"):
         ax.axvline(res["root"], color="0.4", lw=1, ls="--", label="starting value kept (not identified)")
     elif math.isfinite(res["root"]):
         ax.axvline(res["root"], color="C3", lw=1, label="estimate")
@@ -166,12 +167,33 @@ def plot(path: str, res: dict, target: float, title: str) -> None:
     plt.close(fig)
 
 
+def identification(res: dict):
+    """(identified, why not) of a root search's result: identified only for a converged or budget
+    stop with a finite root and a bounded 95 % interval; a plateau, or a budget stop whose Fieller
+    interval is unbounded (the angle levels off near the target), says why not (the caller keeps
+    the starting value); not_bracketed is not identified either (the bound is used, no reason text)."""
+    if res["status"] == "plateau":
+        last = res["rounds"][-1] if res.get("rounds") else {}
+        return False, ("not identifiable: the angle levels off within noise of the target "
+                       f"(largest seed mean {last.get('max_mean', float('nan')):.2f} deg at friction_pp "
+                       f"= {last.get('x_at_max_mean', float('nan')):.3f}); the starting value is kept")
+    if res["status"] in ("converged", "budget") and math.isfinite(res["root"]):
+        if math.isfinite(res.get("ci95", float("inf"))):
+            return True, None
+        last = res["rounds"][-1] if res.get("rounds") else {}
+        return False, (f"not identifiable: the search's budget ran out with an unbounded 95 % interval about its "
+                       f"root {res['root']:.3f} (largest seed mean {last.get('max_mean', float('nan')):.2f} deg); "
+                       "the starting value is kept")
+    return False, None
+
+
 def write_outputs(a, out, base, res, cost, wall, log) -> int:
     ok_status = (res["status"] in ("converged", "budget") and math.isfinite(res["root"])) or res["status"] == "plateau"
-    identified = res["status"] in ("converged", "budget") and math.isfinite(res["root"])
-    if res["status"] == "plateau":
+    identified, not_identified_why = identification(res)
+    if not_identified_why:
         # not identifiable: the starting (input material / preset) value is kept, flagged
-        res = dict(res, root=base["friction_pp"], ci95=float("inf"), lo=float("nan"), hi=float("nan"))
+        res = dict(res, root_estimate=res["root"], root=base["friction_pp"], ci95=float("inf"), lo=float("nan"),
+                   hi=float("nan"), kept_start=True)
     mu = round(res["root"], 3) if math.isfinite(res["root"]) else None
     # JSON has no infinity: an unbounded interval (side) is None
     fin = lambda v: v if (v is not None and math.isfinite(v)) else None  # noqa: E731
@@ -211,8 +233,8 @@ def write_outputs(a, out, base, res, cost, wall, log) -> int:
                          result_json=json.dumps({k: v for k, v in summary.items() if k != "search"})))
     plot(os.path.join(out, "angle_vs_friction.png"), res, a.target_angle,
          f"angle of repose vs friction_pp ({a.preset} heaps, {a.seeds} seeds per point, {len(res['evaluations'])} heaps)\n"
-         + ("the target is never reached but lies within noise of the largest mean: friction_pp not identified "
-            "(plateau)" if res["status"] == "plateau" else
+         + ("the angle levels off near the target: friction_pp not identified "
+            f"({res['status']}), the starting value kept" if res.get("kept_start") else
             f"friction_pp = {mu:.3f}, 95 % interval {_txt(lo)} - {_txt(hi)} ({res['status']})" if mu is not None
             else res["status"]))
     # the material file: the input material with friction_pp replaced (the bound if not bracketed)
@@ -221,10 +243,7 @@ def write_outputs(a, out, base, res, cost, wall, log) -> int:
         mat_p["friction_pp"] = mu
     calib = dict(friction_pp=dict(value=mat_p["friction_pp"], ci95=ci, interval=[lo, hi],
                                   status=res["status"], identified=identified, target_angle_deg=a.target_angle,
-                                  how=("not identifiable: the angle levels off within noise of the target "
-                                       f"(largest seed mean {last.get('max_mean', float('nan')):.2f} deg at friction_pp "
-                                       f"= {last.get('x_at_max_mean', float('nan')):.3f}); the starting value is kept"
-                                       if res["status"] == "plateau" else "root of the local fit"),
+                                  how=not_identified_why or "root of the local fit",
                                   method="angle of repose, calibration/calibrate_friction.py",
                                   n_heaps=len(res["evaluations"]), record=os.path.abspath(out)))
     prev = C.read_json(a.material) if a.material else None
@@ -237,7 +256,7 @@ def write_outputs(a, out, base, res, cost, wall, log) -> int:
     C.material_file(path, mat_p, HP.MATERIAL_NAMES, calib, valid_for)
     log(f"[calibrate] {res['status']}: friction_pp = "
         + (f"{mu:.3f} (95 % interval {_txt(lo)} - {_txt(hi)}, half-width {_txt(ci)})" if mu is not None else "-")
-        + (" NOT IDENTIFIED (the starting value; the angle levels off at the target)" if res["status"] == "plateau"
+        + (" NOT IDENTIFIED (the starting value; the angle levels off at the target)" if res.get("kept_start")
            else "") + f" from {summary['n_settled']} settled heaps; material file {path}")
     return cli.EXIT_OK if ok_status else cli.EXIT_UNSTABLE
 

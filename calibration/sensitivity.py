@@ -13,7 +13,8 @@ Each friction pair is one fill + one discharge per orifice of the discharge scen
 is fitted with k held (calibration/beverloo_fit.py: fit_C_k_held) and, with 3 or more orifices,
 with C and k both free (postproc.beverloo.fit_beverloo), both weighing the points as the thesis
 map does (runs' intervals plus their scatter about eq. 1); the fall C(last) / C(first) of each
-sweep carries its 95 % interval (tubeflow.stats.relative_difference);
+sweep is paired at the orifices both frictions ran (W ratios: eq. 1's misfit cancels) with its
+95 % interval (tubeflow.stats.paired_log_ratio, a fill term from --fill-sd-rel);
 rho_b = phi rho_p with phi = --phi (0.6, as for the thesis' targets).
 
 Writes DIR/sensitivity.json, DIR/sensitivity.h5 (tables sensitivity_runs, sensitivity_fits),
@@ -37,7 +38,8 @@ import numpy as np  # noqa: E402
 from calibration import common as C  # noqa: E402
 from calibration.beverloo_fit import fit_beverloo, fit_C_k_held  # noqa: E402
 from calibration.search import weighted_line, t975  # noqa: E402
-from tubeflow.stats import relative_difference, sigma_from_ci95  # noqa: E402
+from tubeflow.flowrate import CI_DOF  # noqa: E402
+from tubeflow.stats import paired_log_ratio, sigma_from_ci95  # noqa: E402
 from tubeflow import cli, params as P  # noqa: E402
 from tubeflow.runfiles import orifice_run_name  # noqa: E402
 
@@ -60,6 +62,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--orifices", default=None, help="orifice diameters (m); default: the preset's")
     ap.add_argument("--k", type=float, default=1.5, help="k held in the C fit")
     ap.add_argument("--phi", type=float, default=0.6, help="packing fraction for rho_b = phi rho_p")
+    ap.add_argument("--fill-sd-rel", type=float, default=0.025,
+                    help="relative sd of one run's flow rate between fills, for the falls' fill term (default: "
+                         "2.5 %%, pooled over 12 fills at the thesis scale, docs/thesis stiffness groups; 0: none)")
+    ap.add_argument("--fill-dof", type=int, default=10, help="dof of --fill-sd-rel (default 10)")
     ap.add_argument("--yade", default=None)
     return ap
 
@@ -80,6 +86,10 @@ def validate(a) -> dict:
         P.coerce("friction_pp", v)
     if not 0 < a.phi < 1:
         raise P.ParameterError(f"option --phi: {a.phi!r} is outside (0, 1)")
+    if not (math.isfinite(a.fill_sd_rel) and 0 <= a.fill_sd_rel < 1):
+        raise P.ParameterError(f"option --fill-sd-rel: {a.fill_sd_rel!r} is outside [0, 1)")
+    if a.fill_dof < 1 and a.fill_sd_rel > 0:
+        raise P.ParameterError(f"option --fill-dof: {a.fill_dof!r} must be >= 1 with --fill-sd-rel > 0")
     if a.k < 0 or min(orifices) <= a.k * base["particle_diameter"]:
         raise P.ParameterError(f"option --k: {a.k!r} must be >= 0 with every orifice wider than k d "
                                f"(allowed range [0, {min(orifices) / base['particle_diameter']:.3g}))")
@@ -117,18 +127,38 @@ def fit_point(runs: dict, orifices, base, a) -> dict:
     return out
 
 
-def fall(C_first: float, h_first: float, C_last: float, h_last: float, thesis_ratio: float) -> dict:
-    """C_last / C_first of one sweep with its 95 % half-width (:func:`tubeflow.stats.relative_difference`,
-    independent fits), whether a friction effect (ratio 1) is excluded, and whether the thesis' ratio
-    lies inside the interval (NaN fields when a C is missing)."""
-    nan = dict(ratio=float("nan"), ratio_ci95=float("nan"), effect_distinguishable=False,
-               thesis_ratio=thesis_ratio, thesis_inside=False)
-    if not all(math.isfinite(x) for x in (C_first, h_first, C_last, h_last)) or C_first <= 0:
-        return nan
-    rd = relative_difference(C_last, h_last, C_first, h_first)
-    ratio = 1.0 + rd["difference"]
-    return dict(ratio=ratio, ratio_ci95=rd["ci95"], effect_distinguishable=rd["distinguishable"],
-                thesis_ratio=thesis_ratio, thesis_inside=bool(abs(ratio - thesis_ratio) <= rd["ci95"]))
+def fall(runs_first: dict, runs_last: dict, orifices, thesis_ratio: float, fill_sd_rel: float = 0.0,
+         fill_dof: int = 0) -> dict:
+    """C(last) / C(first) of one sweep, paired at each orifice both frictions ran: with k and
+    rho_b the same, eq. 1 gives C_last / C_first = W_last / W_first at every orifice, so the
+    orifices' departures from eq. 1 (which make the k-held C of one friction wide) cancel.
+    Per orifice y_i = log(W_last / W_first), s_i² the two runs' relative variances (half-width
+    over t_{0.975, dof}); pooled by :func:`tubeflow.stats.paired_log_ratio` (Knapp-Hartung over the
+    orifices, plus the fill term t_{0.975, fill_dof} sqrt(2) fill_sd_rel: each friction is one
+    fill). Returns ratio, ratio_ci95, ratio_ci95_fills, n_orifices, effect_distinguishable
+    (1 outside the interval), thesis_ratio, thesis_inside; NaN / False with no common orifice."""
+    ys, ses, dofs = [], [], []
+    for do in orifices:
+        pair = [runs.get(do) or {} for runs in (runs_last, runs_first)]
+        if not all(r.get("status") == "ok" and C.finite_or_nan(r.get("mass_flow_rate")) > 0 and
+                   C.finite_or_nan(r.get("mass_flow_rate_ci95")) > 0 for r in pair):
+            continue
+        rel, dof_terms = [], []
+        for r in pair:
+            k = C.finite_or_nan(r.get("mass_flow_rate_dof"))
+            k = k if k >= 1 else CI_DOF
+            rel.append(r["mass_flow_rate_ci95"] / t975(k) / r["mass_flow_rate"])
+            dof_terms.append(rel[-1] ** 4 / k)
+        ys.append(math.log(pair[0]["mass_flow_rate"] / pair[1]["mass_flow_rate"]))
+        ses.append(math.hypot(*rel))
+        dofs.append(ses[-1] ** 4 / sum(dof_terms))          # Welch-Satterthwaite
+    if not ys:
+        return dict(ratio=float("nan"), ratio_ci95=float("nan"), ratio_ci95_fills=float("nan"), n_orifices=0,
+                    effect_distinguishable=False, thesis_ratio=thesis_ratio, thesis_inside=False)
+    r = paired_log_ratio(ys, ses, dofs, fill_sd_rel, fill_dof)
+    return dict(ratio=r["value"], ratio_ci95=r["ci95"], ratio_ci95_fills=r["ci95_fills"], n_orifices=r["n"],
+                effect_distinguishable=bool(abs(r["value"] - 1.0) > r["ci95"]), thesis_ratio=thesis_ratio,
+                thesis_inside=bool(abs(r["value"] - thesis_ratio) <= r["ci95"]))
 
 
 def trend(xs, Cs, cis) -> dict:
@@ -205,8 +235,9 @@ def main(argv=None) -> int:
                                        "k_fitted", "n_orifices")} for q in pts],
             C_first=first["C_k_held"], C_last=last["C_k_held"], x_first=first[sweep], x_last=last[sweep],
             ratio_last_first=last["C_k_held"] / first["C_k_held"] if first["C_k_held"] else float("nan"),
-            fall=fall(first["C_k_held"], first["C_k_held_ci95"], last["C_k_held"], last["C_k_held_ci95"],
-                      th["C"][1] / th["C"][0]),
+            fall=fall(done[(first["friction_pp"], first["friction_pw"])]["runs"],
+                      done[(last["friction_pp"], last["friction_pw"])]["runs"], v["orifices"],
+                      th["C"][1] / th["C"][0], a.fill_sd_rel, a.fill_dof),
             slope=tr["slope"], slope_ci95=tr["slope_ci95"],
             thesis=dict(th, ratio_last_first=th["C"][1] / th["C"][0],
                         slope=(th["C"][1] - th["C"][0]) / (th["x"][1] - th["x"][0])))
@@ -224,7 +255,7 @@ def main(argv=None) -> int:
     for sweep, r in result.items():
         th, fl = r["thesis"], r["fall"]
         md.append(f"| {sweep} {r['x_first']:g} -> {r['x_last']:g} | {r['C_first']:.3f} -> {r['C_last']:.3f} | "
-                  f"{fl['ratio']:.3f} +- {fl['ratio_ci95']:.3f} | "
+                  f"{fl['ratio']:.3f} +- {fl['ratio_ci95']:.3f} ({fl['n_orifices']} orifices) | "
                   f"{'excluded 0' if fl['effect_distinguishable'] else 'not distinguishable from none'} | "
                   f"{r['slope']:+.3f} +- {r['slope_ci95']:.3f} | {th['C'][0]} -> {th['C'][1]} "
                   f"({th['ratio_last_first']:.2f}) | {'yes' if fl['thesis_inside'] else 'no'} | {th['slope']:+.3f} |")

@@ -40,7 +40,7 @@ from tubeflow.flowrate import CI_DOF
 from tubeflow.hertz_theory import effective_modulus
 from tubeflow.params import GRAVITY
 from tubeflow.runfiles import write_json
-from tubeflow.stats import mean_ci95, one_way_pool, t975
+from tubeflow.stats import mean_ci95, one_way_pool, paired_log_ratio, t975
 
 VERDICTS = ("reproduced", "not reproduced", "not resolved", "not run", "not comparable")
 
@@ -289,8 +289,8 @@ def paired_c_ratio(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[st
     (W_a / phi_a) / (W_b / phi_b) exactly (rho_b = phi rho_p, same rho_p and (D_o - k d)): the
     orifice-to-orifice departures from eq. 1 cancel, so the ratio does not inherit the scatter of
     C between orifices. Per orifice i: y_i = log r_i with s_i² the sum of the four runs' relative
-    variances (each half-width over its t quantile). Combined (random-effects, modified
-    Knapp-Hartung): y = sum w_i y_i / sum w_i, w_i = 1 / s_i², half-width
+    variances (each half-width over its t quantile). Combined by
+    :func:`tubeflow.stats.paired_log_ratio` (random-effects, modified Knapp-Hartung): y = sum w_i y_i / sum w_i, w_i = 1 / s_i², half-width
     t_{0.975, n-1} sqrt(max(1, Q / (n - 1)) / sum w_i), Q = sum w_i (y_i - y)²; it holds when
     the friction effect itself differs between orifices (coverage: tests/test_thesis.py, planted
     equal and orifice-dependent ratios). Returns exp(y) and the delta-method half-width
@@ -338,17 +338,8 @@ def paired_c_ratio(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[st
     n = len(ys)
     if n < max(1, min_orifices):
         return dict(available=False, reason=f"{n} orifice(s) run by both groups; the paired ratio needs {min_orifices}")
-    y, se = np.asarray(ys), np.asarray(ses)
-    w = 1.0 / se ** 2
-    mean = float(np.sum(w * y) / np.sum(w))
-    q = float(np.sum(w * (y - mean) ** 2))
-    half_kh = (t975(n - 1) * math.sqrt(max(1.0, q / (n - 1)) / float(np.sum(w))) if n >= 2
-               else t975(ws_dofs[0]) * float(se[0]))
-    half_fill = t975(fill_dof) * math.sqrt(2.0) * fill_sd_rel if fill_sd_rel and fill_dof >= 1 else 0.0
-    half_y = math.hypot(half_kh, half_fill)
-    value = math.exp(mean)
-    return dict(available=True, value=value, ci95=value * half_y, n=n, heterogeneity_q=q,
-                ci95_orifices=value * half_kh, ci95_fills=value * half_fill, per_orifice=per, files=files)
+    pooled = paired_log_ratio(ys, ses, ws_dofs, fill_sd_rel, fill_dof)
+    return dict(available=True, **pooled, per_orifice=per, files=files)
 
 
 # ------------------------------------------------------------------------------ verdicts

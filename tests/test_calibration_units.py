@@ -315,15 +315,51 @@ def test_C_with_k_held_is_the_thesis_maps_fit_and_widens_with_planted_scatter():
         fit_C_k_held([0.001, 0.0012], [1e-4, 1e-4], [1e-6, 1e-6], D, rho_b)
 
 
-def test_sensitivity_fall_interval_decides_the_friction_effect():
+def _sens_runs(W, rel_ci=0.03, dof=9):
+    return {do: dict(status="ok", mass_flow_rate=w, mass_flow_rate_ci95=rel_ci * w, mass_flow_rate_dof=dof)
+            for do, w in W.items()}
+
+
+def test_sensitivity_fall_is_paired_so_eq1_misfit_cancels_and_the_interval_decides():
     from calibration.sensitivity import fall
-    clear = fall(1.0, 0.05, 0.6, 0.04, 0.60)
-    assert clear["ratio"] == pytest.approx(0.6) and clear["effect_distinguishable"] and clear["thesis_inside"]
-    assert clear["ratio_ci95"] == pytest.approx(1.96 * 0.6 * math.hypot(0.05 / 1.96, 0.04 / 1.96 / 0.6))
-    flat = fall(0.58, 0.05, 0.57, 0.05, 0.60)
+    misfit = {0.004: 0.75, 0.005: 1.0, 0.006: 1.3}          # the orifices depart from eq. 1 alike
+    first = _sens_runs({o: 1e-3 * m for o, m in misfit.items()})
+    last = _sens_runs({o: 0.6e-3 * m for o, m in misfit.items()})
+    f = fall(first, last, sorted(misfit), 0.60)
+    assert f["ratio"] == pytest.approx(0.6) and f["n_orifices"] == 3
+    assert f["effect_distinguishable"] and f["thesis_inside"] and f["ratio_ci95"] < 0.1
+    # the fill term widens it: t_{0.975, 10} sqrt(2) 2.5 % of the ratio in quadrature
+    g = fall(first, last, sorted(misfit), 0.60, fill_sd_rel=0.025, fill_dof=10)
+    assert g["ratio_ci95_fills"] == pytest.approx(0.6 * 2.2281389 * math.sqrt(2) * 0.025, rel=1e-6)
+    assert g["ratio_ci95"] == pytest.approx(math.hypot(f["ratio_ci95"], g["ratio_ci95_fills"]))
+    flat = fall(first, _sens_runs({o: 0.99e-3 * m for o, m in misfit.items()}), sorted(misfit), 0.60)
     assert not flat["effect_distinguishable"] and not flat["thesis_inside"]
-    missing = fall(0.58, float("nan"), 0.57, 0.05, 0.60)
-    assert math.isnan(missing["ratio"]) and not missing["effect_distinguishable"]
+    # an orifice that clogged for one friction is left out; none in common -> NaN
+    last_clogged = {**last, 0.004: dict(status="clogged", mass_flow_rate=None)}
+    assert fall(first, last_clogged, sorted(misfit), 0.6)["n_orifices"] == 2
+    none = fall(first, {o: dict(status="clogged") for o in misfit}, sorted(misfit), 0.6)
+    assert math.isnan(none["ratio"]) and not none["effect_distinguishable"] and none["n_orifices"] == 0
+
+
+def test_sensitivity_fall_covers_a_planted_ratio_only_with_the_fill_term():
+    """Runs with 1 % intervals (9 dof) at 4 orifices, each friction one fill with an offset of 3 %
+    sd, planted ratio 0.8 (400 sweeps): with the fill term the paired interval covers >= 0.93; the
+    orifices' spread alone cannot see a fill offset and covers far less (measured 0.975 / 0.20)."""
+    from calibration.sensitivity import fall
+    orifices = [0.004, 0.005, 0.006, 0.007]
+    cover = {}
+    for fill_sd in (0.03, 0.0):
+        rng = np.random.RandomState(7)
+        hits = 0
+        for _ in range(400):
+            runs = []
+            for fill, r in zip(rng.normal(0, 0.03, 2), (1.0, 0.8)):
+                runs.append(_sens_runs({o: 1e-3 * r * (1 + fill) * (1 + rng.normal(0, 0.01 / 2.262)) for o in orifices},
+                                       rel_ci=0.01))
+            f = fall(runs[0], runs[1], orifices, 0.8, fill_sd_rel=fill_sd, fill_dof=10)
+            hits += abs(f["ratio"] - 0.8) <= f["ratio_ci95"]
+        cover[fill_sd] = hits / 400
+    assert cover[0.03] >= 0.93 and cover[0.0] < 0.5, cover
 
 
 # ----------------------------------------------------------------------------- driver bad input
@@ -420,3 +456,24 @@ def test_a_target_on_the_plateau_is_reported_as_not_identifiable():
     assert res["status"] == "plateau", [round(m, 2) for m in res["rounds"][-1]["means"]]
     far = local_root_search(f, 35.0, (0.05, 2.0), [0.25, 0.5, 1.0], max_evaluations=12, log=lambda s: None)
     assert far["status"] == "not_bracketed"
+
+
+def test_a_budget_stop_with_an_unbounded_interval_is_not_identified():
+    """The same plateau with a budget that runs out before the bound is tried (the 2026-12-21
+    calibration: 10 heaps, friction_pp 'budget' at 1.0 with an unbounded interval, marked identified):
+    the material file must not call such a root identified; a bounded root is."""
+    from calibration.calibrate_friction import identification
+
+    def f(x, seed):
+        return Evaluation(x, seed, 25.8 - 4.0 * math.exp(-x / 0.2) + deterministic_noise(x, seed + 40, 2.0), True)
+    res = local_root_search(f, 27.0, (0.05, 2.0), [0.25, 0.5, 1.0], max_evaluations=6, log=lambda s: None)
+    ok, why = identification(res)
+    if res["status"] == "budget":
+        assert not math.isfinite(res["ci95"]) and not ok and "unbounded" in why
+    else:
+        assert res["status"] == "plateau" and not ok and "levels off" in why
+    assert identification(dict(status="budget", root=0.5, ci95=float("inf"), rounds=[{}]))[0] is False
+    assert identification(dict(status="budget", root=0.5, ci95=0.1, rounds=[{}])) == (True, None)
+    assert identification(dict(status="converged", root=0.5, ci95=0.05, rounds=[{}])) == (True, None)
+    assert identification(dict(status="not_bracketed", root=2.0, ci95=float("inf"), rounds=[{}])) == (False, None)
+    assert "levels off" in identification(dict(status="plateau", root=float("nan"), rounds=[{}]))[1]

@@ -301,6 +301,8 @@ TABLES = {
             "k_fitted_ci95": ("float64", "1", ""),
             "n_orifices": ("int32", "1", "orifices with a flow rate"),
             "bulk_density": ("float64", "kg/m^3", "rho_b = phi rho_p used in eq. 1"),
+            "extra_scatter_rel": ("float64", "1", "the points' scatter about eq. 1 beyond their intervals, "
+                                  "relative to W, in the k-held fit's weights (0: none)"),
         },
     },
 }

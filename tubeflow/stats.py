@@ -370,6 +370,41 @@ def pooled_replicates(values: Sequence[float], ci95: Sequence[float], dofs: Opti
                 p_consistent=float(chi2.sf(q, n - 1)), n=int(n), se_run=float(math.sqrt(mse)))
 
 
+def paired_log_ratio(log_ratios: Sequence[float], log_ses: Sequence[float],
+                     single_dofs: Optional[Sequence[float]] = None, fill_sd_rel: Optional[float] = None,
+                     fill_dof: int = 0) -> Dict[str, float]:
+    """One ratio from paired per-orifice log ratios y_i = log(a_i / b_i), each with its standard
+    error s_i (random-effects, modified Knapp-Hartung):
+
+        y = sum w_i y_i / sum w_i,  w_i = 1 / s_i²,  Q = sum w_i (y_i - y)²,
+        h_KH = t_{0.975, n-1} sqrt(max(1, Q / (n - 1)) / sum w_i)       (n >= 2)
+        h_KH = t_{0.975, nu_1} s_1                                        (n = 1, nu_1 = ``single_dofs[0]``)
+
+    It holds when the effect itself differs between orifices. Each group being one fill, a fill's
+    offset shifts all of a group's orifices alike, which Q cannot see: with ``fill_sd_rel``
+    (relative sd of one run between fills, ``fill_dof`` dof) the half-width of y is
+    sqrt(h_KH² + (t_{0.975, fill_dof} sqrt(2) fill_sd_rel)²). Returns value = exp(y), ci95 =
+    value x half-width (delta method), ci95_orifices, ci95_fills, heterogeneity_q, n
+    (coverage: tests/test_thesis.py, planted equal and orifice-dependent ratios)."""
+    y = np.asarray(log_ratios, dtype=float)
+    se = np.asarray(log_ses, dtype=float)
+    n = int(y.size)
+    if n < 1 or se.size != n or not (np.all(np.isfinite(y)) and np.all(np.isfinite(se)) and np.all(se > 0)):
+        raise ValueError(f"paired_log_ratio: need >= 1 finite log ratio with a standard error > 0 each "
+                         f"(got {y.tolist()} / {se.tolist()})")
+    w = 1.0 / se ** 2
+    mean = float(np.sum(w * y) / np.sum(w))
+    q = float(np.sum(w * (y - mean) ** 2))
+    if n >= 2:
+        half_kh = t975(n - 1) * math.sqrt(max(1.0, q / (n - 1)) / float(np.sum(w)))
+    else:
+        half_kh = t975(single_dofs[0] if single_dofs is not None else None) * float(se[0])
+    half_fill = t975(fill_dof) * math.sqrt(2.0) * fill_sd_rel if fill_sd_rel and fill_dof >= 1 else 0.0
+    value = math.exp(mean)
+    return dict(value=value, ci95=value * math.hypot(half_kh, half_fill), ci95_orifices=value * half_kh,
+                ci95_fills=value * half_fill, heterogeneity_q=q, n=n)
+
+
 def relative_difference(value: float, ci95: float, reference: float, reference_ci95: float,
                         extra_sd: float = 0.0) -> Dict[str, float]:
     """Relative difference r = value / reference - 1 of two independent estimates with their 95 %
