@@ -150,7 +150,7 @@ def test_thesis_run_unpacks_the_carried_state_of_its_cases_first(tmp_path, monke
     carry.pack(str(tmp_path / "old"), str(tmp_path / "carry"), records=None)
     seen = {}
 
-    def fake_campaign_run(table, jobs, state):
+    def fake_campaign_run(table, jobs, state, on_case_end=None):
         gdir = os.path.dirname(table)
         seen["fill"] = os.path.isfile(os.path.join(gdir, "fill", "filled.yade.gz"))
         seen["cases"] = sorted(c for c in os.listdir(gdir) if c.startswith("orifice_"))
