@@ -3,7 +3,7 @@
     /usr/bin/python3 calibration/sensitivity.py --out DIR [--preset tiny] [--material FILE]
         [--set key=value ...] [--pw 0.1,0.3,0.5,0.7,0.9] [--pp-fixed 0.8]
         [--pp 0.3,0.425,0.55,0.675,0.8] [--pw-fixed 0.5] [--orifices 0.004,0.005,0.006]
-        [--k 1.5] [--phi 0.6] [--yade yade]
+        [--k 1.5] [--phi 0.6] [--fill-sd-rel 0.025] [--fill-dof 10] [--yade yade]
 
 Sweep 1 varies particle-wall friction at fixed particle-particle friction (thesis: p-w 0.1 ->
 0.9 at p-p 0.8, C 1.15 -> 0.69), sweep 2 particle-particle friction at fixed particle-wall

@@ -380,6 +380,8 @@ def test_drivers_reject_bad_input_with_exit_2_and_write_nothing(tmp_path):
         (["calibration/tune_wall_friction.py", "--targets", "calibration/targets_data/quick_beverloo.csv",
           "--bounds", "0.5,0.1"], "bounds"),
         (["calibration/sensitivity.py", "--pw", "0.1,-0.2"], "friction_pw"),
+        (["calibration/sensitivity.py", "--fill-sd-rel", "-0.1"], "fill-sd-rel"),
+        (["calibration/sensitivity.py", "--fill-dof", "0"], "fill-dof"),
     ]
     for i, (args, needle) in enumerate(cases):
         out = tmp_path / f"out{i}"
@@ -468,10 +470,8 @@ def test_a_budget_stop_with_an_unbounded_interval_is_not_identified():
         return Evaluation(x, seed, 25.8 - 4.0 * math.exp(-x / 0.2) + deterministic_noise(x, seed + 40, 2.0), True)
     res = local_root_search(f, 27.0, (0.05, 2.0), [0.25, 0.5, 1.0], max_evaluations=6, log=lambda s: None)
     ok, why = identification(res)
-    if res["status"] == "budget":
-        assert not math.isfinite(res["ci95"]) and not ok and "unbounded" in why
-    else:
-        assert res["status"] == "plateau" and not ok and "levels off" in why
+    assert res["status"] == "budget" and not math.isfinite(res["ci95"])   # deterministic: the case at issue
+    assert not ok and "unbounded" in why
     assert identification(dict(status="budget", root=0.5, ci95=float("inf"), rounds=[{}]))[0] is False
     assert identification(dict(status="budget", root=0.5, ci95=0.1, rounds=[{}])) == (True, None)
     assert identification(dict(status="converged", root=0.5, ci95=0.05, rounds=[{}])) == (True, None)
