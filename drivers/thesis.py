@@ -252,8 +252,8 @@ def run(figures: Sequence[str], out_root: str, jobs: int = 2, records: Optional[
         scale: str = "thesis", only_groups: Optional[Sequence[str]] = None,
         only_orifices: Optional[Sequence[float]] = None, carry_root: Optional[str] = None) -> int:
     """Run the groups of ``figures`` (skipping cases with a stored record), record each case as
-    its job ends (not only when the whole campaign does); ``only_orifices`` (m) restricts every group to those of its orifices (each must belong
-    to at least one of the groups); the state carried in ``carry_root`` (:mod:`drivers.carry`)
+    its job ends (not only when the whole campaign does); ``only_orifices`` (m) restricts every
+    group to those of its orifices (each must belong to at least one of the groups); the state carried in ``carry_root`` (:mod:`drivers.carry`)
     for the cases to run is unpacked first (thesis scale only: the carried state is the campaign's).
     Returns 0 when every case has a record, 1 otherwise."""
     names = figure_groups(figures)
@@ -297,11 +297,12 @@ def run(figures: Sequence[str], out_root: str, jobs: int = 2, records: Optional[
         run_dirs = {os.path.realpath(os.path.join(out, orifice_run_name(pl["orifice_diameter"]))): pl for pl in todo}
         recorded = set()
 
-        def record_now(case, _status, name=name, run_dirs=run_dirs, recorded=recorded):
-            # each case's record as its job ends: a driver stopped later (session end) loses none
-            pl = run_dirs.get(os.path.realpath(case.run_dir))
-            if pl is not None and _record_case(name, pl, out_root, records):
-                recorded.add(os.path.realpath(case.run_dir))
+        def record_now(case, _status):
+            # each case's record as its job ends (called within campaign.run, in this iteration):
+            # a driver stopped later (session end) loses none
+            rd = os.path.realpath(case.run_dir)
+            if rd in run_dirs and _record_case(name, run_dirs[rd], out_root, records):
+                recorded.add(rd)
         campaign.run(table, jobs=jobs, state=os.path.join(out, "campaign"), on_case_end=record_now)
         for rd, pl in run_dirs.items():
             if rd not in recorded and not _record_case(name, pl, out_root, records):
