@@ -39,7 +39,7 @@ from calibration import common as C  # noqa: E402
 from calibration.beverloo_fit import fit_beverloo, fit_C_k_held  # noqa: E402
 from calibration.search import weighted_line, t975  # noqa: E402
 from tubeflow.flowrate import CI_DOF  # noqa: E402
-from tubeflow.stats import paired_log_ratio, sigma_from_ci95  # noqa: E402
+from tubeflow.stats import log_ratio_term, paired_log_ratio, sigma_from_ci95  # noqa: E402
 from tubeflow import cli, params as P  # noqa: E402
 from tubeflow.runfiles import orifice_run_name  # noqa: E402
 
@@ -140,18 +140,14 @@ def fall(runs_first: dict, runs_last: dict, orifices, thesis_ratio: float, fill_
     ys, ses, dofs = [], [], []
     for do in orifices:
         pair = [runs.get(do) or {} for runs in (runs_last, runs_first)]
-        if not all(r.get("status") == "ok" and C.finite_or_nan(r.get("mass_flow_rate")) > 0 and
-                   C.finite_or_nan(r.get("mass_flow_rate_ci95")) > 0 for r in pair):
+        if not all(r.get("status") == "ok" for r in pair):
             continue
-        rel, dof_terms = [], []
-        for r in pair:
-            k = C.finite_or_nan(r.get("mass_flow_rate_dof"))
-            k = k if k >= 1 else CI_DOF
-            rel.append(r["mass_flow_rate_ci95"] / t975(k) / r["mass_flow_rate"])
-            dof_terms.append(rel[-1] ** 4 / k)
-        ys.append(math.log(pair[0]["mass_flow_rate"] / pair[1]["mass_flow_rate"]))
-        ses.append(math.hypot(*rel))
-        dofs.append(ses[-1] ** 4 / sum(dof_terms))          # Welch-Satterthwaite
+        term = log_ratio_term(*[(C.finite_or_nan(r.get("mass_flow_rate")), C.finite_or_nan(r.get("mass_flow_rate_ci95")),
+                                 r.get("mass_flow_rate_dof")) for r in pair], missing_dof=CI_DOF)
+        if term is not None:
+            ys.append(term["y"])
+            ses.append(term["se"])
+            dofs.append(term["dof"])
     if not ys:
         return dict(ratio=float("nan"), ratio_ci95=float("nan"), ratio_ci95_fills=float("nan"), n_orifices=0,
                     effect_distinguishable=False, thesis_ratio=thesis_ratio, thesis_inside=False)

@@ -40,7 +40,7 @@ from tubeflow.flowrate import CI_DOF
 from tubeflow.hertz_theory import effective_modulus
 from tubeflow.params import GRAVITY
 from tubeflow.runfiles import write_json
-from tubeflow.stats import mean_ci95, one_way_pool, paired_log_ratio, t975
+from tubeflow.stats import log_ratio_term, mean_ci95, one_way_pool, paired_log_ratio, t975
 
 VERDICTS = ("reproduced", "not reproduced", "not resolved", "not run", "not comparable")
 
@@ -267,6 +267,12 @@ def _log_se(value: float, ci95: Optional[float], dof) -> Optional[float]:
     return ci95 / q / value
 
 
+def _flow_per_phi(run: Dict[str, object], phi: float):
+    """(W / phi, its 95 % half-width, dof) of one run: the flow rate per bulk density (eq. 1)."""
+    ci = _num(run.get("mass_flow_rate_ci95"))
+    return run["mass_flow_rate"] / phi, (ci / phi if ci is not None else None), run.get("mass_flow_rate_dof")
+
+
 def fill_scatter(recs: Dict[str, List[Dict[str, object]]]) -> Dict[str, object]:
     """The fill-to-fill scatter of one run's flow rate at this scale: the pooled seed variance of
     log W over the stiffness groups (same case, one fill per seed, per Young's modulus;
@@ -288,8 +294,9 @@ def paired_c_ratio(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[st
     With k the same for both groups, eq. 1 at one orifice gives C_a / C_b =
     (W_a / phi_a) / (W_b / phi_b) exactly (rho_b = phi rho_p, same rho_p and (D_o - k d)): the
     orifice-to-orifice departures from eq. 1 cancel, so the ratio does not inherit the scatter of
-    C between orifices. Per orifice i: y_i = log r_i with s_i² the sum of the four runs' relative
-    variances (each half-width over its t quantile). Combined by
+    C between orifices. Per orifice i (:func:`tubeflow.stats.log_ratio_term`): y_i = log r_i with
+    s_i² the sum of the four runs' relative variances (each half-width over its t quantile) and
+    nu_i the Welch-Satterthwaite dof of the flow-rate terms. Combined by
     :func:`tubeflow.stats.paired_log_ratio` (random-effects, modified Knapp-Hartung): y = sum w_i y_i / sum w_i, w_i = 1 / s_i², half-width
     t_{0.975, n-1} sqrt(max(1, Q / (n - 1)) / sum w_i), Q = sum w_i (y_i - y)²; it holds when
     the friction effect itself differs between orifices (coverage: tests/test_thesis.py, planted
@@ -306,8 +313,7 @@ def paired_c_ratio(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[st
 
     ``by_packing=False`` pairs the flow rates themselves (W_a / W_b: e.g. the tube-length
     check); with ``min_orifices=1`` a single orifice gives its own ratio, half-width
-    t_{0.975, nu} s_i (nu: Welch-Satterthwaite over the two runs' flow-rate terms; no
-    between-orifice term), with the fill term as above.
+    t_{0.975, nu_i} s_i (no between-orifice term), with the fill term as above.
     """
     def dense(r):
         return dense_packing_fraction is None or \
@@ -318,22 +324,20 @@ def paired_c_ratio(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[st
     ys, ses, per, files, ws_dofs = [], [], [], [], []
     for o in common:
         ra, rb = by_a[o]["run"], by_b[o]["run"]
-        parts = []
         phis = [(_num(run.get("packing_fraction")) if by_packing else 1.0) for run in (ra, rb)]
-        for run, phi in zip((ra, rb), phis):
-            parts.append(_log_se(run["mass_flow_rate"], _num(run.get("mass_flow_rate_ci95")), run.get("mass_flow_rate_dof")))
-            parts.append(_log_se(phi, _num(run.get("packing_fraction_ci95")), None) if phi and by_packing else None)
-        phi_a, phi_b = phis
-        if None in (parts[0], parts[2]) or not phi_a or not phi_b:
+        if not all(phis):
             continue
-        y = math.log((ra["mass_flow_rate"] / phi_a) / (rb["mass_flow_rate"] / phi_b))
+        extra = [_log_se(phi, _num(run.get("packing_fraction_ci95")), None) for run, phi in zip((ra, rb), phis)] \
+            if by_packing else []
+        term = log_ratio_term(*[_flow_per_phi(run, phi) for run, phi in zip((ra, rb), phis)],
+                              extra_log_ses=[e for e in extra if e is not None], missing_dof=CI_DOF)
+        if term is None:
+            continue
+        y = term["y"]
         ys.append(y)
-        ses.append(math.sqrt(sum(x * x for x in parts if x is not None)))
-        # Welch-Satterthwaite dof of the two flow-rate terms (the packing terms' dof unknown: large)
-        fl = [(parts[0], ra.get("mass_flow_rate_dof")), (parts[2], rb.get("mass_flow_rate_dof"))]
-        den = sum(x ** 4 / (float(d) if d and d >= 1 else CI_DOF) for x, d in fl)
-        ws_dofs.append(sum(x * x for x, _ in fl) ** 2 / den if den > 0 else 1e9)
-        per.append(dict(orifice_diameter=o, ratio=math.exp(y), ratio_ci95=math.exp(y) * 1.96 * ses[-1]))
+        ses.append(term["se"])
+        ws_dofs.append(term["dof"])
+        per.append(dict(orifice_diameter=o, ratio=math.exp(y), ratio_ci95=math.exp(y) * t975(term["dof"]) * ses[-1]))
         files += [by_a[o]["_file"], by_b[o]["_file"]]
     n = len(ys)
     if n < max(1, min_orifices):

@@ -97,3 +97,37 @@ def test_one_way_pool_needs_replicates():
         group_relative_difference(pool, "a", "b")
     pool = one_way_pool({"a": [1.0, 1.1], "b": [2.0, None]})
     assert pool["counts"]["b"] == 1 and pool["dof"] == 1
+
+
+def test_log_ratio_term_by_hand_and_missing_values():
+    from tubeflow.stats import log_ratio_term
+    a, b = (2.0, 0.1, 9), (1.0, 0.04, None)
+    t = log_ratio_term(a, b, extra_log_ses=[0.01], missing_dof=4)
+    sa, sb = 0.1 / t975(9) / 2.0, 0.04 / t975(4) / 1.0
+    se = math.sqrt(sa ** 2 + sb ** 2 + 0.01 ** 2)
+    assert t["y"] == pytest.approx(math.log(2.0)) and t["se"] == pytest.approx(se)
+    assert t["dof"] == pytest.approx(se ** 4 / (sa ** 4 / 9 + sb ** 4 / 4))
+    assert log_ratio_term((2.0, 0.1, None), (1.0, 0.04, 0))["dof"] == math.inf      # normal quantiles
+    for bad in ((0.0, 0.1, 9), (2.0, 0.0, 9), (2.0, float("nan"), 9), (2.0, None, 9), (None, 0.1, 9)):
+        assert log_ratio_term(bad, b) is None
+
+
+@pytest.mark.parametrize("batches", [(5, 5), (4, 12)])
+def test_log_ratio_term_single_orifice_interval_covers(batches):
+    """Two flow rates, each a mean of few batches with its t interval, planted ratio 0.8: the
+    single-orifice interval t_{0.975, nu} s (Welch-Satterthwaite nu) covers >= 94 %; the normal
+    quantile on the same s covers visibly less (measured ~0.91-0.92 with 4-5 batches)."""
+    from tubeflow.stats import Z975, log_ratio_term
+    rng = np.random.default_rng(sum(batches))
+    cover = cover_normal = 0
+    for _ in range(N_REPLICATES):
+        runs = []
+        for mu, n in zip((0.8, 1.0), batches):
+            v = mu * np.exp(rng.normal(0.0, 0.03, n))
+            runs.append((float(v.mean()), float(t975(n - 1) * v.std(ddof=1) / math.sqrt(n)), n - 1))
+        t = log_ratio_term(*runs)
+        err = abs(t["y"] - math.log(0.8))
+        cover += err <= t975(t["dof"]) * t["se"]
+        cover_normal += err <= Z975 * t["se"]
+    assert 0.94 <= cover / N_REPLICATES <= 0.99
+    assert cover_normal < cover

@@ -370,6 +370,34 @@ def pooled_replicates(values: Sequence[float], ci95: Sequence[float], dofs: Opti
                 p_consistent=float(chi2.sf(q, n - 1)), n=int(n), se_run=float(math.sqrt(mse)))
 
 
+def log_ratio_term(numerator: Sequence[Optional[float]], denominator: Sequence[Optional[float]],
+                   extra_log_ses: Sequence[float] = (), missing_dof: Optional[float] = None
+                   ) -> Optional[Dict[str, float]]:
+    """One orifice's term of :func:`paired_log_ratio`: y = log(a / b) of two independent
+    estimates, each given as (value, 95 % half-width, dof), with
+
+        s_x = h_x / (t_{0.975, nu_x} x)        (relative standard error of x = a, b),
+        s_y² = s_a² + s_b² + sum e_j²           (``extra_log_ses`` e_j: further independent terms
+                                                 of y, e.g. packing fractions, with large dof),
+        nu_y = s_y⁴ / (s_a⁴ / nu_a + s_b⁴ / nu_b)   (Welch-Satterthwaite; the extra terms count
+                                                 as infinitely many dof).
+
+    A dof that is missing or < 1 is ``missing_dof`` (None: the normal quantile and infinite dof).
+    Returns dict(y, se, dof), or None when either value is not > 0 or either half-width is not
+    finite and > 0 (nothing to pair)."""
+    rel, inv = [], 0.0
+    for value, ci95, dof in (tuple(numerator), tuple(denominator)):
+        if value is None or ci95 is None or not (math.isfinite(value) and math.isfinite(ci95)) \
+                or value <= 0 or ci95 <= 0:
+            return None
+        nu = dof if dof is not None and math.isfinite(dof) and dof >= 1 else missing_dof
+        s = ci95 / t975(nu) / value
+        rel.append(s)
+        inv += s ** 4 / nu if nu is not None and math.isfinite(nu) else 0.0
+    se = math.sqrt(sum(s * s for s in rel) + sum(e * e for e in extra_log_ses))
+    return dict(y=math.log(numerator[0] / denominator[0]), se=se, dof=se ** 4 / inv if inv > 0 else math.inf)
+
+
 def paired_log_ratio(log_ratios: Sequence[float], log_ses: Sequence[float],
                      single_dofs: Optional[Sequence[float]] = None, fill_sd_rel: Optional[float] = None,
                      fill_dof: int = 0) -> Dict[str, float]:
