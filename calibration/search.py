@@ -378,6 +378,9 @@ class MisfitPoint:
     ci95: float
     ok: bool
     info: Dict = field(default_factory=dict)
+    #: failed because the scene's physics guards stopped it at this x (overlap, energy, ...):
+    #: the numerics are unsound there, so a point closer to the good ones may succeed
+    unsound: bool = False
 
 
 def regression_estimate(points: Sequence[MisfitPoint]) -> Dict:
@@ -427,31 +430,51 @@ def regression_estimate(points: Sequence[MisfitPoint]) -> Dict:
 
 def regression_secant(evaluate: Callable[[float], MisfitPoint], x0: float, prior_slope: float,
                       bounds: Tuple[float, float], tol: float, max_iterations: int, max_step: float = 0.3,
-                      decimals: int = 3, detect_insensitive: bool = True,
+                      decimals: int = 3, detect_insensitive: bool = True, max_backtracks: int = 2,
                       log: Callable[[str], None] = print) -> Dict:
     """Drive the misfit to zero (module docstring). ``evaluate(x)`` -> MisfitPoint.
 
     Returns dict(status, root, ci95, best (the point with the smallest |misfit|), history
-    (list of dicts with the step taken from each point)). status: converged |
-    converged_within_noise | max_iterations | stalled | not_bracketed | insensitive | failed.
+    (list of dicts with the step taken from each point), unsound (the x where the numerics
+    failed)). status: converged | converged_within_noise | max_iterations | stalled |
+    not_bracketed | insensitive | failed.
     ``insensitive``: after two or more points the misfit has kept its sign and the fitted slope's
     95 % interval holds 0 but not ``prior_slope``: the response is significantly flatter than
     expected and not distinguishable from flat, so more steps would only follow noise.
+    A step onto an ``unsound`` point (the scene's guards stopped it) is taken back: up to
+    ``max_backtracks`` times the next point is halfway between the best good point and the
+    unsound one, and no later step goes past an unsound point (each counts as an iteration). Any
+    other failed evaluation, or an unsound one without a good point, ends the search: ``failed``.
     """
     lo_b, hi_b = bounds
     pts: List[MisfitPoint] = []
     history: List[Dict] = []
     x = round(min(max(x0, lo_b), hi_b), decimals)
     status = "max_iterations"
+    unsound: List[float] = []
     for it in range(max_iterations):
         p = evaluate(x)
         pts.append(p)
         row = dict(iteration=it, x=p.x, misfit=p.misfit, ci95=p.ci95, ok=p.ok, info=p.info, next_x=float("nan"))
         history.append(row)
         if not p.ok:
-            status = "failed"
-            log(f"[tune] iteration {it}: evaluation at {x} failed")
-            break
+            good = [q for q in pts if q.ok]
+            if p.unsound:
+                unsound.append(x)
+            if not (p.unsound and good and len(unsound) <= max_backtracks and it < max_iterations - 1):
+                status = "failed"
+                log(f"[tune] iteration {it}: evaluation at {x} failed" + (" (numerics unsound there)" if p.unsound else ""))
+                break
+            best = min(good, key=lambda q: abs(q.misfit))
+            x_new = round(0.5 * (best.x + x), decimals)
+            row["next_x"] = x_new
+            log(f"[tune] iteration {it}: the numerics are unsound at x = {x}; back to {x_new}, halfway to {best.x}")
+            if any(abs(q.x - x_new) < 0.5 * 10 ** -decimals for q in pts):
+                status = "failed"
+                log(f"[tune] no untried point left between {best.x} and the unsound {x}: failed")
+                break
+            x = x_new
+            continue
         log(f"[tune] iteration {it}: x = {x}, misfit = {p.misfit:+.4f} +- {p.ci95:.4f}")
         if abs(p.misfit) <= tol:
             status = "converged"
@@ -477,6 +500,9 @@ def regression_secant(evaluate: Callable[[float], MisfitPoint], x0: float, prior
             x_new = best.x - best.misfit / prior_slope
         x_new = min(max(x_new, best.x - max_step), best.x + max_step)
         x_new = round(min(max(x_new, lo_b), hi_b), decimals)
+        for u in unsound:                   # never step onto or past a point whose numerics failed
+            if (u - best.x) * (x_new - u) >= 0 and (u - best.x) * (x_new - best.x) > 0:
+                x_new = round(0.5 * (best.x + u), decimals)
         row["next_x"] = x_new
         if any(abs(q.x - x_new) < 0.5 * 10 ** -decimals for q in pts):
             at_bound = x_new in (round(lo_b, decimals), round(hi_b, decimals))
@@ -489,4 +515,4 @@ def regression_secant(evaluate: Callable[[float], MisfitPoint], x0: float, prior
     best = min(ok, key=lambda q: abs(q.misfit)) if ok else None
     return dict(status=status, root=reg["root"], ci95=reg["ci95"], slope=reg["slope"], intercept=reg["intercept"],
                 slope_ci95=reg.get("slope_ci95", float("inf")), best=asdict(best) if best else None,
-                history=history)
+                history=history, unsound=unsound)

@@ -14,7 +14,10 @@ the cost is mean_i of the squared residual. The next friction is a root-finding 
 default -0.64 from the thesis' C falling from 1.15 to 0.69 over mu_pw 0.1 -> 0.9). Stop at
 |m| <= --tolerance, at |m| within its own 95 % interval, when the flow rate proves not to
 respond to the friction ('insensitive': the starting friction is kept, flagged as not
-identified), or after --max-iterations.
+identified), or after --max-iterations. A friction at which the scene's physics guards stop a
+run (overlap, energy, leak: the stiffness and time step are not sound there) is taken back:
+the next friction is halfway to the best sound one, and no later step goes past it (twice at
+most; listed as ``unsound_friction_pw`` in tuning.json).
 
 Every iteration's runs stay in DIR/runs/<settings hash>/fpw_<friction>/ and are reused, so an
 interrupted tuning resumes and a finished one costs nothing to rerun. Writes
@@ -42,6 +45,7 @@ from calibration.search import MisfitPoint, regression_secant  # noqa: E402
 from calibration.targets import check_against_scene, read_targets  # noqa: E402
 from tubeflow import cli, params as P  # noqa: E402
 from tubeflow.runfiles import orifice_run_name  # noqa: E402
+from tubeflow.schema import GUARD_STATUSES  # noqa: E402
 
 #: d misfit / d friction_pw from the thesis' sweep: ln(0.69 / 1.15) / (0.9 - 0.1)
 THESIS_PRIOR_SLOPE = math.log(0.69 / 1.15) / 0.8
@@ -133,13 +137,15 @@ def make_evaluator(a, v, out, log):
         for row in mf["rows"]:
             row["run_dir"] = os.path.join(rel, orifice_run_name(row["orifice_diameter"]))
         ok = not mf["failed"]
+        bad = [row["status"] for row in mf["rows"] if row["status"] not in ("ok", "clogged")]
+        unsound = bool(bad) and all(st.removeprefix("fill_") in GUARD_STATUSES for st in bad)
         rates = ", ".join(f"{row['orifice_diameter'] * 1e3:.2f} mm: {row['mass_flow_rate'] * 1e3:.3g} g/s "
                           f"(target {row['target_mass_flow_rate'] * 1e3:.3g})" for row in mf["rows"])
         log(f"[tune] friction_pw = {x:.3f}: {rates}; misfit {mf['misfit']:+.4f} +- {mf['ci95']:.4f}"
             + (" [reused]" if r["reused"] else f" [{time.time() - t0:.0f} s]") + ("" if ok else f"; FAILED: {mf['failed']}"))
         return MisfitPoint(x, mf["misfit"] if ok else float("nan"), mf["ci95"], ok,
                            dict(rows=mf["rows"], cost=mf["cost"], wall_seconds=wall, reused=r["reused"], run_dir=rel,
-                                failed=mf["failed"]))
+                                failed=mf["failed"]), unsound=unsound)
     return evaluate, cost
 
 
@@ -220,7 +226,8 @@ def write_outputs(a, v, out, res, cost, wall, log) -> int:
                               misfit_ci95=C.finite_or_nan(h["ci95"]), cost=C.finite_or_nan(info.get("cost")),
                               wall_seconds=info.get("wall_seconds", 0.0), wall_seconds_total=total,
                               n_orifices_ok=sum(1 for r in info.get("rows", []) if r["status"] in ("ok", "clogged")),
-                              status="ok" if h["ok"] else "failed", next_friction_pw=C.finite_or_nan(h["next_x"])))
+                              status="ok" if h["ok"] else ("unsound" if h["x"] in res.get("unsound", ()) else "failed"),
+                              next_friction_pw=C.finite_or_nan(h["next_x"])))
         for r in info.get("rows", []):
             run_rows.append(dict(iteration=h["iteration"], friction_pw=h["x"], orifice_diameter=r["orifice_diameter"],
                                  mass_flow_rate=C.finite_or_nan(r["mass_flow_rate"]),
@@ -233,7 +240,7 @@ def write_outputs(a, v, out, res, cost, wall, log) -> int:
                    friction_pw_interval=pick.get("interval"), identified=pick.get("identified"), how=pick["how"],
                    regression_root=fin(res["root"]), regression_ci95=fin(res["ci95"]),
                    regression_slope=fin(res["slope"]), regression_slope_ci95=fin(res["slope_ci95"]), best=res["best"],
-                   iterations=len(res["history"]), targets=v["targets"], preset=a.preset, material_in=a.material,
+                   iterations=len(res["history"]), unsound_friction_pw=res.get("unsound", []), targets=v["targets"], preset=a.preset, material_in=a.material,
                    overrides=v["overrides"], prior_slope=a.prior_slope, tolerance=a.tolerance,
                    runs_this_call=cost["ran"], reused_this_call=cost["reused"], wall_seconds=wall,
                    history=hist_rows)

@@ -477,3 +477,54 @@ def test_a_budget_stop_with_an_unbounded_interval_is_not_identified():
     assert identification(dict(status="converged", root=0.5, ci95=0.05, rounds=[{}])) == (True, None)
     assert identification(dict(status="not_bracketed", root=2.0, ci95=float("inf"), rounds=[{}])) == (False, None)
     assert "levels off" in identification(dict(status="plateau", root=float("nan"), rounds=[{}]))[1]
+
+
+def _unsound_below(limit):
+    """misfit_standin, but the scene's guards stop every run below ``limit`` (unsound numerics)."""
+    def ev(x):
+        if x < limit:
+            return MisfitPoint(x, float("nan"), float("nan"), False, dict(failed=["unstable_overlap"]), unsound=True)
+        return misfit_standin(x)
+    return ev
+
+
+def test_regression_secant_backs_off_an_unsound_step():
+    """From 0.8 with a too shallow prior slope the first step overshoots to ~0.12, where the
+    numerics fail; the search goes back halfway (~0.46), never that low again, and still finds
+    the root at 0.37."""
+    res = regression_secant(_unsound_below(0.25), 0.8, -0.3, (0.02, 1.5), tol=0.01, max_iterations=8,
+                            max_step=0.8, log=lambda s: None)
+    xs = [h["x"] for h in res["history"]]
+    assert res["unsound"] == [xs[1]] and xs[1] < 0.25 and xs[2] == round(0.5 * (0.8 + xs[1]), 3)
+    assert all(x > xs[1] for x in xs[2:])
+    assert res["status"] in ("converged", "converged_within_noise") and abs(res["root"] - 0.37) < 0.06
+
+
+def test_regression_secant_fails_on_other_failures_or_too_many_unsound_points():
+    crash = regression_secant(lambda x: MisfitPoint(x, float("nan"), float("nan"), x > 0.7) if x < 0.75
+                              else misfit_standin(x), 0.8, -0.6, (0.02, 1.5), 0.01, 8, log=lambda s: None)
+    assert crash["status"] == "failed" and crash["unsound"] == []            # not a guard stop: no retry
+    first = regression_secant(_unsound_below(1.0), 0.8, -0.6, (0.02, 1.5), 0.01, 8, log=lambda s: None)
+    assert first["status"] == "failed" and len(first["history"]) == 1     # no sound point to go back to
+    many = regression_secant(_unsound_below(0.78), 0.8, -0.6, (0.02, 1.5), 0.01, 8, max_backtracks=2,
+                             log=lambda s: None)
+    assert many["status"] == "failed" and len(many["unsound"]) == 3
+
+
+@pytest.mark.parametrize("statuses, unsound", [(("ok", "unstable_overlap"), True), (("fill_unstable_energy",) * 2, True),
+                                               (("ok", "error"), False), (("ok", "clogged"), False)])
+def test_tuning_evaluator_marks_guard_stops_as_unsound(monkeypatch, tmp_path, statuses, unsound):
+    """Only runs stopped by the scene's physics guards make a friction 'unsound' (retried closer);
+    a crash or an error stays a failure, a clog is a result."""
+    import types
+    from calibration import common as CC, tune_wall_friction as TW
+    orifices = [0.004, 0.005]
+    runs = {do: dict(status=st, mass_flow_rate=1e-3 if st == "ok" else None, mass_flow_rate_ci95=1e-5 if st == "ok"
+                     else None, mass_flow_rate_dof=9) for do, st in zip(orifices, statuses)}
+    monkeypatch.setattr(CC, "discharge_point", lambda *a, **k: dict(runs=runs, run_wall_seconds=1.0, reused=True))
+    a = types.SimpleNamespace(preset="tiny", material=None, yade=None)
+    v = dict(base=P.resolve("tiny", dict(orifice_diameters=orifices)), overrides={}, orifices=orifices,
+             targets=dict(rows=[dict(orifice_diameter=do, mass_flow_rate=1e-3) for do in orifices]))
+    evaluate, _ = TW.make_evaluator(a, v, str(tmp_path), lambda s: None)
+    p = evaluate(0.3)
+    assert p.ok == all(st in ("ok", "clogged") for st in statuses) and p.unsound is unsound

@@ -254,7 +254,7 @@ TABLES = {
             "wall_seconds": ("float64", "s", "what the iteration's fill and discharges cost when they ran"),
             "wall_seconds_total": ("float64", "s", "cumulative"),
             "n_orifices_ok": ("int32", "1", "orifices with a flow rate (not clogged or failed)"),
-            "status": ("str", "-", "ok | failed | converged | ..."),
+            "status": ("str", "-", "ok | failed | unsound (the physics guards stopped a run at this friction)"),
             "next_friction_pw": ("float64", "1", "the root-finding step's next value (NaN at the end)"),
         },
     },
