@@ -857,18 +857,29 @@ def mark_partial_groups(rows: List[Dict[str, object]], recs: Dict[str, List[Dict
     """A row whose numbers come from a group with only part of its orifices run compares a
     subset with the thesis' whole range (e.g. large orifices only: the dense reference of the
     un-choking test and the fit's span both shift): its verdict is at most 'not resolved', and
-    the note says which orifices are missing."""
-    partial = {}
+    the note says which orifices are missing. A clogged case is finished (no steady flow is that
+    orifice's outcome, not a missing run): it does not make its group partial, and the note of a
+    row drawing on the group says which orifices clogged (they hold no flow rate to fit)."""
+    partial, clogged = {}, {}
     for g, rs in recs.items():
         if g not in GROUPS:
             continue
-        done = {round(r["orifice_diameter"], 7) for r in rs if record_ok(r)}
+        done = {round(r["orifice_diameter"], 7) for r in rs if record_ok(r) or r.get("status") == "clogged"}
         missing = [o for o in GROUPS[g].orifices if round(o, 7) not in done]
         if missing:
             partial[g] = (len(GROUPS[g].orifices) - len(missing), len(GROUPS[g].orifices), missing)
+        jam = sorted(r["orifice_diameter"] for r in rs if r.get("status") == "clogged")
+        if jam:
+            clogged[g] = jam
     for r in rows:
-        gs = sorted({f.split("/")[0] for f in r.get("files") or []} & set(partial))
-        if not gs or r.get("per_run"):       # a row about one run does not need the others
+        groups = {f.split("/")[0] for f in r.get("files") or []}
+        if r.get("per_run"):                 # a row about one run does not need the others
+            continue
+        for g in sorted(groups & set(clogged)):
+            r["note"] = (r.get("note") + "; " if r.get("note") else "") + (
+                f"{g}: {', '.join(f'{o * 1e3:g}' for o in clogged[g])} mm clogged (no steady flow, not in the fits)")
+        gs = sorted(groups & set(partial))
+        if not gs:
             continue
         r["note"] = (r.get("note") + "; " if r.get("note") else "") + "partial: " + "; ".join(
             f"{g} has {partial[g][0]} of {partial[g][1]} orifices (missing "

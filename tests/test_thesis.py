@@ -450,6 +450,19 @@ def test_rows_from_a_partial_group_are_at_most_not_resolved():
     assert rows[0]["verdict"] == "not resolved" and "4 of 10 orifices" in rows[0]["note"]
     assert rows[1]["verdict"] == "not reproduced" and "partial" not in (rows[1].get("note") or "")
     assert rows[2]["verdict"] == "not run"
+    # a clogged case is finished: with the other six recorded the group is whole, the note says so
+    recs[g] += [dict(group=g, orifice_diameter=o, status="clogged", _file=f"{g}/o{o}.json", run=dict(mass_flow_rate=None))
+                for o in TC.GROUPS[g].orifices[:-5]]
+    recs[g].append(dict(group=g, orifice_diameter=TC.GROUPS[g].orifices[-5], status="ok", _file="x",
+                        run=dict(mass_flow_rate=1e-3)))
+    rows = [dict(id="a", verdict="reproduced", files=[f"{g}/o{done[0]}.json"])]
+    M.mark_partial_groups(rows, recs)
+    jam = ", ".join(f"{o * 1e3:g}" for o in TC.GROUPS[g].orifices[:-5])
+    assert rows[0]["verdict"] == "reproduced" and rows[0]["note"] == f"{g}: {jam} mm clogged (no steady flow, not in the fits)"
+    recs[g] = [r for r in recs[g] if r["status"] != "clogged" or r["orifice_diameter"] != TC.GROUPS[g].orifices[0]]
+    rows = [dict(id="a", verdict="reproduced", files=[f"{g}/o{done[0]}.json"])]
+    M.mark_partial_groups(rows, recs)
+    assert rows[0]["verdict"] == "not resolved" and "9 of 10 orifices" in rows[0]["note"]
 
 
 def test_janssen_rows_take_the_free_surface_datum_only_when_every_run_has_it(tmp_path):
