@@ -190,6 +190,11 @@ def plot(path: str, res: dict, targets: list, title: str, tol: float) -> None:
     it = [h["iteration"] for h in hist]
     fig, axs = plt.subplots(1, 3, figsize=(12, 3.8))
     axs[0].plot(it, [h["x"] for h in hist], "o-")
+    bad = [h for h in hist if not h["ok"]]
+    if bad:
+        axs[0].plot([h["iteration"] for h in bad], [h["x"] for h in bad], "rx", ms=10,
+                    label="failed (unsound: taken back)" if res.get("unsound") else "failed")
+        axs[0].legend(fontsize=7)
     axs[0].set_xlabel("iteration")
     axs[0].set_ylabel("particle-wall friction")
     ok = [h for h in hist if h["ok"]]
