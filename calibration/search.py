@@ -444,7 +444,8 @@ def regression_secant(evaluate: Callable[[float], MisfitPoint], x0: float, prior
     A step onto an ``unsound`` point (the scene's guards stopped it) is taken back: up to
     ``max_backtracks`` times the next point is halfway between the best good point and the
     unsound one, and no later step goes past an unsound point (each counts as an iteration). Any
-    other failed evaluation, or an unsound one without a good point, ends the search: ``failed``.
+    other failed evaluation, or an unsound one without a good point, ends the search: ``failed``
+    (an unsound last iteration ends it as ``max_iterations``: the good points stand).
     """
     lo_b, hi_b = bounds
     pts: List[MisfitPoint] = []
@@ -461,7 +462,11 @@ def regression_secant(evaluate: Callable[[float], MisfitPoint], x0: float, prior
             good = [q for q in pts if q.ok]
             if p.unsound:
                 unsound.append(x)
-            if not (p.unsound and good and len(unsound) <= max_backtracks and it < max_iterations - 1):
+            if p.unsound and good and len(unsound) <= max_backtracks and it == max_iterations - 1:
+                status = "max_iterations"    # out of iterations, not of sound points: the good ones stand
+                log(f"[tune] iteration {it}: the numerics are unsound at x = {x}; no iteration left")
+                break
+            if not (p.unsound and good and len(unsound) <= max_backtracks):
                 status = "failed"
                 log(f"[tune] iteration {it}: evaluation at {x} failed" + (" (numerics unsound there)" if p.unsound else ""))
                 break

@@ -509,6 +509,8 @@ def test_regression_secant_fails_on_other_failures_or_too_many_unsound_points():
     many = regression_secant(_unsound_below(0.78), 0.8, -0.6, (0.02, 1.5), 0.01, 8, max_backtracks=2,
                              log=lambda s: None)
     assert many["status"] == "failed" and len(many["unsound"]) == 3
+    last = regression_secant(_unsound_below(0.78), 0.8, -0.6, (0.02, 1.5), 0.01, 2, log=lambda s: None)
+    assert last["status"] == "max_iterations" and last["best"]["x"] == 0.8    # the sound point stands
 
 
 @pytest.mark.parametrize("statuses, unsound", [(("ok", "unstable_overlap"), True), (("fill_unstable_energy",) * 2, True),
