@@ -453,28 +453,33 @@ def regression_secant(evaluate: Callable[[float], MisfitPoint], x0: float, prior
     x = round(min(max(x0, lo_b), hi_b), decimals)
     status = "max_iterations"
     unsound: List[float] = []
+
+    def tried(x_new: float) -> bool:
+        return any(abs(q.x - x_new) < 0.5 * 10 ** -decimals for q in pts)
+
     for it in range(max_iterations):
         p = evaluate(x)
         pts.append(p)
-        row = dict(iteration=it, x=p.x, misfit=p.misfit, ci95=p.ci95, ok=p.ok, info=p.info, next_x=float("nan"))
+        row = dict(iteration=it, x=p.x, misfit=p.misfit, ci95=p.ci95, ok=p.ok, unsound=p.unsound, info=p.info,
+                   next_x=float("nan"))
         history.append(row)
         if not p.ok:
             good = [q for q in pts if q.ok]
             if p.unsound:
                 unsound.append(x)
-            if p.unsound and good and len(unsound) <= max_backtracks and it == max_iterations - 1:
-                status = "max_iterations"    # out of iterations, not of sound points: the good ones stand
-                log(f"[tune] iteration {it}: the numerics are unsound at x = {x}; no iteration left")
-                break
             if not (p.unsound and good and len(unsound) <= max_backtracks):
                 status = "failed"
                 log(f"[tune] iteration {it}: evaluation at {x} failed" + (" (numerics unsound there)" if p.unsound else ""))
+                break
+            if it == max_iterations - 1:
+                status = "max_iterations"    # out of iterations, not of sound points: the good ones stand
+                log(f"[tune] iteration {it}: the numerics are unsound at x = {x}; no iteration left")
                 break
             best = min(good, key=lambda q: abs(q.misfit))
             x_new = round(0.5 * (best.x + x), decimals)
             row["next_x"] = x_new
             log(f"[tune] iteration {it}: the numerics are unsound at x = {x}; back to {x_new}, halfway to {best.x}")
-            if any(abs(q.x - x_new) < 0.5 * 10 ** -decimals for q in pts):
+            if tried(x_new):
                 status = "failed"
                 log(f"[tune] no untried point left between {best.x} and the unsound {x}: failed")
                 break
@@ -509,7 +514,7 @@ def regression_secant(evaluate: Callable[[float], MisfitPoint], x0: float, prior
             if (u - best.x) * (x_new - u) >= 0 and (u - best.x) * (x_new - best.x) > 0:
                 x_new = round(0.5 * (best.x + u), decimals)
         row["next_x"] = x_new
-        if any(abs(q.x - x_new) < 0.5 * 10 ** -decimals for q in pts):
+        if tried(x_new):
             at_bound = x_new in (round(lo_b, decimals), round(hi_b, decimals))
             status = "not_bracketed" if at_bound else "stalled"
             log(f"[tune] next point {x_new} was evaluated already: {status}")

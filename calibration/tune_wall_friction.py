@@ -231,7 +231,7 @@ def write_outputs(a, v, out, res, cost, wall, log) -> int:
                               misfit_ci95=C.finite_or_nan(h["ci95"]), cost=C.finite_or_nan(info.get("cost")),
                               wall_seconds=info.get("wall_seconds", 0.0), wall_seconds_total=total,
                               n_orifices_ok=sum(1 for r in info.get("rows", []) if r["status"] in ("ok", "clogged")),
-                              status="ok" if h["ok"] else ("unsound" if h["x"] in res.get("unsound", ()) else "failed"),
+                              status="ok" if h["ok"] else ("unsound" if h.get("unsound") else "failed"),
                               next_friction_pw=C.finite_or_nan(h["next_x"])))
         for r in info.get("rows", []):
             run_rows.append(dict(iteration=h["iteration"], friction_pw=h["x"], orifice_diameter=r["orifice_diameter"],

@@ -259,6 +259,11 @@ def ratio_ci95(a: float, ha: float, b: float, hb: float):
     return ratio, abs(ratio) * math.hypot(ha / a, hb / b)
 
 
+def add_note(row: Dict[str, object], text: str) -> None:
+    """Append ``text`` to a map row's note ("; "-separated)."""
+    row["note"] = (row["note"] + "; " if row.get("note") else "") + text
+
+
 def _log_se(value: float, ci95: Optional[float], dof) -> Optional[float]:
     """Standard error of log(value) from a 95 % half-width with ``dof`` degrees of freedom."""
     if ci95 is None or not math.isfinite(ci95) or value <= 0:
@@ -567,7 +572,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         if pnote and moved:
             pnote += "; bracket with the threshold at " + ", ".join(moved)
         if pnote:
-            r["note"] = (r.get("note", "") + "; " if r.get("note") else "") + pnote
+            add_note(r, pnote)
         fails = "; ".join(f"{f['orifice_diameter'] * 1e3:g} mm {f['status']}" for f in b.get("failed", []))
         if thesis:
             bv = bracket_verdict(br, thesis, 0.0005)
@@ -585,10 +590,10 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                 for rr in recs.get(g, []) if record_ok(rr) and rr["orifice_diameter"] in (b.get("excluded_orifices") or [])
                 for fs in [rr.get("free_surface") or {}] if fs.get("tube_full") is False and rr["run"].get("tube_length")]
         if sunk:
-            r["note"] = (r.get("note", "") + "; " if r.get("note") else "") + \
-                "bed sank into the tube in " + ", ".join(sunk) + ": the low packing there is partly the feed's airborne inventory"
+            add_note(r, "bed sank into the tube in " + ", ".join(sunk) + ": the low packing there is partly the feed's "
+                     "airborne inventory")
         if fails:
-            r["note"] = (r.get("note", "") + "; " if r.get("note") else "") + f"runs without a result: {fails}"
+            add_note(r, f"runs without a result: {fails}")
             if br[1] is None:
                 r["verdict"] = "not resolved" if thesis else r["verdict"]
     # --- C vs friction (each tube of FRICTION_SWEEPS: its base group and the sweep's orifices) ---
@@ -876,14 +881,13 @@ def mark_partial_groups(rows: List[Dict[str, object]], recs: Dict[str, List[Dict
         if r.get("per_run"):                 # a row about one run does not need the others
             continue
         for g in sorted(groups & set(clogged)):
-            r["note"] = (r.get("note") + "; " if r.get("note") else "") + (
-                f"{g}: {', '.join(f'{o * 1e3:g}' for o in clogged[g])} mm clogged (no steady flow, not in the fits)")
+            add_note(r, f"{g}: {', '.join(f'{o * 1e3:g}' for o in clogged[g])} mm clogged (no steady flow, not in the fits)")
         gs = sorted(groups & set(partial))
         if not gs:
             continue
-        r["note"] = (r.get("note") + "; " if r.get("note") else "") + "partial: " + "; ".join(
+        add_note(r, "partial: " + "; ".join(
             f"{g} has {partial[g][0]} of {partial[g][1]} orifices (missing "
-            f"{', '.join(f'{o * 1e3:g}' for o in partial[g][2])} mm)" for g in gs)
+            f"{', '.join(f'{o * 1e3:g}' for o in partial[g][2])} mm)" for g in gs))
         if r.get("verdict") in ("reproduced", "not reproduced"):
             r["verdict"] = "not resolved"
             r.pop("difference", None)
