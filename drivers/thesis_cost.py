@@ -129,22 +129,31 @@ def cost_section(result: Dict[str, object], plans_rows: Sequence[Dict[str, objec
         meas = sum(g[n]["cpu_seconds"] for n in names if n in g) / 3600
         thes = sum(g[n]["thesis_stiffness_cpu_seconds"] for n in names if n in g) / 3600
         lines.append(f"| `{fig}` | {len(names)} | {meas:.2f} | {thes:.1f} | {sum(est.get(n, 0.0) for n in names):.2f} |")
-    tot = sum(e.get("cpu_seconds", 0.0) for e in g.values() if isinstance(e, dict) and "cpu_seconds" in e) / 3600
-    lines += ["", f"Total measured: {tot:.2f} CPU-h; still to run: {sum(est.values()):.1f} CPU-h (estimate at the "
-                  f"planning speed)."]
+    costed = [e for e in g.values() if isinstance(e, dict) and "cpu_seconds" in e]
+    tot = sum(e["cpu_seconds"] for e in costed) / 3600
+    tot_thesis = sum(e.get("thesis_stiffness_cpu_seconds", 0.0) for e in costed) / 3600
+    left = sum(est.values())
+    carried = result.get("carried") or []
+    like_for_like = (f"the same runs at 75.8 GPa: {tot_thesis:.0f} CPU-h ({tot_thesis / tot:.0f} x)" if tot > 0
+                     else "nothing measured yet")
+    if left > 0 or carried:
+        lines += ["", f"Total measured: {tot:.2f} CPU-h ({like_for_like}); still to run: {left:.1f} CPU-h "
+                      f"(estimate at the planning speed)."]
+    else:
+        lines += ["", f"Total measured: {tot:.2f} CPU-h ({like_for_like}); every planned case has a record: "
+                      f"nothing is left to run."]
     cal = cost_calibration(result.get("records") or {}, replan=plan_lookup(plans_rows))
     if cal:
-        lines[-1] += (f" The {cal['n']} records so far cost a median {cal['median']:.2f} (quartiles {cal['q25']:.2f}-"
-                      f"{cal['q75']:.2f}) of the CPU time the planner estimates for them, which puts what is still to run at ≈ "
-                      f"{cal['median'] * sum(est.values()):.1f} CPU-h ({cal['q25'] * sum(est.values()):.1f}-"
-                      f"{cal['q75'] * sum(est.values()):.1f}).")
+        lines[-1] += (f" The {cal['n']} records cost a median {cal['median']:.2f} (quartiles {cal['q25']:.2f}-"
+                      f"{cal['q75']:.2f}) of the CPU time the planner estimates for them")
+        lines[-1] += (f", which puts what is still to run at ≈ {cal['median'] * left:.1f} CPU-h "
+                      f"({cal['q25'] * left:.1f}-{cal['q75'] * left:.1f})." if left > 0 else ".")
         total, used = calibrated_estimate(est, cal)
         own = {g: r for g, r in used.items() if g in cal["group_median"]}
-        if own:
+        if own and left > 0:
             lines[-1] += (f" At each group's own median ratio where it has records ("
                           + ", ".join(f"{g} {r:.2f}" for g, r in own.items())
                           + f"), else all records' median: ≈ {total:.1f} CPU-h.")
-        carried = result.get("carried") or []
         if carried:
             ce = carried_estimate(plans_rows, carried, est, cal)
             lines[-1] += (" Part-runs carried to the next machine (`campaigns/carry`): "

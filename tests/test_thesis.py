@@ -528,6 +528,26 @@ def test_cost_calibration_reports_the_measured_to_planned_ratio():
     assert cal2["group_median"] == {"A": pytest.approx(0.2), "B": pytest.approx(0.5)}
 
 
+def test_cost_section_totals_like_for_like_and_says_when_nothing_is_left():
+    """The cost section's total line: the measured CPU-h with the same runs at 75.8 GPa (sum of
+    the groups' columns, and their ratio); "still to run" with its estimate while a planned case
+    lacks a record, "nothing is left to run" (no estimate of zero) once every case has one."""
+    recs = {"D5000_d600": [dict(group="D5000_d600", orifice_diameter=0.003,
+                                cost=dict(cpu_seconds=3600.0), plan=dict(cpu_seconds_estimate=7200.0))]}
+    groups = {"D5000_d600": dict(n_records=1, n_ok=1, cpu_seconds=3600.0, thesis_stiffness_cpu_seconds=720000.0),
+              "D7747_d600": dict(n_records=1, n_ok=1, cpu_seconds=7200.0, thesis_stiffness_cpu_seconds=1080000.0)}
+    done = COST.cost_section(dict(groups=groups, planned_hours={}, records=recs), [])
+    total = [ln for ln in done if ln.startswith("Total measured")]
+    assert len(total) == 1
+    assert "Total measured: 3.00 CPU-h (the same runs at 75.8 GPa: 500 CPU-h (167 x))" in total[0]
+    assert "nothing is left to run" in total[0] and "still to run" not in total[0]
+    assert "cost a median 0.50 (quartiles 0.50-0.50)" in total[0]
+    busy = COST.cost_section(dict(groups=groups, planned_hours={"D7747_d600": 4.0}, records=recs), [])
+    line = [ln for ln in busy if ln.startswith("Total measured")][0]
+    assert "still to run: 4.0 CPU-h" in line and "≈ 2.0 CPU-h (2.0-2.0)" in line
+    assert "nothing is left" not in line
+
+
 def test_expected_discharge_time_counts_the_minimum_time_from_the_warm_up():
     """The planner's expected stop (drivers.thesis_cases.expected_discharge_time) follows the scene:
     min_discharge_time is a minimum *window* (StoppingRule's t_open is the warm-up's end), the
