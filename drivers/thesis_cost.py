@@ -134,9 +134,10 @@ def cost_section(result: Dict[str, object], plans_rows: Sequence[Dict[str, objec
     tot_thesis = sum(e.get("thesis_stiffness_cpu_seconds", 0.0) for e in costed) / 3600
     left = sum(est.values())
     carried = result.get("carried") or []
+    pending = left > 0 or bool(carried)          # a planned case still lacks its record
     like_for_like = (f"the same runs at 75.8 GPa: {tot_thesis:.0f} CPU-h ({tot_thesis / tot:.0f} x)" if tot > 0
                      else "nothing measured yet")
-    if left > 0 or carried:
+    if pending:
         lines += ["", f"Total measured: {tot:.2f} CPU-h ({like_for_like}); still to run: {left:.1f} CPU-h "
                       f"(estimate at the planning speed)."]
     else:
@@ -147,10 +148,10 @@ def cost_section(result: Dict[str, object], plans_rows: Sequence[Dict[str, objec
         lines[-1] += (f" The {cal['n']} records cost a median {cal['median']:.2f} (quartiles {cal['q25']:.2f}-"
                       f"{cal['q75']:.2f}) of the CPU time the planner estimates for them")
         lines[-1] += (f", which puts what is still to run at ≈ {cal['median'] * left:.1f} CPU-h "
-                      f"({cal['q25'] * left:.1f}-{cal['q75'] * left:.1f})." if left > 0 else ".")
+                      f"({cal['q25'] * left:.1f}-{cal['q75'] * left:.1f})." if pending else ".")
         total, used = calibrated_estimate(est, cal)
         own = {g: r for g, r in used.items() if g in cal["group_median"]}
-        if own and left > 0:
+        if own and pending:
             lines[-1] += (f" At each group's own median ratio where it has records ("
                           + ", ".join(f"{g} {r:.2f}" for g, r in own.items())
                           + f"), else all records' median: ≈ {total:.1f} CPU-h.")
