@@ -72,6 +72,23 @@ def orifice_set(tube_diameter: float, particle_diameter: float, n: int, lo_d: fl
     return [round((lo + (hi - lo) * k / (n - 1)) * 1e4) / 1e4 for k in range(n)]
 
 
+#: the thesis' own set-up (section 4.2: "a batch funnel on the top of the tube", the short tubes
+#: L = 0.05 / 0.075 / 0.1 m = 10 D): the funnel's rim is 3 D across at 60 deg from the horizontal
+#: (the ``thesis`` preset), the funnel empties (batch feed). impact_velocity 0.45 m/s sets eq. 20's
+#: travel limit (as the long tubes): the fastest particles fall below the orifice to the drop
+#: depth (3 d), about 0.35 m/s; eq. 20 at the default sqrt(2 g 0.35 h) = 0.78 m/s would halve dt
+#: for speeds no particle reaches (the overlap guard checks every run)
+FUNNEL_WARMUP_TIME = 0.1
+FUNNEL_TARGET = 0.05
+
+
+def funnel_tube(D: float, d: float, L: float) -> Dict[str, object]:
+    """The thesis' set-up: batch funnel (rim 3 D, 60 deg) on a tube of length L, batch feed."""
+    return dict(tube_diameter=D, tube_length=L, particle_diameter=d, facets_per_circle=facets_for(D, d),
+                reservoir="funnel", feed="batch", funnel_diameter=3.0 * D, funnel_wall_angle=60.0,
+                wall_segments=int(round(L / D * 2.5)), impact_velocity=0.45)
+
+
 def short_tube(D: float, d: float) -> Dict[str, object]:
     """The short recirculating tube of a flow-rate group: L = 2 D under a 0.5 D head."""
     return dict(tube_diameter=D, tube_length=2.0 * D, reservoir_height=0.5 * D, particle_diameter=d,
@@ -87,6 +104,7 @@ class Group:
     orifices: List[float]
     case_cpu_hours: float = 1.0
     long_tube: bool = False          # Janssen tube: warm-up by time (a turnover is longer than the run)
+    batch_funnel: bool = False       # the thesis' set-up: batch funnel on the 75 mm tube (warm-up by time, +-5 %)
     notes: str = ""
 
     def params(self, orifice: float, scale: str = "thesis") -> Dict[str, object]:
@@ -160,9 +178,22 @@ def _groups() -> Dict[str, Group]:
     add(Group("D7747_d600_L75", "D = 7.747 mm, L = 75 mm, d = 600 um", jan, [0.0036, 0.0054], long_tube=True,
               case_cpu_hours=2.0, notes="2 CPU-h per case (checkpointed every 0.25 s, so a killed case resumes): "
                                         "1 CPU-h holds 0.37 s, too short a window after the 0.25 s warm-up"))
+    # the thesis' own set-up for the friction results: batch funnel on the 75 mm tube (10 D),
+    # d = 600 um, two choked orifices shared with the short tube's sweep (4.2 and 5.4 mm)
+    fun = funnel_tube(0.007747, 0.0006, 0.075)
+    add(Group(THESIS_SETUP_BASE, "funnel + 75 mm tube, D = 7.747 mm, d = 600 um, batch", fun, list(THESIS_SETUP_ORIFICES),
+              batch_funnel=True))
+    for mu in (0.1, 0.9):
+        add(Group(f"{THESIS_SETUP_BASE}_fpw{mu:g}", f"mu_pw = {mu:g} (mu_pp 0.8), funnel + 75 mm tube",
+                  dict(fun, friction_pw=mu), list(THESIS_SETUP_ORIFICES), batch_funnel=True))
+    add(Group(f"{THESIS_SETUP_BASE}_fpp0.3", "mu_pp = 0.3 (mu_pw 0.5), funnel + 75 mm tube",
+              dict(fun, friction_pp=0.3), list(THESIS_SETUP_ORIFICES), batch_funnel=True))
     return g
 
 
+#: the thesis' set-up group (funnel + 75 mm tube, batch) and its orifices
+THESIS_SETUP_BASE = "D7747_d600_F75"
+THESIS_SETUP_ORIFICES = (0.0042, 0.0054)
 GROUPS: Dict[str, Group] = _groups()
 
 #: thesis figure -> the groups it needs (``./run_all.sh thesis FIGURE``)
@@ -173,12 +204,14 @@ FIGURES: Dict[str, List[str]] = {
     "friction_pw": [b for b, _o in FRICTION_SWEEPS.values()] + [n for n in GROUPS if "_fpw" in n],
     "friction_pp": [b for b, _o in FRICTION_SWEEPS.values()] + [n for n in GROUPS if "_fpp" in n],
     "janssen": ["D7747_d600_L75"],
+    "thesis_setup_friction": [n for n in GROUPS if n.startswith(THESIS_SETUP_BASE)],
     "profiles": ["D5000_d600", "D7747_d600", "D10922_d600"],
     "contacts": ["D7747_d600", "D7747_d475", "D7747_d300"],
 }
 #: the order ``./run_all.sh thesis`` runs the figures in (cheapest first)
 FIGURE_ORDER = ("stiffness", "friction_pp", "friction_pw", "beverloo_tube_diameter", "profiles",
-                "beverloo_particle_size", "contacts", "janssen")
+                "beverloo_particle_size", "contacts", "janssen",
+                "thesis_setup_friction")
 
 
 def figure_groups(figures: Sequence[str]) -> List[str]:
@@ -248,14 +281,19 @@ def plan_case(group: Group, orifice: float, scale: str = "thesis") -> Dict[str, 
     m = p["density"] * math.pi * d ** 3 / 6.0
     w_plan = planned_flow_rate(p, orifice, PLAN_C)
     turnover = n * m / w_plan
-    over = dict(feed_settings(p, orifice)) if scale != "tiny" else {}
+    over = dict(feed_settings(p, orifice)) if scale != "tiny" and p["feed"] == "recirculate" else {}
     if scale == "tiny":
         over.update(discharge_time_max=TINY_DISCHARGE_TIME)
         t_max = TINY_DISCHARGE_TIME
     else:
         t_max = group.case_cpu_hours * 3600.0 * SPEED_PARTICLE_STEPS * dt / n
         t_max = float(min(t_max, 12.0))
-        if group.long_tube:
+        if group.batch_funnel:
+            # the funnel empties: no turnovers; the flow is measured from FUNNEL_WARMUP_TIME on
+            # (the record's steady window and the slope of W with the funnel's level test it)
+            over.update(warmup_turnovers=0.0, warmup_time=FUNNEL_WARMUP_TIME, min_window_turnovers=0.0,
+                        target_ci95_fraction=FUNNEL_TARGET, min_discharge_time=0.2)
+        elif group.long_tube:
             over.update(warmup_turnovers=0.0, warmup_time=0.25, min_window_turnovers=0.0, target_ci95_fraction=0.0,
                         min_discharge_time=0.0)
         else:
@@ -267,7 +305,7 @@ def plan_case(group: Group, orifice: float, scale: str = "thesis") -> Dict[str, 
     # expected simulated time: the warm-up, then the minimum window (the +-3 % target is usually met
     # by then) -- at least min_discharge_time long, since the scene counts that time from the
     # warm-up's end (tubeflow.scene: StoppingRule's t_open is the estimate's start) -- at most the budget
-    if scale == "tiny" or group.long_tube:
+    if scale == "tiny" or group.long_tube or group.batch_funnel:
         t_expected = t_max
     else:
         t_expected = expected_discharge_time(params, turnover, t_max)
