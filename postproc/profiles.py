@@ -22,10 +22,18 @@ over both series — and 10 <= n_b <= 20; the same rule as the flow rate). Then
 * v_j (a ratio of means): linearised, d_jb = -Qbar_jb - v_j Sbar_jb = Sbar_jb (v_jb - v_j),
   half-width t_{0.975, n_b-1} sd_b(d_jb) / (sqrt(n_b) Sbar_j).
 
-The Gaussian (eq. 22) is fitted to the ring averages (the model averaged over each ring,
-:func:`postproc.velocity.ring_averaged_gaussian`), unweighted, and its parameter intervals
-are batch means of the fit (the profile of each batch fitted the same way), which stays
-honest when all rings fluctuate together (:func:`postproc.velocity.fit_gaussian_profile`).
+The rings are solid-volume weighted: a sphere adds the part of its volume inside each ring, so
+the caps of the wall-touching spheres spill into the rings beyond the outermost centres
+(r > R - d/2) and every ring averages the centre field over about one particle diameter.
+The Gaussian (eq. 22, a function of the particle-centre radius) is therefore fitted as the
+rings measure it, through the exact sphere-ring kernel (:func:`postproc.velocity.ring_kernel`,
+:func:`postproc.velocity.kernel_gaussian`), unweighted, and its parameter intervals are batch
+means of the fit (the profile of each batch fitted the same way), which stays honest when all
+rings fluctuate together (:func:`postproc.velocity.fit_gaussian_profile`).
+
+The shear band is read off the ring profile itself, with no fit
+(:func:`postproc.velocity.shear_band`: twice the gradient-weighted mean distance from the
+wall), its interval from batch means of the band.
 """
 from __future__ import annotations
 
@@ -37,8 +45,8 @@ import numpy as np
 
 from tubeflow.stats import batch_indices, batch_plan, integrated_autocorrelation_time, t975
 
-from .velocity import (fit_gaussian_profile, normalised_profile, profile_characteristics, ring_averaged_gaussian,
-                       ring_mean_radius)
+from .velocity import (fit_gaussian_profile, kernel_gaussian, normalised_profile, profile_characteristics,
+                       ring_kernel, ring_mean_radius, shear_band)
 
 
 def has_ring_samples(samples, min_rows: int = 4) -> bool:
@@ -136,9 +144,19 @@ def analyse_ring_profiles(samples, window: Optional[Sequence[float]] = None, mas
     r_lo, r_hi = rs["r_inner"], rs["r_outer"]
     r_mid = ring_mean_radius(r_lo, r_hi)
     R, d = samples.tube_radius, samples.particle_diameter
-    fit = fit_gaussian_profile(r_mid, prof["velocity"], prof["velocity_ci95"], tube_radius=R, ring_bounds=(r_lo, r_hi),
+    kernel = ring_kernel(r_lo, r_hi, 0.5 * d, R - 0.5 * d)
+    fit = fit_gaussian_profile(r_mid, prof["velocity"], prof["velocity_ci95"], tube_radius=R, kernel=kernel,
                                batch_velocities=prof["velocity_batches"])
     ch = profile_characteristics(fit, R, d, mass_flow_rate, bulk_density, polygon_sides=samples.polygon_sides)
+    band = shear_band(prof["velocity"], r_lo, r_hi, R, d, velocity_ci95=prof["velocity_ci95"],
+                      batch_velocities=prof["velocity_batches"], dof=prof["dof"])
+    ch["gaussian_shear_band_thickness_d"] = ch["shear_band_thickness_d"]
+    ch["gaussian_shear_band_thickness_d_ci95"] = ch["shear_band_thickness_d_ci95"]
+    ch.update({k: band[k] for k in ("shear_band_thickness", "shear_band_thickness_ci95", "shear_band_thickness_d",
+                                    "shear_band_thickness_d_ci95")})
+    ch["shear_band_definition"] = band["definition"]
+    ch["shear_band_interval"] = band.get("interval")
+    ch["band_level"] = None
     area = np.asarray(rs["ring_volume"], dtype=float)     # the container rings (polygon-cut at the wall)
     aa_b = prof["phi_batches"] @ area / area.sum()
     nb = prof["n_batches"]
@@ -147,7 +165,7 @@ def analyse_ring_profiles(samples, window: Optional[Sequence[float]] = None, mas
     profile = dict(r=r_mid, r_lower=r_lo, r_upper=r_hi, velocity=prof["velocity"], velocity_ci95=prof["velocity_ci95"],
                    phi=prof["phi"], phi_ci95=prof["phi_ci95"], count=rs["count"].mean(axis=0),
                    normalised=normalised_profile(prof["velocity"], ch["slip_velocity"], ch["centre_velocity"]),
-                   fitted=ring_averaged_gaussian(r_lo, r_hi, fit["A"], fit["B"], fit["Y"], fit["Z"]),
+                   fitted=kernel_gaussian(kernel, fit["A"], fit["B"], fit["Y"], fit["Z"]),
                    average="solid-volume weighted (ring_samples)")
     zone = [samples.geometry.get("ring_zone_z_lower"), samples.geometry.get("ring_zone_z_upper")]
     return dict(profile=profile, gaussian=fit, characteristics=ch, packing=packing, n_samples=prof["n_samples"],

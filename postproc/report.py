@@ -276,7 +276,7 @@ def _velocity_into(rec: Dict, v: Dict, average: str, suffix: str) -> None:
     g, ch = v["gaussian"], v["characteristics"]
     rec["gaussian" + suffix] = dict(A=g["A"], B=g["B"], Y=g["Y"], Z=g["Z"], r2=g["r2"],
                                     ci95={k: _num(x) for k, x in g["ci95"].items()}, n_rings=g["n_points"],
-                                    interval=g.get("interval"))
+                                    interval=g.get("interval"), at_bound=g.get("at_bound"))
     if "ci95_fit" in g and g.get("n_batch_fits"):
         rec["gaussian" + suffix]["ci95_fit_covariance"] = {k: _num(x) for k, x in g["ci95_fit"].items()}
     vel = {k: ch[k] for k in ("slip_velocity", "slip_velocity_ci95", "centre_velocity", "centre_velocity_ci95",
@@ -288,6 +288,12 @@ def _velocity_into(rec: Dict, v: Dict, average: str, suffix: str) -> None:
     rec["velocity" + suffix] = vel
     rec["shear_band_thickness_d" + suffix] = ch["shear_band_thickness_d"]
     rec["shear_band_thickness_d" + suffix + "_ci95"] = ch["shear_band_thickness_d_ci95"]
+    if "shear_band_definition" in ch:      # the band read off the ring profile; eq. 22's beside it
+        vel.update(shear_band_definition=ch["shear_band_definition"], shear_band_interval=ch.get("shear_band_interval"),
+                   gaussian_shear_band_thickness_d=ch.get("gaussian_shear_band_thickness_d"),
+                   gaussian_shear_band_thickness_d_ci95=ch.get("gaussian_shear_band_thickness_d_ci95"))
+    else:
+        vel["shear_band_definition"] = f"eq. 22 fit: distance from r_s to {ch['band_level']:g} of (v_c - v_slip)"
 
 
 def run_record(run_dir: str, steps=("flowrate", "tube_packing"), opts: Optional[Options] = None) -> Dict[str, object]:

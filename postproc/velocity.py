@@ -23,7 +23,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.coarse import ring_edges  # noqa: F401  (one definition of the rings)
+from tubeflow.coarse import ring_edges, sphere_annulus_volumes  # noqa: F401  (one definition of the rings)
 from tubeflow.domain import polygon_area_fraction
 from tubeflow.stats import Z975, batch_indices, fit_curve, propagate, t975
 
@@ -107,6 +107,39 @@ def ring_averaged_gaussian(r_lower, r_upper, A: float, B: float, Y: float, Z: fl
     return np.sum(w * gaussian_profile(rr, A, B, Y, Z), axis=1) / np.sum(w, axis=1)
 
 
+def ring_kernel(r_lower, r_upper, particle_radius: float, slip_radius: float, n_nodes: int = 801):
+    """What a solid-volume-weighted ring measures (``/ring_samples``, :mod:`postproc.profiles`).
+
+    Ring j of the measuring zone holds the part V_j(s) of every sphere (radius a) whose centre
+    lies at distance s from the axis, so with the centres spread uniformly over the
+    cross-section 0 <= s <= r_s = R - a its velocity is the kernel average of the centre field
+    v(s):  v_j = int K_j(s) v(s) ds / int K_j(s) ds,  K_j(s) = s V_j(s)
+    (V_j: :func:`tubeflow.coarse.sphere_annulus_volumes`, exact sphere-shell volumes). The caps
+    of the wall-touching spheres spill into the rings beyond r_s; the innermost ring averages
+    the spheres within a of the axis. Returns (s nodes (n,), K (n_rings, n) with rows summing
+    to 1: trapezoid weights included), so that ``K @ v(s)`` is the ring profile of a field."""
+    edges = np.append(np.asarray(r_lower, dtype=float), float(np.asarray(r_upper, dtype=float)[-1]))
+    s = np.linspace(0.0, float(slip_radius), int(n_nodes))
+    w = np.full(s.size, s[1] - s[0])
+    w[[0, -1]] *= 0.5
+    K = ((s * w)[:, None] * sphere_annulus_volumes(s, particle_radius, edges)).T
+    tot = K.sum(axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return s, np.where(tot > 0, K / tot, np.nan)
+
+
+def kernel_gaussian(kernel, A: float, B: float, Y: float, Z: float) -> np.ndarray:
+    """Eq. 22 of the centre radius, v(s) = A exp(-((s - B)/Y)²) + Z, as the volume-weighted
+    rings measure it: K @ v(s) with ``kernel`` = :func:`ring_kernel`'s (s, K)."""
+    s, K = kernel
+    return K @ gaussian_profile(s, A, B, Y, Z)
+
+
+def _kernel_gaussian_jacobian(kernel, A, B, Y, Z):
+    s, K = kernel
+    return K @ _gaussian_jacobian(s, A, B, Y, Z)
+
+
 def _gaussian_jacobian(r, A, B, Y, Z):
     """d eq.22 / d(A, B, Y, Z) at r, shape r.shape + (4,)."""
     r = np.asarray(r, dtype=float)
@@ -126,13 +159,19 @@ def _ring_gaussian_jacobian(r_lower, r_upper, A, B, Y, Z):
 
 def fit_gaussian_profile(r, velocity, velocity_ci95=None, tube_radius: Optional[float] = None,
                          ring_bounds: Optional[Sequence[Sequence[float]]] = None,
-                         batch_velocities=None) -> Dict[str, object]:
+                         batch_velocities=None, kernel=None) -> Dict[str, object]:
     """Fit eq. 22 to a ring profile (NaN rings dropped), weighted by the rings' intervals
     when given. Several starts (B at the axis, mid-radius, the profile maximum); the best
     is kept. Returns A, B, Y, Z, their ``ci95`` dict, ``cov``, ``r2``, ``n_points``.
 
     ``ring_bounds`` = (r_lower, r_upper): the data are ring averages, and the model is eq. 22
     averaged over each ring (:func:`ring_averaged_gaussian`) instead of its value at r.
+
+    ``kernel`` = (s, K) of :func:`ring_kernel`: the data are solid-volume-weighted rings, and
+    the model is eq. 22 of the centre radius seen through the rings (:func:`kernel_gaussian`);
+    it takes precedence over ``ring_bounds``. ``at_bound`` lists the parameters the fit left on
+    a bound (Y = 20 R: the "Gaussian" is a parabola over the tube), whose values and intervals
+    describe the bound, not the profile.
 
     ``batch_velocities`` (n_batches, n_rings): the same profile from each of n_b contiguous
     time batches (long enough to be nearly independent). The parameter intervals are then
@@ -152,7 +191,11 @@ def fit_gaussian_profile(r, velocity, velocity_ci95=None, tube_radius: Optional[
     sig = None
     if velocity_ci95 is not None and batch_velocities is None:
         sig = np.asarray(velocity_ci95, dtype=float)[good]
-    if ring_bounds is not None:
+    if kernel is not None:
+        sub = (kernel[0], np.asarray(kernel[1], dtype=float)[good])
+        model = lambda idx, A, B, Y, Z: kernel_gaussian((sub[0], sub[1][idx.astype(int)]), A, B, Y, Z)
+        jac = lambda idx, A, B, Y, Z: _kernel_gaussian_jacobian((sub[0], sub[1][idx.astype(int)]), A, B, Y, Z)
+    elif ring_bounds is not None:
         lo = np.asarray(ring_bounds[0], dtype=float)[good]
         hi = np.asarray(ring_bounds[1], dtype=float)[good]
         model = lambda idx, A, B, Y, Z: ring_averaged_gaussian(lo[idx.astype(int)], hi[idx.astype(int)], A, B, Y, Z)
@@ -185,10 +228,21 @@ def fit_gaussian_profile(r, velocity, velocity_ci95=None, tube_radius: Optional[
     f = best[1]
     out = dict(f["params"])
     out.update(r2=f["r2"], ci95=f["ci95"], ci95_fit=dict(f["ci95"]), cov=f["cov"].tolist(), n_points=int(r.size),
-               popt=f["popt"].tolist(), interval="fit covariance scaled by the scatter of the rings (t, n - 4 dof)")
+               popt=f["popt"].tolist(), interval="fit covariance scaled by the scatter of the rings (t, n - 4 dof)",
+               at_bound=_at_bound(f["popt"], bounds, ["A", "B", "Y", "Z"]))
     if batch_velocities is not None:
         out.update(_batch_fit_intervals(func, x, np.asarray(batch_velocities, dtype=float)[:, good], sig, f["popt"],
                                         bounds, ["A", "B", "Y", "Z"], jac=jac))
+    return out
+
+
+def _at_bound(p, bounds, names, rel: float = 1e-6):
+    """Names of the parameters within ``rel`` (relative to the bound) of a finite bound."""
+    out = []
+    for x, lo, hi, n in zip(p, bounds[0], bounds[1], names):
+        for b in (lo, hi):
+            if math.isfinite(b) and abs(x - b) <= rel * max(abs(b), 1e-300):
+                out.append(n)
     return out
 
 
@@ -287,6 +341,94 @@ def profile_characteristics(fit: Dict[str, object], tube_radius: float, particle
         out["mean_velocity_from_flow_rate"] = mass_flow_rate / (bulk_density * area)
     else:
         out["mean_velocity_from_flow_rate"] = None
+    return out
+
+
+def _band_of(v, dr, gap: float) -> float:
+    """Band width (m) of one ring profile ``v`` (rings from the axis to the wall, widths ``dr``):
+    2 [sum_j (v_c - v_j) dr_j - gap (v_c - v_s)] / (v_c - v_s), v_c = v[0], v_s = v[-1]."""
+    vc, vs = v[0], v[-1]
+    if not abs(vc - vs) > 0:
+        return float("nan")
+    return float(2.0 * (np.sum((vc - v) * dr) - gap * (vc - vs)) / (vc - vs))
+
+
+def _band_gradient(v, dr, gap: float) -> np.ndarray:
+    """d band / d v_j of :func:`_band_of` (the band is a ratio of two linear forms of v)."""
+    vc, vs = v[0], v[-1]
+    den = vc - vs
+    num = np.sum((vc - v) * dr) - gap * den
+    dnum = -dr.copy()
+    dnum[0] += dr.sum() - gap
+    dnum[-1] += gap
+    dden = np.zeros(v.size)
+    dden[0], dden[-1] = 1.0, -1.0
+    return 2.0 * (dnum * den - num * dden) / den ** 2
+
+
+def shear_band(velocity, r_lower, r_upper, tube_radius: float, particle_diameter: float, velocity_ci95=None,
+               batch_velocities=None, dof: int = 9) -> Dict[str, object]:
+    """Shear-band width from the measured ring profile itself (thesis section 5.1: "the shear
+    region ... had significant magnitudes of velocity gradient ... roughly 1-2 particle diameters
+    from the wall"), with no fit and no level.
+
+    The band is the layer that holds the velocity gradient: twice the gradient-weighted mean
+    distance from the wall,  delta = 2 int (r_s - r) |dv/dr| dr / (v_c - v_s)
+    = 2 int_0^{r_s} (v_c - v(r)) dr / (v_c - v_s)  (integration by parts), so a plug with a
+    linear wall layer of width w gives delta = w exactly, an exponential layer of length l
+    gives 2 l. v_c is the innermost (axis) ring, v_s the outermost ring (the caps of the
+    wall-touching particles: the slip velocity as the rings measure it), r_s = R - d/2. On
+    the rings (piecewise constant, widths dr_j, from the axis to R) the integral runs to R and
+    the strip R - r_s beyond the centres is taken off at v_s:
+        delta = 2 [sum_j (v_c - v_j) dr_j - (R - r_s)(v_c - v_s)] / (v_c - v_s).
+    The band is invariant under v -> a v + b, so a fluctuation shared by the whole profile
+    (it breathes with the flow rate) does not enter it. For a wall layer of the centre field
+    seen through solid-volume-weighted rings (:func:`ring_kernel`) it returns the field's
+    band within 0.1 d for 0.5 <= w <= 4 d (tests/test_shear_band.py).
+
+    Interval (95 %):
+    * ``batch_velocities`` (n_b, n_rings): batch means of the band of each batch's profile,
+      t_{0.975, n_b-1} sd / sqrt(n_b) (``interval`` = "batch means");
+    * else from ``velocity_ci95`` (each ring's batch-means half-width on ``dof`` dof, which
+      holds the shared fluctuation as well): the part of the ring intervals proportional to
+      the velocity, c = min_j ci_j / |v_j| (the largest multiplicative common part they allow),
+      is taken off, s_j² = ci_j² - (c v_j)², and the rest propagated as independent
+      (linearised), half-width t_{0.975, dof} sqrt(sum_j (d delta/d v_j s_j / t)²).
+    Returns shear_band_thickness (m) and _ci95, the same in particle diameters (``_d``),
+    centre_velocity, slip_velocity (ring values), interval, definition.
+    """
+    v = np.asarray(velocity, dtype=float)
+    lo, hi = np.asarray(r_lower, dtype=float), np.asarray(r_upper, dtype=float)
+    d = float(particle_diameter)
+    gap = 0.5 * d                      # R - r_s: the strip beyond the outermost centres
+    out = dict(definition="2 int (v_c - v) dr / (v_c - v_s) over the ring profile (v_c: axis ring, v_s: wall ring)",
+               centre_velocity=float(v[0]) if v.size else float("nan"),
+               slip_velocity=float(v[-1]) if v.size else float("nan"))
+    nan = dict(shear_band_thickness=float("nan"), shear_band_thickness_ci95=float("nan"),
+               shear_band_thickness_d=float("nan"), shear_band_thickness_d_ci95=float("nan"))
+    if v.size < 3 or not np.all(np.isfinite(v)):
+        return dict(out, **nan, interval="no band: a ring without velocity")
+    dr = hi - lo
+    band = _band_of(v, dr, gap)
+    half = float("nan")
+    if batch_velocities is not None:
+        bv = np.asarray(batch_velocities, dtype=float)
+        bands = np.array([_band_of(b, dr, gap) for b in bv if np.all(np.isfinite(b))])
+        bands = bands[np.isfinite(bands)]
+        if bands.size >= 3:
+            half = t975(bands.size - 1) * float(np.std(bands, ddof=1)) / math.sqrt(bands.size)
+            out["interval"] = f"batch means of the band over {bands.size} time batches (t, {bands.size - 1} dof)"
+    if not math.isfinite(half) and velocity_ci95 is not None:
+        ci = np.asarray(velocity_ci95, dtype=float)
+        if np.all(np.isfinite(ci)):
+            with np.errstate(invalid="ignore", divide="ignore"):
+                c = float(np.nanmin(ci / np.abs(v)))
+            s = np.sqrt(np.clip(ci ** 2 - (c * v) ** 2, 0.0, None)) / t975(dof)
+            half = t975(dof) * float(np.sqrt(np.sum((_band_gradient(v, dr, gap) * s) ** 2)))
+            out["interval"] = (f"ring intervals less their common multiplicative part ({100 * c:.3g} % of v), "
+                               f"independent, linearised (t, {dof} dof)")
+    out.update(shear_band_thickness=band, shear_band_thickness_ci95=half, shear_band_thickness_d=band / d,
+               shear_band_thickness_d_ci95=half / d)
     return out
 
 

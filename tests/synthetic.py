@@ -428,9 +428,24 @@ def ring_average(profile: Callable, r_lower, r_upper, n: int = 2001) -> np.ndarr
     return np.array(out)
 
 
+def ring_volume_average(profile: Callable, r_lower, r_upper, particle_radius: float, n: int = 3001) -> np.ndarray:
+    """What the scene's solid-volume-weighted rings hold for a centre field ``profile(s)``
+    (downward speed of a particle whose centre lies at distance s from the axis), with the
+    centres spread uniformly over 0 <= s <= r_s = R - a (R = r_upper[-1]): ring j's value
+    int s V_j(s) v(s) ds / int s V_j(s) ds, V_j the sphere's exact volume in the ring
+    (:func:`tubeflow.coarse.sphere_annulus_volumes`, the scene's own), Simpson on ``n`` points."""
+    from scipy.integrate import simpson
+    from tubeflow.coarse import sphere_annulus_volumes
+    lo, hi = np.asarray(r_lower, float), np.asarray(r_upper, float)
+    s = np.linspace(0.0, hi[-1] - particle_radius, n)
+    V = sphere_annulus_volumes(s, particle_radius, np.append(lo, hi[-1]))
+    w = (s * profile(s))[:, None] * V
+    return simpson(w, x=s, axis=0) / simpson(s[:, None] * V, x=s, axis=0)
+
+
 def ring_sample_arrays(n_samples: int, ring_volume, phi_rings, velocity_rings, rng, particle_diameter: float = 0.001,
                        ar: float = 0.8, phi_rel: float = 0.03, phi_common: float = 0.01, v_rel: float = 0.05,
-                       v_common: float = 0.04) -> Dict[str, np.ndarray]:
+                       v_common: float = 0.04, v_shift: float = 0.0) -> Dict[str, np.ndarray]:
     """Time-correlated ``/ring_samples`` columns with planted time-averaged profiles.
 
     phi_j(t) = phi_j (1 + phi_common X_0(t) + phi_rel X_j(t)), downward speed
@@ -439,13 +454,14 @@ def ring_sample_arrays(n_samples: int, ring_volume, phi_rings, velocity_rings, r
     flow), solid_volume = phi_j(t) ring_volume_j, axial_volume_velocity = -v_j(t) solid_volume
     (v_z < 0 downward), count = solid volume / particle volume. phi and v fluctuate
     independently, so E[sum Q] / E[sum S] = -v_j: the planted velocity is the solid-volume-
-    weighted mean the analysis estimates."""
+    weighted mean the analysis estimates. ``v_shift`` (m/s) adds a common *additive* part
+    v_shift Y_0(t) to every ring (a shape the multiplicative model does not assume)."""
     V = np.asarray(ring_volume, float)
     m = V.size
     X = ar1_series(n_samples, m + 1, ar, rng)
     Y = ar1_series(n_samples, m + 1, ar, rng)
     phi_t = np.asarray(phi_rings, float)[None, :] * (1 + phi_common * X[:, :1] + phi_rel * X[:, 1:])
-    v_t = np.asarray(velocity_rings, float)[None, :] * (1 + v_common * Y[:, :1] + v_rel * Y[:, 1:])
+    v_t = np.asarray(velocity_rings, float)[None, :] * (1 + v_common * Y[:, :1] + v_rel * Y[:, 1:]) + v_shift * Y[:, :1]
     S = phi_t * V[None, :]
     vp = math.pi * particle_diameter ** 3 / 6
     return dict(solid_volume=S, axial_volume_velocity=-v_t * S, count=np.round(S / vp).astype(np.int32))

@@ -25,7 +25,7 @@ R, D = 0.005, 0.001
 def planted_profiles(edges):
     lo, hi = edges[:-1], edges[1:]
     phi = 0.62 - 0.12 * (lo / R) ** 4
-    v = S.ring_average(lambda r: S.gaussian(r, A, B, Y, Z), lo, hi)
+    v = S.ring_volume_average(lambda r: S.gaussian(r, A, B, Y, Z), lo, hi, D / 2)
     return phi, v
 
 
