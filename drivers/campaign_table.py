@@ -2,8 +2,9 @@
 
 A campaign table is a ``yade-batch`` table: the first non-blank line names the columns, every
 further non-blank line is one case; ``#`` starts a comment; ``=`` repeats the previous line's
-value; values are Python expressions (YADE evaluates them with ``eval`` and ``math``'s names,
-so ``nan`` and ``inf`` are numbers). Columns are scene parameter names (``--list-params``)
+value; values are Python literals -- numbers, quoted strings, True/False/None, ``inf``/``nan``, lists
+and tuples of these -- read as data by :mod:`tubeflow.literal` before anything runs (YADE's own
+reader would ``eval`` them: a table passes to YADE only once every value is proven a literal). Columns are scene parameter names (``--list-params``)
 plus the run-control columns ``description`` (required: the case name, its log name),
 ``preset``, ``out``, ``stage`` (``'discharge'`` or ``'all'``), ``material`` and yade-batch's
 ``!THREADS``. Line numbers are the file's, as yade-batch and ``YADE_BATCH`` count them.
@@ -16,13 +17,13 @@ A campaign line runs exactly one orifice; lines that share ``out`` share its fil
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Tuple
 
 from tubeflow import params as P
+from tubeflow.literal import LiteralError, parse_literal
 from tubeflow.runfiles import orifice_run_name
 
 #: run-control columns a campaign table may carry (besides scene parameters)
@@ -101,10 +102,12 @@ def read_rows(path: str) -> Tuple[int, List[str], List[Tuple[int, List[str]]]]:
 
 
 def evaluate(text: str) -> Any:
-    """A table value as YADE's ``readParamsFromTable`` evaluates it (``eval`` with math's names)."""
-    env = {k: v for k, v in math.__dict__.items() if not k.startswith("_")}
-    env["__builtins__"] = {"True": True, "False": False, "None": None}
-    return eval(text, env)  # noqa: S307 - the same evaluation YADE applies to the table
+    """A table value, read as data by the one literal reader (:func:`tubeflow.literal.parse_literal`:
+    numbers, quoted strings, True/False/None, inf/nan, lists and tuples of these). Nothing is
+    evaluated: a value that is not a literal raises :class:`tubeflow.literal.LiteralError`. A value
+    that passes means the same to YADE's ``readParamsFromTable`` (its ``eval`` of a literal is the
+    literal)."""
+    return parse_literal(text)
 
 
 def _allowed(name: str) -> str:
@@ -157,10 +160,9 @@ def _check_line(case: Case, header: List[str], fields: List[str], cwd: str) -> O
             continue
         try:
             values[col] = evaluate(text)
-        except Exception as exc:  # noqa: BLE001 - any evaluation error is bad input
+        except LiteralError as exc:
             kind = "parameter" if col in P.SPEC_BY_NAME else "column"
-            return (f"{kind} {col!r}: value {text!r} is not a Python value YADE can evaluate "
-                    f"({type(exc).__name__}: {exc}; quote strings) ({_allowed(col)})")
+            return f"{kind} {col!r}: {exc} (quote strings; {_allowed(col)})"
     # run control
     preset = values.get("preset", "quick")
     if not isinstance(preset, str) or preset not in P.PRESETS:

@@ -217,7 +217,9 @@ def detect_unchoking(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, part
     n = Do.size
     W, ci, d, rho = _as_arrays(n, mass_flow_rate, mass_flow_rate_ci95, particle_diameter, bulk_density)
     phi = _as_arrays(n, np.nan if packing_fraction is None else packing_fraction)[0]
-    grp = np.zeros(n) if group is None else np.asarray(group, dtype=float)
+    # group labels are set-up values (tube diameters): equal to the nanometre is one tube, so the
+    # last bits a record's arithmetic left on them cannot split one tube into several
+    grp = np.zeros(n) if group is None else np.round(np.asarray(group, dtype=float), 9)
     dofs = None if mass_flow_rate_dof is None else np.array(np.broadcast_to(np.asarray(mass_flow_rate_dof, float), (n,)))
     sigma = clean_sigma(flow_rate_sigma(ci, dofs, n), n)
     sigma = np.full(n, np.nan) if sigma is None else sigma

@@ -258,11 +258,49 @@ def test_committed_figure_map_comes_from_its_records():
         assert f["verdict"] == r["verdict"], r["id"]
         for key in ("value", "ci95"):
             if r.get(key) is not None:
-                assert f[key] == pytest.approx(r[key], rel=1e-9), (r["id"], key)
+                # at the precision the map prints (three significant figures): an ill-conditioned
+                # fit's last digits depend on the CPU and its BLAS kernels (the 5 mm free fit's C,
+                # C-k correlation 0.99, moved 2e-8 between two x86-64 machines)
+                assert M._fmt(f[key]) == M._fmt(r[key]), (r["id"], key, f[key], r[key])
                 assert M._fmt(r[key]) in text
         for path in r.get("files", []):
             assert os.path.exists(os.path.join(docs, "cases", path)), path
         assert r["quantity"] in text
+
+
+#: a record's identity and set-up (which case it is, with which parameters): not measured, kept exact
+RECORD_IDENTITY = ("group", "orifice_diameter", "params_hash", "friction_pp", "friction_pw", "young_modulus", "seed",
+                   "plan", "feed", "git_commit", "status", "stop_reason", "stop_check")
+
+
+def _perturbed(obj, rng, rel, keep=()):
+    """``obj`` with every float multiplied by (1 +- rel), the sign at random (ints, integer-valued
+    floats -- counts and degrees of freedom --, strings and the top-level keys ``keep`` kept)."""
+    if isinstance(obj, float) and not obj.is_integer():
+        return obj * (1.0 + rel * rng.choice((-1.0, 1.0)))
+    if isinstance(obj, list):
+        return [_perturbed(x, rng, rel) for x in obj]
+    if isinstance(obj, dict):
+        return {k: (v if k in keep else _perturbed(v, rng, rel)) for k, v in obj.items()}
+    return obj
+
+
+def test_map_prints_the_same_from_records_perturbed_at_1e_12(tmp_path):
+    """The map's printed figures do not hang on the records' last bits: every measured float of
+    every record (all but its identity and set-up, :data:`RECORD_IDENTITY`) moved by 1e-12
+    (relative, random sign) gives the same map text."""
+    src = os.path.join(ROOT, "docs", "thesis", "cases")
+    rng = np.random.default_rng(20261224)
+    for group in sorted(os.listdir(src)):
+        os.makedirs(tmp_path / group)
+        for name in sorted(os.listdir(os.path.join(src, group))):
+            with open(os.path.join(src, group, name)) as fh:
+                rec = json.load(fh)
+            with open(tmp_path / group / name, "w") as fh:
+                json.dump(_perturbed(rec, rng, 1e-12, RECORD_IDENTITY), fh)
+    base = M.compute(src)
+    moved = M.compute(str(tmp_path))
+    assert M.markdown(moved, moved["plans"]) == M.markdown(base, base["plans"])
 
 
 # ----------------------------------------------------------------------------- a tiny real group

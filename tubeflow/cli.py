@@ -6,7 +6,8 @@ A scene is run either as
 
 or as one line of a ``yade-batch`` table whose columns are parameter names (the same names
 as ``--set``) plus the run-control columns ``preset``, ``out``, ``stage``, ``material``.
-In table mode the values are read with YADE's ``readParamsFromTable``.
+In table mode every value is first read by the literal reader (:mod:`tubeflow.literal`), then
+with YADE's ``readParamsFromTable``, which ``eval``s it (a literal evaluates to itself).
 """
 from __future__ import annotations
 
@@ -48,8 +49,32 @@ def build_parser(prog: str, description: str, stages: Tuple[str, ...] = (), pres
     return ap
 
 
+def check_table_line(table_file: str, line_no: int, columns: Dict[str, str]) -> Dict[str, object]:
+    """Every value of one table line read by the literal reader (:mod:`tubeflow.literal`), before
+    YADE's ``readParamsFromTable`` evaluates any of them; raises :class:`ParameterError` naming the
+    line, the column and the value. ``!`` columns other than ``!THREADS`` / ``!OMP_NUM_THREADS``
+    are refused (yade-batch acts on ``!EXEC``, ``!SCRIPT``, ``!AFFINITY``, ``!COUNT`` itself)."""
+    from .literal import LiteralError, parse_literal, shown
+    values: Dict[str, object] = {}
+    for k, text in columns.items():
+        if k == "description":
+            continue
+        if k.startswith("!"):
+            if k not in ("!THREADS", "!OMP_NUM_THREADS") or not str(text).isdigit():
+                raise P.ParameterError(f"table {table_file} line {line_no}, column {k!r}: value {shown(str(text))} "
+                                       f"is not allowed (allowed: !THREADS or !OMP_NUM_THREADS with a positive integer)")
+            continue
+        try:
+            values[k] = parse_literal(text)
+        except LiteralError as exc:
+            raise P.ParameterError(f"table {table_file} line {line_no}, column {k!r}: {exc}") from None
+    return values
+
+
 def table_overrides() -> Optional[Dict[str, object]]:
-    """The explicit columns of this job's yade-batch table line, or None outside yade-batch."""
+    """The explicit columns of this job's yade-batch table line, or None outside yade-batch.
+    Every value is first proven a literal (:func:`check_table_line`); only then does YADE's
+    ``readParamsFromTable`` (which ``eval``s each value) see the table."""
     line = os.environ.get("YADE_BATCH", "")
     if not line:
         return None
@@ -61,8 +86,11 @@ def table_overrides() -> Optional[Dict[str, object]]:
     unknown = sorted(k for k in explicit if k not in P.SPEC_BY_NAME and k not in P.RUN_CONTROL_KEYS)
     if unknown:
         raise P.ParameterError(f"table {table_file} line {line_no}: unknown column(s) {unknown}")
-    preset = eval(columns["preset"]) if "preset" in columns else "quick"
-    material = eval(columns["material"]) if "material" in columns else None
+    literal = check_table_line(table_file, line_no, columns)
+    preset = literal.get("preset", "quick")
+    material = literal.get("material") or None
+    if not isinstance(preset, str) or (material is not None and not isinstance(material, str)):
+        raise P.ParameterError(f"table {table_file} line {line_no}: 'preset' and 'material' must be quoted strings")
     defaults = P.resolve(preset, material_file=material)
     defaults.update(preset=preset, out="", stage="all", filled_state="", material=material or "")
     utils.readParamsFromTable(noTableOk=True, unknownOk=False, **defaults)

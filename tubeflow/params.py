@@ -14,7 +14,6 @@ range; nothing is written before validation passes.
 """
 from __future__ import annotations
 
-import ast
 import hashlib
 import json
 import math
@@ -332,12 +331,16 @@ def coerce(name: str, value: Any, spec_by_name: Optional[Dict[str, Spec]] = None
     raise AssertionError(spec.kind)  # pragma: no cover - programming error
 
 
-def parse_value(text: str) -> Any:
-    """Parse a ``--set key=value`` value: a Python literal, else the plain string."""
+def parse_value(text: str, key: str = "") -> Any:
+    """Parse a ``--set key=value`` value with the one literal reader
+    (:func:`tubeflow.literal.parse_literal`: numbers, quoted strings, True/False/None, lists and
+    tuples of these; an unquoted word is that word as a string). Anything else -- a name, a
+    call, an operator, a comprehension -- raises :class:`ParameterError`; nothing is evaluated."""
+    from .literal import LiteralError, parse_literal
     try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return text
+        return parse_literal(text, bare_words=True)
+    except LiteralError as exc:
+        raise ParameterError(f"--set {key or '?'}: {exc}") from None
 
 
 def parse_assignments(items: Iterable[str]) -> Dict[str, Any]:
@@ -346,7 +349,7 @@ def parse_assignments(items: Iterable[str]) -> Dict[str, Any]:
         if "=" not in item:
             raise ParameterError(f"--set expects key=value, got {item!r}")
         key, text = item.split("=", 1)
-        out[key.strip()] = parse_value(text.strip())
+        out[key.strip()] = parse_value(text.strip(), key.strip())
     return out
 
 
