@@ -384,7 +384,8 @@ def shear_band(velocity, r_lower, r_upper, tube_radius: float, particle_diameter
     The band is invariant under v -> a v + b, so a fluctuation shared by the whole profile
     (it breathes with the flow rate) does not enter it. For a wall layer of the centre field
     seen through solid-volume-weighted rings (:func:`ring_kernel`) it returns the field's
-    band within 0.1 d for 0.5 <= w <= 4 d (tests/test_shear_band.py).
+    band within 0.1 d for bands of 1-4 d; a layer of 0.5 d (thinner than a particle radius) is
+    smeared by the caps and reads 0.38-0.47 d (tests/test_shear_band.py).
 
     Interval (95 %):
     * ``batch_velocities`` (n_b, n_rings): batch means of the band of each batch's profile,

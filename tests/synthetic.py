@@ -174,7 +174,7 @@ def snapshot_tables(frames: Sequence[Dict[str, np.ndarray]], times: Sequence[flo
 def _schema_columns(table: str, cols: Dict[str, np.ndarray], n_segments: int, n_slabs: int,
                     n_rings: int = 0) -> Dict[str, object]:
     """The columns ``schema.TABLES[table]`` defines, from ``cols``; a column the generator
-    does not provide is zero-filled (so the helper follows the current schema)."""
+    does not provide is zero-filled (so the writer follows the current schema)."""
     n = len(next(iter(cols.values())))
     out = {}
     for c, (dt, _unit, _doc) in schema.TABLES[table]["columns"].items():

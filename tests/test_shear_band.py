@@ -1,0 +1,147 @@
+"""The shear band read off the ring profile (postproc.velocity.shear_band) and the ring kernel
+(postproc.velocity.ring_kernel) it is seen through.
+
+* The kernel is what the scene's solid-volume-weighted rings measure: particles placed at
+  random and sampled with the scene's own ring writer (tubeflow.coarse.ring_sample) agree with
+  K @ v(s).
+* The band definition (twice the gradient-weighted mean distance from the wall) returns the
+  planted width of a wall layer of the centre field within 0.1 d after the rings' smearing,
+  for linear, exponential and Gaussian layers of 1-4 d; a 0.5 d layer (thinner than a particle
+  radius) reads 0.38-0.47 d.
+* Coverage: planted profiles of several shapes (plug + linear layer, plug + exponential layer,
+  plug + Gaussian layer, each with bands of 0.5, 1, 2, 4 d; eq. 22 Gaussians on the axis of
+  three widths), time-correlated ring samples (AR(1) 0.6, 400 samples, a common part the whole
+  profile shares and a part per ring), N_REP = 400 replicates per shape (6000 in all): both
+  intervals (batch means; ring intervals less their common part) cover the planted band in
+  >= 94 % (and <= 99.5 %) of all replicates and >= 92 % of each case (2.5 sigma below 95 % on
+  400). Measured: batch means 92.5-96.3 % per case, 94.7 % pooled; ring intervals 95.3-98.8 %.
+"""
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+import synthetic as S  # noqa: E402
+
+from postproc.profiles import ring_profiles  # noqa: E402
+from postproc.velocity import _band_of, ring_edges, ring_kernel, shear_band  # noqa: E402
+from tubeflow.coarse import ring_sample  # noqa: E402
+
+N_REP = 400
+R, D = 0.0038735, 0.0006          # the 7.747 mm tube with 600 um particles (R / d = 6.5)
+RS = R - D / 2
+VC = 0.05
+
+
+def layer(kind: str, band_d: float):
+    """Centre field (m/s) with a wall layer whose band (the definition's value) is band_d * d."""
+    w = band_d * D
+    if kind == "linear":      # 2 int (v_c - v) = w
+        return lambda s: np.where(s < RS - w, VC, VC * (1 - 0.6 * (s - (RS - w)) / w))
+    if kind == "exponential":  # length w / 2
+        return lambda s: VC * (1 - 0.6 * np.exp(-(RS - s) / (w / 2)))
+    if kind == "gaussian_layer":  # 2 int exp(-(x / l)^2) dx = l sqrt(pi)
+        return lambda s: VC * (1 - 0.6 * np.exp(-((RS - s) / (w / math.sqrt(math.pi))) ** 2))
+    if kind == "eq22":        # eq. 22 on the axis, Y = band_d * R (band_d read as Y / R here)
+        return lambda s: 0.02 + 0.03 * np.exp(-(s / (band_d * R)) ** 2)
+    raise ValueError(kind)
+
+
+def field_band(f) -> float:
+    s = np.linspace(0.0, RS, 40001)
+    v = f(s)
+    return float(2 * np.trapz(v[0] - v, s) / (v[0] - v[-1]))
+
+
+def test_kernel_is_what_the_rings_measure():
+    rng = np.random.default_rng(3)
+    e = ring_edges(R, D)
+    f = lambda s: S.gaussian(s, 0.04, 0.0, 0.6 * R, 0.01)
+    s_nodes, K = ring_kernel(e[:-1], e[1:], D / 2, RS)
+    reps = []
+    for _ in range(6):
+        n = 30000
+        s = RS * np.sqrt(rng.random(n))
+        th = 2 * np.pi * rng.random(n)
+        pos = np.c_[s * np.cos(th), s * np.sin(th), rng.random(n) * 0.01]
+        vel = np.c_[np.zeros(n), np.zeros(n), -f(s)]
+        row = ring_sample(pos, vel, np.full(n, D / 2), e, 0.0, 0.01)
+        reps.append(-row["axial_volume_velocity"] / row["solid_volume"])
+    reps = np.array(reps)
+    m, se = reps.mean(axis=0), reps.std(axis=0, ddof=1) / math.sqrt(len(reps))
+    assert np.all(np.abs(m - K @ f(s_nodes)) <= 5 * se + 1e-6 * m)
+    # the independent quadrature of the synthetic files agrees with the kernel
+    assert K @ f(s_nodes) == pytest.approx(S.ring_volume_average(f, e[:-1], e[1:], D / 2), rel=2e-4)
+    # and the area average over each ring (the former model) does not, beyond the noise
+    area = S.ring_average(f, e[:-1], e[1:])
+    assert np.max(np.abs(area - m) / se) > 20
+
+
+@pytest.mark.parametrize("kind", ["linear", "exponential", "gaussian_layer"])
+@pytest.mark.parametrize("geometry", [(0.0038735, 0.0006), (0.0038735, 0.0003), (0.005461, 0.0006)])
+def test_ring_band_recovers_the_field_band(kind, geometry):
+    global R, D, RS
+    saved = (R, D, RS)
+    R, D = geometry
+    RS = R - D / 2
+    try:
+        e = ring_edges(R, D)
+        s_nodes, K = ring_kernel(e[:-1], e[1:], D / 2, RS)
+        for band_d in (0.5, 1.0, 2.0, 4.0):
+            f = layer(kind, band_d)
+            truth = field_band(f)
+            if kind != "exponential" or band_d <= 2:      # a long exponential is cut off by the axis
+                assert truth / D == pytest.approx(band_d, rel=0.05)
+            rb = shear_band(K @ f(s_nodes), e[:-1], e[1:], R, D)["shear_band_thickness"]
+            # a layer thinner than a particle radius is smeared by the caps: it reads thin
+            assert abs(rb - truth) <= (0.1 if band_d >= 1 else 0.15) * D, (kind, geometry, band_d, rb / D, truth / D)
+    finally:
+        R, D, RS = saved
+
+
+def _replicates(f, seed: int, v_shift: float = 0.0):
+    e = ring_edges(R, D)
+    lo, hi = e[:-1], e[1:]
+    s_nodes, K = ring_kernel(lo, hi, D / 2, RS)
+    v = K @ f(s_nodes)
+    vol = np.pi * (hi ** 2 - lo ** 2) * 0.005
+    phi = 0.6 - 0.05 * (lo / R) ** 4
+    truth = _band_of(v, hi - lo, D / 2)
+    hits = []
+    for i in range(N_REP):
+        cols = S.ring_sample_arrays(400, vol, phi, v, np.random.default_rng([seed, i]), ar=0.6, v_rel=0.02,
+                                    v_common=0.04, v_shift=v_shift)
+        p = ring_profiles(cols["solid_volume"], cols["axial_volume_velocity"], vol)
+        b = shear_band(p["velocity"], lo, hi, R, D, batch_velocities=p["velocity_batches"])
+        r = shear_band(p["velocity"], lo, hi, R, D, velocity_ci95=p["velocity_ci95"], dof=p["dof"])
+        hits.append((abs(b["shear_band_thickness"] - truth) <= b["shear_band_thickness_ci95"],
+                     abs(r["shear_band_thickness"] - truth) <= r["shear_band_thickness_ci95"]))
+    return np.array(hits, dtype=float)
+
+
+CASES = [(k, w) for k in ("linear", "exponential", "gaussian_layer") for w in (0.5, 1.0, 2.0, 4.0)] + \
+        [("eq22", y) for y in (0.5, 1.0, 2.0)]
+
+
+@pytest.fixture(scope="module")
+def coverage():
+    return {c: _replicates(layer(*c), 700 + i).mean(axis=0) for i, c in enumerate(CASES)}
+
+
+@pytest.mark.parametrize("j,name", [(0, "batch means"), (1, "ring intervals")])
+def test_band_intervals_cover(coverage, j, name):
+    cov = {k: c[j] for k, c in coverage.items()}
+    pooled = float(np.mean(list(cov.values())))          # len(CASES) * N_REP = 6000 replicates
+    assert 0.94 <= pooled <= 0.995, (name, pooled, cov)
+    assert min(cov.values()) >= 0.92, (name, cov)        # 2.5 sigma below 95 % on N_REP replicates
+
+
+def test_band_intervals_cover_an_additive_common_part():
+    # the whole profile shifted together (not the multiplicative breathing the ring-interval
+    # split assumes): the band is shift-invariant, both intervals stay honest
+    hits = _replicates(layer("linear", 1.5), 790, v_shift=0.002)
+    cov = hits.mean(axis=0)
+    assert np.all(cov >= 0.94) and np.all(cov <= 0.995), cov
