@@ -20,9 +20,9 @@
 #                           the thesis' run cases at scaled cost (drivers/thesis.py): resumable groups of
 #                           <= ~1 CPU-h cases (2-4 for d < 600 um), records + figure map in docs/thesis/ (all: ~55 CPU-h;
 #                           FIGURE: stiffness friction_pp friction_pw beverloo_tube_diameter profiles
-#                           beverloo_particle_size contacts janssen); it resumes from the state a
-#                           fresh machine's predecessor packed into campaigns/carry/ with
-#                           /usr/bin/python3 -m drivers.carry pack --fresh --out runs/thesis (drivers/carry.py)
+#                           beverloo_particle_size contacts janssen thesis_setup_friction); it resumes
+#                           from state another machine packed (outside git) with
+#                           /usr/bin/python3 -m drivers.carry pack --fresh --out runs/thesis --carry DIR
 #
 #   ./run_all.sh calibrate  angle of repose -> p-p friction, p-w friction tuning, sensitivity;
 #                           writes runs/calibration/material.json, which later sweeps then use

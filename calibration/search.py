@@ -99,7 +99,7 @@ def deterministic_noise(x: float, seed: int, scale: float) -> float:
     return scale * math.sqrt(-2 * math.log(u1)) * math.cos(2 * math.pi * u2)
 
 
-# ------------------------------------------------------------------------------ helpers
+# ------------------------------------------------------------------------------ small functions
 def isotonic(values: Sequence[float], weights: Sequence[float], increasing: bool = True) -> np.ndarray:
     """Pool-adjacent-violators: the closest monotone sequence (weighted least squares)."""
     v = np.asarray(values, dtype=float) * (1 if increasing else -1)

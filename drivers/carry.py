@@ -1,10 +1,12 @@
-"""Carry a long campaign's resumable state across fresh machines, in the repository.
+"""Carry a long campaign's resumable state to another machine, outside the repository.
 
-A thesis group at d = 300 um costs a 45-60 min fill and about 2 CPU-h per case, so on a fresh
-two-core machine whose session lasts three hours neither a fill plus a case, nor a case begun
-late, can finish before the session ends, and a killed case's checkpoint lives in ``runs/``, which
-the next (fresh) machine does not have. ``pack`` copies what a campaign needs to resume into a
-committed folder (default ``campaigns/carry/``); ``unpack`` puts it back under a run root:
+A thesis group at d = 300 um costs a 45-60 min fill and about 2 CPU-h per case, so a machine
+allocated for a few hours may end before a fill plus a case, or a case begun late, can finish,
+and a killed case's checkpoint lives in ``runs/``, which another machine does not have. ``pack``
+copies what a campaign needs to resume into a carry folder **outside git** (default
+``runs/carry/``, ignored; point ``--carry`` at a disk both machines see). Filled states,
+checkpoints and sample files are never committed: they would make every clone heavier forever.
+``unpack`` puts the state back under a run root:
 
 * each group's filled state (``fill/filled.yade.gz``, ``fill_meta.json``, ``summary.json``);
 * each unfinished case's last checkpoint (with ``--fresh`` one written on request first, so a
@@ -17,12 +19,12 @@ carry folder, and so is a group's fill once no carried case and no missing recor
 ``unpack`` never replaces newer state: a run folder whose own checkpoint is at a later simulated
 time, or a finished one, is left alone; a fill is copied only where none is present.
 
-    /usr/bin/python3 -m drivers.carry pack   --out runs/thesisB [--carry campaigns/carry] [--fresh]
-    /usr/bin/python3 -m drivers.carry unpack --out runs/thesisB [--carry campaigns/carry]
-    /usr/bin/python3 -m drivers.carry list   [--carry campaigns/carry]
+    /usr/bin/python3 -m drivers.carry pack   --out runs/thesisB [--carry DIR] [--fresh]
+    /usr/bin/python3 -m drivers.carry unpack --out runs/thesisB [--carry DIR]
+    /usr/bin/python3 -m drivers.carry list   [--carry DIR]
 
 ``drivers.thesis run`` unpacks the carried state of the cases it is about to run by itself, so
-on a fresh machine the campaign command resumes where the last machine's ``pack`` left it.
+on the next machine the campaign command resumes where the last machine's ``pack`` left it.
 """
 from __future__ import annotations
 
@@ -43,9 +45,9 @@ from tubeflow import h5io  # noqa: E402
 from tubeflow.runfiles import CHECKPOINT_REQUEST, orifice_run_name  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CARRY = os.path.join(ROOT, "campaigns", "carry")
+CARRY = os.path.join(ROOT, "runs", "carry")
 FILL_FILES = ("filled.yade.gz", "fill_meta.json", "summary.json")
-#: largest file carried (git keeps every version): a d = 300 um state is a few MB
+#: largest file carried: a d = 300 um state is a few tens of MB
 MAX_FILE_BYTES = 50 * 2 ** 20
 #: a case whose samples.h5 was written this recently counts as running (a 300 um case samples
 #: every ~1 min of wall time on the slower machine)
@@ -53,7 +55,7 @@ ALIVE_SECONDS = 300.0
 
 
 class CarryError(Exception):
-    """Bad input to pack / unpack (missing folder, a file too large to commit)."""
+    """Bad input to pack / unpack (missing folder, a file too large to carry)."""
 
 
 def _checkpoint(run_dir: str) -> Optional[Dict[str, object]]:
@@ -278,7 +280,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="python3 -m drivers.carry", description=__doc__.splitlines()[0])
     ap.add_argument("command", choices=("pack", "unpack", "list"))
     ap.add_argument("--out", default=os.path.join(ROOT, "runs", "thesis"), help="the run root (drivers.thesis --out)")
-    ap.add_argument("--carry", default=CARRY, help="the committed carry folder")
+    ap.add_argument("--carry", default=CARRY, help="the carry folder (outside git; default runs/carry)")
     ap.add_argument("--records", default=DOCS + "/cases", help="the stored records (a recorded case is not carried)")
     ap.add_argument("--fresh", action="store_true", help="pack: ask the running cases for a checkpoint now first")
     ap.add_argument("--wait", type=float, default=600.0, help="pack --fresh: longest wait for the checkpoints (s)")

@@ -90,7 +90,7 @@ QUANTITIES: Dict[str, Dict[str, Dict[str, object]]] = {
     },
     "heap": {
         # not exact: the count is what stays in the container after the heap's collapse, and the
-        # collapse is chaotic -- the same seed gave 229 on the 2026-12-17 machine (AMD EPYC) and
+        # collapse is chaotic -- the same seed gave 229 on a 2-core AMD EPYC machine and
         # 231 on the 2026-12-18 one (Intel Xeon), same Debian YADE; one machine stays bitwise
         # deterministic (tests/test_calibration_scenes.py::test_heap_is_deterministic)
         "n_particles": dict(kind="absolute", floor=1.0, unit="1"),

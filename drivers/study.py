@@ -1,5 +1,5 @@
 """Speed against accuracy: one-factor-at-a-time study of the discharge scene, with every
-difference resolved (issue 10 section 2).
+difference resolved.
 
     /usr/bin/python3 -m drivers.study [--out runs/study] [--jobs 2] [--analyse-only] [--docs docs]
                                       [--only FACTOR,...]
@@ -61,7 +61,7 @@ def cases() -> List[Dict[str, object]]:
     def add(factor, value, threads=1, **over):
         out.append(dict(factor=factor, value=value, overrides=over, threads=threads))
 
-    # the numerical choices first (issue 10 section 2), the costliest first so that two
+    # the numerical choices first, the costliest first so that two
     # yade-batch jobs finish together
     add("young_modulus", 2e7, young_modulus=2e7)
     for seed in (1, 2, 3):
@@ -80,7 +80,7 @@ def cases() -> List[Dict[str, object]]:
     for ratio in (4.0, 6.0, 10.0):
         d = D / ratio
         # D and D_o stay fixed, so D_o/d scales with D/d ("the orifice scaled the same way")
-        # D_o/d < 3 (ratio 4) is expected to clog: allowed explicitly (issue 13's input checks)
+        # D_o/d < 3 (ratio 4) is expected to clog: allowed explicitly (the input checks)
         small = dict(allow_small_orifice=True) if do < 3 * d else {}
         add("tube_to_particle_ratio", ratio, particle_diameter=d, orifice_diameters=[do], **small)
     for lrel in (1.0, 3.0, 5.0):       # the reference is 2 D
@@ -156,7 +156,7 @@ def measure(run_dir: str) -> Dict[str, float]:
 
 
 METRICS = ("mass_flow_rate", "packing_fraction", "centre_velocity", "slip_velocity", "wall_normal_stress")
-#: the quantities a numerical choice must not move (issue 10 section 2): flow rate, phi, wall stress
+#: the quantities a numerical choice must not move: flow rate, phi, wall stress
 CONVERGENCE_METRICS = ("mass_flow_rate", "packing_fraction", "wall_normal_stress")
 #: the numerical choices and their most resolved value (the one the others are compared with)
 NUMERICAL_FACTORS = {"facets_per_circle": 96, "dt_safety": 0.125, "young_modulus": 2e7}

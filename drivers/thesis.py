@@ -1,4 +1,4 @@
-"""The thesis' own regime at scaled cost (issue 11): its run cases as resumable groups, each
+"""The thesis' own regime at scaled cost: its run cases as resumable groups, each
 thesis figure one command, compact results committed under ``docs/thesis/``.
 
     /usr/bin/python3 -m drivers.thesis run [FIGURE ...] [--jobs 2] [--out runs/thesis]
@@ -78,8 +78,8 @@ def _profiles(raw: Dict[str, object]) -> Dict[str, Dict[str, list]]:
 
 
 def resume_time(run_dir: str, group: str) -> Optional[float]:
-    """The simulated time the last session of a case resumed from (its campaign log's
-    "resume D_o = ... at t = X s" line), None if the last session started from the fill."""
+    """The simulated time the last process of a case resumed from (its campaign log's
+    "resume D_o = ... at t = X s" line), None if the last process started from the fill."""
     log = os.path.join(os.path.dirname(run_dir), "campaign", "logs", f"{group}_{os.path.basename(run_dir)}.log")
     if not os.path.exists(log):
         return None
@@ -93,7 +93,7 @@ def resume_time(run_dir: str, group: str) -> Optional[float]:
 
 
 def resumed_without_cpu(summary: Dict[str, object], resumed_at: Optional[float] = None) -> bool:
-    """Whether a discharge summary's CPU seconds cover only the last session of a resumed run:
+    """Whether a discharge summary's CPU seconds cover only the last process of a resumed run:
     said so by the scene (``cpu_seconds_complete`` False), or, in summaries written before the
     scene said it, a resume in the case's log (``resumed_at``), or CPU below 30 % of the wall
     time on one thread (no share of a core on this two-core machine was ever that small:
@@ -129,17 +129,17 @@ def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
     resumed_at = resume_time(run_dir, plan["group"])
     if cost["cpu_seconds"] is not None and resumed_without_cpu(s, resumed_at):
         # a run resumed from a checkpoint that did not carry its CPU seconds counted its last
-        # session only: scaled to the whole simulated time at that session's CPU per simulated
+        # process only: scaled to the whole simulated time at that process's CPU per simulated
         # second where the resume time is known, else bounded by the wall time (one thread cannot
         # use more CPU than wall time)
         if resumed_at is not None and t and t > resumed_at:
             cost["cpu_seconds"] = cost["cpu_seconds"] * t / (t - resumed_at)
-            cost["cpu_seconds_source"] = (f"estimated: the last session's CPU per simulated second over the whole "
+            cost["cpu_seconds_source"] = (f"estimated: the last process's CPU per simulated second over the whole "
                                           f"run (resumed at t = {resumed_at:g} s before CPU seconds were checkpointed)")
         else:
             cost["cpu_seconds"] = s["wall_seconds"]
             cost["cpu_seconds_source"] = ("wall time: resumed before CPU seconds were checkpointed "
-                                          "(an upper bound; the process counted its last session only)")
+                                          "(an upper bound; the process counted its own run only)")
         cost["cpu_seconds_per_simulated_second"] = cost["cpu_seconds"] / t if t else None
     if cost["cpu_seconds"] is not None:
         # like for like: the same particles and simulated time at Table 4.1's stiffness, where the
@@ -299,7 +299,7 @@ def run(figures: Sequence[str], out_root: str, jobs: int = 2, records: Optional[
 
         def record_now(case, _status):
             # each case's record as its job ends (called within campaign.run, in this iteration):
-            # a driver stopped later (session end) loses none
+            # a driver stopped later loses none
             rd = os.path.realpath(case.run_dir)
             if rd in run_dirs and _record_case(name, run_dirs[rd], out_root, records):
                 recorded.add(rd)

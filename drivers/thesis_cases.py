@@ -1,4 +1,4 @@
-"""The thesis campaign's cases (issue 11): its groups (one filled state and its orifices each),
+"""The thesis campaign's cases: its groups (one filled state and its orifices each),
 the figures they serve, each case's parameters, time budget and cost estimate, and the store of
 the compact case records (``docs/thesis/cases/GROUP/orifice_X.json``, reused only for the same
 parameters). No YADE, no running: :mod:`drivers.thesis` runs the cases and writes the records,
@@ -20,8 +20,10 @@ from tubeflow.runfiles import orifice_run_name, write_json
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOCS = os.path.join(ROOT, "docs", "thesis")
 PRESET = "thesis_scaled"
-#: particle-steps per CPU second of one job of the discharge scene on this machine (the study's
-#: reference runs, 864 particles, 2.17e5 beside other jobs on 2026-12-17): sets the time budgets
+#: the planning speed: particle-steps per CPU second assumed for one job of the discharge scene
+#: (the study's reference runs, 864 particles, measured 2.17e5 on a 2-core x86-64 machine beside
+#: other jobs). It sets every case's time budget, so it is part of the cases' parameters (their
+#: hashes) and stays fixed; ``./run_all.sh bench`` measures a machine's actual speed
 SPEED_PARTICLE_STEPS = 2.0e5
 #: Table 4.1's Young's modulus: the thesis-faithful cost comparison
 THESIS_YOUNG_MODULUS = 75.8e9
@@ -148,10 +150,10 @@ def _groups() -> Dict[str, Group]:
     # the smaller particles cost (600/d)^4: within 1 CPU-h a d = 300 um case holds 0.17 s (less than
     # the opening transient), so these two groups take 2 and 4 CPU-h per case (checkpointed every
     # 0.25 s: a killed case resumes on the same machine) and d = 300 um six orifices. A 300 um case
-    # (2.5-3.5 h of one core beside another job) outlasts a session, so it is carried to the next
+    # (2.5-3.5 h of one core beside another job) outlasts a three-hour allocation, so it could be carried to the next
     # machine (drivers.carry): it checkpoints every 0.05 s of simulated time (a 40 MB state, about
     # 25 min of CPU apart on the slower machine, ~1.5 % of the run spent writing), so a pack at a
-    # session's end loses at most that much
+    # allocation's end loses at most that much
     for d, n, hours, extra in ((0.000475, 9, 2.0, {}), (0.0003, 6, 4.0, dict(checkpoint_interval=0.05))):
         add(Group(f"D7747_d{d * 1e6:.0f}", f"D = 7.747 mm, d = {d * 1e6:.0f} um", dict(short_tube(0.007747, d), **extra),
                   orifice_set(0.007747, d, n), case_cpu_hours=hours,
@@ -201,8 +203,10 @@ FIGURES: Dict[str, List[str]] = {
     "stiffness": [n for n in GROUPS if "_E" in n],
     "beverloo_tube_diameter": ["D5000_d600", "D7747_d600", "D10922_d600"],
     "beverloo_particle_size": ["D7747_d600", "D7747_d475", "D7747_d300"],
-    "friction_pw": [b for b, _o in FRICTION_SWEEPS.values()] + [n for n in GROUPS if "_fpw" in n],
-    "friction_pp": [b for b, _o in FRICTION_SWEEPS.values()] + [n for n in GROUPS if "_fpp" in n],
+    "friction_pw": [b for b, _o in FRICTION_SWEEPS.values()] + [n for n in GROUPS if "_fpw" in n and not
+                                                                 n.startswith(THESIS_SETUP_BASE)],
+    "friction_pp": [b for b, _o in FRICTION_SWEEPS.values()] + [n for n in GROUPS if "_fpp" in n and not
+                                                                 n.startswith(THESIS_SETUP_BASE)],
     "janssen": ["D7747_d600_L75"],
     "thesis_setup_friction": [n for n in GROUPS if n.startswith(THESIS_SETUP_BASE)],
     "profiles": ["D5000_d600", "D7747_d600", "D10922_d600"],

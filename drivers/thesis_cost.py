@@ -168,6 +168,6 @@ def cost_section(result: Dict[str, object], plans_rows: Sequence[Dict[str, objec
                           + f"): ≈ {ce['total_at_part_run_rate']:.1f} CPU-h.")
         if cal["wall_costed"]:
             lines[-1] += (f" {cal['wall_costed']} case(s) resumed before CPU seconds were checkpointed are costed "
-                          f"from their last session's CPU per simulated second (or, without a logged resume time, "
+                          f"from their last process's CPU per simulated second (or, without a logged resume time, "
                           f"by their wall time, an upper bound): {', '.join(cal['wall_costed_files'])}.")
     return lines

@@ -1,4 +1,4 @@
-"""Shared helpers for tests that run real (tiny) YADE scenes."""
+"""Shared functions and fixtures for tests that run real (tiny) YADE scenes."""
 import fcntl
 import json
 import os

@@ -205,7 +205,7 @@ def test_killed_campaign_resumes_to_the_uninterrupted_result(tmp_path):
         else:
             assert s["steps"] == r["steps"] and np.array_equal(steps, steps_r), c.description
         assert len(np.unique(ids)) == len(ids)
-        # the cost carries over a resume: CPU seconds up to the checkpoint plus the last session
+        # the cost carries over a resume: CPU seconds up to the checkpoint plus the resumed process's
         assert s["cpu_seconds_complete"] is True
         if c in with_ck:
             assert s["cpu_seconds"] > cpu_ck[c.description] > 0, (s["cpu_seconds"], cpu_ck[c.description])

@@ -1,5 +1,5 @@
-"""drivers.carry: a campaign's resumable state packed into the repository and restored on a
-fresh machine (synthetic run folders; the scene's own resume is tested in test_scene.py)."""
+"""drivers.carry: a campaign's resumable state packed into a carry folder outside git and
+restored on another machine (synthetic run folders; the scene's own resume is tested in test_scene.py)."""
 import json
 import os
 import subprocess

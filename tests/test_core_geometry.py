@@ -1,4 +1,4 @@
-"""Planted-answer tests of the core's new geometry helpers: the ring sample, the free surface,
+"""Planted-answer tests of the core's geometry functions: the ring sample, the free surface,
 the re-insertion layer search, the straight-head domain and the typed parameters' table."""
 import math
 import os

@@ -106,7 +106,7 @@ def test_crossing_flux_recovers_planted_rate_and_balance(tmp_path):
     # the slabs' mean axial velocity from the planted volume flux: v = -Q / (phi A)
     area = np.pi * 0.0035 ** 2
     assert np.allclose(res["axial_velocity_stats"]["mean"], -RATE / S.DENSITY / (0.6 * area), rtol=1e-6)
-    assert np.allclose(res["centreline_velocity_stats"]["mean"], 0.0)      # the helper zero-fills it
+    assert np.allclose(res["centreline_velocity_stats"]["mean"], 0.0)      # the synthetic writer zero-fills it
     c = res["counts"]
     # Poisson counting: Fano factor 1, max/mean and empty intervals as the Poisson baseline
     assert np.nanmean(c["fano"]) == pytest.approx(1.0, abs=0.08)

@@ -1,4 +1,4 @@
-"""The thesis campaign (issue 11): groups and budgets, the figure map's verdicts on planted
+"""The thesis campaign: groups and budgets, the figure map's verdicts on planted
 records, the committed figure map against its records, and one tiny real group end to end."""
 import json
 import math
@@ -76,6 +76,33 @@ def test_groups_of_a_figure_share_nothing_but_what_they_vary():
                 assert TC.GROUPS[name].orifices == orifices
 
 
+def test_thesis_setup_groups_are_the_funnel_on_the_75_mm_tube_varying_only_friction():
+    """The thesis' own set-up (section 4.2): a batch funnel on a 10 D tube; its friction groups
+    differ from its base in their friction only, at the same choked orifices."""
+    names = TC.FIGURES["thesis_setup_friction"]
+    base = TC.GROUPS[TC.THESIS_SETUP_BASE]
+    assert names[0] == TC.THESIS_SETUP_BASE and len(names) == 4
+    o = base.orifices[0]
+    pb = base.params(o)
+    assert pb["reservoir"] == "funnel" and pb["feed"] == "batch" and pb["tube_length"] == pytest.approx(10 * pb["tube_diameter"], rel=0.04)
+    assert pb["funnel_diameter"] == pytest.approx(3 * pb["tube_diameter"]) and pb["particle_diameter"] == 0.0006
+    assert all(o2 <= 0.72 * pb["tube_diameter"] for o2 in base.orifices)        # choked (un-choking at 0.85 D)
+    varied = {}
+    for name in names[1:]:
+        g = TC.GROUPS[name]
+        assert g.orifices == base.orifices and g.batch_funnel
+        p = g.params(o)
+        differ = {k for k in p if p[k] != pb[k]}
+        assert len(differ) == 1 and differ <= {"friction_pw", "friction_pp"}, (name, differ)
+        k = differ.pop()
+        varied.setdefault(k, []).append(p[k])
+    assert sorted(varied["friction_pw"]) == [0.1, 0.9] and varied["friction_pp"] == [0.3]
+    pl = TC.plan_case(base, o)
+    assert pl["params"]["warmup_time"] == TC.FUNNEL_WARMUP_TIME and pl["params"]["warmup_turnovers"] == 0.0
+    assert pl["params"]["target_ci95_fraction"] == TC.FUNNEL_TARGET
+    assert not set(names) & set(TC.FIGURES["friction_pw"] + TC.FIGURES["friction_pp"])
+
+
 def test_unknown_figure_is_a_clear_error():
     with pytest.raises(TC.ThesisError, match="unknown figure 'nope'; allowed: stiffness"):
         TC.figure_groups(["nope"])
@@ -95,6 +122,9 @@ def test_feed_carries_every_case_and_leaves_the_recorded_cases_alone():
         for o in grp.orifices:
             pl = TC.plan_case(grp, o)
             p = pl["params"]
+            if grp.batch_funnel:            # the funnel empties: no feed settings at all
+                assert p["feed"] == "batch" and not {"reinsertion_placement", "reinsertion_velocity"} & set(pl["explicit"])
+                continue
             assert p["reinsertion_velocity"] <= TC.FEED_SPEED_MAX + 1e-12
             d = p["particle_diameter"]
             need = TC.FEED_C * 0.6 * p["density"] * G ** 0.5 * (min(o, p["tube_diameter"]) - 1.5 * d) ** 2.5
@@ -321,7 +351,7 @@ def test_tiny_group_runs_records_and_resumes(tmp_path):
                                                              "tiny")["params"])
     assert (docs / "README.md").exists() and (docs / "results.json").exists()
     # each record is stored as its job ends, before the campaign's closing status (a driver
-    # stopped at a session's end keeps the cases that finished), and once
+    # stopped later keeps the cases that finished), and once
     lines = r.stdout.splitlines()
     rec_lines = [i for i, l in enumerate(lines) if re.match(r"\[thesis\] D5000_d600_fpp0\.3 orifice_\S+: ok", l)]
     end_line = next(i for i, l in enumerate(lines) if re.search(r"\[campaign\] \d+ of \d+ case\(s\) ok", l))
@@ -538,7 +568,7 @@ def test_janssen_rows_take_the_free_surface_datum_only_when_every_run_has_it(tmp
 
 
 def test_a_resume_that_lost_its_cpu_seconds_is_costed_by_its_wall_time():
-    """Summaries say whether their CPU seconds span every session of a resumed run; a summary
+    """Summaries say whether their CPU seconds span every process of a resumed run; a summary
     from before that (no flag) is judged by CPU < 30 % of the wall time on one thread."""
     assert T.resumed_without_cpu(dict(cpu_seconds_complete=False, cpu_seconds=10.0, wall_seconds=100.0))
     assert not T.resumed_without_cpu(dict(cpu_seconds_complete=True, cpu_seconds=10.0, wall_seconds=100.0))
@@ -727,7 +757,7 @@ def test_wall_shear_row_judges_a_small_and_a_large_change():
 
 def test_resume_time_is_read_from_the_case_log(tmp_path):
     """The last "resume ... at t = X s" line of a case's campaign log; None without a log or a
-    resume; a legacy summary with a logged resume counts as missing its first sessions' CPU."""
+    resume; a legacy summary with a logged resume counts as missing its first processes' CPU."""
     run_dir = tmp_path / "G" / "orifice_0.00500"
     run_dir.mkdir(parents=True)
     assert T.resume_time(str(run_dir), "G") is None

@@ -220,9 +220,9 @@ def test_schema_document_is_in_sync():
     assert f"version {schema.SCHEMA_VERSION}" in text
 
 
-def test_readme_parameter_table_is_in_sync():
-    text = open(os.path.join(ROOT, "README.md")).read()
-    assert P.describe_markdown() in text
+def test_parameter_document_table_is_in_sync():
+    text = open(os.path.join(ROOT, "docs", "parameters.md")).read()
+    assert P.README_BEGIN in text and P.describe_markdown() in text
 
 
 def test_resume_after_a_killed_swmr_writer(tmp_path):
