@@ -7,7 +7,6 @@ run is found again by the next invocation: that is what makes the drivers resuma
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -35,9 +34,10 @@ def yade_executable(name: Optional[str] = None) -> str:
 
 
 def params_hash(p: Dict, exclude: Iterable[str] = ()) -> str:
+    """The package's parameter digest (:func:`tubeflow.params.digest`) of ``p`` without
+    ``exclude``, 10 hex digits (the length the calibration's stored runs carry)."""
     ex = set(exclude)
-    sub = {k: p[k] for k in sorted(p) if k not in ex}
-    return hashlib.sha256(json.dumps(sub, sort_keys=True).encode()).hexdigest()[:10]
+    return P.digest({k: p[k] for k in sorted(p) if k not in ex}, 10)
 
 
 def set_args(overrides: Dict) -> List[str]:

@@ -11,8 +11,6 @@ Parameter set = defaults <- preset <- material file <- ``--set`` overrides, vali
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 from typing import Any, Dict, List, Optional
 
@@ -176,8 +174,8 @@ def derived_heap(p: Dict[str, Any]) -> Dict[str, Any]:
 
 
 def run_hash(p: Dict[str, Any]) -> str:
-    """Hash of every heap parameter (reuse check of a finished run)."""
-    return hashlib.sha256(json.dumps({k: p[k] for k in sorted(p)}, sort_keys=True).encode()).hexdigest()[:16]
+    """Digest of every heap parameter (reuse check of a finished run): :func:`tubeflow.params.digest`."""
+    return P.digest({k: p[k] for k in sorted(p)})
 
 
 def describe_markdown() -> str:

@@ -178,9 +178,7 @@ RECORDS = os.path.join(ROOT, "docs", "study_cases")
 def case_params_hash(case: Dict[str, object]) -> str:
     """Hash of every parameter of a case (the ``study`` preset with its overrides): a stored
     record is reused only for exactly these parameters."""
-    import hashlib
-    p = P.resolve("study", case["overrides"])
-    return hashlib.sha256(json.dumps(p, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return P.digest(P.resolve("study", case["overrides"]))
 
 
 def _case_finished(out_dir: str, case: Dict[str, object]) -> bool:

@@ -6,7 +6,6 @@ parameters). No YADE, no running: :mod:`drivers.thesis` runs the cases and write
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -329,8 +328,7 @@ ADDED_AFTER_RECORDS: Dict[str, object] = {"reinsertion_placement": "random"}
 def params_hash(params: Dict[str, object]) -> str:
     """Hash of every parameter of a case (those of :data:`ADDED_AFTER_RECORDS` only when set away
     from their old behaviour): a stored record is reused only for exactly these."""
-    keyed = {k: v for k, v in params.items() if not (k in ADDED_AFTER_RECORDS and v == ADDED_AFTER_RECORDS[k])}
-    return hashlib.sha256(json.dumps(keyed, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return P.digest({k: v for k, v in params.items() if not (k in ADDED_AFTER_RECORDS and v == ADDED_AFTER_RECORDS[k])})
 
 
 # ---------------------------------------------------------------------------------- records

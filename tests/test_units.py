@@ -255,3 +255,23 @@ os.kill(os.getpid(), 9)
     with h5py.File(path, "r") as f:
         assert f["orifice_crossings/id"][:].tolist() == [5, 6]
         assert f["provenance"].attrs["status"] == "ok"
+
+
+def test_one_parameter_digest_behind_every_reuse_check():
+    """Every "same parameters?" check is tubeflow.params.digest of its own parameter set, and the
+    digest is the one the stored records were made with (sha256 of the sorted JSON)."""
+    import hashlib
+    import json
+    from calibration import common, heap_params
+    from drivers import study, thesis_cases
+    p = P.resolve("tiny")
+    want = hashlib.sha256(json.dumps({s.name: p[s.name] for s in P.SPECS if s.fill}, sort_keys=True).encode())
+    assert P.fill_hash(p) == want.hexdigest()[:16] == P.digest({s.name: p[s.name] for s in P.SPECS if s.fill})
+    assert common.params_hash(p, exclude=["seed"]) == P.digest({k: v for k, v in p.items() if k != "seed"}, 10)
+    h = heap_params.resolve_heap("tiny")
+    assert heap_params.run_hash(h) == P.digest(h)
+    assert study.case_params_hash(dict(overrides={})) == P.digest(P.resolve("study"))
+    plan = thesis_cases.plan_case(thesis_cases.GROUPS["D7747_d600"], 0.0042)
+    assert thesis_cases.params_hash(plan["params"]) == P.digest(
+        {k: v for k, v in plan["params"].items() if k != "reinsertion_placement"})
+    assert P.digest({"a": 1, "b": [0.1]}) == P.digest({"b": [0.1], "a": 1}) != P.digest({"a": 1, "b": [0.2]})

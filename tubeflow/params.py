@@ -575,10 +575,17 @@ MATERIAL_REUSABLE = ("young_modulus", "wall_young_modulus", "poisson_ratio", "fr
                      "rolling_friction_pp", "rolling_friction_pw", "rolling_stiffness_factor", "dt_safety")
 
 
+def digest(values: Dict[str, Any], length: int = 16) -> str:
+    """The one answer to "same parameters?": the first ``length`` hex digits of the SHA-256 of
+    ``values`` as JSON with sorted keys (a value JSON cannot write is written as its ``str``).
+    Every reuse check of the package (filled states, case records, study cases, heaps, the
+    calibration's runs) is this digest of its own parameter set."""
+    return hashlib.sha256(json.dumps(values, sort_keys=True, default=str).encode()).hexdigest()[:length]
+
+
 def fill_hash(p: Dict[str, Any]) -> str:
-    """Hash of the parameters that determine the filled state (reuse check)."""
-    sub = {s.name: p[s.name] for s in SPECS if s.fill}
-    return hashlib.sha256(json.dumps(sub, sort_keys=True).encode()).hexdigest()[:16]
+    """Digest of the parameters that determine the filled state (reuse check)."""
+    return digest({s.name: p[s.name] for s in SPECS if s.fill})
 
 
 def describe_markdown() -> str:
