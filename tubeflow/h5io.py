@@ -18,6 +18,7 @@ import h5py
 import numpy as np
 
 from . import schema
+from .runfiles import CorruptFileError, raise_if_unwritable
 
 _STR = h5py.string_dtype(encoding="utf-8")
 
@@ -98,18 +99,26 @@ class SampleWriter:
         return None
 
     @classmethod
-    def open_for_resume(cls, path: str, table_lengths: Dict[str, int]) -> "SampleWriter":
-        """Reopen ``path``, cut every table back to ``table_lengths`` (from a checkpoint row)."""
+    def open_for_resume(cls, path: str, table_lengths: Dict[str, int], fix: str = "") -> "SampleWriter":
+        """Reopen ``path``, cut every table back to ``table_lengths`` (from a checkpoint row).
+
+        The file is checked read-only first (:func:`check_for_resume`): one that HDF5 cannot
+        open (truncated) or whose tables are shorter than the checkpoint's lengths raises
+        :class:`tubeflow.runfiles.CorruptFileError` (``fix``: what to do) before anything is
+        changed; a read-only folder or a full disk raises :class:`tubeflow.runfiles.StateError`."""
+        check_for_resume(path, table_lengths, fix)
         try:
             f = h5py.File(path, "r+", libver="latest")
-        except OSError:
+        except OSError as exc:
+            raise_if_unwritable(exc, path)
             # a writer killed in SWMR mode leaves the "open for write" flag set: copy the file
             # (readable in SWMR read mode) into a clean one, then reopen
-            _rewrite_after_crash(path)
-            f = h5py.File(path, "r+", libver="latest")
-        if int(f.attrs.get("schema_version", -1)) != schema.SCHEMA_VERSION:
-            f.close()
-            raise ValueError(f"{path}: schema_version {f.attrs.get('schema_version')} != {schema.SCHEMA_VERSION}")
+            try:
+                _rewrite_after_crash(path)
+                f = h5py.File(path, "r+", libver="latest")
+            except OSError as exc2:
+                raise_if_unwritable(exc2, path)
+                raise
         tables = [t for t in schema.TABLES if t in f]
         nseg = f["wall_samples/normal_force"].shape[1] if "wall_samples" in f else 0
         nslab = f["slab_samples/count"].shape[1] if "slab_samples" in f else 0
@@ -226,13 +235,57 @@ def _check_value(table: str, column: str, value) -> None:
         raise TypeError(f"table {table}, column {column}: value {value!r} is not {dt}: {exc}") from None
 
 
+def check_for_resume(path: str, table_lengths: Dict[str, int], fix: str = "") -> None:
+    """Refuse, before anything is written, a sample file a resume cannot append to: missing,
+    not openable by HDF5 (truncated, as by a kill or a full disk during a flush), of another
+    schema version, or with a table shorter than the checkpoint's ``table_lengths``. Raises
+    :class:`tubeflow.runfiles.CorruptFileError` naming the file and what is wrong."""
+    fix = fix or "move or delete the run folder to run this case again"
+    if not os.path.isfile(path):
+        raise CorruptFileError(f"{path} is missing (the checkpoint needs it to resume); {fix}")
+    try:
+        f = h5py.File(path, "r", swmr=True)
+    except (OSError, ValueError):
+        try:
+            f = h5py.File(path, "r")
+        except OSError as exc:
+            raise CorruptFileError(f"{path} is corrupt: HDF5 cannot open it ({_first_line(exc)}); {fix}") from None
+    with f:
+        version = f.attrs.get("schema_version", -1)
+        if int(version) != schema.SCHEMA_VERSION:
+            raise CorruptFileError(f"{path}: schema_version {version} != {schema.SCHEMA_VERSION}: this version cannot "
+                                   f"resume it; {fix}")
+        for t in schema.TABLES:
+            n = int(table_lengths.get(t, 0))
+            if n and t not in f:
+                raise CorruptFileError(f"{path} is corrupt: table {t} is missing, the checkpoint has {n} rows; {fix}")
+            for c in (schema.TABLES[t]["columns"] if t in f else ()):
+                try:
+                    have = f[t][c].shape[0]
+                except (KeyError, OSError) as exc:
+                    raise CorruptFileError(f"{path} is corrupt: {t}/{c} unreadable ({_first_line(exc)}); {fix}") from None
+                if have < n:
+                    raise CorruptFileError(f"{path} is corrupt: table {t}/{c} has {have} rows, the checkpoint "
+                                           f"says {n}; {fix}")
+
+
+def _first_line(exc: BaseException) -> str:
+    return str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+
+
 def _rewrite_after_crash(path: str) -> None:
-    """Copy a file whose SWMR writer was killed into a fresh file of the same content."""
+    """Copy a file whose SWMR writer was killed into a fresh file of the same content (to a
+    temporary name, renamed over the original only once the copy is complete)."""
     tmp = path + ".repair"
-    with h5py.File(path, "r", swmr=True) as src, h5py.File(tmp, "w", libver="latest") as dst:
-        for k, v in src.attrs.items():
-            dst.attrs[k] = v
-        _copy_group(src, dst)
+    try:
+        with h5py.File(path, "r", swmr=True) as src, h5py.File(tmp, "w", libver="latest") as dst:
+            for k, v in src.attrs.items():
+                dst.attrs[k] = v
+            _copy_group(src, dst)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
     os.replace(tmp, path)
 
 

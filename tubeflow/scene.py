@@ -24,7 +24,6 @@ n_pending = n_reinserted = 0), and every discharged particle crossed the orifice
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -38,8 +37,10 @@ from . import coarse, params as P, sampling
 from .feed import RecirculatingFeed
 from .flowrate import StoppingRule, steady_flow_rate
 from .geometry import TubeGeometry, orifice_hole
-from .runfiles import CHECKPOINT_REQUEST, orifice_run_name, write_json
-from .scenecore import GRAVITY, SceneAbort, SceneCore, Timer, pause_after_step, read_checkpoint
+from .runfiles import (CHECKPOINT_REQUEST, CorruptFileError, check_output_folder, orifice_run_name, read_json,
+                       state_reserve_bytes, verify_state_file, write_json)
+from .scenecore import (GRAVITY, SceneAbort, SceneCore, Timer, pause_after_step, read_checkpoint, restart_hint,
+                        verify_checkpoint)
 from .tracking import ParticleTracker
 
 PARTICLE_COLOR = (0.85, 0.7, 0.3)
@@ -179,7 +180,7 @@ class TubeScene(SceneCore):
         ov_pw = ws["max_overlap_pw"] / self.p.particle_diameter
         n_out = self.geometry.count_outside(pos, radii)
         self.n_samples += 1
-        if self.writer is not None:
+        if self.writer is not None and self.check_space(os.path.dirname(self.writer.path), self.n_inserted):
             t = self._now()
             self.writer.add_row("wall_samples", step=O.iter, time=t, normal_force=ws["normal_force"],
                                 shear_force=ws["shear_force"], contact_count=ws["contact_count"],
@@ -273,6 +274,7 @@ class TubeScene(SceneCore):
         """Lattice insertion into the plugged domain, settle, save the filled state."""
         fill_dir = os.path.join(self.out, "fill")
         os.makedirs(fill_dir, exist_ok=True)
+        check_output_folder(fill_dir)
         timer = Timer()
         self._build_empty()
         rng = np.random.RandomState(self.p.seed)
@@ -323,9 +325,9 @@ class TubeScene(SceneCore):
                        particle_steps_per_second=self.n_inserted * O.iter / max(1e-9, timer.wall))
         if status == "ok":
             state = os.path.join(fill_dir, "filled.yade.gz")
-            self.save_state(state)
+            fingerprint = self.save_state(state)
             write_json(os.path.join(fill_dir, "fill_meta.json"), dict(
-                walls=self.walls, n_inserted=self.n_inserted, fill_hash=self.fill_hash, t_fill=O.time,
+                **fingerprint, walls=self.walls, n_inserted=self.n_inserted, fill_hash=self.fill_hash, t_fill=O.time,
                 steps=O.iter, materials=[self.mat_p, self.mat_w], parameters=self.p.as_dict()))
         self.finish(os.path.join(fill_dir, "summary.json"), summary,
                     dict(status=status, stop_reason=self.stop_reason, wall_seconds=summary["wall_seconds"],
@@ -355,8 +357,9 @@ class TubeScene(SceneCore):
         if not (os.path.exists(meta_path) and os.path.exists(state)):
             raise FileNotFoundError(f"no filled state in {fill_dir!r} (need filled.yade.gz and fill_meta.json); "
                                     f"run the fill stage first")
-        with open(meta_path) as fh:
-            meta = json.load(fh)
+        fix = f"fill again into {fill_dir} (--stage fill --overwrite) or use another --filled"
+        meta = read_json(meta_path, fix=fix)
+        verify_state_file(state, meta, fix)
         self.material_changed = []
         if meta["fill_hash"] != self.fill_hash:
             mine = self.p.as_dict()
@@ -370,8 +373,7 @@ class TubeScene(SceneCore):
                 raise P.ParameterError(f"the filled state in {fill_dir!r} was made with different fill parameters "
                                        f"({', '.join(changed + missing)}); refill or use the same values{hint}")
             self.material_changed = changed
-        O.reset()
-        O.load(state)
+        self._load_state(state, fix)
         self.walls = meta["walls"]
         self.mat_p, self.mat_w = meta["materials"]
         self.n_inserted = meta["n_inserted"]
@@ -379,6 +381,16 @@ class TubeScene(SceneCore):
         if self.material_changed:
             self._reassign_materials()
         return meta
+
+    @staticmethod
+    def _load_state(path: str, fix: str) -> None:
+        """``O.load`` a checked state; YADE's own read error (e.g. "gzip error") is reported as
+        a corrupt file, never a traceback."""
+        O.reset()
+        try:
+            O.load(path)
+        except RuntimeError as exc:
+            raise CorruptFileError(f"{path} is corrupt: YADE cannot load it ({exc}); {fix}") from None
 
     def _reassign_materials(self) -> None:
         """A reused filled state gets this run's material properties; every contact is dropped
@@ -405,6 +417,7 @@ class TubeScene(SceneCore):
         run_dir = self._start_run(orifice_diameter)
         os.makedirs(run_dir, exist_ok=True)
         self.load_filled(fill_dir)
+        check_output_folder(run_dir, state_reserve_bytes(self.n_inserted))
         self.geometry.open_orifice(self.walls, orifice_diameter, self.mat_w)
         self.t0 = O.time
         self.iter0 = O.iter
@@ -435,11 +448,15 @@ class TubeScene(SceneCore):
         from . import h5io
         run_dir = os.path.join(self.out, orifice_run_name(orifice_diameter))
         ck = read_checkpoint(run_dir)
+        state = verify_checkpoint(run_dir, ck)          # every check before anything is written
+        samples = os.path.join(run_dir, "samples.h5")
+        h5io.check_for_resume(samples, ck["table_lengths"], restart_hint(run_dir))
         meta = self.load_filled(fill_dir)       # checks the fill parameters
+        # room for the repaired sample file and the next checkpoint, before anything is changed
+        check_output_folder(run_dir, os.path.getsize(samples) + state_reserve_bytes(meta["n_inserted"]))
         self._start_run(ck["orifice_diameter"])
         timer = Timer(ck["wall_seconds"], ck.get("cpu_seconds"))
-        O.reset()
-        O.load(os.path.join(run_dir, ck["state_file"]))
+        self._load_state(state, restart_hint(run_dir))
         O.dt = self.dt
         self.walls = ck["walls"]
         self.mat_p, self.mat_w = meta["materials"]
@@ -457,7 +474,7 @@ class TubeScene(SceneCore):
         if ck.get("boundary_down") is not None:
             self.boundary_down[:] = ck["boundary_down"]
             self.boundary_up[:] = ck["boundary_up"]
-        self.writer = h5io.SampleWriter.open_for_resume(os.path.join(run_dir, "samples.h5"), ck["table_lengths"])
+        self.writer = h5io.SampleWriter.open_for_resume(samples, ck["table_lengths"], restart_hint(run_dir))
         self._discharge_engines(ck["runner_iter_last"])
         self.say(f"resume D_o = {self.orifice_diameter * 1e3:.3f} mm at t = {self._now():.4f} s "
                  f"(step {O.iter - self.iter0})")
@@ -494,6 +511,7 @@ class TubeScene(SceneCore):
         end_iter = self.iter0 + self.steps(self.p.discharge_time_max)
         while O.iter < end_iter:
             O.run(end_iter - O.iter, True)
+            self.raise_state_error()
             if self.checkpoint_due and self.status == "running" and not self.stop_reason:
                 self.checkpoint_due = False
                 self._save_checkpoint(timer)

@@ -34,7 +34,8 @@ from yade.wrapper import (Bo1_Facet_Aabb, Bo1_Sphere_Aabb, ForceResetter, Insert
                           NewtonIntegrator, PyRunner, VTKRecorder)
 
 from . import contacts, h5io, params as P, provenance
-from .runfiles import write_json
+from .runfiles import (CorruptFileError, StateError, check_output_folder, file_fingerprint, output_problem, read_json,
+                       state_reserve_bytes, unwritable_error, unwritable_reason, verify_state_file, write_json)
 from .timestep import choose_time_step, free_fall_velocity
 from .tracking import ParticleSet
 
@@ -103,6 +104,7 @@ class SceneCore:
         self.settle_ratio = float("inf")
         self.mat_p: Optional[int] = None
         self.mat_w: Optional[int] = None
+        self.pending_state_error: Optional[StateError] = None
         _install_dispatcher()
 
     # ------------------------------------------------------------------ small helpers
@@ -161,6 +163,7 @@ class SceneCore:
         self.set_engines(damping, runners, extra)
         O.run(max_steps, True)
         self.stage_times[stage] = self.stage_times.get(stage, 0.0) + O.time - self.stage_t0
+        self.raise_state_error()
 
     # ------------------------------------------------------------------ guards
     def abort(self, status: str, message: str) -> None:
@@ -246,12 +249,52 @@ class SceneCore:
         self.snapshot_rows += n
         self.writer.flush()
 
+    def state_error(self, error: StateError) -> None:
+        """Inside a callback: record a state error (full disk, read-only folder) and pause;
+        the stage's main loop raises it once the step is done (:meth:`raise_state_error`)."""
+        if self.pending_state_error is None:
+            self.pending_state_error = error
+        pause_after_step()
+
+    def check_space(self, folder: str, n_particles: int) -> bool:
+        """At every sample: room for the next state in ``folder``? Else :meth:`state_error`."""
+        try:
+            check_output_folder(folder, state_reserve_bytes(n_particles))
+        except StateError as exc:
+            self.state_error(exc)
+            return False
+        return True
+
+    def raise_state_error(self) -> None:
+        """After ``O.run``: close the sample file (everything up to now is kept) and raise the
+        recorded state error, if any."""
+        if self.pending_state_error is None:
+            return
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
+        raise self.pending_state_error
+
     @staticmethod
-    def save_state(path: str) -> None:
-        """``O.save`` to a temporary name, then rename (O.save writes in place)."""
+    def save_state(path: str) -> Dict[str, object]:
+        """``O.save`` to a temporary name, then rename (O.save writes in place); returns the
+        file's size and SHA-256 (:func:`tubeflow.runfiles.file_fingerprint`), recorded beside
+        it and checked before it is loaded. A full disk or a read-only folder raises
+        :class:`tubeflow.runfiles.StateError` and leaves the earlier file as it was."""
         tmp = path + ".tmp.yade.gz"
-        O.save(tmp)
-        os.replace(tmp, path)
+        check_output_folder(os.path.dirname(os.path.abspath(path)), state_reserve_bytes(len(O.bodies)) // 2)
+        try:
+            O.save(tmp)
+            fingerprint = file_fingerprint(tmp)
+            os.replace(tmp, path)
+        except (OSError, RuntimeError) as exc:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+            reason = unwritable_reason(exc) or output_problem(os.path.dirname(os.path.abspath(path)), 1 << 20)
+            if reason:
+                raise unwritable_error(path, reason) from None
+            raise
+        return fingerprint
 
     def finish(self, summary_path: str, summary: Dict, writer_attrs: Dict) -> Dict:
         """Close the sample file with its final status and write the summary (atomically)."""
@@ -264,15 +307,16 @@ class SceneCore:
     def write_checkpoint(self, run_dir: str, t: float, state: Dict) -> None:
         """A restart point as a consistent pair: the YADE state under a new name
         (``checkpoint_<step>.yade.gz``), the table lengths in the sample file, then
-        ``checkpoint.json`` naming that state (atomic rename), then the older state is
-        deleted. A kill at any moment leaves a JSON whose state file exists and matches."""
+        ``checkpoint.json`` naming that state with its size and SHA-256 (atomic rename), then
+        the older state is deleted. A kill at any moment leaves a JSON whose state file exists
+        and matches; :func:`verify_checkpoint` checks the pair before a resume uses it."""
         name = f"checkpoint_{O.iter}.yade.gz"
         old = read_checkpoint(run_dir, missing_ok=True)
-        self.save_state(os.path.join(run_dir, name))
+        fingerprint = self.save_state(os.path.join(run_dir, name))
         if self.writer is not None:
             h5io.checkpoint_row(self.writer, O.iter, t, name)
             state = dict(state, table_lengths=self.writer.table_lengths())
-        state = dict(state, step=O.iter, time=t, state_file=name,
+        state = dict(state, **fingerprint, step=O.iter, time=t, state_file=name,
                      runner_iter_last={e.label: e.iterLast for e in O.engines if isinstance(e, PyRunner)})
         write_json(os.path.join(run_dir, "checkpoint.json"), state)
         if old and old.get("state_file") and old["state_file"] != name:
@@ -291,15 +335,32 @@ class SceneCore:
                 r.firstIterRun = iter_last[r.label] + r.iterPeriod
 
 
+def restart_hint(run_dir: str) -> str:
+    """What to do when a run folder's state cannot be used (nothing is deleted for you)."""
+    return (f"nothing was changed: move or delete {run_dir} to run this case again from its filled state "
+            f"(or restore the file from a copy and resume)")
+
+
 def read_checkpoint(run_dir: str, missing_ok: bool = False) -> Optional[Dict]:
-    """The run's ``checkpoint.json`` (None if absent and ``missing_ok``)."""
+    """The run's ``checkpoint.json`` (None if absent and ``missing_ok``); invalid JSON raises
+    :class:`tubeflow.runfiles.CorruptFileError`."""
     path = os.path.join(run_dir, "checkpoint.json")
     if not os.path.exists(path):
         if missing_ok:
             return None
         raise FileNotFoundError(f"no checkpoint in {run_dir!r} (checkpoint.json); cannot resume")
-    with open(path) as fh:
-        return json.load(fh)
+    ck = read_json(path, fix=restart_hint(run_dir))
+    if not isinstance(ck, dict) or not ck.get("state_file"):
+        raise CorruptFileError(f"{path} is corrupt: it names no state file; {restart_hint(run_dir)}")
+    return ck
+
+
+def verify_checkpoint(run_dir: str, ck: Dict) -> str:
+    """The checkpoint's state file, checked before use (size and SHA-256 recorded when it was
+    written, else a full gzip read); raises :class:`tubeflow.runfiles.CorruptFileError`."""
+    path = os.path.join(run_dir, ck["state_file"])
+    verify_state_file(path, ck, restart_hint(run_dir))
+    return path
 
 
 class Timer:

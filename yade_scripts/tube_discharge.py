@@ -8,7 +8,9 @@ Also runs as a yade-batch table line (columns = parameter names + preset/out/sta
 ``--stage resume`` (or a table line's stage 'resume') is ``--resume``: yade-batch passes no
 command-line options, so a campaign resumes killed lines through the stage column.
 Exit status: 0 every run ok (or clogged: a physical outcome), 2 bad input (nothing written),
-3 a run was stopped by a guard (unstable energy/overlap, leak, conservation), 1 other error.
+3 a run was stopped by a guard (unstable energy/overlap, leak, conservation), 4 corrupt or
+unusable state (a damaged checkpoint, sample file or JSON, a full disk, a read-only or busy
+output folder: docs/exit-status.md), 1 other error.
 """
 import json
 import os
@@ -21,6 +23,7 @@ os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(sys.argv[0]))))
 
 from tubeflow import cli, params as P  # noqa: E402
+from tubeflow.runfiles import EXIT_STATE, StateError, read_json, unwritable_error, unwritable_reason  # noqa: E402
 
 
 def main(argv):
@@ -53,6 +56,8 @@ def main(argv):
         for do in p["orifice_diameters"]:
             run_dir = os.path.join(out, orifice_run_name(do))
             if os.path.exists(os.path.join(run_dir, "summary.json")):
+                read_json(os.path.join(run_dir, "summary.json"), fix=f"nothing was changed: delete it to resume "
+                          f"{run_dir} from its last checkpoint, or move {run_dir} away to run it again")
                 print(f"[tubeflow] {run_dir} is finished; nothing to resume", flush=True)
                 continue
             s = scene.resume(fill_dir, do)
@@ -73,8 +78,8 @@ def main(argv):
         have = os.path.exists(os.path.join(fill_dir, "fill_meta.json"))
         reuse = False
         if have and not args.overwrite:
-            with open(os.path.join(fill_dir, "fill_meta.json")) as fh:
-                reuse = json.load(fh).get("fill_hash") == P.fill_hash(p)
+            reuse = read_json(os.path.join(fill_dir, "fill_meta.json"), fix=f"fill again with --overwrite, or "
+                              f"use another --out").get("fill_hash") == P.fill_hash(p)
             if not reuse:
                 cli.fail(f"{fill_dir} holds a filled state made with other parameters; use --overwrite "
                          f"or another --out", cli.EXIT_BAD_INPUT)
@@ -98,6 +103,12 @@ try:
     code = main(sys.argv[1:])
 except SystemExit:
     raise
+except StateError as exc:                     # corrupt or unusable state (docs/exit-status.md)
+    cli.fail(str(exc), EXIT_STATE)
+except OSError as exc:
+    if unwritable_reason(exc) is None:
+        raise
+    cli.fail(str(unwritable_error(getattr(exc, "filename", None) or ".", unwritable_reason(exc))), EXIT_STATE)
 except (P.ParameterError, FileNotFoundError) as exc:
     cli.fail(str(exc), cli.EXIT_BAD_INPUT)
 except RuntimeError as exc:
