@@ -195,9 +195,7 @@ def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] =
         rec["summary_mass_flow_rate"] = _num(run.summary.get("mass_flow_rate"))
     window = _window_for(rec, run)
     if "tube_packing" in steps:
-        tp = _attempt(rec, "tube_packing", lambda: tube_packing_fraction(s, window, n_batches=opts.n_batches))
-        if tp is not None:
-            rec.update(packing_fraction=tp["packing_fraction"], packing_fraction_ci95=tp["packing_fraction_ci95"])
+        _tube_packing_step(rec, res, s, opts, window)
     phi = rec["packing_fraction"] or fill_phi
     rec["bulk_density"] = float(bulk_density(phi or opts.fallback_packing_fraction, s.density))
     rec["bulk_density_source"] = ("this run's tube packing fraction" if rec["packing_fraction"] else
@@ -218,6 +216,7 @@ def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] =
         if ring is not None:
             res.raw["velocity"] = ring
             _velocity_into(rec, ring, "solid-volume weighted (ring_samples)", "")
+            _ring_zone_packing_into(rec, ring)
             rec["profile_source"] = "ring_samples"
             if v is not None:
                 res.raw["velocity_plane_crossings"] = v
@@ -269,6 +268,37 @@ def analyse_run(run: Run, steps: set, opts: Options, fill_phi: Optional[float] =
             res.raw["waves"] = wv
             rec["waves"] = wave_record(wv)
     return res
+
+
+def _tube_packing_step(rec: Dict, res: RunResult, s, opts: Options, window) -> None:
+    """Tube packing fraction (the bulk density's, eq. 26) over the column the bed fills: the
+    slabs up to the measured mean free surface when the bed sank into the tube (an empty top
+    would dilute it), else to the tube top; the whole-tube mean beside it."""
+    whole = _attempt(rec, "tube_packing", lambda: tube_packing_fraction(s, window, n_batches=opts.n_batches))
+    if whole is None:
+        return
+    rec.update(packing_fraction=whole["packing_fraction"], packing_fraction_ci95=whole["packing_fraction_ci95"],
+               packing_fraction_whole_tube=whole["packing_fraction"],
+               packing_fraction_whole_tube_ci95=whole["packing_fraction_ci95"],
+               packing_fraction_z_range=whole["z_range"], packing_fraction_column="tube (bed fills it)")
+    h = _mean_surface(res, s, window)
+    fs = res.raw.get("free_surface") or {}
+    if h is None or fs.get("tube_full") is not False or not h > whole["z_range"][0]:
+        return
+    clip = _attempt(rec, "tube_packing_clipped", lambda: tube_packing_fraction(
+        s, window, z_range=(whole["z_range"][0], h), n_batches=opts.n_batches))
+    if clip is not None:
+        rec.update(packing_fraction=clip["packing_fraction"], packing_fraction_ci95=clip["packing_fraction_ci95"],
+                   packing_fraction_z_range=clip["z_range"],
+                   packing_fraction_column=f"below the mean free surface {h * 1e3:.2f} mm")
+
+
+def _ring_zone_packing_into(rec: Dict, ring: Dict) -> None:
+    """The packing fraction where the thesis read it: area-averaged over the rings of the
+    profile zone (developed flow, clear of the orifice's converging zone), batch-means interval."""
+    rec["packing_fraction_ring_zone"] = ring["packing"]["area_averaged"]
+    rec["packing_fraction_ring_zone_ci95"] = ring["packing"]["area_averaged_ci95"]
+    rec["ring_zone"] = ring.get("ring_zone")
 
 
 def _velocity_into(rec: Dict, v: Dict, average: str, suffix: str) -> None:

@@ -113,3 +113,33 @@ def test_tube_packing_fraction_from_slabs(tmp_path):
     tp = tube_packing_fraction(SampleFile(path), window=[0.0, 0.5])
     assert tp["packing_fraction"] == pytest.approx(0.6, abs=0.003)
     assert tp["z_range"][0] == pytest.approx(0.004)
+
+
+def test_tube_packing_is_clipped_at_the_free_surface(tmp_path):
+    """A bed 0.6 dense up to 25 mm in a 30 mm tube (the top empty): the run record's packing
+    fraction (and bulk density, eq. 26) is the column's below the measured free surface, the
+    whole-tube mean beside it; a full tube is not clipped."""
+    from postproc.report import run_record
+    for h_bed, clipped in ((0.025, True), (0.040, False)):
+        rng = np.random.default_rng(1)
+        geo = S.geometry(orifice_diameter=0.004)
+        arrays = S.geometry_arrays(geo)
+        ts = np.arange(0.0, 0.5, 0.005)
+        tables = dict(slab_samples=S.slab_samples(ts, arrays, lambda z, t: np.where(z < h_bed, 0.6, 0.0) + 0 * t,
+                                                  lambda z, t: 0 * z, geo["particle_diameter"]),
+                      system_samples=S.system_samples(ts))
+        folder = S.write_run(str(tmp_path / f"run{h_bed}"), "discharge", geo, arrays, tables,
+                             dict(mass_flow_rate=0.01, mass_flow_rate_ci95=0.001, steady_window=[0.0, 0.5]))
+        rec = run_record(folder, steps=("flowrate", "tube_packing"))
+        z_lo = max(0.004, 2 * geo["particle_diameter"])
+        if clipped:
+            assert rec["packing_fraction"] == pytest.approx(0.6, abs=0.01)
+            assert rec["packing_fraction_z_range"][1] == pytest.approx(h_bed, abs=1.5 * geo["particle_diameter"])
+            # the whole-tube mean is the column's diluted by the empty top: phi (h - z_lo) / (L - z_lo),
+            # the relation the figure map uses to re-derive the clipped value from a stored record
+            h = rec["packing_fraction_z_range"][1]
+            assert rec["packing_fraction_whole_tube"] == pytest.approx(0.6 * (h - z_lo) / (0.030 - z_lo), abs=0.005)
+            assert "free surface" in rec["packing_fraction_column"]
+        else:
+            assert rec["packing_fraction"] == rec["packing_fraction_whole_tube"] == pytest.approx(0.6, abs=1e-9)
+        assert rec["bulk_density"] == pytest.approx(rec["packing_fraction"] * geo["density"])
