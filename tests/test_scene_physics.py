@@ -337,18 +337,25 @@ def _rolling_stiffness(q):
     return q["rolling_stiffness_factor"] * q["rolling_friction_pp"] ** 2 * (d / 2) ** 2 * kn
 
 
-def test_contact_physics_without_rolling_friction(built, discharged):
+def _check_no_rolling(rows, include, mu_pp, mu_pw):
+    assert {r["kind"] for r in rows} == {"pp", "pw"}
+    assert include is False, "the rolling-moment law is on although rolling friction is off"
+    for r in rows:
+        assert r["kr"] == 0.0 and r["max_bend"] == 0.0, r
+        assert r["tan_friction"] == pytest.approx(mu_pp if r["kind"] == "pp" else mu_pw, rel=1e-12), r
+
+
+def test_contact_physics_without_rolling_friction(built):
     """Rolling friction off (the tiny preset): no rolling spring, no moment cap and no moment law
     on any pair, particle-particle or particle-wall; friction mu_pp / mu_pw per pair."""
-    for rows, include, mu_pp, mu_pw in (
-            (built["contacts_rolling_off"]["rows"], built["contacts_rolling_off"]["include_moment"], 0.8, 0.3),
-            (discharged["open"]["contacts"], discharged["open"]["include_moment"],
-             discharged["params"]["friction_pp"], discharged["params"]["friction_pw"])):
-        assert {r["kind"] for r in rows} == {"pp", "pw"}
-        assert include is False
-        for r in rows:
-            assert r["kr"] == 0.0 and r["max_bend"] == 0.0, r
-            assert r["tan_friction"] == pytest.approx(mu_pp if r["kind"] == "pp" else mu_pw, rel=1e-12), r
+    c = built["contacts_rolling_off"]
+    _check_no_rolling(c["rows"], c["include_moment"], c["params"]["friction_pp"], c["params"]["friction_pw"])
+
+
+def test_discharge_contact_physics_without_rolling_friction(discharged):
+    """The same on every contact the real discharge left (bed on plate, tube and funnel)."""
+    o, p = discharged["open"], discharged["params"]
+    _check_no_rolling(o["contacts"], o["include_moment"], p["friction_pp"], p["friction_pw"])
 
 
 def test_contact_physics_with_rolling_friction(built):
