@@ -19,7 +19,11 @@ and every case is judged by its own ``summary.json`` (yade-batch exits 0 even wh
    they have none. A progress line per running job every ``--progress`` seconds reads the
    job's ``samples.h5`` while it is written (SWMR).
 4. A final status table (case, status, W +- 95 %, log) and ``STATE/campaign.json``; the exit
-   status is 1 if any case failed, 0 otherwise.
+   status is 4 if a case's saved state is corrupt (that case is not run and nothing of it is
+   removed: ``corrupt_state``), else 1 if any case failed, 0 otherwise.
+
+The state folder and every case's ``out`` are held (:mod:`tubeflow.runlock`) while it runs: a
+second driver on any of them refuses at once, naming the holder (exit 4).
 
 ``--slurm`` writes an array job instead (``STATE/slurm/job.sh``: one task per line, the task
 runs the line's fill itself under a file lock if it is missing; ``collect.sh``; ``submit.sh``).
@@ -27,7 +31,6 @@ runs the line's fill itself under a file lock if it is missing; ``collect.sh``; 
 from __future__ import annotations
 
 import argparse
-import fcntl
 import json
 import math
 import os
@@ -47,13 +50,14 @@ os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 
 from tubeflow import params as P  # noqa: E402
 from drivers.campaign_table import Case, CampaignTableError, read_campaign  # noqa: E402
-from tubeflow.runfiles import write_json  # noqa: E402
+from tubeflow import runlock  # noqa: E402
+from tubeflow.runfiles import EXIT_STATE, StateError, read_json, write_json  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
 PY = "/usr/bin/python3" if os.path.exists("/usr/bin/python3") else sys.executable
 OK_STATUSES = ("ok", "clogged")
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2      # EXIT_STATE (4): corrupt state or a busy folder
 
 
 def log(msg: str) -> None:
@@ -93,11 +97,39 @@ def checkpoint_problem(run_dir: str) -> Optional[str]:
 
 
 def read_summary(run_dir: str) -> Optional[dict]:
+    """The case's ``summary.json``, None if absent; invalid JSON raises CorruptFileError."""
     path = os.path.join(run_dir, "summary.json")
-    if not os.path.isfile(path):
-        return None
-    with open(path) as fh:
-        return json.load(fh)
+    return read_json(path, missing_ok=True, fix=f"nothing was changed: delete it to resume {run_dir} from its "
+                                                f"last checkpoint, or move {run_dir} away to run the case again")
+
+
+def corrupt_state(run_dir: str) -> Optional[str]:
+    """The one-line message if the case's saved state cannot be used (invalid ``summary.json``
+    or ``checkpoint.json``, a checkpoint state whose size/SHA-256 or gzip stream is wrong, a
+    ``samples.h5`` HDF5 cannot open or shorter than the checkpoint), else None: the same checks
+    the scene makes before a resume. Such a case is never run (nor cleared) by the driver."""
+    from tubeflow import h5io
+    from tubeflow.runfiles import verify_state_file
+    try:
+        if read_summary(run_dir) is not None or not os.path.isfile(os.path.join(run_dir, "checkpoint.json")):
+            return None                       # finished (its leftover checkpoint is not used), or none
+        fix = (f"nothing was changed: move or delete {run_dir} to run this case again from its filled state "
+               f"(or restore the file from a copy and resume)")
+        ck = read_json(os.path.join(run_dir, "checkpoint.json"), fix=fix)
+        if not isinstance(ck, dict) or not ck.get("state_file"):
+            return f"{os.path.join(run_dir, 'checkpoint.json')} is corrupt: it names no state file; {fix}"
+        state = os.path.join(run_dir, ck["state_file"])
+        if not os.path.isfile(state) or checkpoint_problem(run_dir) is not None or \
+                os.path.basename(state) == "checkpoint.yade.gz":
+            # no pair or a torn pair: a fresh start, as before; the legacy in-place pair is
+            # checked by the scene itself when it resumes (it refuses with exit 4 before any write)
+            return None
+        verify_state_file(state, ck, fix)
+        if "table_lengths" in ck:
+            h5io.check_for_resume(os.path.join(run_dir, "samples.h5"), ck["table_lengths"], fix)
+    except StateError as exc:
+        return str(exc)
+    return None
 
 
 def fill_ready(case: Case) -> bool:
@@ -119,7 +151,10 @@ def discharge_order(rows: List[tuple]) -> List[tuple]:
 
 
 def case_plan(case: Case, force: bool = False) -> str:
-    """'done' (finished: skip), 'resume' (killed after a checkpoint) or 'fresh'."""
+    """'done' (finished: skip), 'resume' (killed after a checkpoint), 'fresh', or 'corrupt'
+    (its saved state cannot be used: :func:`corrupt_state`; not run, nothing removed)."""
+    if not force and corrupt_state(case.run_dir):
+        return "corrupt"
     if read_summary(case.run_dir) is not None and not force:
         return "done"
     if force:
@@ -373,16 +408,6 @@ def print_status(rows: List[Dict[str, object]]) -> None:
               flush=True)
 
 
-def _lock_state(state: str):
-    os.makedirs(state, exist_ok=True)
-    fh = open(os.path.join(state, ".lock"), "w")
-    try:
-        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        raise SystemExit(f"[campaign] another campaign driver is running in {state}")
-    return fh
-
-
 def _rotate(path: str) -> None:
     """Keep an earlier attempt's log as path.1, path.2, ..."""
     if os.path.exists(path):
@@ -408,7 +433,18 @@ def run(table: str, jobs: int = 1, force: bool = False, state: Optional[str] = N
               file=sys.stderr, flush=True)
         return EXIT_BAD_INPUT
     state = os.path.abspath(state or default_state_dir(table))
-    lock = _lock_state(state)
+    try:
+        # the state folder and every case's output folder: one run each (tubeflow.runlock)
+        with runlock.hold([state] + [c.out for c in cases], f"drivers.campaign run {table}"):
+            return _run_cases(table, cases, jobs, force, state, every, on_case_end, t_start)
+    except StateError as exc:
+        print(f"[campaign] error: {exc}", file=sys.stderr, flush=True)
+        return EXIT_STATE
+
+
+def _run_cases(table: str, cases: List[Case], jobs: int, force: bool, state: str, every: float,
+               on_case_end: Optional[Callable[[Case, int], None]], t_start: float) -> int:
+    """:func:`run` under the folders' locks."""
     logs = os.path.join(state, "logs")
     os.makedirs(logs, exist_ok=True)
     batch_log = os.path.join(state, "batch.log")
@@ -444,7 +480,9 @@ def run(table: str, jobs: int = 1, force: bool = False, state: Optional[str] = N
     plans = {c.description: case_plan(c, force) for c in cases}
     rows, progress = [], {}
     for c in cases:
-        if c.out in fill_failed or plans[c.description] == "done":
+        if c.out in fill_failed or plans[c.description] in ("done", "corrupt"):
+            if plans[c.description] == "corrupt":
+                log(f"{c.description}: NOT RUN: {corrupt_state(c.run_dir)}")
             continue
         if plans[c.description] == "fresh":
             why = checkpoint_problem(c.run_dir)
@@ -478,6 +516,9 @@ def run(table: str, jobs: int = 1, force: bool = False, state: Optional[str] = N
             results.append(case_result(c, lp, note=fill_failed[c.out]))
         elif plans[c.description] == "done":
             results.append(case_result(c, lp, note="done earlier"))
+        elif plans[c.description] == "corrupt":
+            results.append(dict(case=c.description, line=c.lineno, run_dir=c.run_dir, log=lp, note="not run",
+                                status="corrupt_state", detail=corrupt_state(c.run_dir), ok=False))
         else:
             note = "" if c.description not in exits or exits[c.description] == 0 else f"exit {exits[c.description]}"
             if plans[c.description] == "resume":
@@ -490,7 +531,8 @@ def run(table: str, jobs: int = 1, force: bool = False, state: Optional[str] = N
         n_fills_run=len(fill_rows), n_failed=n_bad, wall_seconds=time.time() - t_start, cases=results))
     log(f"{len(cases) - n_bad} of {len(cases)} case(s) ok; {len(rows)} run now, {n_skip} skipped; "
         f"{time.time() - t_start:.0f} s; record {os.path.join(state, 'campaign.json')}")
-    lock.close()
+    if any(r["status"] == "corrupt_state" for r in results):
+        return EXIT_STATE
     return EXIT_FAILED if n_bad else EXIT_OK
 
 
@@ -697,6 +739,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     if a.cmd == "fill-ready":
         return 0 if fill_ready(case) else 1
     plan = case_plan(case)
+    if plan == "corrupt":
+        print(f"[campaign] error: {corrupt_state(case.run_dir)}", file=sys.stderr, flush=True)
+        return EXIT_STATE
     if plan == "fresh":
         clear_case(case, everything=False)
     print(plan)

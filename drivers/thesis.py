@@ -44,7 +44,8 @@ from drivers import campaign, carry  # noqa: E402
 from tubeflow import params as P  # noqa: E402
 from tubeflow.flowrate import StoppingRule, interval_statement  # noqa: E402
 from tubeflow.provenance import git_commit  # noqa: E402
-from tubeflow.runfiles import orifice_run_name  # noqa: E402
+from tubeflow import runlock  # noqa: E402
+from tubeflow.runfiles import EXIT_STATE, StateError, orifice_run_name  # noqa: E402
 from drivers.thesis_cases import (DOCS, FIGURE_ORDER, GROUPS, PRESET, ROOT, SCALES, THESIS_YOUNG_MODULUS,  # noqa: E402
                                   TINY_ORIFICES, ThesisError, figure_groups, load_record, params_hash, plan_case,
                                   plan_table, save_record)
@@ -413,14 +414,19 @@ def main(argv: Optional[List[str]] = None) -> int:
         if args.command == "restate":
             status = restate(records, args.scale)
         if args.command == "run":
-            status = run(figures, args.out, args.jobs, records, args.scale,
-                         [g for g in args.groups.split(",") if g] or None, orifices or None,
-                         carry_root=args.carry or None)
+            # one run per output folder (tubeflow.runlock): a second driver on it refuses at once
+            with runlock.hold(args.out, f"drivers.thesis run {' '.join(args.figures) or 'all'}"):
+                status = run(figures, args.out, args.jobs, records, args.scale,
+                             [g for g in args.groups.split(",") if g] or None, orifices or None,
+                             carry_root=args.carry or None)
         write_map(records, args.docs, scale=args.scale, carry_root=args.carry or None)
         return status
     except ThesisError as exc:
         print(f"[thesis] {exc}", file=sys.stderr)
         return 2
+    except StateError as exc:
+        print(f"[thesis] error: {exc}", file=sys.stderr)
+        return EXIT_STATE
 
 
 if __name__ == "__main__":
