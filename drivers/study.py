@@ -44,9 +44,10 @@ import numpy as np
 
 from drivers.batch import publish, run_batch
 from tubeflow import params as P
+from tubeflow import runlock
 from tubeflow.provenance import git_commit
 from tubeflow.stats import group_relative_difference, one_way_pool, pooled_replicates
-from tubeflow.runfiles import orifice_run_name, write_json
+from tubeflow.runfiles import EXIT_STATE, StateError, orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
@@ -617,7 +618,17 @@ def main(argv=None) -> int:
     ap.add_argument("--records", default=RECORDS,
                     help="compact per-case results, committed: finished cases are not re-run ('' = off)")
     args = ap.parse_args(argv)
-    os.makedirs(args.out, exist_ok=True)
+    try:
+        # one run per output folder (tubeflow.runlock): a second study on it refuses at once
+        with runlock.hold(args.out, "drivers.study"):
+            return _run(args)
+    except StateError as exc:
+        print(f"[study] error: {exc}", file=sys.stderr, flush=True)
+        return EXIT_STATE
+
+
+def _run(args) -> int:
+    """:func:`main` under the output folder's lock."""
     out = os.path.abspath(args.out)
     case_list = cases()
     if args.only:
