@@ -76,7 +76,7 @@ DEFECTS: List[Defect] = [
     Defect("gravity_sign_scenecore", "tubeflow/scenecore.py",
            "gravity: Tuple[float, float, float] = (0.0, 0.0, -GRAVITY)",
            "gravity: Tuple[float, float, float] = (0.0, 0.0, GRAVITY)",
-           ("tests/test_verification.py::test_every_comparison_passes_its_tolerance",),
+           (f"{SP}::test_free_fall_under_the_heap_scene_engines_gives_g",),
            "the scene core's default gravity (heap, contact verification) points up"),
     # ---------------------------------------------------------------- orifice
     Defect("orifice_radius_is_diameter", "tubeflow/geometry.py",

@@ -120,6 +120,14 @@ for name, preset, sets in (("vertical", "tiny", {}), ("inclined30", "tiny_recirc
     O.bodies.append(utils.sphere((0, 0, 1.0), s.radius, material=s.mat_p))
     s.set_engines(0.0)
     out["gravity_" + name] = dict(measured=free_fall(), attrs=list(s.gravity), dt=O.dt)
+# the scene core's default gravity, as the angle-of-repose heap uses it
+from calibration import heap_params as HP
+from calibration.heap_scene import HeapScene
+s = HeapScene(HP.resolve_heap("tiny"), "/nonexistent", log=lambda m: None)
+s.new_world(s.d["wall_young_modulus"])
+O.bodies.append(utils.sphere((0, 0, 1.0), s.radius, material=s.mat_p))
+s.set_engines(0.0)
+out["gravity_heap"] = dict(measured=free_fall(), attrs=list(s.gravity), dt=O.dt)
 
 # 2. walls of both reservoirs: every facet's material, per group; the plate after opening
 for preset in ("tiny", "tiny_recirculating"):
@@ -265,6 +273,11 @@ def test_free_fall_in_the_inclined_tube_is_g_rotated_about_x(built):
     """tube_inclination = 30 deg: gravity is rotated, a = 9.81 (0, -sin 30, -cos 30) m/s^2."""
     a = math.radians(30.0)
     _check_gravity(built["gravity_inclined30"]["measured"], (0.0, -math.sin(a), -math.cos(a)))
+
+
+def test_free_fall_under_the_heap_scene_engines_gives_g(built):
+    """The scene core's default gravity (the angle-of-repose heap): the same g, downwards."""
+    _check_gravity(built["gravity_heap"]["measured"], (0.0, 0.0, -1.0))
 
 
 def test_free_fall_under_the_discharge_engines_gives_g(discharged):
