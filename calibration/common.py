@@ -21,6 +21,7 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from tubeflow import params as P  # noqa: E402
+from tubeflow import runfiles  # noqa: E402
 from tubeflow.runfiles import orifice_run_name, write_json  # noqa: E402
 
 
@@ -71,11 +72,10 @@ def log_tail(path: str, n: int = 25) -> str:
 
 
 def read_json(path: str) -> Optional[Dict]:
-    try:
-        with open(path) as fh:
-            return json.load(fh)
-    except (OSError, json.JSONDecodeError):
-        return None
+    """A run's JSON file, None if absent; a corrupt one (invalid JSON) raises
+    :class:`tubeflow.runfiles.CorruptFileError` naming it (:func:`tubeflow.runfiles.read_json`,
+    the one reader), never a silent re-run over it."""
+    return runfiles.read_json(path, missing_ok=True)
 
 
 def csv_floats(text: str, name: str) -> List[float]:

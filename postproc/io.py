@@ -21,7 +21,7 @@ from typing import Dict, List, Optional, Sequence
 import h5py
 import numpy as np
 
-from tubeflow import schema
+from tubeflow import runfiles, schema
 from tubeflow.params import GRAVITY
 
 
@@ -254,14 +254,14 @@ class SampleFile:
 # run and sweep folders
 # ------------------------------------------------------------------------------------------
 def read_json(path: str) -> Optional[dict]:
-    """A JSON file as dict; None if absent. Raises SampleFileError if unreadable."""
+    """A JSON file as dict; None if absent (:func:`tubeflow.runfiles.read_json`, the one
+    reader). Raises SampleFileError with that reader's one-line message if it is corrupt."""
     if not os.path.isfile(path):
         return None
     try:
-        with open(path) as fh:
-            return json.load(fh)
-    except (OSError, json.JSONDecodeError) as exc:
-        raise SampleFileError(f"{path}: not valid JSON ({exc})") from None
+        return runfiles.read_json(path)
+    except (OSError, runfiles.StateError) as exc:
+        raise SampleFileError(str(exc)) from None
 
 
 @dataclass
