@@ -27,6 +27,9 @@
 #   ./run_all.sh calibrate  angle of repose -> p-p friction, p-w friction tuning, sensitivity;
 #                           writes runs/calibration/material.json, which later sweeps then use
 #
+# One run per output folder: a second ./run_all.sh (or a driver: campaign, thesis, study) on a folder
+# another run holds refuses at once, naming the holder (exit 4; docs/exit-status.md).
+#
 # Environment: JOBS (parallel jobs, default 2), OUT (output folder, default runs/<preset>),
 # MATERIAL (material file for the sweep; default runs/calibration/material.json if present).
 set -euo pipefail
@@ -37,6 +40,15 @@ JOBS=${JOBS:-2}
 DEB_PACKAGES="yade python3-numpy python3-scipy python3-matplotlib python3-h5py python3-pytest python3-pytest-xdist"
 
 log() { echo "[run_all] $*"; }
+
+# One run per output folder (tubeflow/runlock.py): this script runs again, the same command, as the
+# holder of FOLDER's lock (its jobs inherit it); a second run on that folder refuses at once,
+# naming the holder, with exit status 4 (docs/exit-status.md).
+hold_folder() {
+    local folder=$1; shift
+    "$PY" -m tubeflow.runlock held "$folder" && return 0
+    exec "$PY" -m tubeflow.runlock hold "$folder" "./run_all.sh $*" -- "$ROOT/run_all.sh" "$@"
+}
 
 check_deps() {
     local missing=""
@@ -116,6 +128,7 @@ mode=${1:-quick}
 case "$mode" in
     calibrate)
         # both calibrations at the reduced scale (<= 30 min here); docs/calibration.md: full scale
+        hold_folder "${OUT:-runs/calibration}" "$@"
         check_deps; calibration/run_calibration.sh "${OUT:-runs/calibration}" ;;
     thesis)
         # the thesis' figures at scaled cost -> docs/thesis/ (README.md: the figure map)
@@ -125,12 +138,14 @@ case "$mode" in
         check_deps; "$PY" -m drivers.study --out "${OUT:-runs/study}" --jobs "$JOBS" --docs docs ;;
     bench)
         # particle-steps/s on 1 and 2 threads, per-engine shares, sampling overhead -> bench.json
+        hold_folder "${OUT:-runs/bench}" "$@"
         check_deps
         filled=()
         "$PY" -m tubeflow.cli fill-matches runs/quick/fill quick && filled=(--filled "$ROOT/runs/quick/fill")
         "$PY" -m drivers.bench --preset quick --out "${OUT:-runs/bench}" "${filled[@]}" ;;
     reservoir)
         # how tall a head the recirculating feed needs (docs/reservoir_study.*)
+        hold_folder "${OUT:-runs/reservoir}" "$@"
         check_deps; "$PY" -m drivers.reservoir_study --out "${OUT:-runs/reservoir}" --jobs "$JOBS" --docs docs ;;
     check)
         check_deps; log "all dependencies present" ;;
@@ -144,11 +159,15 @@ case "$mode" in
         "$PY" -m drivers.campaign run "$@" ;;
     scaling)
         # measures speed: run it on an otherwise idle machine
+        hold_folder "${OUT:-runs/scaling}" "$@"
         check_deps; shift; "$PY" -m drivers.scaling --out "${OUT:-runs/scaling}" "$@" ;;
     quick)
+        hold_folder "${OUT:-runs/quick}" "$@"
         check_deps; sweep quick "${OUT:-runs/quick}" ;;
     sweep)
-        check_deps; preset=${2:?usage: ./run_all.sh sweep PRESET [OUT]}; sweep "$preset" "${3:-runs/$preset}" ;;
+        preset=${2:?usage: ./run_all.sh sweep PRESET [OUT]}
+        hold_folder "${3:-runs/$preset}" "$@"
+        check_deps; sweep "$preset" "${3:-runs/$preset}" ;;
     *)
         echo "unknown mode '$mode'; use: quick (default), sweep PRESET [OUT], campaign TABLE, calibrate, thesis [FIGURE], study, bench, reservoir, scaling, verify, waves, check" >&2; exit 2 ;;
 esac
