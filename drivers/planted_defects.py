@@ -54,6 +54,18 @@ class Defect:
 
 
 DEFECTS: List[Defect] = [
+    # ---------------------------------------------------------------- mass and friction (known before)
+    Defect("particle_mass_10pct", "tubeflow/scenecore.py",
+           "self.particle_mass = self.p.density * math.pi * self.p.particle_diameter ** 3 / 6.0",
+           "self.particle_mass = 1.1 * self.p.density * math.pi * self.p.particle_diameter ** 3 / 6.0",
+           (f"{SP}::test_crossing_masses_are_the_simulated_particles_mass",),
+           "the scene's bookkeeping particle mass 10 % high (every W 10 % high)", slow=True),
+    Defect("wall_pairs_get_particle_friction", "tubeflow/contacts.py",
+           'fric = _pairs(mat_p, mat_w, math.atan(p["friction_pp"]), math.atan(p["friction_pw"]))',
+           'fric = _pairs(mat_p, mat_w, math.atan(p["friction_pp"]), math.atan(p["friction_pp"]))',
+           (f"{SP}::test_contact_physics_without_rolling_friction",
+            f"{SP}::test_contact_physics_with_rolling_friction"),
+           "particle-wall pairs get mu_pp"),
     # ---------------------------------------------------------------- gravity
     Defect("gravity_sign", "tubeflow/scene.py",
            "-GRAVITY * math.cos(inc)), log=log)", "GRAVITY * math.cos(inc)), log=log)",

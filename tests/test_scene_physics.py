@@ -204,9 +204,11 @@ out["open"] = dict(groups=group_materials(s.walls), materials=materials(),
                    plate=[facet_vertices(O.bodies[i]) for i in s.walls["plate"]],
                    contacts=contact_physics(), include_moment=include_moment(),
                    mat_w=[O.materials[s.mat_w].label, int(s.mat_w)], mat_p=[O.materials[s.mat_p].label, int(s.mat_p)],
-                   tube_radius=s.domain.tube_radius, status=summary["status"])
+                   tube_radius=s.domain.tube_radius, status=summary["status"],
+                   sphere_masses=[b.state.mass for b in O.bodies if b is not None and isinstance(b.shape, Sphere)])
 out["gravity"] = dict(measured=free_fall(), attrs=list(s.gravity))
-out["params"] = {k: p[k] for k in ("friction_pp", "friction_pw", "warmup_time", "rolling_friction_pp")}
+out["params"] = {k: p[k] for k in ("friction_pp", "friction_pw", "warmup_time", "rolling_friction_pp", "density",
+                                   "particle_diameter")}
 json.dump(out, open(sys.argv[2], "w"))
 '''
 
@@ -416,6 +418,20 @@ def test_reinserted_particles_keep_the_clearance_to_every_particle_and_wall(buil
         near = [t for t in walls if t[:, 2].min() - 1e-12 <= c[2] <= t[:, 2].max() + 1e-12]
         dw = min(_facet_distance(c, t) for t in near)
         assert dw - r >= gap * (1 - 1e-9), f"re-inserted particle {bid}: wall gap {dw - r:.3g} m < {gap:.3g} m"
+
+
+# ----------------------------------------------------------------------------- particle mass
+def test_crossing_masses_are_the_simulated_particles_mass(discharged):
+    """Every orifice crossing carries the mass of the body that crossed, rho pi d^3 / 6: the flow
+    rate counts the mass YADE moves (a wrong bookkeeping mass scales every W)."""
+    import h5py
+    p, o = discharged["params"], discharged["open"]
+    m = p["density"] * math.pi * p["particle_diameter"] ** 3 / 6.0
+    assert np.allclose(o["sphere_masses"], m, rtol=1e-12, atol=0)
+    with h5py.File(os.path.join(discharged["run_dir"], "samples.h5"), "r") as f:
+        cm = f["orifice_crossings/mass"][:]
+    assert cm.size > 100
+    assert np.allclose(cm, m, rtol=1e-12, atol=0), f"crossing masses {cm.min():.6g}..{cm.max():.6g} kg, bodies {m:.6g} kg"
 
 
 # ----------------------------------------------------------------------------- warm-up and window
