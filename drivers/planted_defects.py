@@ -4,7 +4,7 @@ listed for it and reports whether the test suite catches it (a driver, plain Pyt
 modifies the working tree).
 
     /usr/bin/python3 -m drivers.planted_defects [--defect NAME[,NAME...]] [--clean] [--keep]
-        [--ref REV] [--workers N] [--list]
+        [--ref REV] [--workers N] [--fast] [--tests IDS] [--list]
 
 The copy holds the working tree's files (tracked and untracked, not ignored; ``runs/`` left
 out), or with ``--ref REV`` the files of that commit (``git archive``). For each defect the
@@ -12,7 +12,8 @@ substitution must match exactly once (else the defect is reported ``stale``: the
 and the entry needs updating); the listed tests then run with the README's test command
 restricted to those test ids (``/usr/bin/python3 -m pytest -q tests/x.py::name ...``; with
 ``--workers N`` also ``-n N --dist loadfile``) and the original file is put back before the
-next defect. ``--clean`` first runs every listed test once on the unmodified copy: each must
+next defect (``--tests`` runs other tests instead of the listed ones: does an existing test
+catch it too?). ``--clean`` first runs every listed test once on the unmodified copy: each must
 pass there, or a "caught" would mean nothing. Output: one line per defect, ``caught`` with the
 failing tests, or ``NOT caught``; exit status 0 when every defect run was caught (and the
 clean run passed), 1 otherwise, 2 on bad arguments.
@@ -251,6 +252,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--keep", action="store_true", help="keep the temporary copy (its path is printed)")
     ap.add_argument("--ref", default=None, help="copy this commit's files instead of the working tree")
     ap.add_argument("--workers", type=int, default=0, help="pytest-xdist workers (-n N --dist loadfile); 0: none")
+    ap.add_argument("--tests", default="", help="comma-separated test ids (or files) to run instead of each "
+                                                 "defect's own list: does another test catch it?")
     ap.add_argument("--list", action="store_true", help="print the defects and exit")
     args = ap.parse_args(argv)
     if args.list:
@@ -266,6 +269,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"unknown defect(s) {', '.join(unknown)}; known: {', '.join(BY_NAME)}", file=sys.stderr)
         return 2
     chosen = [BY_NAME[n] for n in names] if names else list(DEFECTS)
+    if args.tests:
+        override = tuple(x for x in args.tests.split(",") if x)
+        chosen = [Defect(d.name, d.path, d.old, d.new, override, d.what, d.slow) for d in chosen]
     if args.fast:
         chosen = [d for d in chosen if not d.slow]
     if args.workers < 0:
