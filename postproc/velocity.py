@@ -367,7 +367,7 @@ def _band_gradient(v, dr, gap: float) -> np.ndarray:
 
 
 def shear_band(velocity, r_lower, r_upper, tube_radius: float, particle_diameter: float, velocity_ci95=None,
-               batch_velocities=None, dof: int = 9) -> Dict[str, object]:
+               batch_velocities=None, dof: int = 9, centre_based: bool = False) -> Dict[str, object]:
     """Shear-band width from the measured ring profile itself (thesis section 5.1: "the shear
     region ... had significant magnitudes of velocity gradient ... roughly 1-2 particle diameters
     from the wall"), with no fit and no level.
@@ -395,6 +395,12 @@ def shear_band(velocity, r_lower, r_upper, tube_radius: float, particle_diameter
       the velocity, c = min_j ci_j / |v_j| (the largest multiplicative common part they allow),
       is taken off, s_j² = ci_j² - (c v_j)², and the rest propagated as independent
       (linearised), half-width t_{0.975, dof} sqrt(sum_j (d delta/d v_j s_j / t)²).
+    ``centre_based``: the rings hold particle centres (the plane-crossing profile, rings by the
+    crossing radius): the rings beyond r_s are empty and dropped, the last one ends at r_s, and
+    no strip is taken off (v_s: the outermost ring with centres). That ring (0.25 d wide by
+    default) averages the wall layer over its width, so a linear layer reads 0.13-0.17 d wider
+    than the field's band (tests/test_shear_band.py).
+
     Returns shear_band_thickness (m) and _ci95, the same in particle diameters (``_d``),
     centre_velocity, slip_velocity (ring values), interval, definition.
     """
@@ -402,6 +408,13 @@ def shear_band(velocity, r_lower, r_upper, tube_radius: float, particle_diameter
     lo, hi = np.asarray(r_lower, dtype=float), np.asarray(r_upper, dtype=float)
     d = float(particle_diameter)
     gap = 0.5 * d                      # R - r_s: the strip beyond the outermost centres
+    if centre_based:
+        rs = float(tube_radius) - 0.5 * d
+        keep = lo < rs
+        n = int(np.argmin(np.isfinite(v[keep]))) if not np.all(np.isfinite(v[keep])) else int(keep.sum())
+        v, lo, hi, gap = v[:n], lo[:n], np.minimum(hi[:n], rs), 0.0
+        velocity_ci95 = None if velocity_ci95 is None else np.asarray(velocity_ci95, dtype=float)[:n]
+        batch_velocities = None if batch_velocities is None else np.asarray(batch_velocities, dtype=float)[:, :n]
     out = dict(definition="2 int (v_c - v) dr / (v_c - v_s) over the ring profile (v_c: axis ring, v_s: wall ring)",
                centre_velocity=float(v[0]) if v.size else float("nan"),
                slip_velocity=float(v[-1]) if v.size else float("nan"))
@@ -441,19 +454,31 @@ def normalised_profile(velocity, slip_velocity: float, centre_velocity: float):
 def analyse_velocity_profile(samples, window: Optional[Sequence[float]] = None, plane: Optional[int] = None,
                              edges: Optional[Sequence[float]] = None, average: str = "harmonic",
                              mass_flow_rate: Optional[float] = None, bulk_density: Optional[float] = None,
-                             ring_options: Optional[Dict[str, float]] = None) -> Dict[str, object]:
+                             ring_options: Optional[Dict[str, float]] = None, n_batches: int = 10) -> Dict[str, object]:
     """Ring profile + eq. 22 fit + characteristics for one sample file. ``plane`` selects a
-    measuring plane (default: all planes pooled — fully developed flow is the same at each)."""
+    measuring plane (default: all planes pooled — fully developed flow is the same at each).
+    The shear band is read off the ring profile (:func:`shear_band`, rings by centre); eq. 22's
+    band is kept as ``gaussian_shear_band_thickness_d``."""
     cols = ["time", "plane", "r", "vz"]
     samples.require("plane_crossings", cols, min_rows=1, analysis="velocity profile")
     pc = samples.read("plane_crossings", cols)
     sel = np.ones(pc["time"].size, dtype=bool) if plane is None else pc["plane"] == plane
     R, d = samples.tube_radius, samples.particle_diameter
     edges = np.asarray(edges, dtype=float) if edges is not None else ring_edges(R, d, **(ring_options or {}))
-    prof = ring_velocity_profile(pc["r"][sel], pc["vz"][sel], pc["time"][sel], edges, window=window, average=average)
+    prof = ring_velocity_profile(pc["r"][sel], pc["vz"][sel], pc["time"][sel], edges, window=window, average=average,
+                                 n_batches=n_batches)
     n_used = int(np.sum(prof["count"]))
     fit = fit_gaussian_profile(prof["r"], prof["velocity"], prof["velocity_ci95"], tube_radius=R)
     ch = profile_characteristics(fit, R, d, mass_flow_rate, bulk_density, polygon_sides=samples.polygon_sides)
+    band = shear_band(prof["velocity"], prof["r_lower"], prof["r_upper"], R, d, velocity_ci95=prof["velocity_ci95"],
+                      dof=n_batches - 1, centre_based=True)
+    ch["gaussian_shear_band_thickness_d"] = ch["shear_band_thickness_d"]
+    ch["gaussian_shear_band_thickness_d_ci95"] = ch["shear_band_thickness_d_ci95"]
+    ch.update({k: band[k] for k in ("shear_band_thickness", "shear_band_thickness_ci95", "shear_band_thickness_d",
+                                    "shear_band_thickness_d_ci95")})
+    ch["shear_band_definition"] = band["definition"] + " (rings by centre, to r_s)"
+    ch["shear_band_interval"] = band.get("interval")
+    ch["band_level"] = None
     prof["normalised"] = normalised_profile(prof["velocity"], ch["slip_velocity"], ch["centre_velocity"])
     return dict(profile=prof, gaussian=fit, characteristics=ch, n_crossings=n_used, plane=plane,
                 edges=edges.tolist())

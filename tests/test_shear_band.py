@@ -145,3 +145,45 @@ def test_band_intervals_cover_an_additive_common_part():
     hits = _replicates(layer("linear", 1.5), 790, v_shift=0.002)
     cov = hits.mean(axis=0)
     assert np.all(cov >= 0.94) and np.all(cov <= 0.995), cov
+
+
+def _centre_ring_truth(f, e):
+    """The plane-crossing rings of a centre field (number-weighted per ring, rings cut at r_s)."""
+    out = []
+    for a, b in zip(e[:-1], e[1:]):
+        if a >= RS:
+            out.append(np.nan)
+            continue
+        r = np.linspace(a, min(b, RS), 2001)
+        out.append(np.trapz(r * f(r), r) / np.trapz(r, r))
+    return np.array(out)
+
+
+@pytest.fixture(scope="module")
+def plane_crossing_hits():
+    from postproc.velocity import ring_velocity_profile
+    e = ring_edges(R, D)
+    out = {}
+    for k, w in enumerate((0.5, 1.5, 3.0)):
+        f = layer("linear", w)
+        truth = shear_band(_centre_ring_truth(f, e), e[:-1], e[1:], R, D, centre_based=True)["shear_band_thickness"]
+        hits, vals = [], []
+        for i in range(N_REP):
+            pc = S.plane_crossings(f, R, D / 2, 1.0, 20000, np.random.default_rng([56 + k, i]))
+            p = ring_velocity_profile(pc["r"], pc["vz"], pc["time"], e)
+            b = shear_band(p["velocity"], p["r_lower"], p["r_upper"], R, D, velocity_ci95=p["velocity_ci95"],
+                           centre_based=True)
+            hits.append(abs(b["shear_band_thickness"] - truth) <= b["shear_band_thickness_ci95"])
+            vals.append(b["shear_band_thickness"])
+        out[w] = (float(np.mean(hits)), truth, float(np.mean(vals)))
+    return out
+
+
+def test_plane_crossing_band_covers_and_reads_its_wall_ring(plane_crossing_hits):
+    # rings by centre (postproc.velocity.analyse_velocity_profile): 3 x N_REP replicates; the
+    # wall ring (0.25 d wide, cut at r_s) averages the layer over its width, so the band of a
+    # linear layer reads 0.13-0.17 d wide of the field's
+    cov = [c for c, _t, _m in plane_crossing_hits.values()]
+    assert 0.94 <= np.mean(cov) <= 0.995 and min(cov) >= 0.92, plane_crossing_hits
+    for w, (_c, truth, mean) in plane_crossing_hits.items():
+        assert 0.1 * D <= truth - w * D <= 0.2 * D and abs(mean - truth) <= 0.02 * D, (w, truth / D, mean / D)
