@@ -10,8 +10,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
-import subprocess
 import sys
 import time
 from typing import Dict, Iterable, List, Optional, Sequence
@@ -20,6 +18,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
+from tubeflow import launch  # noqa: E402
 from tubeflow import params as P  # noqa: E402
 from tubeflow import runfiles  # noqa: E402
 from tubeflow.runfiles import orifice_run_name, write_json  # noqa: E402
@@ -30,8 +29,8 @@ class RunFailed(RuntimeError):
 
 
 def yade_executable(name: Optional[str] = None) -> str:
-    exe = name or os.environ.get("TUBEFLOW_YADE") or shutil.which("yade") or "/usr/bin/yade"
-    return exe
+    """The yade executable (:func:`tubeflow.launch.yade_executable`: ``name``, ``$TUBEFLOW_YADE``, PATH)."""
+    return launch.yade_executable(name)
 
 
 def params_hash(p: Dict, exclude: Iterable[str] = ()) -> str:
@@ -52,15 +51,8 @@ def set_args(overrides: Dict) -> List[str]:
 def run_scene(script: str, args: Sequence[str], log_path: str, yade: Optional[str] = None,
               timeout: Optional[float] = None) -> int:
     """Run ``yade -n -x script args`` single-threaded, its output to ``log_path``; the exit code."""
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    env.pop("YADE_BATCH", None)
-    os.makedirs(os.path.dirname(log_path), exist_ok=True)
-    cmd = [yade_executable(yade), "-n", "-x", os.path.join(ROOT, script), *args]
-    with open(log_path, "w") as log:
-        log.write("# " + " ".join(cmd) + "\n")
-        log.flush()
-        proc = subprocess.run(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env, timeout=timeout)
-    return proc.returncode
+    return launch.run(launch.scene_command(script, args, yade=yade_executable(yade)), log=log_path,
+                      timeout=timeout).returncode
 
 
 def log_tail(path: str, n: int = 25) -> str:

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import os
 import shutil
-import subprocess
 from typing import Optional, Sequence
+
+from tubeflow import launch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
@@ -18,10 +19,8 @@ SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
 def run_batch(table: str, out_dir: str, jobs: int, scene: str = SCENE) -> None:
     """``yade-batch --job-threads=1 -j jobs table scene`` in ``out_dir``: one log per job
     (``out_dir/<description>.log``), yade-batch's own output in ``out_dir/batch.log``."""
-    cmd = ["yade-batch", "--job-threads=1", "--nice", "0", "-j", str(jobs), "--log", os.path.join(out_dir, "@.log"),
-           "--plot-update=0", table, scene]
-    with open(os.path.join(out_dir, "batch.log"), "w") as log:
-        subprocess.run(cmd, cwd=out_dir, stdout=log, stderr=subprocess.STDOUT)   # exits 0 even on failures
+    cmd = launch.batch_command(table, scene, jobs, os.path.join(out_dir, "@.log"))
+    launch.run(cmd, log=os.path.join(out_dir, "batch.log"), cwd=out_dir)      # exits 0 even on failures
 
 
 def publish(out_dir: str, docs: Optional[str], names: Sequence[str]) -> None:

@@ -18,11 +18,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
-import subprocess
 import sys
 import time
 
+from tubeflow import launch  # noqa: E402
 from tubeflow import params as P
 from tubeflow.runfiles import orifice_run_name, write_json
 
@@ -31,10 +30,8 @@ SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
 
 
 def yade_run(args, threads: int, log_path: str) -> None:
-    cmd = [shutil.which("yade") or "/usr/bin/yade", "-n", "-j", str(threads), "-x", SCENE] + args
-    with open(log_path, "w") as log:
-        proc = subprocess.run(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
-                              env=dict(os.environ, OMP_NUM_THREADS=str(threads)))
+    cmd = launch.scene_command(SCENE, args, threads)
+    proc = launch.run(cmd, log=log_path, threads=threads)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} exited with {proc.returncode}; see {log_path}")
 

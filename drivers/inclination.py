@@ -30,17 +30,16 @@ import math
 import os
 import shlex
 import shutil
-import subprocess
 import sys
 import time
 from typing import Dict, List
 
+from tubeflow import launch  # noqa: E402
 from tubeflow import params as P
 from tubeflow.runfiles import orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
-YADE = shutil.which("yade") or "/usr/bin/yade"
 
 
 def case_name(angle: float) -> str:
@@ -63,18 +62,12 @@ def run_angle(out: str, preset: str, orifice: float, angle: float, sets: List[st
     if s and s.get("status") == "ok":
         print(f"{case_name(angle)}: reused {summ}", flush=True)
         return s
-    cmd = [YADE, "-n", "-j1", "-x", SCENE, "--preset", preset, "--set", f"orifice_diameters=[{orifice!r}]",
-           "--set", f"tube_inclination={angle!r}", *[x for kv in sets for x in ("--set", kv)], "--out", case,
-           "--overwrite"]
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    env.pop("YADE_BATCH", None)
-    os.makedirs(log_dir, exist_ok=True)
+    cmd = launch.scene_command(SCENE, ["--preset", preset, "--set", f"orifice_diameters=[{orifice!r}]",
+                                       "--set", f"tube_inclination={angle!r}", *[x for kv in sets for x in ("--set", kv)],
+                                       "--out", case, "--overwrite"])
     log = os.path.join(log_dir, case_name(angle) + ".log")
     t = time.time()
-    with open(log, "w") as fh:
-        fh.write(" ".join(cmd) + "\n")
-        fh.flush()
-        rc = subprocess.run(cmd, cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT, env=env).returncode
+    rc = launch.run(cmd, log=log).returncode
     s = _summary(summ)
     print(f"{case_name(angle)}: exit {rc}, status {s.get('status') if s else None}, {time.time() - t:.0f} s wall "
           f"(log {log})", flush=True)

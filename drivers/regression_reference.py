@@ -47,15 +47,15 @@ import argparse
 import datetime
 import json
 import os
-import shlex
 import shutil
 import subprocess
 import sys
 from typing import Dict, List, Optional
 
+from tubeflow import launch  # noqa: E402
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 REFERENCE = os.path.join(ROOT, "tests", "data", "regression_reference.json")
-YADE = shutil.which("yade") or "/usr/bin/yade"
 
 #: scene name -> (script, arguments before --out); the seed is appended as --set seed=N
 SCENES: Dict[str, Dict[str, object]] = {
@@ -91,7 +91,7 @@ QUANTITIES: Dict[str, Dict[str, Dict[str, object]]] = {
     "heap": {
         # not exact: the count is what stays in the container after the heap's collapse, and the
         # collapse is chaotic -- the same seed gave 229 on a 2-core AMD EPYC machine and
-        # 231 on the 2026-12-18 one (Intel Xeon), same Debian YADE; one machine stays bitwise
+        # 231 on an Intel Xeon one, same Debian YADE; one machine stays bitwise
         # deterministic (tests/test_calibration_scenes.py::test_heap_is_deterministic)
         "n_particles": dict(kind="absolute", floor=1.0, unit="1"),
         "angle_deg": dict(kind="absolute", floor=0.5, unit="deg"),
@@ -103,16 +103,12 @@ MAX_FLOW_RATE_TOLERANCE = 0.10       # relative; a 10 % change of the flow rate 
 
 def scene_command(scene: str, out: str, seed: int) -> List[str]:
     sc = SCENES[scene]
-    return [YADE, "-n", "-j1", "-x", os.path.join(ROOT, sc["script"]), *sc["args"],
-            "--set", f"seed={int(seed)}", "--out", out]
+    return launch.scene_command(sc["script"], [*sc["args"], "--set", f"seed={int(seed)}", "--out", out])
 
 
 def run_scene(scene: str, out: str, seed: int, timeout: float = 900) -> subprocess.CompletedProcess:
     """One scene, one seed, one thread (never raises on the exit status)."""
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    env.pop("YADE_BATCH", None)
-    return subprocess.run(scene_command(scene, out, seed), cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env=env)
+    return launch.run(scene_command(scene, out, seed), timeout=timeout)
 
 
 def _load(path: str) -> Dict:
@@ -184,9 +180,9 @@ def summarise(values: Dict[str, Dict[int, Dict[str, object]]], reference_seed: i
             else:
                 entry["tolerance_rule"] = "exact (same seed, one thread: bitwise deterministic)"
             q_out[q] = entry
-        scenes[scene] = dict(command=shlex.join(["yade", "-n", "-j1", "-x", SCENES[scene]["script"],
-                                                 *SCENES[scene]["args"], "--set", f"seed={reference_seed}",
-                                                 "--out", "DIR"]),
+        scenes[scene] = dict(command=launch.as_text(launch.scene_command(
+                                 SCENES[scene]["script"], [*SCENES[scene]["args"], "--set", f"seed={reference_seed}",
+                                                           "--out", "DIR"], yade="yade")),
                              seeds=seeds, quantities=q_out)
     return scenes
 

@@ -48,6 +48,7 @@ import sys
 import time
 from typing import Dict, List
 
+from tubeflow import launch  # noqa: E402
 from tubeflow import params as P
 from tubeflow.schema import GUARD_STATUSES
 from drivers.campaign import PY, ROOT, SCENE, write_batch_table
@@ -72,13 +73,8 @@ def _sets(over: Dict[str, object]) -> List[str]:
 
 def _start_yade(args: List[str], threads: int, log: str, prefix: List[str] = ()) -> subprocess.Popen:
     """Start ``yade -n -jN -x ARGS`` with its output (after the command line) in ``log``."""
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
-    env.pop("YADE_BATCH", None)
-    cmd = list(prefix) + ["yade", "-n", f"-j{threads}", "-x"] + args
-    with open(log, "w") as fh:
-        fh.write("$ " + " ".join(cmd) + "\n")
-        fh.flush()
-        return subprocess.Popen(cmd, cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT, env=env)
+    cmd = list(prefix) + launch.scene_command(args[0], args[1:], threads)
+    return launch.start(cmd, log=log, threads=threads)
 
 
 def _yade(args: List[str], threads: int, log: str, prefix: List[str] = ()) -> int:

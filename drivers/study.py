@@ -35,14 +35,13 @@ import csv
 import json
 import math
 import os
-import shutil
-import subprocess
 import sys
 from typing import Dict, List, Optional
 
 import numpy as np
 
 from drivers.batch import publish, run_batch
+from tubeflow import launch  # noqa: E402
 from tubeflow import params as P
 from tubeflow import runlock
 from tubeflow.provenance import git_commit
@@ -436,9 +435,8 @@ def cost_only(out_dir: str) -> List[Dict[str, object]]:
     for e in (1e9, 75.8e9):
         path = os.path.join(out_dir, f"cost_only_E{e:.3g}.json")
         if not os.path.exists(path):
-            cmd = [shutil.which("yade") or "/usr/bin/yade", "-n", "-x", SCENE, "--preset", "study", "--dry-run",
-                   "--set", f"young_modulus={e!r}"]
-            proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+            cmd = launch.scene_command(SCENE, ["--preset", "study", "--dry-run", "--set", f"young_modulus={e!r}"])
+            proc = launch.run(cmd)
             if proc.returncode != 0:
                 rows.append(dict(name=f"cost_only_E{e:.3g}", factor="young_modulus_cost_only", value=e,
                                  status="error", message=proc.stderr[-300:]))

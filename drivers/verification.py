@@ -16,12 +16,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
 from typing import Dict, List, Optional, Sequence
 
+from tubeflow import launch  # noqa: E402
 from tubeflow.runfiles import write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -34,7 +34,7 @@ class VerificationError(RuntimeError):
 
 
 def scene_command(json_path: str, preset: str = "quick", cases: Sequence[str] = (), sets: Sequence[str] = ()) -> List[str]:
-    cmd = [shutil.which("yade") or "/usr/bin/yade", "-n", "-j1", "-x", SCENE, "--preset", preset, "--json", json_path]
+    cmd = launch.scene_command(SCENE, ["--preset", preset, "--json", json_path])
     for c in cases:
         cmd += ["--case", c]
     for s in sets:
@@ -48,8 +48,7 @@ def run_scene(preset: str = "quick", cases: Sequence[str] = (), sets: Sequence[s
         out = os.path.join(tmp, "verification.json")
         cmd = scene_command(out, preset, cases, sets)
         try:
-            proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout,
-                                  env=dict(os.environ, OMP_NUM_THREADS="1"))
+            proc = launch.run(cmd, timeout=timeout)
         except FileNotFoundError as exc:
             raise VerificationError(f"cannot start YADE ({cmd[0]}): {exc}")
         except subprocess.TimeoutExpired:
@@ -60,7 +59,7 @@ def run_scene(preset: str = "quick", cases: Sequence[str] = (), sets: Sequence[s
                                     f"{' '.join(cmd)}\n{tail}")
         with open(out) as fh:
             data = json.load(fh)
-    data["command"] = " ".join(["yade"] + scene_command("OUT.json", preset, cases, sets)[1:])
+    data["command"] = launch.as_text(scene_command("OUT.json", preset, cases, sets))
     data["scene_exit_status"] = proc.returncode
     if (proc.returncode == SCENE_OK) != (data["n_failed"] == 0):
         raise VerificationError(f"the scene's exit status {proc.returncode} contradicts its JSON "

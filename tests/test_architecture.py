@@ -14,7 +14,7 @@ from tubeflow import params as P  # noqa: E402
 
 #: the non-YADE core: parameters, schema, writer, estimators, statistics, geometry maths
 CORE = {"params", "hertz_theory", "schema", "h5io", "provenance", "runfiles", "timestep", "domain", "packing", "coarse",
-        "stats", "flowrate", "cli"}
+        "stats", "flowrate", "cli", "literal", "launch", "runlock"}
 #: the YADE layer: scene skeleton, geometry objects, samplers, the scenes
 SCENE = {"contacts", "geometry", "tracking", "sampling", "scenecore", "scene", "feed"}
 #: drivers live in their own package (drivers/): they run scenes and analyse through postproc

@@ -128,8 +128,7 @@ def test_driver_writes_the_table_and_exits_1_on_failures(verification, tmp_path,
 
 
 def test_driver_reports_a_missing_yade_clearly(monkeypatch, capsys, tmp_path):
-    monkeypatch.setattr(V.shutil, "which", lambda name: None)
-    monkeypatch.setattr(V, "scene_command", lambda *a, **k: ["/nonexistent/yade", "-n", "-x", V.SCENE])
+    monkeypatch.setenv("TUBEFLOW_YADE", "/nonexistent/yade")     # the launcher's one executable setting
     assert V.main(["--out", str(tmp_path / "v.md")]) == 1
     assert "cannot start YADE" in capsys.readouterr().err
     assert not (tmp_path / "v.md").exists()
