@@ -40,7 +40,7 @@ def _wait_for_holder(folder, needle, proc, timeout=60.0):
 
 def _stop(proc):
     if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGKILL)       # its own session: the holder and what it started
+        os.killpg(proc.pid, signal.SIGKILL)       # its own process group: the holder and what it started
     proc.wait()
 
 

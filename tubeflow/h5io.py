@@ -88,7 +88,7 @@ class SampleWriter:
         self.f = h5py.File(path, "r+", libver="latest")
         self.f.swmr_mode = True
 
-    # -- construction helpers ---------------------------------------------------------------
+    # -- construction ---------------------------------------------------------------
     def _width(self, table: str, column: str) -> Optional[int]:
         if (table, column) in schema.PER_SEGMENT:
             return self.n_segments

@@ -102,7 +102,7 @@ class TubeScene(SceneCore):
         height = self.d["domain_top"] + (self.d["drop_depth"] if with_drop else 0.0)
         return factor * self.p.energy_blowup_factor * self.n_inserted * self.particle_mass * GRAVITY * height
 
-    # ------------------------------------------------------------------ output helpers
+    # ------------------------------------------------------------------ output
     def _geometry_attrs(self, orifice_diameter: float) -> Dict:
         p, d = self.p, self.d
         return dict(tube_diameter=p.tube_diameter, tube_length=p.tube_length,

@@ -56,8 +56,8 @@ def _install_dispatcher() -> None:
 
 def pause_after_step() -> None:
     """Stop the running loop once the current step is complete: every stage rule, guard and
-    checkpoint callback stops the simulation with this, never with ``O.pause()``. Measured on
-    this machine (YADE 2023.02a): ``O.pause()`` inside a PyRunner lets ``O.run(N, True)`` return
+    checkpoint callback stops the simulation with this, never with ``O.pause()``. Measured with
+    YADE 2023.02a on a 2-core machine: ``O.pause()`` inside a PyRunner lets ``O.run(N, True)`` return
     in the main thread while the step's later engines are still running, so the main thread's
     summary, sample-file flush or checkpoint raced the remaining callbacks (a flush saw a table
     buffer emptied under it: "Can't broadcast (0,) -> (344,)", about one run in three once a
@@ -107,7 +107,7 @@ class SceneCore:
         self.pending_state_error: Optional[StateError] = None
         _install_dispatcher()
 
-    # ------------------------------------------------------------------ small helpers
+    # ------------------------------------------------------------------ small utilities
     def say(self, msg: str) -> None:
         self.log(f"[{self.log_tag}] {msg}")
 
@@ -364,10 +364,10 @@ def verify_checkpoint(run_dir: str, ck: Dict) -> str:
 
 
 class Timer:
-    """Wall and CPU seconds since construction, plus what earlier sessions of a resumed run spent
+    """Wall and CPU seconds since construction, plus what earlier runs of a resumed discharge spent
     up to their last checkpoint (``wall_before``, ``cpu_before``). ``cpu_complete`` is False when
     a resumed run's checkpoint did not carry its CPU seconds (written before they were stored):
-    ``cpu`` then counts this session only."""
+    ``cpu`` then counts this run only."""
 
     def __init__(self, wall_before: float = 0.0, cpu_before: Optional[float] = 0.0):
         self.wall0, self.cpu0, self.wall_before = time.time(), time.process_time(), wall_before
