@@ -41,7 +41,7 @@ from calibration.search import weighted_line, t975  # noqa: E402
 from tubeflow.flowrate import CI_DOF  # noqa: E402
 from tubeflow.stats import log_ratio_term, paired_log_ratio, sigma_from_ci95  # noqa: E402
 from tubeflow import cli, params as P  # noqa: E402
-from tubeflow.runfiles import orifice_run_name  # noqa: E402
+from tubeflow.runfiles import EXIT_STATE, StateError, orifice_run_name  # noqa: E402
 
 THESIS = {
     "friction_pw": dict(fixed="friction_pp", fixed_value=0.8, x=(0.1, 0.9), C=(1.15, 0.69)),
@@ -275,3 +275,5 @@ if __name__ == "__main__":
         sys.exit(main())
     except C.RunFailed as exc:
         cli.fail(str(exc), cli.EXIT_ERROR)
+    except StateError as exc:             # a corrupt file or an unusable folder (docs/exit-status.md)
+        cli.fail(str(exc), EXIT_STATE)

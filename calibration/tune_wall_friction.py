@@ -44,7 +44,7 @@ from calibration import heap_params as HP  # noqa: E402
 from calibration.search import MisfitPoint, regression_secant  # noqa: E402
 from calibration.targets import check_against_scene, read_targets  # noqa: E402
 from tubeflow import cli, params as P  # noqa: E402
-from tubeflow.runfiles import orifice_run_name  # noqa: E402
+from tubeflow.runfiles import EXIT_STATE, StateError, orifice_run_name  # noqa: E402
 from tubeflow.schema import GUARD_STATUSES  # noqa: E402
 
 #: d misfit / d friction_pw from the thesis' sweep: ln(0.69 / 1.15) / (0.9 - 0.1)
@@ -291,3 +291,5 @@ if __name__ == "__main__":
         sys.exit(main())
     except C.RunFailed as exc:
         cli.fail(str(exc), cli.EXIT_ERROR)
+    except StateError as exc:             # a corrupt file or an unusable folder (docs/exit-status.md)
+        cli.fail(str(exc), EXIT_STATE)
