@@ -4,7 +4,7 @@ listed for it and reports whether the test suite catches it (a driver, plain Pyt
 modifies the working tree).
 
     /usr/bin/python3 -m drivers.planted_defects [--defect NAME[,NAME...]] [--clean] [--keep]
-        [--ref REV] [--workers N] [--fast] [--tests IDS] [--list]
+        [--ref REV] [--workers N] [--fast] [--tests IDS] [--list] [--doc]
 
 The copy holds the working tree's files (tracked and untracked, not ignored; ``runs/`` left
 out), or with ``--ref REV`` the files of that commit (``git archive``). For each defect the
@@ -243,6 +243,61 @@ def check_defect(copy: str, defect: Defect, workers: int = 0) -> Dict[str, objec
                 detail="" if verdict == "caught" else tail)
 
 
+# ----------------------------------------------------------------------------- the list in the docs
+DOC_BEGIN = "<!-- planted-defects:begin (written by python3 -m drivers.planted_defects --doc) -->"
+DOC_END = "<!-- planted-defects:end -->"
+DOC_PATH = os.path.join(ROOT, "docs", "verification.md")
+
+
+def _code(text: str) -> str:
+    """Inline code in a markdown table cell (newlines shown as \\n, | escaped)."""
+    text = text.replace("\n", "\\n").replace("|", "\\|")
+    return f"`{text}`" if text else "(deleted)"
+
+
+def doc_section() -> str:
+    """The *Planted defects* section of docs/verification.md, from :data:`DEFECTS`."""
+    lines = [DOC_BEGIN, "## Planted defects", "",
+             "Slips a refactoring could make, each written as one exact text substitution, and the "
+             "test that fails when it is planted (each passes on the clean tree; all are in the README's "
+             "test command). Check them all with `/usr/bin/python3 -m drivers.planted_defects --clean` "
+             "(a temporary copy of the repository; `--fast` leaves out the defects marked *slow*, whose "
+             "tests need the shared tiny fill, about 2 min each; `--defect NAME` one of them). The "
+             "measuring tests are in `tests/test_scene_physics.py` (small YADE scripts that read the "
+             "physics back from the simulation: free-fall g, the hole on the plate's facets, every "
+             "facet's material, the contact physics, gaps measured on the bodies, the real discharge's "
+             "window and crossing masses) and `tests/test_ring_volumes.py` (exact sphere-ring splits "
+             "against analytic and Monte Carlo answers).", "",
+             "| defect | file | substitution (old -> new) | what it does | tests that fail with it |",
+             "|---|---|---|---|---|"]
+    for d in DEFECTS:
+        tests = "<br>".join(f"`{x}`" for x in d.tests)
+        lines.append(f"| `{d.name}`{' (slow)' if d.slow else ''} | `{d.path}` | {_code(d.old)} -> {_code(d.new)} "
+                     f"| {d.what} | {tests} |")
+    lines += ["", "Rolling friction on walls is by design, not a defect: YADE's Hertz-Mindlin law takes one "
+              "(k_r, eta) for all pairs, so with rolling friction on, particle-wall contacts get the same "
+              "rolling stiffness as particle-particle ones, and on hertzian facets the cap never binds "
+              "(`test_contact_physics_with_rolling_friction` pins both, rows `rolling_pw` above). "
+              "The defects in that area are a cap that binds on walls (facets not hertzian) and a "
+              "moment law switched on with rolling friction off.", DOC_END, ""]
+    return "\n".join(lines)
+
+
+def write_doc(path: str = DOC_PATH) -> None:
+    """Replace the section between the markers in ``path`` (or append it), keeping the rest."""
+    text = open(path).read() if os.path.exists(path) else ""
+    section = doc_section()
+    if DOC_BEGIN in text and DOC_END in text:
+        head, rest = text.split(DOC_BEGIN, 1)
+        tail = rest.split(DOC_END, 1)[1].lstrip("\n")
+        text = head + section + tail
+    else:
+        text = text.rstrip("\n") + "\n\n" + section
+    with open(path + ".tmp", "w") as fh:
+        fh.write(text)
+    os.replace(path + ".tmp", path)
+
+
 # ----------------------------------------------------------------------------- main
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="python3 -m drivers.planted_defects", description=__doc__.splitlines()[0])
@@ -255,6 +310,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--tests", default="", help="comma-separated test ids (or files) to run instead of each "
                                                  "defect's own list: does another test catch it?")
     ap.add_argument("--list", action="store_true", help="print the defects and exit")
+    ap.add_argument("--doc", action="store_true", help="write the list into docs/verification.md (its "
+                                                      "'Planted defects' section) and exit")
     args = ap.parse_args(argv)
     if args.list:
         for d in DEFECTS:
@@ -262,6 +319,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             print(f"{'':36s} {d.old!r} -> {d.new!r}")
             for t in d.tests:
                 print(f"{'':36s}   {t}")
+        return 0
+    if args.doc:
+        write_doc()
+        print(f"wrote the planted-defects section of {DOC_PATH}")
         return 0
     names = [n for n in args.defect.split(",") if n]
     unknown = [n for n in names if n not in BY_NAME]
@@ -295,6 +356,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             line = f"{d.name:36s} {res['verdict']}"
             if res["failed"]:
                 line += " by " + ", ".join(res["failed"])
+                passed = [x for x in d.tests if not any(fid == x or fid.startswith(x + "[") or fid.startswith(x + "::")
+                                                        for fid in res["failed"])]
+                if passed and res["verdict"] == "caught":
+                    line += "; listed but passed: " + ", ".join(passed)
             if "seconds" in res:
                 line += f"  ({res['seconds']:.0f} s)"
             print(line, flush=True)

@@ -384,6 +384,8 @@ def test_contact_physics_with_rolling_friction(built):
     assert kinds == {"pp", "pw"}
     for row in c["rows"]:
         assert row["kr"] == pytest.approx(_rolling_stiffness(q), rel=1e-9), row
+        mu = q["friction_pp"] if row["kind"] == "pp" else q["friction_pw"]
+        assert row["tan_friction"] == pytest.approx(mu, rel=1e-12), row
         if row["kind"] == "pp":
             assert row["max_bend"] == pytest.approx(q["rolling_friction_pp"] * r, rel=1e-9), row
         else:
