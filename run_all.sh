@@ -95,28 +95,18 @@ sweep() {
     if [ -z "$material" ] && [ -f runs/calibration/material.json ]; then
         material=$ROOT/runs/calibration/material.json
     fi
-    local matargs=()
-    [ -n "$material" ] && { matargs=(--material "$material"); log "material file: $material"; }
+    [ -n "$material" ] && log "material file: $material"
     mkdir -p "$out"
     out=$(cd "$out" && pwd)
     local t0=$SECONDS
     log "preset $preset -> $out"
-    # 1. fill once (reused if a filled state with the same parameters is there)
-    if "$PY" -m tubeflow.cli fill-matches "$out/fill" "$preset" "$material"; then
-        log "filled state with the same parameters found in $out/fill: reusing it"
-    else
-        [ -d "$out/fill" ] && log "$out/fill was made with other parameters: filling again"
-        yade -n -x yade_scripts/tube_discharge.py --preset "$preset" "${matargs[@]}" --stage fill --overwrite --out "$out" 2>&1 \
-            | tee "$out/fill.log" | grep '^\[tubeflow\]' || true
-        [ "${PIPESTATUS[0]}" = "0" ] || { echo "fill failed: see $out/fill.log" >&2; exit 3; }
-    fi
-    # 2. every orifice from the filled state, JOBS at a time, through yade-batch
-    rm -rf "$out"/orifice_*
+    # the sweep is a campaign (drivers/campaign.py): every line validated first, the fill made once
+    # (reused when its parameters match), the orifices JOBS at a time with a progress line per
+    # running job every 15 s; finished orifices are kept and killed ones resumed (FORCE=1 redoes them)
     write_table "$preset" "$out" "$out/orifices.table" "$material"
-    (cd "$out" && yade-batch --job-threads=1 -j "$JOBS" --nice 0 --log "$out/@.log" --plot-update=0 \
-        "$out/orifices.table" "$ROOT/yade_scripts/tube_discharge.py" > "$out/batch.log" 2>&1) || true
-    # yade-batch exits 0 even when jobs fail: check every job's own summary
     local bad=0
+    "$PY" -m drivers.campaign run "$out/orifices.table" --jobs "$JOBS" --state "$out/campaign" ${FORCE:+--force} || bad=1
+    # every orifice's own summary, and the sweep summary the report reads
     "$PY" -m tubeflow.cli check-sweep "$out" "$preset" || bad=1
     # 3. analysis: figures, tables, report.json
     "$PY" -m postproc report "$out" --out "$out/report" || { echo "report failed" >&2; bad=1; }
