@@ -97,6 +97,19 @@ def test_holds_nest_in_one_process_and_pass_to_children(tmp_path):
     assert subprocess.run([PY, "-c", code, out], cwd=ROOT, capture_output=True, env=_env()).returncode == 0
 
 
+def test_a_folder_made_for_the_lock_alone_is_removed_again(tmp_path):
+    """A run refused for its input after taking the lock leaves no folder behind."""
+    out = tmp_path / "new" / "out"
+    with pytest.raises(ValueError):
+        with runlock.hold(str(out), "refused later"):
+            assert (out / runlock.LOCK_NAME).exists()
+            raise ValueError("bad input")
+    assert not (tmp_path / "new").exists()
+    with runlock.hold(str(out), "writes"):
+        (out / "result.json").write_text("{}")
+    assert (out / "result.json").exists()
+
+
 def test_run_all_sweep_and_quick_refuse_a_held_folder(held):
     out, proc, _ = held
     for cmd, env in ((["./run_all.sh", "sweep", "tiny", str(out)], {}), (["./run_all.sh"], {"OUT": str(out)})):

@@ -34,7 +34,7 @@ LOCK_NAME = ".tubeflow.lock"
 #: lock files held by this process or an ancestor (os.pathsep-separated real paths)
 ENV = "TUBEFLOW_HELD_LOCKS"
 
-_held: Dict[str, List] = {}          # lock path -> [open file, hold count]
+_held: Dict[str, List] = {}          # lock path -> [open file, hold count, folder made by acquire]
 
 
 class FolderBusy(StateError):
@@ -68,10 +68,19 @@ def _busy(folder: str, path: str) -> FolderBusy:
                       f"started: wait for it to finish (or stop it), or use another output folder")
 
 
+def _first_missing(folder: str) -> Optional[str]:
+    """The outermost folder of ``folder``'s path that does not exist yet (None: it exists)."""
+    folder, missing = os.path.realpath(folder), None
+    while not os.path.isdir(folder):
+        missing, folder = folder, os.path.dirname(folder)
+    return missing
+
+
 def acquire(folder: str, what: str) -> str:
     """Hold ``folder``'s lock (re-entrant in one process; a no-op under an ancestor's hold).
     Raises :class:`FolderBusy` naming the holder. Returns the lock path (for :func:`release`)."""
     try:
+        created = _first_missing(folder)
         os.makedirs(folder, exist_ok=True)
         path = lock_path(folder)
         if path in _held:
@@ -93,13 +102,15 @@ def acquire(folder: str, what: str) -> str:
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
     fh.write(f"pid {os.getpid()} on {socket.gethostname()}: {what}, since {stamp}\n")
     fh.flush()
-    _held[path] = [fh, 1]
+    _held[path] = [fh, 1, created]
     os.environ[ENV] = os.pathsep.join(_inherited() + [path])
     return path
 
 
 def release(path: str) -> None:
-    """Give back one hold of :func:`acquire` (the lock is freed at the last)."""
+    """Give back one hold of :func:`acquire` (the lock is freed at the last; a folder that
+    :func:`acquire` made and nothing else wrote to is removed again, so a run refused for its
+    input leaves no folder behind)."""
     entry = _held.get(path)
     if entry is None:
         return
@@ -108,6 +119,14 @@ def release(path: str) -> None:
         return
     del _held[path]
     os.environ[ENV] = os.pathsep.join(p for p in _inherited() if p != path)
+    folder = os.path.dirname(path)
+    if entry[2] and os.listdir(folder) == [LOCK_NAME]:      # made for the lock, then nothing written
+        os.remove(path)
+        while True:                                          # up to the first folder acquire made
+            os.rmdir(folder)
+            if folder == entry[2] or os.listdir(os.path.dirname(folder)):
+                break
+            folder = os.path.dirname(folder)
     fcntl.flock(entry[0], fcntl.LOCK_UN)
     entry[0].close()
 
