@@ -128,9 +128,12 @@ def figure_friction(result: Dict[str, object], path: str) -> Optional[str]:
 
 
 def figure_profiles(recs: Dict[str, List[Dict[str, object]]], path: str,
-                    groups: Sequence[str] = ("D5000_d600", "D7747_d600", "D10922_d600")) -> Optional[str]:
-    """Normalised ring velocity profiles (v / v_centre vs distance from the wall in d) of each
-    group's runs, one panel per group (the thesis' Fig. 5.x: plug core, shear band, slip)."""
+                    groups: Sequence[str] = ("D5000_d600", "D7747_d600", "D10922_d600", "D7747_d600_L75")) -> Optional[str]:
+    """Normalised ring velocity profiles of each group's runs, one panel per group, as the
+    thesis' Fig. 5.10: (v - v_slip) / (v_centre - v_slip) against the distance from the wall in
+    d, with v_centre the axis ring and v_slip the wall ring (the shear band's own, postproc.
+    velocity.shear_band); the run's band is marked on its curve (a filled marker at the band's
+    distance from r_s = R - d/2)."""
     have = [g for g in groups if any((r.get("profiles") or {}).get("velocity") for r in recs.get(g, []))]
     if not have:
         return None
@@ -145,14 +148,19 @@ def figure_profiles(recs: Dict[str, List[Dict[str, object]]], path: str,
             d = r["run"]["particle_diameter"]
             vel = np.array([np.nan if x is None else x for x in v["velocity"]], float)
             ci = np.array([np.nan if x is None else x for x in v["velocity_ci95"]], float)
-            vc = np.nanmax(vel)
-            if not np.isfinite(vc) or vc <= 0:
+            vc, vs = vel[0], vel[-1]
+            if not (np.isfinite(vc) and np.isfinite(vs)) or vc - vs <= 0:
                 continue
             x = (R - np.asarray(v["r"], float)) / d
-            ax.errorbar(x, vel / vc, yerr=ci / vc, fmt=".-", ms=3, lw=0.8, capsize=1,
-                        label=f"D_o {r['orifice_diameter'] * 1e3:.1f} mm, W {r['run']['mass_flow_rate'] * 1e3:.2g} g/s")
+            line = ax.errorbar(x, (vel - vs) / (vc - vs), yerr=ci / (vc - vs), fmt=".-", ms=3, lw=0.8, capsize=1,
+                               label=f"D_o {r['orifice_diameter'] * 1e3:.1f} mm, W {r['run']['mass_flow_rate'] * 1e3:.2g} g/s")
+            band = r["run"].get("shear_band_thickness_d") if r["run"].get("shear_band_definition") else None
+            if band is not None and np.isfinite(band):
+                xb = 0.5 + band
+                ax.plot([xb], [np.interp(xb, x[::-1], ((vel - vs) / (vc - vs))[::-1])], "o", ms=5,
+                        color=line[0].get_color())
         ax.set_xlabel("distance from the wall (R - r) / d")
-        ax.set_ylabel("v / v_max")
+        ax.set_ylabel("(v - v_slip) / (v_centre - v_slip)")
         ax.set_title(GROUPS[g].label if g in GROUPS else g, fontsize=9)
         ax.legend(fontsize=6)
     return _save(plt, fig, path)

@@ -167,6 +167,154 @@ def janssen_datum(recs: Sequence[Dict[str, object]]):
     return "", "the tube top (eq. 24 with the inlet stress sigma_0 free)"
 
 
+# ------------------------------------------------------------------------------ measures re-derived from the records
+#: the scene's default profile zone (tubeflow.params profile_zone_lower/upper_fraction), for
+#: records that do not store their ring zone
+PROFILE_ZONE_FRACTIONS = (1.0 / 3.0, 2.0 / 3.0)
+#: degrees of freedom of a record's ring intervals: the ring batch plan has >= 10 batches
+RING_DOF = 9
+
+
+def rederive(recs: Dict[str, List[Dict[str, object]]]) -> None:
+    """Bring every record's measures to their current definitions from what the record holds
+    (in memory; the stored files are not changed): the tube packing fraction clipped at the
+    measured free surface (:func:`clip_packing`), the shear band read off the stored ring
+    profile (:func:`profile_band`) and where it was measured against the wall stress's
+    saturation (:func:`band_zone`)."""
+    for rs in recs.values():
+        for rec in rs:
+            if isinstance(rec.get("run"), dict):
+                clip_packing(rec)
+                profile_band(rec)
+
+
+def clip_packing(rec: Dict[str, object]) -> None:
+    """The tube packing fraction over the column the bed fills (postproc.report clips the slabs
+    at the measured mean free surface h for new runs). A record written before that holds the
+    whole-tube mean over the slabs z_lo <= z <= L (z_lo = max(D_o, 2 d), postproc.packing); with
+    the top above h empty it is phi_col (h - z_lo) / (L - z_lo), so
+    phi_col = phi (L - z_lo) / (h - z_lo), interval phi's scaled, plus phi_col dh / (h - z_lo) in
+    quadrature, dh = half the free surface's range over the window. The bulk density (eq. 26) and
+    eq. 24's mu_eff (the fit holds P_sat = rho_b g R / (2 mu_eff): mu_eff is proportional to
+    rho_b) follow. The whole-tube mean is kept as ``packing_fraction_whole_tube``."""
+    run, fs = rec["run"], rec.get("free_surface") or {}
+    if "packing_fraction_whole_tube" in run or _num(run.get("packing_fraction")) is None:
+        return
+    phi, ci = run["packing_fraction"], _num(run.get("packing_fraction_ci95"))
+    run["packing_fraction_whole_tube"], run["packing_fraction_whole_tube_ci95"] = phi, ci
+    L, h = _num(run.get("tube_length")), _num(fs.get("mean"))
+    d, do = _num(run.get("particle_diameter")) or 0.0, _num(rec.get("orifice_diameter")) or 0.0
+    z_lo = max(do, 2 * d)
+    if fs.get("tube_full") is not False or not (L and h and h > z_lo):
+        run["packing_fraction_column"] = "tube (bed fills it)"
+        return
+    f = (L - z_lo) / (h - z_lo)
+    dh = 0.5 * ((_num(fs.get("max")) or h) - (_num(fs.get("min")) or h))
+    run["packing_fraction"] = phi * f
+    if ci is not None:
+        run["packing_fraction_ci95"] = math.hypot(ci * f, phi * f * dh / (h - z_lo))
+    run["packing_fraction_column"] = f"below the mean free surface {h * 1e3:.2f} mm (re-derived from the tube mean)"
+    if _num(run.get("bulk_density")) is not None:
+        run["bulk_density"] *= f
+    j = run.get("janssen") or {}
+    for key in ("mu_eff", "mu_eff_ci95", "mu_eff_ci95_fit", "free_surface_mu_eff", "free_surface_mu_eff_ci95",
+                "free_surface_mu_eff_ci95_fit"):
+        if _num(j.get(key)) is not None:
+            j[key] *= f
+    if _num(j.get("janssen_K")) is not None:
+        j["janssen_K"] /= f
+
+
+def ring_zone_packing(rec: Dict[str, object]) -> Optional[Dict[str, float]]:
+    """Area-averaged packing fraction of the stored ring profile (the profile zone: developed
+    flow, clear of the orifice), sum phi_j A_j / sum A_j (annulus areas); interval the weighted
+    sum of the ring intervals (their correlation is not stored: the fully correlated bound)."""
+    p = (rec.get("profiles") or {}).get("velocity") or {}
+    if not p.get("phi") or not p.get("r_lower"):
+        return None
+    phi, ci = np.asarray(p["phi"], float), np.asarray(p.get("phi_ci95") or [np.nan] * len(p["phi"]), float)
+    a = np.pi * (np.asarray(p["r_upper"], float) ** 2 - np.asarray(p["r_lower"], float) ** 2)
+    if not np.all(np.isfinite(phi)):
+        return None
+    w = a / a.sum()
+    return dict(value=float(phi @ w), ci95=float(ci @ w) if np.all(np.isfinite(ci)) else None)
+
+
+def band_zone(rec: Dict[str, object]) -> Optional[Dict[str, object]]:
+    """Where the ring profile was measured against where the wall normal stress saturates (the
+    thesis measured its profiles "at a location where the wall-pressure saturates"): the ring
+    zone's depth below the tube top ([L/3, 2L/3] of the scene's default when the record does not
+    store it) and the first saturated depth of the wall analysis (``saturated_zone_depth``).
+    ``saturated``: most of the zone (its mid-depth) lies at or below the first saturated
+    depth; ``fraction_saturated`` says how much of it does. None when the record holds neither."""
+    run = rec["run"]
+    L, sat = _num(run.get("tube_length")), run.get("saturated_zone_depth")
+    if not L or not sat or _num(sat[0]) is None:
+        return None
+    zone = run.get("ring_zone") or [PROFILE_ZONE_FRACTIONS[0] * L, PROFILE_ZONE_FRACTIONS[1] * L]
+    depth = sorted((L - zone[1], L - zone[0]))
+    frac = float(np.clip((depth[1] - sat[0]) / (depth[1] - depth[0]), 0.0, 1.0))
+    return dict(zone_depth=depth, saturation_depth=float(sat[0]), fraction_saturated=frac, saturated=frac >= 0.5)
+
+
+def profile_band(rec: Dict[str, object]) -> None:
+    """The shear band read off the record's ring profile (postproc.velocity.shear_band: twice
+    the gradient-weighted mean distance from the wall, no fit, no level), replacing the stored
+    eq. 22 band (kept as ``shear_band_thickness_d_gaussian``). The interval: the ring intervals
+    less their common multiplicative part (the records hold no batch profiles). Records
+    without a ring profile keep their stored band."""
+    from postproc.velocity import shear_band
+    run = rec["run"]
+    p = (rec.get("profiles") or {}).get("velocity") or {}
+    R, d = _num(run.get("tube_diameter")), _num(run.get("particle_diameter"))
+    if "shear_band_definition" in run or not (p.get("velocity") and p.get("r_lower") and R and d):
+        return
+    b = shear_band(p["velocity"], p["r_lower"], p["r_upper"], 0.5 * R, d, velocity_ci95=p.get("velocity_ci95"),
+                   dof=RING_DOF)
+    if not math.isfinite(b["shear_band_thickness_d"]):
+        return
+    run["shear_band_thickness_d_gaussian"] = run.get("shear_band_thickness_d")
+    run["shear_band_thickness_d_gaussian_ci95"] = run.get("shear_band_thickness_d_ci95")
+    run["shear_band_thickness_d"] = b["shear_band_thickness_d"]
+    run["shear_band_thickness_d_ci95"] = b["shear_band_thickness_d_ci95"]
+    run["shear_band_definition"] = b["definition"]
+    zone = band_zone(rec)
+    if zone is not None:
+        run["band_zone"] = zone
+
+
+def kernel_fit_note(recs: Sequence[Dict[str, object]], only: Optional[Sequence[float]] = None) -> str:
+    """Eq. 22 of the centre radius fitted through the ring kernel to each stored ring profile
+    (postproc.velocity.fit_gaussian_profile with ``kernel``, weighted by the ring intervals):
+    its band (the distance from r_s to 90 % of v_c - v_slip) is stated only for the runs whose
+    fit is not at a bound; the runs at the bound are counted."""
+    from postproc.velocity import fit_gaussian_profile, profile_characteristics, ring_kernel
+    free, bound = [], 0
+    for r in recs:
+        if not record_ok(r) or (only is not None and r["orifice_diameter"] not in only):
+            continue
+        p, run = (r.get("profiles") or {}).get("velocity") or {}, r["run"]
+        R, d = 0.5 * (_num(run.get("tube_diameter")) or 0.0), _num(run.get("particle_diameter"))
+        if not (p.get("velocity") and p.get("r_lower") and R and d):
+            continue
+        try:
+            k = ring_kernel(p["r_lower"], p["r_upper"], 0.5 * d, R - 0.5 * d)
+            fit = fit_gaussian_profile(p.get("r") or p["r_lower"], p["velocity"], p.get("velocity_ci95"), tube_radius=R,
+                                       kernel=k)
+        except ValueError:
+            bound += 1
+            continue
+        if fit["at_bound"]:
+            bound += 1
+            continue
+        ch = profile_characteristics(fit, R, d)
+        free.append(f"{r['orifice_diameter'] * 1e3:g} mm: {ch['shear_band_thickness_d']:.2f} d (Y = {fit['Y'] / R:.2f} R)")
+    if not free and not bound:
+        return ""
+    return ("eq. 22 through the ring kernel: " + ("; ".join(free) if free else "no fit off its bounds") +
+            (f"; {bound} run(s) with the fit at a bound (Y = 20 R: a parabola), not stated" if bound else ""))
+
+
 def run_means(recs: Sequence[Dict[str, object]], path: Sequence[str], only: Optional[Sequence[float]] = None) -> Dict[str, object]:
     """Mean over a group's ok runs of one per-run quantity, 95 % interval from their scatter
     (t_{0.975, n-1} s / sqrt(n)); with one run, that run's own interval."""
@@ -590,8 +738,8 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                 for rr in recs.get(g, []) if record_ok(rr) and rr["orifice_diameter"] in (b.get("excluded_orifices") or [])
                 for fs in [rr.get("free_surface") or {}] if fs.get("tube_full") is False and rr["run"].get("tube_length")]
         if sunk:
-            add_note(r, "bed sank into the tube in " + ", ".join(sunk) + ": the low packing there is partly the feed's "
-                     "airborne inventory")
+            add_note(r, "bed sank into the tube in " + ", ".join(sunk) + ": its packing fraction is the column's below the "
+                     "free surface (the whole-tube mean, with the empty top, is lower)")
         if fails:
             add_note(r, f"runs without a result: {fails}")
             if br[1] is None:
@@ -609,14 +757,18 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         lab = GROUPS[g].label
         choked = _choked(groups, g)
         m = run_means(recs.get(g, []), ("packing_fraction",), only=choked)
-        _mean_row(row, f"phi_mean{sfx}", fig, f"mean tube packing fraction of the choked runs, {lab}",
-                  "0.60", m, lambda v, h: value_verdict(v, h, 0.60, 0.005), [g], plans)
+        r = _mean_row(row, f"phi_mean{sfx}", fig, f"mean tube packing fraction of the choked runs, {lab}",
+                      "0.60", m, lambda v, h: value_verdict(v, h, 0.60, 0.005), [g], plans)
+        _packing_note(r, recs.get(g, []), choked)
         m = run_means(recs.get(g, []), ("shear_band_thickness_d",), only=choked)
-        _mean_row(row, f"band_width{sfx}", fig, f"shear band thickness (d), mean of the choked runs, {lab}",
-                  "1-2 d", m, lambda v, h: range_verdict(v, h, 1.0, 2.0), [g], plans)
+        r = _mean_row(row, f"band_width{sfx}", fig, f"shear band thickness (d), mean of the choked runs, {lab}",
+                      "1-2 d", m, lambda v, h: range_verdict(v, h, 1.0, 2.0), [g], plans)
+        _band_note(r, recs.get(g, []), choked, fit_note=True)
         t = trend(recs.get(g, []), ("shear_band_thickness_d",), only=choked)
-        _trend_row(row, f"band_vs_W{sfx}", fig, f"slope of the shear band thickness with the flow rate, {lab}",
-                   "widens (> 0)", t, +1, [g], plans, unit="d s/kg")
+        r = _trend_row(row, f"band_vs_W{sfx}", fig, f"slope of the shear band thickness with the flow rate, {lab}",
+                       "widens (> 0)", t, +1, [g], plans, unit="d s/kg")
+        _band_note(r, recs.get(g, []), choked)
+    _developed_rows(row, recs, plans)
     g = "D7747_d600"
     choked = _choked(groups, g)
     # "plug core + shear band ...; slip at the wall": the velocity extrapolated to the wall
@@ -649,8 +801,11 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     if all(b.get("available") and b.get("ci95") is not None for b in bands.values()):
         a, b = bands["D5000_d600"], bands["D10922_d600"]
         d, h = difference_ci95(a["value"], a["ci95"], b["value"], b["ci95"])
-        row("band_vs_D", "profiles", "shear band thickness difference (d), D = 5 vs 10.922 mm", "0 (independent of D)",
-            value=d, ci95=h, files=a["files"] + b["files"], **value_verdict(d, h, 0.0, 0.0, resolution=0.5))
+        r = row("band_vs_D", "profiles", "shear band thickness difference (d), D = 5 vs 10.922 mm", "0 (independent of D)",
+                value=d, ci95=h, files=a["files"] + b["files"], **value_verdict(d, h, 0.0, 0.0, resolution=0.5),
+                note=f"{a['value']:.2f} +- {a['ci95']:.2f} d (5 mm) - {b['value']:.2f} +- {b['ci95']:.2f} d (10.922 mm)")
+        for x in ("D5000_d600", "D10922_d600"):
+            _band_note(r, recs.get(x, []), _choked(groups, x), label=f"{GROUPS[x].label}: ")
     else:
         row("band_vs_D", "profiles", "shear band thickness difference (d), D = 5 vs 10.922 mm", "0 (independent of D)",
             verdict="not run", note=_missing_note(["D5000_d600", "D10922_d600"], plans))
@@ -754,6 +909,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                 q + f", D_o = {x['orifice_diameter'] * 1e3:g} mm (W = {run['mass_flow_rate'] * 1e3:.3g} g/s)",
                 "~0.03 m", unit="m", value=depth, ci95=depth_h, files=[x["_file"]], per_run=True,
                 **value_verdict(depth, depth_h, 0.03, 0.005))
+        _inlet_row(row, x, pre, depth, depth_h)
         mu, mu_h = j.get(pre + "mu_eff"), j.get(pre + "mu_eff_ci95")
         r["note"] = (f"lambda = {lam:.3g} +- {lam_h:.2g} m" + (f", mu_eff = {mu:.3g} +- {mu_h:.2g}" if mu and mu_h else "") +
                      f"; depth from {datum}; the thesis' ~0.03 m is read off its figure (+-0.005 m)")
@@ -858,6 +1014,45 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     return dict(groups=groups, rows=rows)
 
 
+def _inlet_row(row, x: Dict[str, object], pre: str, depth: float, depth_h: float) -> Dict[str, object]:
+    """The thesis' saturation depth: "saturates to a constant value at ~0.03 m from the tube
+    inlet" (the funnel exit, z = L). With the free-surface datum (the bed sank h_in = L - h below
+    the inlet) the depth from the inlet is h_in + 3 lambda, interval 3 lambda's and half the
+    free surface's range in quadrature; with the tube-top datum 3 lambda is already from the
+    inlet. The depth from the bed's free surface is the row beside it (janssen_saturation_*)."""
+    run, j, fs = x["run"], x["run"]["janssen"], x.get("free_surface") or {}
+    Do = f"{x['orifice_diameter'] * 1e3:g}"
+    q = ("depth below the tube inlet (funnel exit) where the wall normal stress saturates (95 % of eq. 24's plateau), "
+         f"D = 7.747 mm, L = 75 mm, D_o = {Do} mm (W = {run['mass_flow_rate'] * 1e3:.3g} g/s)")
+    if pre == "free_surface_" and _num(j.get("free_surface_height")) is not None and run.get("tube_length"):
+        h_in = run["tube_length"] - j["free_surface_height"]
+        dh = 0.5 * ((_num(fs.get("max")) or 0.0) - (_num(fs.get("min")) or 0.0))
+        value, half = h_in + depth, math.hypot(depth_h, dh)
+        note = (f"the bed's surface {h_in * 1e3:.1f} mm below the inlet + 3 lambda = {depth:.3g} +- {depth_h:.2g} m "
+                f"from the surface (the row beside it)")
+    else:
+        value, half = depth, depth_h
+        note = "eq. 24 fitted from the tube top with the inlet stress free: 3 lambda is the depth from the inlet"
+    top = (_num(j.get("saturation_length")), _num(j.get("saturation_length_ci95")))
+    if pre and None not in top:
+        note += f"; the tube-top fit (inlet stress free) gives 3 lambda = {3 * top[0]:.3g} +- {3 * top[1]:.2g} m"
+    r = row(f"janssen_inlet_depth_{Do}mm", "janssen", q, "~0.03 m (from the tube inlet)", unit="m", value=value,
+            ci95=half, files=[x["_file"]], per_run=True, **value_verdict(value, half, 0.03, 0.005),
+            note=note + "; the thesis' ~0.03 m is read off its figure (+-0.005 m)")
+    # the orifice zone's cut (postproc.walls), as for the depth from the surface
+    off = value - depth
+    alts = [(n_d, off + 3.0 * j[f"{pre}saturation_length_exclude_{n_d}D"], 3.0 * j[f"{pre}saturation_length_exclude_{n_d}D_ci95"])
+            for n_d in (1, 2, 3) if _num(j.get(f"{pre}saturation_length_exclude_{n_d}D")) is not None
+            and _num(j.get(f"{pre}saturation_length_exclude_{n_d}D_ci95")) is not None]
+    if alts:
+        r["note"] += "; with the orifice zone cut at " + ", ".join(f"{n_d} D: {v:.3g} +- {h:.2g} m" for n_d, v, h in alts)
+        if len({value_verdict(v, h, 0.03, 0.005)["verdict"] for _, v, h in alts} | {r["verdict"]}) > 1:
+            r["verdict"] = "not resolved"
+            r.pop("difference", None)
+            r["note"] += " (the cut moves the depth across the thesis' band: not resolved by this run)"
+    return r
+
+
 def mark_partial_groups(rows: List[Dict[str, object]], recs: Dict[str, List[Dict[str, object]]]) -> None:
     """A row whose numbers come from a group with only part of its orifices run compares a
     subset with the thesis' whole range (e.g. large orifices only: the dense reference of the
@@ -931,11 +1126,121 @@ def _size_row(row, rid, q, thesis_text, recs, groups, plans, y_path, combine, ju
 
 def _mean_row(row, rid, fig, q, thesis_text, m, judge, names, plans, unit=""):
     if m.get("available") and m.get("ci95") is not None:
-        row(rid, fig, q, thesis_text, unit=unit, value=m["value"], ci95=m["ci95"], files=m["files"],
-            **judge(m["value"], m["ci95"]), note=f"{m['n']} run(s)")
+        return row(rid, fig, q, thesis_text, unit=unit, value=m["value"], ci95=m["ci95"], files=m["files"],
+                   **judge(m["value"], m["ci95"]), note=f"{m['n']} run(s)")
+    return row(rid, fig, q, thesis_text, unit=unit, verdict="not run", note=m.get("reason") if m.get("files") else
+               _missing_note(names, plans))
+
+
+BAND_WORDS = ("band = twice the gradient-weighted mean distance from the wall, 2 int (v_c - v) dr / (v_c - v_s), "
+              "read off the stored ring profile (v_c: axis ring, v_s: wall ring; no fit, no level; a linear wall "
+              "layer of width w gives w); interval: the ring intervals less their common multiplicative part "
+              "(the records hold no batch profiles)")
+
+
+def _pct(fraction: float) -> int:
+    """A fraction in whole per cent, rounded down (stable for the exact fractions of a zone's
+    depths, which halve-rounding would split by their last bit)."""
+    return int(math.floor(100.0 * fraction + 1e-6))
+
+
+def _band_note(r, recs: Sequence[Dict[str, object]], only, fit_note: bool = False, label: str = "") -> None:
+    """What a band row's measure is, and whether its runs measured the band where the wall
+    stress has saturated (the thesis' condition): a row whose runs' ring zone lies above the
+    saturation depth is 'not comparable' (the value stays, with the depths)."""
+    used = [x for x in recs if record_ok(x) and (only is None or x["orifice_diameter"] in only)
+            and x["run"].get("shear_band_definition")]
+    if not used:
+        return
+    if BAND_WORDS not in (r.get("note") or ""):
+        add_note(r, BAND_WORDS)
+    old = [x["run"].get("shear_band_thickness_d_gaussian") for x in used]
+    old = [v for v in old if v is not None]
+    if old:
+        span = f"{min(old):.2f}" + (f"-{max(old):.2f}" if max(old) - min(old) >= 0.01 else "")
+        add_note(r, f"{label}the former measure (the distance from r_s to 90 % of v_c - v_slip on eq. 22's fit) gave {span} d")
+    if fit_note:
+        k = kernel_fit_note(used)
+        if k:
+            add_note(r, k)
+    zones = [x["run"].get("band_zone") for x in used if x["run"].get("band_zone")]
+    above = [z for z in zones if not z["saturated"]]
+    if zones and not above:
+        add_note(r, "the ring zone lies below the saturation depth (" + ", ".join(
+            f"{_pct(z['fraction_saturated'])} %" for z in zones) + " of it, the thesis' condition: most of it)")
+    if above and r.get("verdict") not in ("not run",):
+        z = above[0]
+        r["verdict"] = "not comparable"
+        r.pop("difference", None)
+        add_note(r, f"{label}measured above the saturation length: the ring zone lies {z['zone_depth'][0] * 1e3:.1f}-"
+                    f"{z['zone_depth'][1] * 1e3:.1f} mm below the tube top, the wall stress saturates from "
+                    f"{z['saturation_depth'] * 1e3:.1f} mm ({len(above)} of {len(zones)} runs, at most "
+                    f"{_pct(max(x['fraction_saturated'] for x in above))} % of the zone below it); the thesis "
+                    f"measured below it (the 75 mm tube's rows do)")
+
+
+def _packing_note(r, recs: Sequence[Dict[str, object]], only) -> None:
+    """The whole-tube mean and the profile zone's packing fraction beside the column's."""
+    used = [x for x in recs if record_ok(x) and (only is None or x["orifice_diameter"] in only)]
+    clipped = [x for x in used if "free surface" in str(x["run"].get("packing_fraction_column"))]
+    whole = [x["run"].get("packing_fraction_whole_tube") for x in used if x["run"].get("packing_fraction_whole_tube")]
+    zone = [z["value"] for z in (ring_zone_packing(x) for x in used) if z]
+    add_note(r, "phi = the tube's column below the measured free surface (the slabs from max(D_o, 2 d) up; "
+                f"{len(clipped)} run(s) clipped)" + (f"; whole-tube mean {np.mean(whole):.3f}" if whole else "") +
+             (f"; profile zone (rings, area-averaged) {np.mean(zone):.3f}" if zone else ""))
+
+
+def _developed_rows(row, recs: Dict[str, List[Dict[str, object]]], plans) -> None:
+    """The thesis' condition for the profiles: measured where the wall stress has saturated.
+    Only the 75 mm tube's profile zone lies there: its band (mean of the runs, and the change
+    from the lowest to the highest flow rate) and its packing fraction in the developed flow
+    (the profile zone, below the saturation length and clear of the orifice's converging zone)."""
+    g = "D7747_d600_L75"
+    rs = sorted([x for x in recs.get(g, []) if record_ok(x)], key=lambda x: x["run"].get("mass_flow_rate") or 0.0)
+    # one row per run: the band is expected to move with the flow rate (the thesis: it widens)
+    pts = [x for x in rs if _num(x["run"].get("shear_band_thickness_d_ci95")) is not None]
+    for x in pts:
+        q = (f"shear band thickness (d) below the saturation length, D = 7.747 mm, L = 75 mm, "
+             f"D_o = {x['orifice_diameter'] * 1e3:g} mm (W = {x['run']['mass_flow_rate'] * 1e3:.3g} g/s)")
+        v, h = x["run"]["shear_band_thickness_d"], x["run"]["shear_band_thickness_d_ci95"]
+        r = row(f"band_width_saturated_{x['orifice_diameter'] * 1e3:g}mm", "profiles", q, "1-2 d", unit="d", value=v,
+                ci95=h, files=[x["_file"]], per_run=True, **range_verdict(v, h, 1.0, 2.0))
+        _band_note(r, [x], None, fit_note=True)
+    if not pts:
+        row("band_width_saturated", "profiles", "shear band thickness (d) below the saturation length, D = 7.747 mm, "
+            "L = 75 mm", "1-2 d", unit="d", verdict="not run", note=_missing_note([g], plans))
+    q = "shear band below the saturation length, highest minus lowest flow rate (d), D = 7.747 mm, L = 75 mm"
+    if len(pts) >= 2:
+        a, b = pts[0], pts[-1]
+        d, h = difference_ci95(b["run"]["shear_band_thickness_d"], b["run"]["shear_band_thickness_d_ci95"],
+                               a["run"]["shear_band_thickness_d"], a["run"]["shear_band_thickness_d_ci95"])
+        r = row("band_vs_W_saturated", "profiles", q, "widens (> 0)", unit="d", value=d, ci95=h,
+                files=[a["_file"], b["_file"]], **sign_verdict(d, h, +1),
+                note=f"W {a['run']['mass_flow_rate'] * 1e3:.3g} -> {b['run']['mass_flow_rate'] * 1e3:.3g} g/s")
+        _band_note(r, pts, None)
     else:
-        row(rid, fig, q, thesis_text, unit=unit, verdict="not run", note=m.get("reason") if m.get("files") else
-            _missing_note(names, plans))
+        row("band_vs_W_saturated", "profiles", q, "widens (> 0)", unit="d", verdict="not run",
+            note=_missing_note([g], plans))
+    q = ("packing fraction of the developed flow (profile zone below the saturation length, area-averaged rings), "
+         "mean of the runs, D = 7.747 mm, L = 75 mm")
+    zs = [(x, ring_zone_packing(x)) for x in rs]
+    zs = [(x, z) for x, z in zs if z and z["ci95"] is not None]
+    if zs:
+        vals = [z["value"] for _x, z in zs]
+        mean = mean_ci95(vals) if len(vals) >= 2 else dict(mean=vals[0], ci95=zs[0][1]["ci95"])
+        r = row("phi_developed", "profiles", q, "0.60", value=mean["mean"], ci95=mean["ci95"],
+                files=[x["_file"] for x, _z in zs], **value_verdict(mean["mean"], mean["ci95"], 0.60, 0.005),
+                note="; ".join(f"{x['orifice_diameter'] * 1e3:g} mm: {z['value']:.3f} +- {z['ci95']:.3f} (rings' "
+                               f"intervals, fully correlated bound); column below the free surface "
+                               f"{x['run']['packing_fraction']:.3f}, whole tube "
+                               f"{x['run'].get('packing_fraction_whole_tube') or float('nan'):.3f}" for x, z in zs) +
+                     ("; interval from the runs' scatter" if len(vals) >= 2 else ""))
+        zone = [x["run"].get("band_zone") for x, _z in zs if x["run"].get("band_zone")]
+        if zone and not all(z["saturated"] for z in zone):
+            r["verdict"] = "not comparable"
+            add_note(r, "the profile zone lies above the saturation length")
+    else:
+        row("phi_developed", "profiles", q, "0.60", verdict="not run", note=_missing_note([g], plans))
 
 
 def _trend_row(row, rid, fig, q, thesis_text, t, sign, names, plans, unit=""):
@@ -1101,6 +1406,7 @@ def compute(records: Optional[str], scale: str = "thesis", carry_root: Optional[
         if not p["stored"]:
             plans[p["group"]] = plans.get(p["group"], 0.0) + p["cpu_hours_estimate"]
     recs = load_records(records)
+    rederive(recs)
     result = build_rows(recs, plans)
     result["plans"] = plans_rows
     result["planned_hours"] = plans
