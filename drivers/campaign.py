@@ -137,8 +137,7 @@ def fill_ready(case: Case) -> bool:
     meta = os.path.join(case.fill_dir, "fill_meta.json")
     if not (os.path.isfile(meta) and os.path.isfile(os.path.join(case.fill_dir, "filled.yade.gz"))):
         return False
-    with open(meta) as fh:
-        return json.load(fh).get("fill_hash") == case.fill_hash
+    return read_json(meta, fix=f"move or delete {case.fill_dir} to fill again").get("fill_hash") == case.fill_hash
 
 
 def discharge_order(rows: List[tuple]) -> List[tuple]:

@@ -293,3 +293,19 @@ def test_corrupt_thesis_record_names_the_file(tmp_path):
         fh.write('{"params_hash": "abc", "mass_fl')
     with pytest.raises(CorruptFileError, match=f"{path} is corrupt: not valid JSON"):
         load_record(str(tmp_path), plan)
+
+
+def test_campaign_refuses_a_corrupt_fill_meta_json(tmp_path):
+    """The table check finds it first (drivers.campaign_table): bad input, nothing run."""
+    fill = tmp_path / "o" / "fill"
+    fill.mkdir(parents=True)
+    (fill / "filled.yade.gz").write_bytes(b"")
+    (fill / "fill_meta.json").write_text('{"fill_hash": "ab')
+    table = tmp_path / "t.table"
+    table.write_text("description preset out orifice_diameters\nc1 'tiny' 'o' [0.006]\n")
+    proc = subprocess.run(["/usr/bin/python3", "-m", "drivers.campaign", "run", str(table), "--state",
+                           str(tmp_path / "state")], cwd=str(tmp_path), capture_output=True, text=True,
+                          env=dict(os.environ, PYTHONPATH=ROOT), timeout=120)
+    assert proc.returncode == 2, proc.stdout[-1500:] + proc.stderr[-1500:]
+    assert f"{fill / 'fill_meta.json'} is unreadable" in proc.stderr and "remove it or use another 'out'" in proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "state" / "fills.table").exists()
