@@ -19,7 +19,7 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from tubeflow import launch  # noqa: E402
-from tubeflow import params as P  # noqa: E402
+from tubeflow import cli, params as P  # noqa: E402
 from tubeflow import runfiles  # noqa: E402
 from tubeflow.runfiles import orifice_run_name, write_json  # noqa: E402
 
@@ -71,13 +71,8 @@ def read_json(path: str) -> Optional[Dict]:
 
 
 def csv_floats(text: str, name: str) -> List[float]:
-    try:
-        vals = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise P.ParameterError(f"option {name}: {text!r} is not a comma-separated list of numbers")
-    if not vals:
-        raise P.ParameterError(f"option {name}: the list is empty")
-    return vals
+    """A comma-separated option's numbers (:func:`tubeflow.cli.number_list`)."""
+    return cli.number_list(text, name)
 
 
 # ------------------------------------------------------------------------------ discharge runs

@@ -24,6 +24,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
+from tubeflow import cli  # noqa: E402
 from tubeflow.params import ParameterError  # noqa: E402
 
 from calibration.beverloo_fit import G, THESIS_C, THESIS_K, THESIS_PHI, beverloo_mass_flow_rate  # noqa: E402
@@ -129,7 +130,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     try:
-        orifices = [float(v) for v in a.orifices.split(",") if v.strip()]
+        orifices = cli.number_list(a.orifices, "--orifices", positive=True)
         rows = beverloo_rows(orifices, a.particle_diameter, a.tube_diameter, a.C, a.k, a.phi, a.density)
     except (ValueError, ParameterError) as exc:
         print(f"calibration.targets: error: {exc}", file=sys.stderr)

@@ -35,7 +35,7 @@ import time
 from typing import Dict, List
 
 from tubeflow import launch  # noqa: E402
-from tubeflow import params as P
+from tubeflow import cli, params as P
 from tubeflow.runfiles import orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -190,9 +190,9 @@ def main(argv=None) -> int:
     ap.add_argument("--analyse-only", action="store_true", help="no runs: analyse what --out holds")
     ap.add_argument("--note", dest="notes", action="append", default=[], help="a note for the .md (repeatable)")
     a = ap.parse_args(argv)
-    angles = [float(x) for x in a.angles.split(",") if x.strip()]
-    over = P.parse_assignments(a.sets)
     try:
+        angles = cli.number_list(a.angles, "--angles")
+        over = P.parse_assignments(a.sets)
         for ang in angles:       # every case is checked before anything runs (exit 2)
             P.resolve(a.preset, dict(over, tube_inclination=ang, orifice_diameters=[a.orifice]))
     except P.ParameterError as exc:

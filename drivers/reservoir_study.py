@@ -24,7 +24,7 @@ import sys
 from typing import Dict, List
 
 from drivers.batch import publish, run_batch
-from tubeflow import params as P
+from tubeflow import cli, params as P
 from tubeflow.runfiles import orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -124,12 +124,9 @@ def main(argv=None) -> int:
     ap.add_argument("--analyse-only", action="store_true")
     a = ap.parse_args(argv)
     try:
-        heads = sorted(float(x) for x in a.heads.split(","))
-    except ValueError:
-        print(f"reservoir_study: error: --heads {a.heads!r} is not a comma-separated list of numbers", file=sys.stderr)
-        return 2
-    if not heads or min(heads) <= 0:
-        print(f"reservoir_study: error: --heads {a.heads!r}: every head must be > 0 (tube diameters)", file=sys.stderr)
+        heads = sorted(cli.number_list(a.heads, "--heads", positive=True))
+    except P.ParameterError as exc:
+        print(f"reservoir_study: error: {exc} (head heights in tube diameters)", file=sys.stderr)
         return 2
     out = os.path.abspath(a.out)
     os.makedirs(out, exist_ok=True)

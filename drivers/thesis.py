@@ -41,7 +41,7 @@ from typing import Dict, List, Optional, Sequence
 os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")   # as drivers.campaign: SWMR readers need no locks
 
 from drivers import campaign, carry  # noqa: E402
-from tubeflow import params as P  # noqa: E402
+from tubeflow import cli, params as P  # noqa: E402
 from tubeflow.flowrate import StoppingRule, interval_statement  # noqa: E402
 from tubeflow.provenance import git_commit  # noqa: E402
 from tubeflow import runlock  # noqa: E402
@@ -405,9 +405,10 @@ def main(argv: Optional[List[str]] = None) -> int:
             return 0
         status = 0
         try:
-            orifices = [float(x) * 1e-3 for x in args.orifices.split(",") if x.strip()]
-        except ValueError:
-            raise ThesisError(f"--orifices {args.orifices!r}: allowed: comma-separated numbers (mm)")
+            orifices = [x * 1e-3 for x in cli.number_list(args.orifices, "--orifices", positive=True)] \
+                if args.orifices.strip() else []
+        except P.ParameterError as exc:
+            raise ThesisError(f"{exc} (diameters in mm)")
         if args.command == "records":
             status = rerecord(figures, args.out, records, args.scale,
                               [g for g in args.groups.split(",") if g] or None, orifices or None)

@@ -22,7 +22,7 @@ import sys
 from typing import Dict, List
 
 from drivers.batch import publish, run_batch
-from tubeflow import params as P
+from tubeflow import cli, params as P
 from tubeflow.runfiles import orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -109,11 +109,10 @@ def main(argv=None) -> int:
     ap.add_argument("--analyse-only", action="store_true")
     a = ap.parse_args(argv)
     try:
-        orifices = [float(x) for x in a.orifices.split(",")]
-        segments = sorted(float(x) for x in a.segments.split(","))
-    except ValueError:
-        print(f"window_study: error: --orifices {a.orifices!r} / --segments {a.segments!r} must be comma-separated "
-              "numbers", file=sys.stderr)
+        orifices = cli.number_list(a.orifices, "--orifices", positive=True)
+        segments = sorted(cli.number_list(a.segments, "--segments"))
+    except P.ParameterError as exc:
+        print(f"window_study: error: {exc}", file=sys.stderr)
         return 2
     if min(segments) <= 0 or not a.time > 0:
         print(f"window_study: error: --segments and --time must be > 0 (got {a.segments!r}, {a.time!r})",

@@ -275,3 +275,25 @@ def test_one_parameter_digest_behind_every_reuse_check():
     assert thesis_cases.params_hash(plan["params"]) == P.digest(
         {k: v for k, v in plan["params"].items() if k != "reinsertion_placement"})
     assert P.digest({"a": 1, "b": [0.1]}) == P.digest({"b": [0.1], "a": 1}) != P.digest({"a": 1, "b": [0.2]})
+
+
+def test_one_parser_of_comma_separated_options():
+    from tubeflow import cli
+    assert cli.number_list("4.2, 5.4", "--orifices") == [4.2, 5.4]
+    for text, positive, why in (("4.2,x", False, "is not a comma-separated list of numbers"), (" , ", False, "holds no number"),
+                                ("1,-2", True, "every number must be > 0")):
+        with pytest.raises(P.ParameterError, match=f"option --orifices: value .*{why}"):
+            cli.number_list(text, "--orifices", positive=positive)
+
+
+@pytest.mark.parametrize("module,args", [("drivers.reservoir_study", ["--heads", "0.5,x"]),
+                                         ("drivers.window_study", ["--segments", "1,0,x"]),
+                                         ("drivers.inclination", ["--angles", "0,thirty"]),
+                                         ("drivers.thesis", ["run", "--orifices", "4.2;5.4", "--docs", ""])])
+def test_drivers_refuse_a_bad_number_list_naming_the_option(module, args, tmp_path):
+    import subprocess
+    r = subprocess.run([sys.executable, "-m", module, *args, "--out", str(tmp_path / "o")], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, (module, r.stdout[-500:], r.stderr[-500:])
+    assert "option --" in r.stderr and "is not a comma-separated list of numbers" in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()

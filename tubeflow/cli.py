@@ -118,6 +118,21 @@ def resolve_args(args: argparse.Namespace) -> Tuple[Dict[str, object], Dict[str,
     return params, control
 
 
+def number_list(text: str, option: str, positive: bool = False) -> List[float]:
+    """The numbers of a comma-separated option value (``--orifices 4.2,5.4``), the one parser of
+    such lists; raises :class:`ParameterError` naming the option and the value when one is not
+    a number, the list is empty, or (``positive``) a number is not > 0."""
+    try:
+        values = [float(v) for v in str(text).split(",") if v.strip()]
+    except ValueError:
+        raise P.ParameterError(f"option {option}: value {text!r} is not a comma-separated list of numbers") from None
+    if not values:
+        raise P.ParameterError(f"option {option}: value {text!r} holds no number (allowed: e.g. 4.2,5.4)")
+    if positive and min(values) <= 0:
+        raise P.ParameterError(f"option {option}: value {text!r}: every number must be > 0")
+    return values
+
+
 def fail(message: str, code: int) -> None:
     print(f"tubeflow: error: {message}", file=sys.stderr, flush=True)
     sys.exit(code)
