@@ -25,6 +25,15 @@ def run_yade(script, *args, timeout=600, env=None):
                           capture_output=True, text=True, timeout=timeout, env=full_env)
 
 
+def scene_folder(tmp_path_factory, name, *args):
+    """The discharge scene run once (``args``) into a fresh temporary folder ``name``; its exit
+    status must be 0. The module-scoped real-scene fixtures are this."""
+    out = tmp_path_factory.mktemp(name)
+    proc = run_yade("yade_scripts/tube_discharge.py", *args, "--out", str(out))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return out
+
+
 def load_json(path):
     with open(path) as fh:
         return json.load(fh)

@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import ROOT, load_json, requires_yade, run_yade  # noqa: F401
+from conftest import ROOT, load_json, requires_yade, scene_folder  # noqa: F401
 
 sys.path.insert(0, ROOT)
 from postproc.io import load_run  # noqa: E402
@@ -23,10 +23,7 @@ ORIFICE = "orifice_0.00400"
 
 @pytest.fixture(scope="module")
 def long_tube(tmp_path_factory):
-    out = tmp_path_factory.mktemp("long_tube")
-    proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny_long_tube", "--stage", "all", "--out", str(out))
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    return out
+    return scene_folder(tmp_path_factory, "long_tube", "--preset", "tiny_long_tube", "--stage", "all")
 
 
 def test_conservation_and_boundary_counts(long_tube):

@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import ROOT, load_json, requires_yade, run_yade  # noqa: F401
+from conftest import ROOT, load_json, requires_yade, run_yade, scene_folder  # noqa: F401
 
 import sys
 sys.path.insert(0, ROOT)
@@ -20,19 +20,13 @@ ORIFICE = "orifice_0.00500"
 
 @pytest.fixture(scope="module")
 def recirculating(tmp_path_factory):
-    out = tmp_path_factory.mktemp("recirc")
-    proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny_recirculating", "--out", str(out))
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    return out
+    return scene_folder(tmp_path_factory, "recirc", "--preset", "tiny_recirculating")
 
 
 @pytest.fixture(scope="module")
 def batch_of_same_scene(recirculating, tmp_path_factory):
-    out = tmp_path_factory.mktemp("recirc_batch")
-    proc = run_yade("yade_scripts/tube_discharge.py", "--preset", "tiny_recirculating", "--set", "feed='batch'",
-                    "--stage", "discharge", "--filled", str(recirculating / "fill"), "--out", str(out))
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    return out
+    return scene_folder(tmp_path_factory, "recirc_batch", "--preset", "tiny_recirculating", "--set", "feed='batch'",
+                        "--stage", "discharge", "--filled", str(recirculating / "fill"))
 
 
 def test_conservation_is_exact_through_two_turnovers(recirculating):
