@@ -48,6 +48,7 @@ from typing import Callable, Dict, List, Optional, Tuple
 # needs no locks: the driver and the scenes it starts run without them (set before h5py loads).
 os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 
+from tubeflow import launch  # noqa: E402
 from tubeflow import params as P  # noqa: E402
 from drivers.campaign_table import Case, CampaignTableError, read_campaign  # noqa: E402
 from tubeflow import runlock  # noqa: E402
@@ -319,8 +320,7 @@ def run_batch(table: str, jobs: int, logs: str, batch_log: str, progress: Dict[s
     ``every`` s. ``on_finished(description, exit_status)`` is called (in this thread, within
     ~0.2 s) as each job ends, while the others run on; an exception it raises is logged, not
     raised. Returns description -> exit status of each finished job."""
-    cmd = ["yade-batch", "--job-threads=1", "-j", str(jobs), "--nice", "0", "--plot-update=0",
-           "--disable-pynotify", "--log", os.path.join(logs, "@.log"), table, SCENE]
+    cmd = launch.batch_command(table, SCENE, jobs, os.path.join(logs, "@.log"), extra=["--disable-pynotify"])
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     env.pop("YADE_BATCH", None)
     running: Dict[str, float] = {}
@@ -570,6 +570,21 @@ def cost_estimate(case: Case) -> Dict[str, float]:
     return dict(particles=e["particles"], cpu_seconds=e["particles"] * steps / 1.5e5 + 60.0)   # 1.5e5 particle-steps/s: slow node
 
 
+TEMPLATES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "templates")
+
+
+def fill_template(name: str, values: Dict[str, str]) -> str:
+    """``drivers/templates/NAME`` with every ``@KEY@`` token replaced by ``values[KEY]``; a token
+    without a value is an error (a template and its driver out of step)."""
+    with open(os.path.join(TEMPLATES, name)) as fh:
+        text = fh.read()
+    text = re.sub(r"@([A-Z_]+)@", lambda m: values[m.group(1)] if m.group(1) in values else m.group(0), text)
+    left = sorted(set(re.findall(r"@([A-Z_]+)@", text)))
+    if left:
+        raise KeyError(f"template {name}: no value for {', '.join(left)}")
+    return text
+
+
 def write_slurm(table: str, state: Optional[str] = None, time_limit: Optional[str] = None,
                 mem: Optional[str] = None, partition: Optional[str] = None) -> Dict[str, str]:
     cases = read_campaign(table)
@@ -593,76 +608,12 @@ def write_slurm(table: str, state: Optional[str] = None, time_limit: Optional[st
     name = "tubeflow-" + os.path.splitext(os.path.basename(table))[0]
     arr = lambda vals: "(-- " + " ".join(vals) + ")"   # noqa: E731 - index 0 unused: tasks are 1..n
     part = f"#SBATCH --partition={partition}\n" if partition else ""
-    job = f"""#!/bin/bash
-# SLURM array job of campaign {os.path.abspath(table)} (written by drivers.campaign --slurm).
-# Task k (1..{n}) runs the k-th case line of the table: its fill first if missing (under a
-# file lock: one task per fill group fills, the others wait), then its discharge -- skipped
-# when finished, resumed from the checkpoint when an earlier attempt was killed.
-#SBATCH --job-name={name}
-#SBATCH --array=1-{n}
-#SBATCH --ntasks=1
-#SBATCH --cpus-per-task={threads}
-#SBATCH --mem={mem}
-#SBATCH --time={time_limit}
-{part}#SBATCH --output={logs}/slurm-%A_%a.out
-set -euo pipefail
-ROOT={ROOT}
-PY={PY}
-SCENE=$ROOT/yade_scripts/tube_discharge.py
-TABLE={stable}
-LINES={arr([str(lines[c.description]) for c in cases])}
-NAMES={arr([c.description for c in cases])}
-OUTS={arr([c.out for c in cases])}
-THREADS={arr([str(c.threads) for c in cases])}
-task=${{SLURM_ARRAY_TASK_ID:?run as a SLURM array task, or set SLURM_ARRAY_TASK_ID=1..{n}}}
-if [ "$task" -lt 1 ] || [ "$task" -gt {n} ]; then echo "task $task outside 1..{n}" >&2; exit 2; fi
-line=${{LINES[$task]}}
-out=${{OUTS[$task]}}
-log={logs}/${{NAMES[$task]}}.log
-export OMP_NUM_THREADS=${{THREADS[$task]}}
-export HDF5_USE_FILE_LOCKING=FALSE        # a reader of a running samples.h5 must not make the scene fail
-export YADE_BATCH="$TABLE:$line"          # the scene reads exactly this table line
-cd "$ROOT"
-scene() {{ yade -n --threads="$OMP_NUM_THREADS" -x "$SCENE" "$@"; }}
-echo "[slurm] task $task = $TABLE:$line (${{NAMES[$task]}}) on $(hostname)"
-mkdir -p "$out"
-# 1. the fill of this line's 'out', once
-exec 9>"$out/.fill.lock"
-flock 9
-if ! "$PY" -m drivers.campaign fill-ready "$TABLE" "$line"; then
-    echo "[slurm] filling $out/fill"
-    scene --stage fill > "{logs}/fill.${{NAMES[$task]}}.log" 2>&1 || {{ echo "fill failed: see {logs}/fill.${{NAMES[$task]}}.log" >&2; exit 3; }}
-fi
-flock -u 9
-# 2. the discharge: done / resume / fresh
-plan=$("$PY" -m drivers.campaign case-plan "$TABLE" "$line")
-echo "[slurm] case ${{NAMES[$task]}}: $plan"
-case "$plan" in
-    done)   exit 0 ;;
-    resume) scene --resume >> "$log" 2>&1 ;;
-    fresh)  scene --stage discharge >> "$log" 2>&1 ;;
-    *)      echo "unexpected plan '$plan'" >&2; exit 1 ;;
-esac
-"""
-    collect_sh = f"""#!/bin/bash
-# After the array: status table of every case and {state}/campaign.json; exit 1 if any failed.
-#SBATCH --job-name={name}-collect
-#SBATCH --ntasks=1
-#SBATCH --cpus-per-task=1
-#SBATCH --mem=1G
-#SBATCH --time=00:10:00
-{part}#SBATCH --output={logs}/slurm-collect-%j.out
-set -euo pipefail
-cd {ROOT}
-{PY} -m drivers.campaign collect {stable} --state {state}
-"""
-    submit = f"""#!/bin/bash
-# Submit the array, then the collect step once every task has ended (whatever its result).
-set -euo pipefail
-jid=$(sbatch --parsable {sdir}/job.sh)
-sbatch --dependency=afterany:${{jid%%;*}} {sdir}/collect.sh
-echo "submitted array $jid and its collect step"
-"""
+    values = dict(TABLE_SOURCE=os.path.abspath(table), N=str(n), NAME=name, THREADS=str(threads), MEM=mem,
+                  TIME_LIMIT=time_limit, PARTITION_LINE=part, LOGS=logs, ROOT=ROOT, PY=PY, TABLE=stable,
+                  LINES=arr([str(lines[c.description]) for c in cases]), NAMES=arr([c.description for c in cases]),
+                  OUTS=arr([c.out for c in cases]), THREAD_LIST=arr([str(c.threads) for c in cases]), STATE=state,
+                  SDIR=sdir, YADE=launch.yade_executable())
+    job, collect_sh, submit = (fill_template(t, values) for t in ("slurm_job.sh", "slurm_collect.sh", "slurm_submit.sh"))
     paths = {}
     for fname, text in (("job.sh", job), ("collect.sh", collect_sh), ("submit.sh", submit)):
         path = os.path.join(sdir, fname)
