@@ -262,6 +262,8 @@ def check_for_resume(path: str, table_lengths: Dict[str, int], fix: str = "") ->
             for c in (schema.TABLES[t]["columns"] if t in f else ()):
                 try:
                     have = f[t][c].shape[0]
+                    if 0 < n <= have:
+                        f[t][c][n - 1]          # the last row the resume keeps: its chunk must read
                 except (KeyError, OSError) as exc:
                     raise CorruptFileError(f"{path} is corrupt: {t}/{c} unreadable ({_first_line(exc)}); {fix}") from None
                 if have < n:
