@@ -161,6 +161,10 @@ def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
         res = analyse_run(load_run(run_dir), set(RECORD_STEPS), Options())
         rec["run"] = _compact(res.record)
         rec["profiles"] = _profiles(res.raw)
+        if plan["params"].get("feed") == "batch" and res.raw.get("flowrate"):
+            # the thesis' "flow rate constant while the funnel empties": W against the inventory
+            from postproc.flowrate import analyse_flow_rate_vs_level
+            rec["run"]["flow_rate_vs_level"] = analyse_flow_rate_vs_level(load_run(run_dir).samples, res.raw["flowrate"])
         win = rec["run"].get("steady_window") or [0.0, 0.0]
         w = rec["run"].get("mass_flow_rate")
         inventory = (s.get("n_inserted") or 0) * plan["params"]["density"] * math.pi * plan["params"]["particle_diameter"] ** 3 / 6

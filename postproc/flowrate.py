@@ -5,6 +5,9 @@ from __future__ import annotations
 import math
 from typing import Dict, Optional
 
+import numpy as np
+
+from tubeflow.stats import t975
 from tubeflow.flowrate import (N_BATCHES, StoppingRule, batch_means, cumulative_mass,  # noqa: F401
                                detect_steady_window, steady_flow_rate)
 
@@ -50,3 +53,63 @@ def analyse_flow_rate(samples, n_batches: Optional[int] = None,
     ts_sorted, cm = cumulative_mass(t, m)
     res["series"] = dict(time=ts_sorted, cumulative_mass=cm)
     return res
+
+
+def flow_rate_against_level(times, masses, window, n_batches: int, level_times, levels) -> Dict[str, object]:
+    """Does the flow rate change while the reservoir empties? (thesis section 3.1: "the particle
+    bed in the funnel was decreasing with time, the flow rates remained constant".)
+
+    The steady window [t0, t1] is cut into ``n_batches`` equal batches (the flow-rate estimate's
+    own batches, each at least five correlation times long, so their rates are close to
+    independent); per batch b the rate W_b = crossing mass / batch length and the reservoir's
+    inventory N_b = mean of ``levels`` (particles above the tube, at ``level_times``) over the
+    batch. Ordinary least squares W_b = a + s N_b gives the slope s (kg/s per particle) with the
+    half-width t_{0.975, n-2} se(s). Reported as the relative change of W over the inventory the
+    window drained, ``relative_change`` = s (N_first - N_last) / W (0: constant), with its
+    half-width, and per unit relative fill, ``fill_elasticity`` = s N_mean / W. Coverage on
+    planted constant and level-dependent flows, Poisson and correlated:
+    tests/test_postproc_flowrate.py.
+    """
+    t = np.asarray(times, dtype=float)
+    m = np.asarray(np.broadcast_to(np.asarray(masses, dtype=float), t.shape))
+    lt, lv = np.asarray(level_times, dtype=float), np.asarray(levels, dtype=float)
+    t0, t1 = float(window[0]), float(window[1])
+    n = int(n_batches)
+    if n < 4:
+        return dict(available=False, reason=f"{n} batches: a slope with an interval needs at least 4")
+    edges = t0 + (t1 - t0) * np.arange(n + 1) / n
+    w = np.histogram(t, bins=edges, weights=m)[0] / np.diff(edges)
+    lev = np.array([lv[(lt >= a) & (lt < b)].mean() if np.any((lt >= a) & (lt < b)) else np.nan
+                    for a, b in zip(edges[:-1], edges[1:])])
+    ok = np.isfinite(lev)
+    if ok.sum() < 4 or np.ptp(lev[ok]) <= 0:
+        return dict(available=False, reason="the reservoir's inventory was not sampled in at least 4 batches, "
+                                            "or did not change over the window")
+    x, y = lev[ok], w[ok]
+    X = np.column_stack([np.ones_like(x), x])
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    resid = y - X @ coef
+    dof = x.size - 2
+    s2 = float(resid @ resid) / dof
+    se = math.sqrt(s2 / float(((x - x.mean()) ** 2).sum()))
+    h = t975(dof) * se
+    W = float(y.mean())
+    drop = float(x[0] - x[-1])
+    return dict(available=True, slope=float(coef[1]), slope_ci95=h, dof=dof, n_batches=int(x.size),
+                mass_flow_rate=W, inventory_first=float(x[0]), inventory_last=float(x[-1]),
+                relative_change=float(coef[1]) * drop / W, relative_change_ci95=h * abs(drop) / W,
+                fill_elasticity=float(coef[1]) * float(x.mean()) / W, fill_elasticity_ci95=h * float(x.mean()) / W)
+
+
+def analyse_flow_rate_vs_level(samples, flow: Dict[str, object]) -> Dict[str, object]:
+    """:func:`flow_rate_against_level` of one batch discharge: the crossings of its steady
+    window, batched as ``flow`` (the :func:`analyse_flow_rate` result), against the particles
+    counted above the tube top (the funnel's or the head's inventory) in ``/slab_samples``."""
+    if not samples.has("slab_samples"):
+        return dict(available=False, reason="no /slab_samples")
+    oc = samples.read("orifice_crossings", ["time", "mass"])
+    ss = samples.read("slab_samples", ["time", "count"])
+    above = samples.geo_array("slab_z_lower") >= samples.tube_length - 1e-12
+    inventory = np.asarray(ss["count"])[:, above].sum(axis=1) if above.any() else np.zeros(len(ss["time"]))
+    return flow_rate_against_level(oc["time"], oc["mass"], flow["steady_window"], int(flow["n_batches"]),
+                                   ss["time"], inventory)

@@ -1,5 +1,7 @@
 """Flow rate: a series with a start-up transient and a dry end -> the steady window is found."""
+import math
 import os
+import shutil
 import sys
 
 import numpy as np
@@ -103,3 +105,76 @@ def test_a_run_stopped_by_the_interval_rule_reports_per_the_rule(tmp_path, stop_
     assert h < 0.5 * 0.10 * w                                    # well below the target
     assert rec["mass_flow_rate_ci95"] == pytest.approx(0.10 * w if widened else h)
     assert ("max(batch means" in rec["mass_flow_rate_interval"]) == widened
+
+
+# ------------------------------------------------------------------ flow rate while the funnel empties
+def _draining(rng, elasticity=0.0, correlated=False, T=0.3, rate0=5400.0, n0=13000.0, mass=4.45e-7):
+    """Crossing times of a batch discharge whose rate depends on the inventory N as
+    rate0 (1 + elasticity (N / n0 - 1)), N draining by one per crossing; optionally modulated by
+    an Ornstein-Uhlenbeck factor (correlation time 2 ms, 25 %). Returns times, level times,
+    levels (sampled every 5 ms, as the scene's slab samples)."""
+    dt = 1e-4
+    grid = np.arange(0.0, T, dt)
+    mod = np.ones_like(grid)
+    if correlated:
+        x, a = 0.0, math.exp(-dt / 2e-3)
+        for i in range(grid.size):
+            x = a * x + math.sqrt(1 - a * a) * rng.standard_normal()
+            mod[i] = max(0.0, 1.0 + 0.25 * x)
+    times, n, level = [], n0, np.empty_like(grid)
+    for i, t in enumerate(grid):
+        level[i] = n
+        k = rng.poisson(rate0 * (1.0 + elasticity * (n / n0 - 1.0)) * mod[i] * dt)
+        if k:
+            times.extend(t + dt * rng.random(k))
+            n -= k
+    keep = np.arange(0, grid.size, 50)
+    return np.sort(np.array(times)), grid[keep], level[keep], mass
+
+
+@pytest.mark.parametrize("correlated", [False, True])
+def test_flow_rate_against_level_covers_a_constant_flow(correlated):
+    from postproc.flowrate import flow_rate_against_level
+    rng = np.random.default_rng(7 if correlated else 3)
+    n_rep, hits = 500, 0
+    for _ in range(n_rep):
+        t, lt, lv, m = _draining(rng, correlated=correlated)
+        r = flow_rate_against_level(t, m, (0.0, 0.3), 10, lt, lv)
+        assert r["available"] and r["inventory_first"] > r["inventory_last"]
+        hits += abs(r["relative_change"]) <= r["relative_change_ci95"]
+    assert 0.935 <= hits / n_rep <= 0.985, f"coverage {hits / n_rep:.3f} of {n_rep}"
+
+
+def test_flow_rate_against_level_recovers_a_planted_dependence():
+    from postproc.flowrate import flow_rate_against_level
+    rng = np.random.default_rng(11)
+    n_rep, hits, est = 300, 0, []
+    for _ in range(n_rep):
+        t, lt, lv, m = _draining(rng, elasticity=2.0)
+        r = flow_rate_against_level(t, m, (0.0, 0.3), 10, lt, lv)
+        hits += abs(r["fill_elasticity"] - 2.0) <= r["fill_elasticity_ci95"]
+        est.append(r["fill_elasticity"])
+    assert 0.93 <= hits / n_rep <= 0.985, f"coverage {hits / n_rep:.3f} of {n_rep}"
+    assert abs(np.mean(est) - 2.0) < 0.1 * np.std(est) * 3 + 0.05
+
+
+def test_flow_rate_against_level_needs_batches_and_a_changing_level():
+    from postproc.flowrate import flow_rate_against_level
+    t = np.linspace(0, 0.3, 1000)
+    assert not flow_rate_against_level(t, 1e-6, (0, 0.3), 3, t, t)["available"]
+    assert not flow_rate_against_level(t, 1e-6, (0, 0.3), 10, t, np.ones_like(t))["available"]
+
+
+@pytest.mark.skipif(not os.path.exists(shutil.which("yade") or "/usr/bin/yade"), reason="YADE is not installed")
+def test_flow_rate_against_level_on_a_real_batch_discharge(tiny_sweep):
+    """The tiny batch scene's funnel drains during the window: the inventory read from the slab
+    samples falls, and the analysis returns a finite slope with its interval."""
+    from postproc.flowrate import analyse_flow_rate, analyse_flow_rate_vs_level
+    from postproc.io import load_run
+    run = load_run(str(tiny_sweep / "orifice_0.00500"))
+    fr = analyse_flow_rate(run.samples)
+    r = analyse_flow_rate_vs_level(run.samples, fr)
+    assert r["available"], r
+    assert r["inventory_first"] > r["inventory_last"] >= 0
+    assert math.isfinite(r["slope"]) and r["slope_ci95"] > 0 and r["n_batches"] == fr["n_batches"]
+    assert r["mass_flow_rate"] == pytest.approx(fr["mass_flow_rate"], rel=0.05)
