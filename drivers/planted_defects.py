@@ -28,6 +28,7 @@ import argparse
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tarfile
@@ -338,6 +339,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.workers < 0:
         print("--workers must be >= 0", file=sys.stderr)
         return 2
+    # a terminated run still removes its copy (the finally below)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     copy = tempfile.mkdtemp(prefix="tubeflow-defects-")
     ok = True
     try:
