@@ -20,7 +20,8 @@ and every case is judged by its own ``summary.json`` (yade-batch exits 0 even wh
    job's ``samples.h5`` while it is written (SWMR).
 4. A final status table (case, status, W +- 95 %, log) and ``STATE/campaign.json``; the exit
    status is 4 if a case's saved state is corrupt (that case is not run and nothing of it is
-   removed: ``corrupt_state``), else 1 if any case failed, 0 otherwise.
+   removed: ``corrupt_state``) or a scene exited 4 (corrupt or unusable state, e.g. a full
+   disk), else 1 if any case failed, 0 otherwise.
 
 The state folder and every case's ``out`` are held (:mod:`tubeflow.runlock`) while it runs: a
 second driver on any of them refuses at once, naming the holder (exit 4).
@@ -311,6 +312,15 @@ class Progress:
 
 # ------------------------------------------------------------------------------ yade-batch
 _STARTED = re.compile(r"^#(\d+) \((\S+?)(?:/\d+)?\) started on")
+def job_exit_code(status: int) -> int:
+    """A job's exit status from yade-batch's number, a wait status (``os.system``: 4 -> 1024);
+    a job killed by signal N gives -N."""
+    try:
+        return os.waitstatus_to_exitcode(status)
+    except ValueError:
+        return status
+
+
 _FINISHED = re.compile(r"^#(\d+) \((\S+?)(?:/\d+)?\) (done|FAILED)\s+\(exit status (\d+)\)")
 
 
@@ -356,9 +366,9 @@ def run_batch(table: str, jobs: int, logs: str, batch_log: str, progress: Dict[s
                 if m:
                     with lock:
                         running.pop(m.group(2), None)
-                        finished[m.group(2)] = int(m.group(4))
+                        finished[m.group(2)] = code = job_exit_code(int(m.group(4)))
                         ended.append(m.group(2))
-                    log(f"{m.group(2)}: job ended ({'exit 0' if m.group(3) == 'done' else 'FAILED, exit ' + m.group(4)})")
+                    log(f"{m.group(2)}: job ended ({'exit 0' if m.group(3) == 'done' else f'FAILED, exit {code}'})")
 
         th = threading.Thread(target=reader, daemon=True)
         th.start()
@@ -530,8 +540,8 @@ def _run_cases(table: str, cases: List[Case], jobs: int, force: bool, state: str
         n_fills_run=len(fill_rows), n_failed=n_bad, wall_seconds=time.time() - t_start, cases=results))
     log(f"{len(cases) - n_bad} of {len(cases)} case(s) ok; {len(rows)} run now, {n_skip} skipped; "
         f"{time.time() - t_start:.0f} s; record {os.path.join(state, 'campaign.json')}")
-    if any(r["status"] == "corrupt_state" for r in results):
-        return EXIT_STATE
+    if any(r["status"] == "corrupt_state" for r in results) or EXIT_STATE in exits.values():
+        return EXIT_STATE            # a case's state is corrupt, or a scene found its folder unusable
     return EXIT_FAILED if n_bad else EXIT_OK
 
 

@@ -309,3 +309,24 @@ def test_campaign_refuses_a_corrupt_fill_meta_json(tmp_path):
     assert proc.returncode == 2, proc.stdout[-1500:] + proc.stderr[-1500:]
     assert f"{fill / 'fill_meta.json'} is unreadable" in proc.stderr and "remove it or use another 'out'" in proc.stderr
     assert "Traceback" not in proc.stderr and not (tmp_path / "state" / "fills.table").exists()
+
+
+def test_campaign_exits_4_when_a_scene_finds_its_state_corrupt(base, tmp_path):
+    """The fill matches (same fill hash) but its state was cut: the discharge job exits 4, and
+    so does the campaign; the fill and the table's other files are left as they were."""
+    fill = tmp_path / "o" / "fill"
+    shutil.copytree(base / "fill", fill)
+    state = fill / "filled.yade.gz"
+    with open(state, "r+b") as fh:
+        fh.truncate(state.stat().st_size // 2)
+    before = _digests(fill)
+    table = tmp_path / "t.table"
+    table.write_text("description preset out orifice_diameters discharge_time_max\nc1 'tiny' 'o' [0.006] 0.1\n")
+    proc = subprocess.run(["/usr/bin/python3", "-m", "drivers.campaign", "run", str(table), "--state",
+                           str(tmp_path / "state")], cwd=str(tmp_path), capture_output=True, text=True,
+                          env=dict(os.environ, PYTHONPATH=ROOT), timeout=300)
+    assert proc.returncode == EXIT_STATE, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "c1" in proc.stdout and "exit 4" in proc.stdout
+    log = (tmp_path / "state" / "logs" / "c1.log").read_text()
+    assert f"tubeflow: error: {state} is corrupt" in log
+    assert _digests(fill) == before
