@@ -194,7 +194,8 @@ def clip_packing(rec: Dict[str, object]) -> None:
     whole-tube mean over the slabs z_lo <= z <= L (z_lo = max(D_o, 2 d), postproc.packing); with
     the top above h empty it is phi_col (h - z_lo) / (L - z_lo), so
     phi_col = phi (L - z_lo) / (h - z_lo), interval phi's scaled, plus phi_col dh / (h - z_lo) in
-    quadrature, dh = half the free surface's range over the window. The bulk density (eq. 26) and
+    quadrature, dh = half the free surface's range over the window (a record holds its range, not an
+    interval: a conservative term, tests/test_postproc_packing.py). The bulk density (eq. 26) and
     eq. 24's mu_eff (the fit holds P_sat = rho_b g R / (2 mu_eff): mu_eff is proportional to
     rho_b) follow. The whole-tube mean is kept as ``packing_fraction_whole_tube``."""
     run, fs = rec["run"], rec.get("free_surface") or {}

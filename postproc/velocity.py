@@ -9,8 +9,14 @@
   ``average="arithmetic"`` gives the thesis' plain mean of the crossing velocities.
   Intervals from batch means over time.
 * :func:`gaussian_profile`, :func:`fit_gaussian_profile` — eq. 22 and its fit with R².
+* :func:`ring_kernel`, :func:`kernel_gaussian` — what the solid-volume-weighted rings of
+  ``/ring_samples`` measure of a centre field (the caps of the wall spheres spill beyond
+  R - d/2), and eq. 22 seen through them: the model fitted to ring profiles.
+* :func:`shear_band` — the shear band read off a measured ring profile (no fit, no level):
+  twice the gradient-weighted mean distance from the wall, with its interval.
 * :func:`profile_characteristics` — slip and centre velocity, mean velocity from the flow
-  rate, shear-band thickness (in particle diameters) and wall shear rate, with intervals.
+  rate, eq. 22's shear-band thickness (the distance to ``band_level`` of v_c - v_slip on the
+  fit) and wall shear rate, with intervals.
 
 Velocities are *downward* speeds (m/s, positive down, v = -v_z), the thesis' profile
 "inverted about the x-axis".

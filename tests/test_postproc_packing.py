@@ -143,3 +143,46 @@ def test_tube_packing_is_clipped_at_the_free_surface(tmp_path):
         else:
             assert rec["packing_fraction"] == rec["packing_fraction_whole_tube"] == pytest.approx(0.6, abs=1e-9)
         assert rec["bulk_density"] == pytest.approx(rec["packing_fraction"] * geo["density"])
+
+
+def test_clipped_packing_interval_covers(tmp_path):
+    """Coverage of the run record's column packing fraction (clipped at the measured free
+    surface) and of the figure map's re-derivation from the whole-tube mean
+    (drivers.thesis_map.clip_packing), 400 replicates: a bed planted at phi = 0.6 up to 24 mm of
+    a 30 mm tube, time-correlated (AR(1) 0.6: tau_int = 4 samples, 400 samples, so the 10
+    batches are 10 tau_int long) with a part the whole column shares (it breathes) and a part per
+    slab; the record's interval covers 0.6 in >= 94 % and <= 99.5 % (measured 94.5 %), the map's
+    in >= 94 % (measured 99.75 %: it adds half the free surface's range over the window, which
+    a stored record holds in place of the surface's interval, so it is conservative). (With 200 samples the 10 batches are 5 tau_int long and the batch-means
+    interval of postproc.packing.tube_packing_fraction covers 93.6 %, 4000 replicates of the
+    same series: a limit of fixed batch counts on short records.)"""
+    from drivers.thesis_map import clip_packing
+    from postproc.report import run_record
+    geo = S.geometry(orifice_diameter=0.004)
+    arrays = S.geometry_arrays(geo)
+    d = geo["particle_diameter"]
+    zm = 0.5 * (arrays["slab_z_lower"] + arrays["slab_z_upper"])
+    ts = np.arange(400) * 0.005
+    hit_rec, hit_map = [], []
+    for i in range(400):
+        rng = np.random.default_rng([77, i])
+        X = S.ar1_series(ts.size, zm.size + 1, 0.6, rng)
+        field = 0.6 * (1 + 0.02 * X[:, :1] + 0.03 * X[:, 1:]) * (zm < 0.024)[None, :]
+        vol = field * arrays["slab_volume"][None, :]
+        slabs = dict(step=(ts / 1e-5).astype(np.int64), time=ts, count=np.round(vol / (np.pi * d ** 3 / 6)).astype(np.int32),
+                     solid_volume=vol, downward_volume_flow_rate=np.zeros_like(vol))
+        folder = S.write_run(str(tmp_path / f"r{i}"), "discharge", geo, arrays,
+                             dict(slab_samples=slabs, system_samples=S.system_samples(ts)),
+                             dict(mass_flow_rate=0.01, mass_flow_rate_ci95=0.001, steady_window=[0.0, 2.0]))
+        rec = run_record(folder, steps=("flowrate", "tube_packing"))
+        hit_rec.append(abs(rec["packing_fraction"] - 0.6) <= rec["packing_fraction_ci95"])
+        from postproc.io import SampleFile
+        from postproc.waves import free_surface
+        fs = free_surface(SampleFile(os.path.join(folder, "samples.h5")), [0.0, 2.0])
+        old = dict(orifice_diameter=0.004, free_surface=fs,
+                   run=dict(packing_fraction=rec["packing_fraction_whole_tube"], tube_length=geo["tube_length"],
+                            packing_fraction_ci95=rec["packing_fraction_whole_tube_ci95"], particle_diameter=d))
+        clip_packing(old)
+        hit_map.append(abs(old["run"]["packing_fraction"] - 0.6) <= old["run"]["packing_fraction_ci95"])
+    cov = (float(np.mean(hit_rec)), float(np.mean(hit_map)))
+    assert 0.94 <= cov[0] <= 0.995 and cov[1] >= 0.94, cov
