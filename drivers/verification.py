@@ -218,6 +218,25 @@ THEORY_TEXT = """
 """
 
 
+#: sections other drivers write into the verification document (kept when it is regenerated)
+KEPT_SECTIONS = (("<!-- planted-defects:begin", "<!-- planted-defects:end -->"),)
+
+
+def kept_sections(path: str) -> str:
+    """The blocks of :data:`KEPT_SECTIONS` found in the existing document at ``path`` (with a
+    leading blank line each), '' when there is none: regenerating the contact-law verification
+    keeps the planted-defects list ``drivers.planted_defects --doc`` writes."""
+    if not os.path.exists(path):
+        return ""
+    text = open(path).read()
+    out = ""
+    for begin, end in KEPT_SECTIONS:
+        i, j = text.find(begin), text.find(end)
+        if i >= 0 and j > i:
+            out += "\n" + text[i:j + len(end)] + "\n"
+    return out
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="python3 -m drivers.verification", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(ROOT, "docs", "verification.md"), help="the markdown report")
@@ -234,8 +253,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 1
     for path in (args.out, json_path):
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    kept = kept_sections(args.out)
     with open(args.out + ".tmp", "w") as fh:
-        fh.write(markdown(data))
+        fh.write(markdown(data) + kept)
     os.replace(args.out + ".tmp", args.out)
     write_json(json_path, data)
     failed = [r for r in data["rows"] if not r["pass"]]

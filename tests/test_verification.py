@@ -125,6 +125,11 @@ def test_driver_writes_the_table_and_exits_1_on_failures(verification, tmp_path,
     data["n_failed"] = 0
     assert V.main(["--out", str(md)]) == 0
     assert "**FAIL**" not in md.read_text()
+    # the planted-defects list another driver writes into the document survives a regeneration
+    block = "<!-- planted-defects:begin (test) -->\n| defect | test |\n<!-- planted-defects:end -->"
+    md.write_text(md.read_text() + "\n" + block + "\n")
+    assert V.main(["--out", str(md)]) == 0
+    assert md.read_text().count(block) == 1
 
 
 def test_driver_reports_a_missing_yade_clearly(monkeypatch, capsys, tmp_path):
