@@ -913,7 +913,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         _inlet_row(row, x, pre, depth, depth_h)
         mu, mu_h = j.get(pre + "mu_eff"), j.get(pre + "mu_eff_ci95")
         r["note"] = (f"lambda = {lam:.3g} +- {lam_h:.2g} m" + (f", mu_eff = {mu:.3g} +- {mu_h:.2g}" if mu and mu_h else "") +
-                     f"; depth from {datum}; the thesis' ~0.03 m is read off its figure (+-0.005 m)")
+                     f"; depth from {datum}; the thesis' ~0.03 m is read off its figure (+-0.005 m)" + _rho_note(run))
         if mu and run.get("tube_diameter"):
             # lambda = R / (2 K mu_eff) (postproc.walls): the stress ratio the fit implies, and the
             # K mu_eff the thesis' depth would need
@@ -966,7 +966,7 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         row("mu_eff_vs_W", "janssen", "mu_eff (Janssen fit), highest minus lowest flow rate, L = 75 mm", "rises (> 0)",
             value=d, ci95=h, files=[a["_file"], b["_file"]], **sign_verdict(d, h, +1),
             note=f"W {a['run']['mass_flow_rate'] * 1e3:.3g} -> {b['run']['mass_flow_rate'] * 1e3:.3g} g/s: mu_eff "
-                 f"{ja[pre + 'mu_eff']:.3g} -> {jb[pre + 'mu_eff']:.3g}; depth from {datum}")
+                 f"{ja[pre + 'mu_eff']:.3g} -> {jb[pre + 'mu_eff']:.3g}; depth from {datum}" + _rho_note(b["run"]))
     else:
         row("mu_eff_vs_W", "janssen", "mu_eff (Janssen fit), highest minus lowest flow rate, L = 75 mm", "rises (> 0)",
             verdict="not run", note=_missing_note([g], plans))
@@ -1013,6 +1013,15 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         "batch feed is the quick_batch preset's (docs/study_batch.md)")
     mark_partial_groups(rows, recs)
     return dict(groups=groups, rows=rows)
+
+
+def _rho_note(run: Dict[str, object]) -> str:
+    """What bulk density eq. 24's mu_eff and the force balance use, when it was re-derived."""
+    if "free surface" not in str(run.get("packing_fraction_column")) or not run.get("packing_fraction_whole_tube"):
+        return ""
+    return (f"; mu_eff and rho_b with the packing fraction of the column below the free surface "
+            f"({run['packing_fraction']:.3f}, the whole tube's {run['packing_fraction_whole_tube']:.3f}: x "
+            f"{run['packing_fraction'] / run['packing_fraction_whole_tube']:.3f})")
 
 
 def _inlet_row(row, x: Dict[str, object], pre: str, depth: float, depth_h: float) -> Dict[str, object]:
