@@ -187,3 +187,31 @@ def test_plane_crossing_band_covers_and_reads_its_wall_ring(plane_crossing_hits)
     assert 0.94 <= np.mean(cov) <= 0.995 and min(cov) >= 0.92, plane_crossing_hits
     for w, (_c, truth, mean) in plane_crossing_hits.items():
         assert 0.1 * D <= truth - w * D <= 0.2 * D and abs(mean - truth) <= 0.02 * D, (w, truth / D, mean / D)
+
+
+def test_planted_wall_layer_through_a_sample_file(tmp_path):
+    """A plug with a linear 1.5 d wall layer (v = v_c for r < r_s - 1.5 d, falling to 0.4 v_c at
+    r_s), written as /ring_samples with the scene's writer and read by
+    postproc.profiles.analyse_ring_profiles: the band comes back at 1.5 d (within 0.1 d, the
+    rings' smearing) and within its batch-means interval of what the rings hold; eq. 22's band
+    is kept beside it."""
+    from postproc.io import SampleFile
+    from postproc.profiles import analyse_ring_profiles
+    geo = S.geometry(tube_diameter=2 * R, tube_length=0.03, orifice_diameter=0.004, particle_diameter=D)
+    arrays = S.geometry_arrays(geo)
+    e = ring_edges(R, D)
+    ra, attrs = S.ring_geometry(geo, e, 0.01, 0.02)
+    geo.update(attrs)
+    arrays.update(ra)
+    f = layer("linear", 1.5)
+    v = S.ring_volume_average(f, e[:-1], e[1:], D / 2)
+    ts = np.arange(400) * 0.005
+    cols = S.ring_sample_arrays(ts.size, ra["ring_volume"], np.full(v.size, 0.6), v, np.random.default_rng(4), ar=0.6,
+                                v_rel=0.02)
+    path = S.write_samples(str(tmp_path / "samples.h5"), "discharge", geo, arrays,
+                           dict(ring_samples=S.ring_samples_table(ts, cols)))
+    ch = analyse_ring_profiles(SampleFile(path))["characteristics"]
+    rings_truth = _band_of(v, e[1:] - e[:-1], D / 2) / D
+    assert abs(ch["shear_band_thickness_d"] - rings_truth) <= ch["shear_band_thickness_d_ci95"], ch
+    assert abs(ch["shear_band_thickness_d"] - 1.5) <= 0.1 + ch["shear_band_thickness_d_ci95"], ch
+    assert ch["shear_band_interval"].startswith("batch means") and "gaussian_shear_band_thickness_d" in ch
