@@ -105,11 +105,12 @@ sweep() {
     # running job every 15 s; finished orifices are kept and killed ones resumed (FORCE=1 redoes them)
     write_table "$preset" "$out" "$out/orifices.table" "$material"
     local bad=0
-    "$PY" -m drivers.campaign run "$out/orifices.table" --jobs "$JOBS" --state "$out/campaign" ${FORCE:+--force} || bad=1
+    # the campaign's own exit status is kept (4: corrupt state or a held folder; docs/exit-status.md)
+    "$PY" -m drivers.campaign run "$out/orifices.table" --jobs "$JOBS" --state "$out/campaign" ${FORCE:+--force} || bad=$?
     # every orifice's own summary, and the sweep summary the report reads
-    "$PY" -m tubeflow.cli check-sweep "$out" "$preset" || bad=1
+    "$PY" -m tubeflow.cli check-sweep "$out" "$preset" || [ "$bad" -ne 0 ] || bad=1
     # 3. analysis: figures, tables, report.json
-    "$PY" -m postproc report "$out" --out "$out/report" || { echo "report failed" >&2; bad=1; }
+    "$PY" -m postproc report "$out" --out "$out/report" || { echo "report failed" >&2; [ "$bad" -ne 0 ] || bad=1; }
     log "sweep finished in $((SECONDS - t0)) s; results in $out, report in $out/report"
     return $bad
 }

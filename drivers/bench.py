@@ -22,6 +22,7 @@ import sys
 import time
 
 from tubeflow import launch  # noqa: E402
+from tubeflow import runlock  # noqa: E402
 from tubeflow import params as P
 from tubeflow.runfiles import orifice_run_name, write_json
 
@@ -44,6 +45,12 @@ def main(argv=None) -> int:
     ap.add_argument("--orifice", type=float, default=None, help="orifice diameter (m); default: the preset's largest")
     ap.add_argument("--filled", default=None, help="reuse this filled state folder (must match the preset)")
     args = ap.parse_args(argv)
+    # one run per output folder (tubeflow.runlock): a second bench on it refuses at once
+    return runlock.run_holding(args.out, "drivers.bench", lambda: _run(args), "bench")
+
+
+def _run(args) -> int:
+    """The bench with its arguments parsed (under the output folder's lock)."""
     p = P.resolve(args.preset)
     orifice = args.orifice or max(p["orifice_diameters"])
     os.makedirs(args.out, exist_ok=True)

@@ -42,7 +42,7 @@ os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 from drivers.campaign import checkpoint_problem  # noqa: E402
 from drivers.thesis_cases import DOCS, GROUPS  # noqa: E402
 from tubeflow import h5io  # noqa: E402
-from tubeflow.runfiles import CHECKPOINT_REQUEST, orifice_run_name  # noqa: E402
+from tubeflow.runfiles import CHECKPOINT_REQUEST, orifice_run_name, read_json  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CARRY = os.path.join(ROOT, "runs", "carry")
@@ -60,10 +60,7 @@ class CarryError(Exception):
 
 def _checkpoint(run_dir: str) -> Optional[Dict[str, object]]:
     path = os.path.join(run_dir, "checkpoint.json")
-    if not os.path.isfile(path):
-        return None
-    with open(path) as fh:
-        return json.load(fh)
+    return read_json(path, missing_ok=True)
 
 
 def _copy(src: str, dst: str) -> None:

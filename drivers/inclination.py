@@ -35,6 +35,7 @@ import time
 from typing import Dict, List
 
 from tubeflow import launch  # noqa: E402
+from tubeflow import runlock  # noqa: E402
 from tubeflow import cli, params as P
 from tubeflow.runfiles import orifice_run_name, write_json
 
@@ -190,6 +191,12 @@ def main(argv=None) -> int:
     ap.add_argument("--analyse-only", action="store_true", help="no runs: analyse what --out holds")
     ap.add_argument("--note", dest="notes", action="append", default=[], help="a note for the .md (repeatable)")
     a = ap.parse_args(argv)
+    # one run per output folder (tubeflow.runlock): a second inclination on it refuses at once
+    return runlock.run_holding(a.out, "drivers.inclination", lambda: _run(a), "inclination")
+
+
+def _run(a) -> int:
+    """The inclination with its arguments parsed (under the output folder's lock)."""
     try:
         angles = cli.number_list(a.angles, "--angles")
         over = P.parse_assignments(a.sets)

@@ -25,6 +25,7 @@ from typing import Dict, List
 
 from drivers.batch import publish, run_batch
 from tubeflow import cli, params as P
+from tubeflow import runlock  # noqa: E402
 from tubeflow.runfiles import orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -123,6 +124,12 @@ def main(argv=None) -> int:
     ap.add_argument("--docs", default=os.path.join(ROOT, "docs"))
     ap.add_argument("--analyse-only", action="store_true")
     a = ap.parse_args(argv)
+    # one run per output folder (tubeflow.runlock): a second reservoir_study on it refuses at once
+    return runlock.run_holding(a.out, "drivers.reservoir_study", lambda: _run(a), "reservoir_study")
+
+
+def _run(a) -> int:
+    """The reservoir study with its arguments parsed (under the output folder's lock)."""
     try:
         heads = sorted(cli.number_list(a.heads, "--heads", positive=True))
     except P.ParameterError as exc:

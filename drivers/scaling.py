@@ -49,6 +49,7 @@ import time
 from typing import Dict, List
 
 from tubeflow import launch  # noqa: E402
+from tubeflow import runlock  # noqa: E402
 from tubeflow import params as P
 from tubeflow.schema import GUARD_STATUSES
 from drivers.campaign import PY, ROOT, SCENE, write_batch_table
@@ -261,6 +262,12 @@ def main(argv=None) -> int:
     ap.add_argument("--fill-only", action="store_true",
                     help="make (or check) the large fill and stop: the long part, which needs no idle machine")
     a = ap.parse_args(argv)
+    # one run per output folder (tubeflow.runlock): a second scaling on it refuses at once
+    return runlock.run_holding(a.out, "drivers.scaling", lambda: _run(a), "scaling")
+
+
+def _run(a) -> int:
+    """The scaling with its arguments parsed (under the output folder's lock)."""
     out = os.path.abspath(a.out)
     os.makedirs(out, exist_ok=True)
     preset, over = ("tiny", dict(SMOKE)) if a.smoke else ("quick", dict(BIG))

@@ -31,7 +31,6 @@ piecewise on fresh machines. The groups, budgets and the record store are
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import re
@@ -45,7 +44,7 @@ from tubeflow import cli, params as P  # noqa: E402
 from tubeflow.flowrate import StoppingRule, interval_statement  # noqa: E402
 from tubeflow.provenance import git_commit  # noqa: E402
 from tubeflow import runlock  # noqa: E402
-from tubeflow.runfiles import EXIT_STATE, StateError, orifice_run_name  # noqa: E402
+from tubeflow.runfiles import EXIT_STATE, StateError, orifice_run_name, read_json  # noqa: E402
 from drivers.thesis_cases import (DOCS, FIGURE_ORDER, GROUPS, PRESET, ROOT, SCALES, THESIS_YOUNG_MODULUS,  # noqa: E402
                                   TINY_ORIFICES, ThesisError, figure_groups, load_record, params_hash, plan_case,
                                   plan_table, save_record)
@@ -111,8 +110,7 @@ def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
     """The compact record of one finished run folder: summary, postproc's run record, cost."""
     from postproc.io import load_run
     from postproc.report import Options, analyse_run
-    with open(os.path.join(run_dir, "summary.json")) as fh:
-        s = json.load(fh)
+    s = read_json(os.path.join(run_dir, "summary.json"))
     rec: Dict[str, object] = dict(group=plan["group"], orifice_diameter=plan["orifice_diameter"],
                                   params_hash=params_hash(plan["params"]), git_commit=git_commit(),
                                   status=s["status"], stop_reason=s.get("stop_reason"), message=s.get("message", ""))
@@ -149,8 +147,7 @@ def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
                                                                               plan["params"]["young_modulus"])
     fill = os.path.join(os.path.dirname(run_dir), "fill", "summary.json")
     if os.path.exists(fill):
-        with open(fill) as fh:
-            cost["fill_wall_seconds"] = json.load(fh).get("wall_seconds")
+        cost["fill_wall_seconds"] = read_json(fill).get("wall_seconds")
     rec["cost"] = cost
     rec["plan"] = {k: plan[k] for k in ("particles", "dt", "t_max", "t_expected", "expected_turnover",
                                         "cpu_seconds_estimate")}
@@ -353,11 +350,9 @@ def rerecord(figures: Sequence[str], out_root: str, records: str, scale: str = "
             if not os.path.exists(os.path.join(run_dir, "summary.json")):
                 continue
             meta = os.path.join(out_root, name, "fill", "fill_meta.json")
-            if os.path.exists(meta):
-                with open(meta) as fh:
-                    if json.load(fh).get("fill_hash") != P.fill_hash(pl["params"]):
-                        print(f"[thesis] {name} {orifice_run_name(o)}: made with other fill parameters, skipped", flush=True)
-                        continue
+            if os.path.exists(meta) and read_json(meta).get("fill_hash") != P.fill_hash(pl["params"]):
+                print(f"[thesis] {name} {orifice_run_name(o)}: made with other fill parameters, skipped", flush=True)
+                continue
             save_record(records, make_record(run_dir, pl))
             n += 1
     print(f"[thesis] {n} record(s) written", flush=True)

@@ -6,7 +6,6 @@ parameters). No YADE, no running: :mod:`drivers.thesis` runs the cases and write
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import dataclass
@@ -14,7 +13,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 from drivers import campaign
 from tubeflow import params as P
-from tubeflow.runfiles import orifice_run_name, write_json
+from tubeflow.runfiles import orifice_run_name, read_json, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOCS = os.path.join(ROOT, "docs", "thesis")
@@ -341,10 +340,9 @@ def load_record(records: Optional[str], plan: Dict[str, object]) -> Optional[Dic
     if not records:
         return None
     path = record_path(records, plan["group"], plan["orifice_diameter"])
-    if not os.path.exists(path):
+    rec = read_json(path, missing_ok=True, fix=f"restore it (git checkout -- {path}) or delete it to run the case again")
+    if rec is None:
         return None
-    with open(path) as fh:
-        rec = json.load(fh)
     return rec if rec.get("params_hash") == params_hash(plan["params"]) else None
 
 

@@ -23,6 +23,7 @@ from typing import Dict, List
 
 from drivers.batch import publish, run_batch
 from tubeflow import cli, params as P
+from tubeflow import runlock  # noqa: E402
 from tubeflow.runfiles import orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -108,6 +109,12 @@ def main(argv=None) -> int:
     ap.add_argument("--docs", default=os.path.join(ROOT, "docs"))
     ap.add_argument("--analyse-only", action="store_true")
     a = ap.parse_args(argv)
+    # one run per output folder (tubeflow.runlock): a second window_study on it refuses at once
+    return runlock.run_holding(a.out, "drivers.window_study", lambda: _run(a), "window_study")
+
+
+def _run(a) -> int:
+    """The window study with its arguments parsed (under the output folder's lock)."""
     try:
         orifices = cli.number_list(a.orifices, "--orifices", positive=True)
         segments = sorted(cli.number_list(a.segments, "--segments"))

@@ -262,7 +262,7 @@ def test_one_json_reader_names_the_corrupt_file_everywhere(tmp_path):
 
 #: enable once drivers.thesis_cases.load_record reads through tubeflow.runfiles.read_json
 #: (docs/exit-status.md, "A thesis record JSON ...")
-RECORD_READER_ENABLED = False
+RECORD_READER_ENABLED = True
 
 
 def _thesis_plan():

@@ -191,3 +191,16 @@ def test_two_run_all_sweeps_on_one_folder(tmp_path):
         assert (out / "fill" / "samples.h5").exists(), f"the sweep's fill did not start (exit {first.poll()})"
     finally:
         _stop(first)
+
+
+@pytest.mark.parametrize("module", ["drivers.bench", "drivers.reservoir_study", "drivers.window_study",
+                                    "drivers.inclination", "drivers.scaling"])
+def test_every_study_driver_refuses_a_held_output_folder(held, module):
+    """The drivers run directly (not through run_all.sh) hold their --out too: the second run on
+    a held folder refuses before it starts anything."""
+    out, proc, _holder = held
+    before = sorted(os.listdir(out))
+    r = subprocess.run([PY, "-m", module, "--out", str(out)], cwd=ROOT, env=_env(), capture_output=True,
+                       text=True, timeout=120)
+    _refused(r, out, proc.pid)
+    assert sorted(os.listdir(out)) == before

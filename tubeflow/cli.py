@@ -14,17 +14,19 @@ from __future__ import annotations
 import argparse
 import fcntl
 import glob
-import json
 import os
 import sys
 from typing import Dict, List, Optional, Tuple
 
 from . import params as P
+from .runfiles import read_json
 
 EXIT_OK = 0
 EXIT_ERROR = 1
 EXIT_BAD_INPUT = 2
 EXIT_UNSTABLE = 3
+#: corrupt or unusable state, or an output folder another run holds (docs/exit-status.md)
+EXIT_STATE = 4
 
 
 def build_parser(prog: str, description: str, stages: Tuple[str, ...] = (), presets=None,
@@ -147,17 +149,14 @@ def rebuild_sweep_summary(out_dir: str) -> Dict[str, object]:
         fcntl.flock(lock, fcntl.LOCK_EX)
         runs = []
         for path in sorted(glob.glob(os.path.join(out_dir, "orifice_*", "summary.json"))):
-            with open(path) as fh:
-                s = json.load(fh)
-            s = {k: v for k, v in s.items() if k != "parameters"}
+            s = {k: v for k, v in read_json(path).items() if k != "parameters"}
             s["run_dir"] = os.path.relpath(os.path.dirname(path), out_dir)
             runs.append(s)
         runs.sort(key=lambda s: s["orifice_diameter"])
         fill = None
         fpath = os.path.join(out_dir, "fill", "summary.json")
         if os.path.exists(fpath):
-            with open(fpath) as fh:
-                fill = json.load(fh)
+            fill = read_json(fpath)
         data = dict(runs=runs, fill=fill, n_runs=len(runs),
                     statuses={s["run_dir"]: s["status"] for s in runs})
         write_json(os.path.join(out_dir, "summary.json"), data)
@@ -176,8 +175,7 @@ def check_sweep(out_dir: str, preset: str) -> int:
             print(f"[check] D_o = {do * 1e3:.3f} mm: no summary (job failed; see {out_dir}/orifice_{do!r}.log)")
             bad += 1
             continue
-        with open(path) as fh:
-            s = json.load(fh)
+        s = read_json(path)
         rate = (f"W = {s['mass_flow_rate'] * 1e3:.4g} +- {s['mass_flow_rate_ci95'] * 1e3:.2g} g/s"
                 if s.get("mass_flow_rate") is not None else "no flow rate")
         print(f"[check] D_o = {do * 1e3:.3f} mm: {s['status']} ({s.get('stop_reason', '')}), {rate}, "
@@ -193,10 +191,8 @@ def fill_matches(fill_dir: str, preset: str, material: str = "") -> bool:
     """True if ``fill_dir`` holds a filled state made with ``preset``'s (and ``material``'s)
     fill parameters."""
     path = os.path.join(fill_dir, "fill_meta.json")
-    if not os.path.exists(path):
-        return False
-    with open(path) as fh:
-        return json.load(fh).get("fill_hash") == P.fill_hash(P.resolve(preset, material_file=material or None))
+    meta = read_json(path, missing_ok=True)
+    return meta is not None and meta.get("fill_hash") == P.fill_hash(P.resolve(preset, material_file=material or None))
 
 
 if __name__ == "__main__":  # python3 -m tubeflow.cli check-sweep OUT PRESET | fill-matches FILL_DIR PRESET

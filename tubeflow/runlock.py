@@ -26,7 +26,7 @@ import fcntl
 import os
 import socket
 import sys
-from typing import Dict, Iterator, List, Optional
+from typing import Callable, Dict, Iterator, List, Optional
 
 from .runfiles import EXIT_STATE, StateError, raise_if_unwritable
 
@@ -143,6 +143,18 @@ def hold(folders, what: str) -> Iterator[None]:
     finally:
         for path in reversed(taken):
             release(path)
+
+
+def run_holding(folder: str, what: str, run: Callable[[], int], prog: str) -> int:
+    """A driver's whole run under the lock of its output folder: ``run()``'s exit status, or,
+    when the folder is held or unusable, the one-line message ``[prog] error: ...`` and
+    :data:`EXIT_STATE`."""
+    try:
+        with hold(folder, what):
+            return run()
+    except StateError as exc:
+        print(f"[{prog}] error: {exc}", file=sys.stderr, flush=True)
+        return EXIT_STATE
 
 
 def refuse_if_held(folder: str) -> None:
