@@ -1,4 +1,6 @@
-"""tubeflow calibration: angle of repose -> particle-particle friction, and the wall-friction
+"""Calibration: angle of repose to particle friction, and the wall-friction tuning loop.
+
+tubeflow calibration: angle of repose -> particle-particle friction, and the wall-friction
 tuning loop on the discharge scene (see docs/calibration.md).
 
 Pure-Python modules (usable from /usr/bin/python3 and the tests): ``heap_params``,

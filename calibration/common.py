@@ -1,4 +1,6 @@
-"""Shared pieces of the calibration drivers (plain /usr/bin/python3): running YADE scenes
+"""What the calibration drivers share: running scenes, reusing run folders, records.
+
+Shared pieces of the calibration drivers (plain /usr/bin/python3): running YADE scenes
 as subprocesses, reusing finished run folders, writing record files. No YADE import.
 
 Run folders are named after a hash of every parameter except the searched ones, so two

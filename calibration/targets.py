@@ -1,4 +1,6 @@
-"""Target flow rates for the wall-friction tuning: read a targets CSV, or make one from the
+"""Target flow rates for the wall-friction tuning: a targets CSV, or the thesis' curve.
+
+Target flow rates for the wall-friction tuning: read a targets CSV, or make one from the
 thesis' Beverloo curve. Pure Python.
 
 A targets CSV has ``#`` comment lines (free text: where the numbers come from) and a header

@@ -1,4 +1,6 @@
-"""What the study drivers share: run a generated table through ``yade-batch`` and copy the
+"""Runs a generated table through yade-batch and copies the finished outputs to the docs.
+
+What the study drivers share: run a generated table through ``yade-batch`` and copy the
 finished outputs to the docs folder.
 
 ``yade-batch`` exits 0 even when jobs fail, so :func:`run_batch` returns nothing to trust: the

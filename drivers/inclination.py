@@ -1,5 +1,6 @@
-"""Flow rate of an inclined tube: one orifice of the quick scene discharged at several tube
-inclinations, each flow rate compared with the vertical tube's (a driver, plain Python).
+"""Flow rate of an inclined tube against the vertical tube's, at one orifice.
+
+A driver, plain Python.
 
     /usr/bin/python3 -m drivers.inclination [--preset quick] [--orifice 0.005] [--angles 0,30,45]
         [--out runs/inclination] [--docs docs] [--set key=value ...]

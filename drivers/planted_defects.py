@@ -1,7 +1,6 @@
-"""Planted defects: each is a small slip a refactoring could make, written as one exact text
-substitution; the driver applies it in a temporary copy of the repository, runs the tests
-listed for it and reports whether the test suite catches it (a driver, plain Python; it never
-modifies the working tree).
+"""Planted defects: each refactoring slip applied in a copy, and the tests that catch it.
+
+A driver, plain Python; it never modifies the working tree.
 
     /usr/bin/python3 -m drivers.planted_defects [--defect NAME[,NAME...]] [--clean] [--keep]
         [--ref REV] [--workers N] [--fast] [--tests IDS] [--list] [--doc]

@@ -1,5 +1,6 @@
-"""Pinned regression references: run the tiny real scenes over several seeds, measure the seed
-noise of their key numbers and rewrite ``tests/data/regression_reference.json`` (a driver, plain Python).
+"""Pinned regression references: the tiny scenes' key numbers and their seed noise.
+
+A driver, plain Python.
 
     /usr/bin/python3 -m drivers.regression_reference [--seeds 5] [--reference-seed 1]
         [--scenes batch,recirculating,heap] [--out runs/regression_reference]

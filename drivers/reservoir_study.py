@@ -1,4 +1,6 @@
-"""How tall a reservoir the recirculating feed needs: one orifice discharged below straight heads
+"""How tall a head the recirculating feed needs: flow rates below heads of several heights.
+
+How tall a reservoir the recirculating feed needs: one orifice discharged below straight heads
 of several heights, each flow rate compared with the tallest head's (a driver, plain Python).
 
     /usr/bin/python3 -m drivers.reservoir_study [--preset quick] [--orifice 0.006]

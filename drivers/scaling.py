@@ -1,4 +1,4 @@
-"""Scaling measurements: OpenMP threads and MPI ranks on one large discharge, campaign jobs on one table.
+"""Scaling: OpenMP threads and MPI ranks on one large discharge, campaign jobs on one table.
 
     /usr/bin/python3 -m drivers.scaling [--out runs/scaling] [--time 0.02] [--repeats 2]
         [--table campaigns/tiny.table] [--mpi-steps 500] [--skip-threads] [--skip-mpi] [--skip-campaign]

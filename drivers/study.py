@@ -1,5 +1,4 @@
-"""Speed against accuracy: one-factor-at-a-time study of the discharge scene, with every
-difference resolved.
+"""Speed against accuracy: the one-factor-at-a-time study of the discharge scene.
 
     /usr/bin/python3 -m drivers.study [--out runs/study] [--jobs 2] [--analyse-only] [--docs docs]
                                       [--only FACTOR,...]

@@ -1,4 +1,6 @@
-"""The thesis' own regime at scaled cost: its run cases as resumable groups, each
+"""Runs the thesis' run cases at scaled cost as resumable groups and records each case.
+
+The thesis' own regime at scaled cost: its run cases as resumable groups, each
 thesis figure one command, compact results committed under ``docs/thesis/``.
 
     /usr/bin/python3 -m drivers.thesis run [FIGURE ...] [--jobs 2] [--out runs/thesis]

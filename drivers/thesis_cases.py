@@ -1,4 +1,6 @@
-"""The thesis campaign's cases: its groups (one filled state and its orifices each),
+"""The thesis campaign's groups, cases, time budgets, cost estimates and record store.
+
+The thesis campaign's cases: its groups (one filled state and its orifices each),
 the figures they serve, each case's parameters, time budget and cost estimate, and the store of
 the compact case records (``docs/thesis/cases/GROUP/orifice_X.json``, reused only for the same
 parameters). No YADE, no running: :mod:`drivers.thesis` runs the cases and writes the records,

@@ -1,7 +1,8 @@
-"""What the thesis campaign costs and what is still to run (a driver, plain Python): the
-measured-to-planned CPU ratio of the stored records, the part-runs a stop carried to the next
-machine (``campaigns/carry``) at their own rate, and the figure map's cost section
-(:func:`cost_section`, used by :func:`drivers.thesis_map.markdown`).
+"""What the thesis campaign cost and what is still to run (the figure map's cost section).
+
+A driver, plain Python: the measured-to-planned CPU ratio of the stored records, the part-runs
+carried to another machine (:mod:`drivers.carry`) at their own rate, and the figure map's cost
+section (:func:`cost_section`, used by :func:`drivers.thesis_map.markdown`).
 """
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
-"""Density waves in long tubes (thesis section 5.6): the wave table, axial profiles, space–time
-diagrams and a movie-ready frame sequence from the long-tube campaign (a driver, plain Python).
+"""Density waves in long tubes (thesis section 5.6): wave table, profiles, diagrams, frames.
+
+A driver, plain Python.
 
     /usr/bin/python3 -m drivers.waves [--runs runs/long_tube] [--docs docs/waves] [--frames 60]
         [--campaign campaigns/long_tube.table --jobs 2]

@@ -1,4 +1,6 @@
-"""How long must a recirculating run measure for its flow-rate interval to be honest? One long
+"""How long a recirculating run must measure for an honest flow-rate interval.
+
+How long must a recirculating run measure for its flow-rate interval to be honest? One long
 run per orifice, no stopping rule, cut into segments (a driver, plain Python).
 
     /usr/bin/python3 -m drivers.window_study [--preset quick] [--orifices 0.0055] [--time 12]

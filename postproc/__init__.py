@@ -1,4 +1,4 @@
-"""tubeflow analysis package: turns HDF5 sample files into the thesis' results.
+"""The analysis package turns HDF5 sample files into the thesis' results (no YADE).
 
 Plain Python (numpy, scipy, matplotlib with the Agg backend, h5py); never imports YADE.
 Command line: ``python3 -m postproc report RUN_OR_SWEEP_DIR [--out DIR]`` (see ``__main__``).

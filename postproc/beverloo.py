@@ -1,4 +1,6 @@
-"""Beverloo correlation (thesis eq. 1): fit of C and k across orifice sizes and tube
+"""Beverloo's correlation (thesis eq. 1): fits of C and k, and the un-choking take-off.
+
+Beverloo correlation (thesis eq. 1): fit of C and k across orifice sizes and tube
 diameters, and detection of the un-choking take-off.
 
 Eq. 1:  W = C rho_b sqrt(g) (D_o - k d_p)^(5/2)

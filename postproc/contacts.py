@@ -1,4 +1,6 @@
-"""Particle–wall contacts (thesis Fig. 5.20–5.21): contacts per wall area, area per contact
+"""Particle-wall contacts (thesis Fig. 5.20-5.21): contacts and contact area per wall area.
+
+Particle–wall contacts (thesis Fig. 5.20–5.21): contacts per wall area, area per contact
 and total contact area per wall area, time-averaged over a window and over the tube wall.
 
 From ``/wall_samples``: contact_count (particles touching each segment) and contact_area

@@ -1,4 +1,6 @@
-"""Flow-rate analysis of a sample file: the core estimator (:mod:`tubeflow.flowrate`) applied
+"""Flow-rate analysis of a sample file: the core estimator applied to its crossings.
+
+Flow-rate analysis of a sample file: the core estimator (:mod:`tubeflow.flowrate`) applied
 to the crossings stored in ``samples.h5``, plus the mass flux and the M(t) series."""
 from __future__ import annotations
 

@@ -1,4 +1,6 @@
-"""Figures (PNG, matplotlib Agg backend — headless). One function per figure; each takes the
+"""Figures as PNG files (matplotlib Agg, headless), one function per figure.
+
+Figures (PNG, matplotlib Agg backend — headless). One function per figure; each takes the
 analysis results and an output path and returns the path."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Trends across runs: does a quantity change with the flow rate (or another run parameter)?
+"""Trends across runs: does a quantity change with the flow rate?
 
 The thesis' claims of this kind — "the shear band widens with flow rate", "fewer wall contacts
 at higher flow rate", "mu_eff rises with flow rate" — are a slope of one per-run quantity

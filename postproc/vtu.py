@@ -1,4 +1,6 @@
-"""Read the ParaView particle files the scene writes (``vtk_interval``: YADE's ``VTKRecorder``)
+"""Reads the scene's ParaView particle files and draws one frame with matplotlib.
+
+Read the ParaView particle files the scene writes (``vtk_interval``: YADE's ``VTKRecorder``)
 and render one frame with matplotlib, for machines without ParaView (plain Python, no VTK).
 
 The recorder writes XML unstructured grids (``.vtu``) with *appended*, base64-encoded,

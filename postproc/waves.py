@@ -1,4 +1,6 @@
-"""Density waves (thesis Fig. 5.25–5.27): axial profiles of packing fraction and local flow
+"""Density waves (thesis Fig. 5.25-5.27): axial profiles, space-time field, speed and growth.
+
+Density waves (thesis Fig. 5.25–5.27): axial profiles of packing fraction and local flow
 rate (mean, standard deviation, min/max over time), the space–time field, the wave speed and
 the growth of the amplitude with height.
 

@@ -1,4 +1,6 @@
-"""Do short measuring windows give honest flow-rate intervals? (The slow-drift check.)
+"""The slow-drift check: do short measuring windows give honest flow-rate intervals?
+
+Do short measuring windows give honest flow-rate intervals? (The slow-drift check.)
 
 A run stopped by the ±5 % rule measures over 0.3–0.7 s. Its batch-means interval only sees
 fluctuations shorter than that window; a flow rate that wanders on a time scale of seconds

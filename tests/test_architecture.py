@@ -93,6 +93,11 @@ def test_every_module_states_its_one_job(pkg):
     for mod in _modules(pkg) + ["__init__"]:
         doc = ast.get_docstring(ast.parse(open(os.path.join(ROOT, pkg, mod + ".py")).read()))
         assert doc and doc.splitlines()[0].strip(), f"{pkg}/{mod}.py has no first docstring line"
+        first = doc.splitlines()[0].strip()
+        # the summary line is one sentence that says the module's job: a capital, a full stop
+        # (or a question mark), on one line of at most 100 characters
+        assert first[0].isupper() and first.endswith((".", "?")) and len(first) <= 100, \
+            f"{pkg}/{mod}.py: the first docstring line is not a one-line sentence: {first!r}"
 
 
 def test_package_docstring_names_only_existing_modules():

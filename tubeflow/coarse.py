@@ -1,5 +1,6 @@
-"""Coarse-graining geometry: rings thinner near the wall and exact sphere volumes inside
-coaxial cylinders and rings (core layer, no YADE).
+"""Coarse-graining geometry: rings thinner near the wall and exact sphere volumes in rings.
+
+Core layer, no YADE.
 
 The scene uses these to write ``/ring_samples`` at every sample (per ring: the exact solid
 volume of the spheres whose centre lies in the axial measuring zone, and its axial momentum

@@ -1,5 +1,6 @@
-"""The recirculating feed: particles that left through the orifice go back on top of the bed at a
-free position, so the inventory and the free surface stay constant (runs inside YADE).
+"""The recirculating feed puts discharged particles back on top of the bed at free positions.
+
+Runs inside YADE.
 
 At the opening the insertion zone is fixed: z_insert = (highest particle centre) + 1.5 d up to
 2 d higher (or the top of the domain less d/2). Each crossing check, every particle that has

@@ -1,5 +1,6 @@
-"""The tube scene's walls as one geometry object: builds the facets, opens the orifice, knows
-its volumes, areas and what "outside" means (runs inside YADE).
+"""The tube scene's walls as one object: facets, the orifice, volumes, areas, what is outside.
+
+Runs inside YADE.
 
 :class:`TubeGeometry` wraps the pure :class:`tubeflow.domain.Domain` (heights, radii, segment
 areas, slab volumes) and builds from it: the measuring tube as stacked ``facetCylinder`` bands

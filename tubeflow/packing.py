@@ -1,4 +1,6 @@
-"""Insertion points: the fill's lattice (thesis Fig. 4.2) and the recirculating feed's free
+"""Insertion points: the fill's lattice and the recirculating feed's free positions.
+
+Insertion points: the fill's lattice (thesis Fig. 4.2) and the recirculating feed's free
 positions on a layer. Pure numpy, no YADE.
 
 A simple-cubic lattice of spacing ``lattice_spacing_factor * d`` with a seeded random jitter

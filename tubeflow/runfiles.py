@@ -1,5 +1,6 @@
-"""Run-folder names, atomic JSON files, the one JSON reader, and the error for corrupt or
-unusable state (pure Python; shared by scenes, drivers, post-processing, calibration, tests).
+"""Run-folder names, atomic JSON files, the one JSON reader and the corrupt-state error.
+
+Pure Python; shared by scenes, drivers, post-processing, calibration, tests.
 
 :class:`StateError` is what every reader raises when a file a run needs is corrupt (invalid
 JSON, a truncated checkpoint or sample file) or a folder is unusable (full disk, read-only,

@@ -1,5 +1,6 @@
-"""The tube discharge scene's stages: fill once with the orifice plugged, then discharge per orifice
-(batch or recirculating feed), with resume and dry run (runs inside YADE).
+"""The tube discharge scene's stages: fill once, discharge per orifice, resume, dry run.
+
+Runs inside YADE.
 
 Built on :class:`tubeflow.scenecore.SceneCore` (engines, callbacks, guards, writer, checkpoints,
 summaries) and :class:`tubeflow.geometry.TubeGeometry` (facets, volumes, areas). Stages, each an

@@ -1,5 +1,6 @@
-"""The skeleton every YADE scene shares: engines, materials, callbacks, guards, stages, sample
-writer, checkpoints and summaries (runs inside YADE).
+"""The skeleton every YADE scene shares: engines, materials, callbacks, guards and outputs.
+
+Runs inside YADE.
 
 A scene is a *geometry* (a small object that builds its facets and knows its volumes and
 areas, e.g. :class:`tubeflow.geometry.TubeGeometry`) plus its *stages* (methods that set the
