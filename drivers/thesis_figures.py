@@ -1,4 +1,6 @@
-"""The thesis figure map's figures (a driver, plain Python, matplotlib Agg): the Beverloo curves
+"""Draws the thesis figure map's figures from its computed rows (matplotlib Agg).
+
+The thesis figure map's figures (a driver, plain Python, matplotlib Agg): the Beverloo curves
 (Figs. 5.18-5.19), C against friction, the velocity profiles, the Janssen profile and the contact
 figures, drawn from :func:`drivers.thesis_map.compute`'s result and the stored records.
 """

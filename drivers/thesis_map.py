@@ -1,4 +1,6 @@
-"""The figure map of the thesis campaign (issue 11): every thesis result beside the package's
+"""The figure map: every thesis result beside the package's number, interval and verdict.
+
+The figure map of the thesis campaign: every thesis result beside the package's
 number with its 95 % interval and a verdict, built from the stored case records alone.
 
     /usr/bin/python3 -m drivers.thesis map        (docs/thesis/README.md, results.json, figures)
@@ -25,7 +27,6 @@ package's own stiffness check says ``converged`` / ``not converged`` / ``not res
 from __future__ import annotations
 
 import glob
-import json
 import math
 import os
 from typing import Dict, List, Optional, Sequence
@@ -39,7 +40,7 @@ from drivers.thesis_figures import write_figures
 from tubeflow.flowrate import CI_DOF
 from tubeflow.hertz_theory import effective_modulus
 from tubeflow.params import GRAVITY
-from tubeflow.runfiles import write_json
+from tubeflow.runfiles import read_json, write_json
 from tubeflow.stats import log_ratio_term, mean_ci95, one_way_pool, paired_log_ratio, t975
 
 VERDICTS = ("reproduced", "not reproduced", "not resolved", "not run", "not comparable")
@@ -52,8 +53,7 @@ def load_records(records: Optional[str]) -> Dict[str, List[Dict[str, object]]]:
     if not records or not os.path.isdir(records):
         return out
     for path in sorted(glob.glob(os.path.join(records, "*", "orifice_*.json"))):
-        with open(path) as fh:
-            rec = json.load(fh)
+        rec = read_json(path, fix=f"restore it (git checkout -- {path}) or delete it to run the case again")
         rec["_file"] = os.path.relpath(path, records)
         out.setdefault(rec["group"], []).append(rec)
     for g in out.values():
@@ -1342,7 +1342,7 @@ def hertz_area_note(recs: Sequence[Dict[str, object]], thesis_area: float) -> st
 
 def _friction_rows(row, groups: Dict[str, object], recs: Dict[str, List[Dict[str, object]]], plans, fills,
                    tube: str, base_name: str, sweep_orifices: Sequence[float]) -> None:
-    """The rows of one tube's friction sweeps (issue 11): C with k held at each end of a sweep
+    """The rows of one tube's friction sweeps: C with k held at each end of a sweep
     and the fall of C over it, paired per orifice. Row ids carry the base group (none for the
     5 mm tube, whose ids predate the second tube); ``groups['C_vs_friction_pw' + suffix]`` keeps
     the curve for the figure."""

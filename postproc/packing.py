@@ -1,5 +1,4 @@
-"""Packing fraction: radial profile from the exact sphere–annulus volumes, tube packing
-fraction from the slab samples, and the bulk density (thesis eq. 26).
+"""Packing fraction: the radial profile, the tube's value and the bulk density (eq. 26).
 
 Radial profile: the thesis counted particle *centroids* per annulus, which puts a wall
 particle's whole volume into the ring holding its centre and produces the near-wall

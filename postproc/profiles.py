@@ -1,6 +1,8 @@
-"""Time-averaged radial profiles from ``/ring_samples`` (schema version 2): per ring the
-packing fraction and the volume-weighted axial velocity over the steady window, each with a
-batch-means 95 % interval, and the Gaussian fit of the velocity profile (thesis eq. 22).
+"""Time-averaged radial profiles of packing and velocity from the ring samples.
+
+Per ring of ``/ring_samples`` (schema version 2) the packing fraction and the volume-weighted
+axial velocity over the steady window, each with a batch-means 95 % interval, and the
+Gaussian fit of the velocity profile (thesis eq. 22).
 
 ``/ring_samples`` holds, at every sample time t and for every radial ring j of the axial
 measuring zone (``/geometry`` ``ring_r_inner``, ``ring_r_outer``, ``ring_volume``,

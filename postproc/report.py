@@ -1,4 +1,6 @@
-"""The report: runs every analysis over a run, a sweep or a folder of sweeps and writes PNG
+"""The report runs every analysis over runs and sweeps and writes figures, tables, report.json.
+
+The report: runs every analysis over a run, a sweep or a folder of sweeps and writes PNG
 figures, CSV tables and ``report.json`` (every fitted number with its 95 % interval).
 
 :func:`build_report` is the Python entry point (the CLI's ``report`` and the single-analysis
@@ -405,7 +407,7 @@ def analyse_fill(run: Run, steps: set, opts: Options) -> RunResult:
 
 
 # ------------------------------------------------------------------------------------------
-# output helpers
+# output functions
 # ------------------------------------------------------------------------------------------
 def to_jsonable(obj):
     """numpy -> lists/floats, NaN/inf -> None (strict JSON)."""

@@ -1,5 +1,4 @@
-"""Radial profile of the axial velocity from measuring-plane crossings, and its Gaussian fit
-(thesis eq. 22).
+"""Radial profile of the axial velocity and its Gaussian fit (thesis eq. 22).
 
 * :func:`ring_edges` — annular rings, thinner near the wall (configurable).
 * :func:`ring_velocity_profile` — ensemble average per ring over the steady window. The

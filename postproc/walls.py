@@ -1,4 +1,6 @@
-"""Wall stresses vs depth, Janssen fit (thesis eq. 24) and the effective wall friction from
+"""Wall stresses against depth, the Janssen fit (eq. 24) and the effective wall friction (eq. 23).
+
+Wall stresses vs depth, Janssen fit (thesis eq. 24) and the effective wall friction from
 the Mohr–Coulomb relation (eq. 23) in the saturated zone.
 
 Depth is measured down from the tube inlet (the funnel neck), depth = tube_length - z, as in

@@ -243,7 +243,7 @@ def discharged(tiny_sweep, tmp_path_factory):
     return data
 
 
-# ----------------------------------------------------------------------------- helpers
+# ----------------------------------------------------------------------------- small functions
 def _hole(plate):
     """(hole area by the shoelace formula over the inner vertices sorted by angle, their radii)."""
     v = np.array([q for f in plate for q in f])[:, :2]

@@ -147,7 +147,7 @@ def test_orifices_option_runs_only_known_orifices():
     assert r.returncode == 2 and "--orifices 3.6 mm: not an orifice of D5000_d600" in r.stderr and "3.7" in r.stderr
     r = subprocess.run([sys.executable, "-m", "drivers.thesis", "run", "--orifices", "x"], cwd=ROOT,
                        capture_output=True, text=True)
-    assert r.returncode == 2 and "comma-separated numbers" in r.stderr
+    assert r.returncode == 2 and "comma-separated list of numbers" in r.stderr
 
 
 def test_a_carry_folder_asked_for_must_exist(tmp_path):
