@@ -40,6 +40,7 @@ from drivers.thesis_figures import write_figures
 from tubeflow.flowrate import CI_DOF
 from tubeflow.hertz_theory import effective_modulus
 from tubeflow.params import GRAVITY
+from drivers.thesis_causes import assign_causes  # noqa: E402
 from tubeflow.runfiles import read_json, write_json
 from tubeflow.stats import log_ratio_term, mean_ci95, one_way_pool, paired_log_ratio, t975
 
@@ -630,7 +631,15 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         rows.append(r)
         return r
 
-    # --- Beverloo C and k per system -------------------------------------------------
+    fills = fill_scatter(recs)
+    for section in ROW_SECTIONS:
+        section(row, recs, groups, plans, fills)
+    mark_partial_groups(rows, recs)
+    return dict(groups=groups, rows=rows)
+
+
+def _rows_beverloo(row, recs, groups, plans, fills) -> None:
+    """The map's rows: Beverloo C and k per system."""
     for fig, names in (("beverloo_tube_diameter", FIGURES["beverloo_tube_diameter"]),
                        ("beverloo_particle_size", ["D7747_d475", "D7747_d300"])):
         for g in names:
@@ -652,7 +661,10 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
             else:
                 row(f"beverloo_Ck15_{g}", fig, f"Beverloo C at k = 1.5, {lab}", "0.75", verdict="not run",
                     note=b.get("reason") or _missing_note([g], plans))
-    # --- one curve for all tube diameters / sizes: C(k=1.5) differences -----------------
+
+
+def _rows_one_curve(row, recs, groups, plans, fills) -> None:
+    """The map's rows: One curve for all tube diameters / sizes: C(k=1.5) differences."""
     for rid, fig, a, b_, what in (
             ("one_curve_beverloo_tube_diameter", "beverloo_tube_diameter", "D5000_d600", "D10922_d600",
              "tube diameters 5 vs 10.922 mm"),
@@ -668,8 +680,10 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         else:
             row(rid, fig, f"one Beverloo curve: C(k = 1.5) difference, {what}", "0 (one curve)", verdict="not run",
                 note=_missing_note([g for g in (a, b_) if not groups.get(g, {}).get("beverloo", {}).get("available")], plans))
-    # --- eq. 1 describes the choked points ("perfectly agreed", section 5.4) -------------------
-    fills = fill_scatter(recs)
+
+
+def _rows_eq1(row, recs, groups, plans, fills) -> None:
+    """The map's rows: Eq. 1 describes the choked points ("perfectly agreed", section 5.4)."""
     # (the thesis says it of the tube diameters; of the particle sizes, that C and k "remain the
     # same", which presumes eq. 1 holds for each)
     for fig, g in [("beverloo_tube_diameter", g) for g in FIGURES["beverloo_tube_diameter"]] + \
@@ -689,7 +703,10 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
             files=t["files"], verdict="reproduced" if t["p"] >= 0.05 else "not reproduced",
             note=f"p = {t['p']:.2g} on {t['dof']} dof; each run's sigma widened by the fill scatter "
                  f"{(t['fill_sd_rel'] or 0) * 100:.1f} %; p < 0.05 rejects eq. 1 for these points")
-    # --- un-choking ---------------------------------------------------------------------
+
+
+def _rows_unchoking(row, recs, groups, plans, fills) -> None:
+    """The map's rows: Un-choking."""
     # the thesis' 7 mm is the 7.747 mm tube's, not split by particle size ("the particle size has
     # minimal influence on the dense flow regimes"): the smaller particles are held to it too
     for fig, g, thesis in (("beverloo_tube_diameter", "D7747_d600", 0.007),
@@ -745,10 +762,16 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
             add_note(r, f"runs without a result: {fails}")
             if br[1] is None:
                 r["verdict"] = "not resolved" if thesis else r["verdict"]
-    # --- C vs friction (each tube of FRICTION_SWEEPS: its base group and the sweep's orifices) ---
+
+
+def _rows_friction(row, recs, groups, plans, fills) -> None:
+    """The map's rows: C vs friction (each tube of FRICTION_SWEEPS: its base group and the sweep's orifices)."""
     for tube, (base_name, sweep_orifices) in FRICTION_SWEEPS.items():
         _friction_rows(row, groups, recs, plans, fills, tube, base_name, sweep_orifices)
-    # --- packing, profiles ------------------------------------------------------------
+
+
+def _rows_profiles(row, recs, groups, plans, fills) -> None:
+    """The map's rows: Packing, profiles."""
     # the 600 um tube is the profiles figure's; Figs. 5.11-5.12 say the same of 475 and 300 um
     # ("the shear band thickness for all the flowrates is always between 1-2 particle
     # diameters", "increasing shear band thickness ... very much similar"): their rows come with
@@ -819,7 +842,12 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     else:
         row("gaussian_r2", "profiles", "Gaussian fit (eq. 22) R², D = 7.747 mm", "0.999", verdict="not run",
             note=_missing_note([g], plans))
-    # --- contacts -------------------------------------------------------------------------
+
+
+def _rows_contacts(row, recs, groups, plans, fills) -> None:
+    """The map's rows: Contacts."""
+    g = "D7747_d600"
+    choked = _choked(groups, g)
     t = trend(recs.get(g, []), ("contacts", "contacts_per_area"), only=choked)
     _trend_row(row, "contacts_vs_W", "contacts", "slope of the wall contacts per area with the flow rate, D = 7.747 mm",
                "fewer at higher flow (< 0)", t, -1, [g], plans, unit="m^-2 s/kg")
@@ -889,7 +917,10 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
                   lambda v, h, r_th=r_th: value_verdict(v, h, r_th, 0.005), small=small,
                   note=lambda a, b, um=um: f"; Hertz at one wall stress and a similar packing: (600 / {um})^2 = "
                                            f"{(600.0 / um) ** 2:.3g} (force per contact ~ d^2, area ~ (F d)^(2/3))")
-    # --- Janssen ---------------------------------------------------------------------------
+
+
+def _rows_janssen(row, recs, groups, plans, fills) -> None:
+    """The map's rows: Janssen."""
     g = "D7747_d600_L75"
     # the thesis: the wall stress "saturates to a constant value at ~0.03 m from the tube inlet":
     # a depth, compared with the depth where eq. 24 reaches 95 % of saturation, 3 lambda
@@ -988,7 +1019,10 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
     else:
         row("wall_shear_vs_W", "janssen", q, "little dependence (0 +- 0.1)", verdict="not run",
             note=_missing_note([g], plans))
-    # --- the package's own check: stiffness at this scale -------------------------------
+
+
+def _rows_stiffness(row, recs, groups, plans, fills) -> None:
+    """The map's rows: The package's own check: stiffness at this scale."""
     from tubeflow.stats import group_relative_difference
     stiff = [r for n, rs in recs.items() if "_E" in n for r in rs if record_ok(r)]
     files = [r["_file"] for r in stiff]
@@ -1007,12 +1041,18 @@ def build_rows(recs: Dict[str, List[Dict[str, object]]], plans: Dict[str, float]
         else:
             row(f"stiffness_{key}", "stiffness", q, "(package check)", verdict="not run",
                 note=_missing_note(FIGURES["stiffness"], plans))
-    # --- not comparable by construction -------------------------------------------------------
+
+
+def _rows_by_construction(row, recs, groups, plans, fills) -> None:
+    """The map's rows: Not comparable by construction."""
     row("batch_constant", "beverloo_tube_diameter", "flow rate constant while the funnel empties", "constant",
         verdict="not comparable", note="the campaign's feed is recirculating (constant head by construction); the "
         "batch feed is the quick_batch preset's (docs/study_batch.md)")
-    mark_partial_groups(rows, recs)
-    return dict(groups=groups, rows=rows)
+
+
+#: the map's sections, in the order their rows appear
+ROW_SECTIONS = (_rows_beverloo, _rows_one_curve, _rows_eq1, _rows_unchoking, _rows_friction, _rows_profiles, _rows_contacts, _rows_janssen, _rows_stiffness, _rows_by_construction)
+
 
 
 def _rho_note(run: Dict[str, object]) -> str:
@@ -1268,6 +1308,19 @@ def _fmt(v, h=None) -> str:
     return f"{v:.3g}" + (f" ± {h:.3g}" if h is not None and math.isfinite(h) else "")
 
 
+def disagreement_summary(causes: List[Dict[str, object]], rows: List[Dict[str, object]]) -> List[str]:
+    """The map's opening list: the disagreements by kind (genuine, open, a definition), each with
+    the results it holds (:func:`drivers.thesis_causes.assign_causes`)."""
+    if not causes:
+        return []
+    out = ["## Where the package and the thesis disagree", ""]
+    for c in causes:
+        out.append(f"- **{c['meaning']}**: " + "; ".join(f"{theme} ({len(ids)} rows)" for theme, ids in c["themes"].items())
+                   + ".")
+    out += ["", "Each row's cause (the factors tested, with their measured effects) is in its note.", ""]
+    return out
+
+
 def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> str:
     rows = result["rows"]
     lines = ["# The thesis' results at scaled cost: the figure map", "",
@@ -1275,8 +1328,10 @@ def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> 
              "(every number below is in `results.json` with the record files it came from). "
              "System: Table 4.1's material with E = 2 MPa (the `stiffness` row checks it at this scale), "
              "recirculating short tubes (L = 2 D under a 0.5 D head) for the flow rate and the profiles, the "
-             "thesis' 75 mm tube for the wall stress. Intervals are 95 %. Verdicts: see `drivers/thesis_map.py`.", "",
-             "| result | command | package (95 %) | thesis | verdict | note |", "|---|---|---|---|---|---|"]
+             "thesis' 75 mm tube for the wall stress. Intervals are 95 %. Verdicts: see `drivers/thesis_map.py`; "
+             "every disagreement's cause: `drivers/thesis_causes.py`.", ""]
+    lines += disagreement_summary(result.get("causes") or [], rows)
+    lines += ["| result | command | package (95 %) | thesis | verdict | note |", "|---|---|---|---|---|---|"]
     for r in rows:
         val = _fmt(r.get("value"), r.get("ci95"))
         if r.get("bracket"):
@@ -1286,6 +1341,8 @@ def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> 
             note = f"difference {_fmt(r['difference'], r.get('difference_ci95'))}" + (f"; {r['note']}" if r.get("note") else "")
         else:
             note = r.get("note", "")
+        if r.get("cause"):
+            note = f"**cause ({r['cause_kind']})**: {r['cause']}" + (f"; {note}" if note else "")
         unit = f" {r['unit']}" if r.get("unit") and val != "-" else ""
         lines.append(f"| {r['quantity']} | `{r['command']}` | {val}{unit} | {r['thesis']} | {r['verdict']} | {note} |")
     lines += cost_section(result, plans_rows)
@@ -1418,6 +1475,7 @@ def compute(records: Optional[str], scale: str = "thesis", carry_root: Optional[
     recs = load_records(records)
     rederive(recs)
     result = build_rows(recs, plans)
+    result["causes"] = assign_causes(result["rows"])
     result["plans"] = plans_rows
     result["planned_hours"] = plans
     result["records"] = recs

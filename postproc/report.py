@@ -454,10 +454,23 @@ def _run_label(r: RunResult) -> str:
 # ------------------------------------------------------------------------------------------
 # the report
 # ------------------------------------------------------------------------------------------
+@dataclass
+class _Outputs:
+    """Where a report's files go, and the lists of what it wrote and skipped."""
+    out_dir: str
+    figures: List[str] = field(default_factory=list)
+    tables: List[str] = field(default_factory=list)
+    skipped: List[Dict[str, object]] = field(default_factory=list)
+
+    def path(self, name: str) -> str:
+        return os.path.join(self.out_dir, name)
+
+
 def build_report(paths: Sequence[str], out_dir: str, analyses: Sequence[str] = ANALYSES,
                  opts: Optional[Options] = None, json_name: str = "report.json") -> Dict[str, object]:
     """Analyse every run under ``paths`` and write figures, CSV tables and ``json_name`` into
-    ``out_dir``. Returns the report dict. Raises SampleFileError if no run is found."""
+    ``out_dir``. Returns the report dict. Raises SampleFileError if no run is found. Each
+    analysis asked for (``NEEDS``) adds its cross-run results, figures and tables in turn."""
     opts = opts or Options()
     for a in analyses:
         if a not in ANALYSES:
@@ -465,10 +478,39 @@ def build_report(paths: Sequence[str], out_dir: str, analyses: Sequence[str] = A
     steps = set().union(*(NEEDS[a] for a in analyses))
     coll: Collection = discover(paths)
     os.makedirs(out_dir, exist_ok=True)
-    skipped: List[Dict[str, object]] = []
-    figures: List[str] = []
-    tables: List[str] = []
+    out = _Outputs(out_dir)
+    fills, results = _analyse_runs(coll, steps, opts, out)
+    ok = [r for r in results if r.run.ok]
+    report: Dict[str, object] = dict(
+        tool="postproc", version=__version__, created_utc=datetime.datetime.utcnow().isoformat(timespec="seconds") + "Z",
+        inputs=[os.path.abspath(p) for p in paths], analyses=list(analyses), options=opts.__dict__,
+        runs=[r.record for r in results], fill={os.path.basename(k): v.record for k, v in fills.items()})
+    _report_beverloo(report, ok, analyses, opts, out)
+    _report_packing_mean(report, ok, fills)
+    _report_runs(results, analyses, out)
+    if "profiles" in analyses:
+        _report_profiles(results, fills, out)
+    if "walls" in analyses or "rheology" in analyses:
+        _report_walls(results, fills, out)
+    if "rheology" in analyses:
+        _report_rheology(report, ok, out)
+    report["trends"] = trends_vs_flow_rate([r.record for r in ok])
+    if "contacts" in analyses:
+        _report_contacts(report, results, fills, out)
+    if "waves" in analyses:
+        _report_waves(results, out)
+    report["skipped"] = out.skipped
+    report["figures"] = [os.path.relpath(f, out_dir) for f in out.figures]
+    report["tables"] = [os.path.relpath(t, out_dir) for t in out.tables]
+    report["thesis_reference"] = dict(C=0.75, k=1.5, packing_fraction=0.60, shear_band_thickness_d=[1, 2])
+    with open(os.path.join(out_dir, json_name), "w") as fh:
+        json.dump(to_jsonable(report), fh, indent=1, allow_nan=False)
+    return report
 
+
+def _analyse_runs(coll: Collection, steps, opts: Options, out: _Outputs):
+    """Every fill and discharge analysed (:func:`analyse_fill`, :func:`analyse_run`); what each
+    skipped, and the runs a sweep lists without a folder, go to ``out.skipped``."""
     fills = {sweep: analyse_fill(run, steps, opts) for sweep, run in coll.fill.items()}
     results: List[RunResult] = []
     for run in coll.discharge:
@@ -476,48 +518,48 @@ def build_report(paths: Sequence[str], out_dir: str, analyses: Sequence[str] = A
         results.append(analyse_run(run, steps, opts, fill_phi=fr.record.get("packing_fraction") if fr else None))
     for r in list(fills.values()) + results:
         if not r.run.ok:
-            skipped.append(dict(run=_run_label(r), analysis="cross-run fits",
-                                reason=f"status {r.run.status!r}" + (f": {r.run.error}" if r.run.error else "")))
+            out.skipped.append(dict(run=_run_label(r), analysis="cross-run fits",
+                                    reason=f"status {r.run.status!r}" + (f": {r.run.error}" if r.run.error else "")))
         for a, reason in r.record["skipped"].items():
-            skipped.append(dict(run=_run_label(r), analysis=a, reason=reason))
+            out.skipped.append(dict(run=_run_label(r), analysis=a, reason=reason))
     for m in coll.missing:
-        skipped.append(dict(run=f"{os.path.basename(m['sweep'])}/orifice {m['orifice_diameter']}", analysis="all",
-                            reason=f"listed in the sweep summary with status {m['status']!r} but has no run folder"))
+        out.skipped.append(dict(run=f"{os.path.basename(m['sweep'])}/orifice {m['orifice_diameter']}", analysis="all",
+                                reason=f"listed in the sweep summary with status {m['status']!r} but has no run folder"))
+    return fills, results
 
-    ok = [r for r in results if r.run.ok]
-    report: Dict[str, object] = dict(
-        tool="postproc", version=__version__, created_utc=datetime.datetime.utcnow().isoformat(timespec="seconds") + "Z",
-        inputs=[os.path.abspath(p) for p in paths], analyses=list(analyses), options=opts.__dict__,
-        runs=[r.record for r in results], fill={os.path.basename(k): v.record for k, v in fills.items()})
 
-    # --- Beverloo ---------------------------------------------------------------------
+def _report_beverloo(report, ok, analyses, opts: Options, out: _Outputs) -> None:
+    """Eq. 1 over the ok runs (:func:`postproc.beverloo.beverloo_analysis`), its figure and table."""
     report["beverloo"] = dict(C=None, k=None, C_ci95=None, k_ci95=None, unchoked_orifice_diameter=None,
                               C_k_correlation=None, C_k_fixed=None, C_k_fixed_ci95=None, k_fixed=opts.k_fixed)
-    if "beverloo" in analyses:
-        pts = [dict(run=_run_label(r), orifice_diameter=r.record["orifice_diameter"], mass_flow_rate=r.record["mass_flow_rate"],
-                    mass_flow_rate_ci95=r.record["mass_flow_rate_ci95"] if r.record["mass_flow_rate_ci95"] is not None else float("nan"),
-                    mass_flow_rate_dof=r.record.get("mass_flow_rate_dof"),
-                    particle_diameter=r.record["particle_diameter"], tube_diameter=r.record["tube_diameter"],
-                    density=r.record["density"],
-                    packing_fraction=r.record["packing_fraction"] if r.record["packing_fraction"] is not None else float("nan"))
-               for r in ok if r.record["mass_flow_rate"] is not None and r.record["orifice_diameter"] is not None]
-        g = ok[0].run.samples.g if ok else GRAVITY
-        try:
-            bev = beverloo_analysis(pts, g=g, fallback_packing_fraction=opts.fallback_packing_fraction,
-                                    n_sigma=opts.unchoke_sigma, dilute_drop=opts.unchoke_dilute_drop,
-                                    k_fixed=opts.k_fixed)
-            report["beverloo"] = bev
-            figures.append(plots.beverloo(bev, os.path.join(out_dir, "beverloo.png")))
-            tables.append(write_csv(os.path.join(out_dir, "beverloo_points.csv"), {
-                k: [p.get(k) for p in bev["points"]] for k in
-                ("run", "orifice_diameter", "mass_flow_rate", "mass_flow_rate_ci95", "mass_flow_rate_dof",
-                 "beverloo_prediction", "beverloo_prediction_k_fixed",
-                 "packing_fraction", "bulk_density", "included", "tube_diameter", "particle_diameter")}))
-        except ValueError as exc:
-            report["beverloo"]["skipped"] = str(exc)
-            skipped.append(dict(run="(sweep)", analysis="beverloo", reason=str(exc)))
+    if "beverloo" not in analyses:
+        return
+    pts = [dict(run=_run_label(r), orifice_diameter=r.record["orifice_diameter"], mass_flow_rate=r.record["mass_flow_rate"],
+                mass_flow_rate_ci95=r.record["mass_flow_rate_ci95"] if r.record["mass_flow_rate_ci95"] is not None else float("nan"),
+                mass_flow_rate_dof=r.record.get("mass_flow_rate_dof"),
+                particle_diameter=r.record["particle_diameter"], tube_diameter=r.record["tube_diameter"],
+                density=r.record["density"],
+                packing_fraction=r.record["packing_fraction"] if r.record["packing_fraction"] is not None else float("nan"))
+           for r in ok if r.record["mass_flow_rate"] is not None and r.record["orifice_diameter"] is not None]
+    g = ok[0].run.samples.g if ok else GRAVITY
+    try:
+        bev = beverloo_analysis(pts, g=g, fallback_packing_fraction=opts.fallback_packing_fraction,
+                                n_sigma=opts.unchoke_sigma, dilute_drop=opts.unchoke_dilute_drop,
+                                k_fixed=opts.k_fixed)
+        report["beverloo"] = bev
+        out.figures.append(plots.beverloo(bev, out.path("beverloo.png")))
+        out.tables.append(write_csv(out.path("beverloo_points.csv"), {
+            k: [p.get(k) for p in bev["points"]] for k in
+            ("run", "orifice_diameter", "mass_flow_rate", "mass_flow_rate_ci95", "mass_flow_rate_dof",
+             "beverloo_prediction", "beverloo_prediction_k_fixed",
+             "packing_fraction", "bulk_density", "included", "tube_diameter", "particle_diameter")}))
+    except ValueError as exc:
+        report["beverloo"]["skipped"] = str(exc)
+        out.skipped.append(dict(run="(sweep)", analysis="beverloo", reason=str(exc)))
 
-    # --- packing fraction mean --------------------------------------------------------
+
+def _report_packing_mean(report, ok, fills) -> None:
+    """The sweep's packing fraction (the choked runs' mean where eq. 1 measured it) and bulk density."""
     bev = report["beverloo"]
     if bev.get("packing_fraction") is not None and "measured" in str(bev.get("packing_fraction_source")):
         report["packing_fraction_mean"] = bev["packing_fraction"]
@@ -534,11 +576,13 @@ def build_report(paths: Sequence[str], out_dir: str, analyses: Sequence[str] = A
     if report["packing_fraction_mean"] is not None and ok:
         report["bulk_density"] = float(bulk_density(report["packing_fraction_mean"], ok[0].record["density"]))
 
-    # --- figures and tables per analysis ----------------------------------------------
+
+def _report_runs(results, analyses, out: _Outputs) -> None:
+    """The flow-rate figure and the one-row-per-run table ``runs.csv``."""
     with_fr = [r for r in results if "flowrate" in r.raw]
     if "flowrate" in analyses and with_fr:
-        figures.append(plots.flowrate([dict(r.record, flowrate=r.raw["flowrate"]) for r in with_fr],
-                                      os.path.join(out_dir, "flowrate.png")))
+        out.figures.append(plots.flowrate([dict(r.record, flowrate=r.raw["flowrate"]) for r in with_fr],
+                                          out.path("flowrate.png")))
     rows = {k: [r.record.get(k) for r in results] for k in
             ("name", "status", "in_fits", "orifice_diameter", "tube_diameter", "particle_diameter", "mass_flow_rate",
              "mass_flow_rate_ci95", "mass_flux", "packing_fraction", "shear_band_thickness_d", "mu_eff",
@@ -549,96 +593,102 @@ def build_report(paths: Sequence[str], out_dir: str, analyses: Sequence[str] = A
         rows["gaussian_" + k] = [(r.record.get("gaussian") or {}).get(k) for r in results]
     for k in ("mu_eff", "saturation_length", "top_stress", "janssen_K"):
         rows["janssen_" + k] = [(r.record.get("janssen") or {}).get(k) for r in results]
-    tables.append(write_csv(os.path.join(out_dir, "runs.csv"), rows))
+    out.tables.append(write_csv(out.path("runs.csv"), rows))
 
-    if "profiles" in analyses:
-        vel = [dict(r.record, velocity=r.raw["velocity"], tube_radius=r.run.samples.tube_radius)
-               for r in results if "velocity" in r.raw]
-        if vel:
-            figures.append(plots.velocity_profiles(vel, os.path.join(out_dir, "velocity_profiles.png")))
-            figures.append(plots.normalised_profiles(vel, os.path.join(out_dir, "velocity_profiles_normalised.png")))
-            for r in results:
-                for key, tag in (("velocity", ""), ("velocity_plane_crossings", "_plane_crossings")):
-                    if key not in r.raw:
-                        continue
-                    p = r.raw[key]["profile"]
-                    cols = {"r_lower": p["r_lower"], "r_upper": p["r_upper"], "r_mean": p["r"], "velocity": p["velocity"],
-                            "velocity_ci95": p["velocity_ci95"], "normalised": p["normalised"], "count": p["count"]}
-                    if "phi" in p:
-                        cols.update(phi=p["phi"], phi_ci95=p["phi_ci95"])
-                    tables.append(write_csv(os.path.join(out_dir, f"velocity_profile{tag}_{_safe(_run_label(r))}.csv"), cols))
-        pk = [r for r in list(fills.values()) + results if "packing" in r.raw or "packing_rings" in r.raw]
-        if pk:
-            figures.append(plots.packing_profiles(
-                [dict(label=_run_label(r), packing=r.raw.get("packing"), rings=r.raw.get("packing_rings"),
-                      particle_diameter=r.record["particle_diameter"]) for r in pk],
-                os.path.join(out_dir, "packing_profiles.png")))
-            for r in pk:
-                if "packing" in r.raw:
-                    ex, ce = r.raw["packing"]["exact"], r.raw["packing"]["centroid"]
-                    tables.append(write_csv(os.path.join(out_dir, f"packing_profile_{_safe(_run_label(r))}.csv"), {
-                        "r_lower": ex["r_lower"], "r_upper": ex["r_upper"], "phi_exact": ex["phi"],
-                        "phi_exact_ci95": ex["phi_ci95"], "phi_centroid": ce["phi"]}))
-                if "packing_rings" in r.raw:
-                    p = r.raw["packing_rings"]["profile"]
-                    tables.append(write_csv(os.path.join(out_dir, f"packing_profile_rings_{_safe(_run_label(r))}.csv"), {
-                        "r_lower": p["r_lower"], "r_upper": p["r_upper"], "phi": p["phi"], "phi_ci95": p["phi_ci95"]}))
-    if "walls" in analyses or "rheology" in analyses:
-        wl = [r for r in list(fills.values()) + results if "walls" in r.raw]
-        if wl:
-            figures.append(plots.wall_stress([dict(label=_run_label(r) + (" (static)" if r.run.stage == "fill" else ""),
-                                                   walls=r.raw["walls"], tube_radius=r.run.samples.tube_radius) for r in wl],
-                                             os.path.join(out_dir, "wall_stress.png")))
-            for r in wl:
-                p = r.raw["walls"]["profile"]
-                tables.append(write_csv(os.path.join(out_dir, f"wall_stress_{_safe(_run_label(r))}.csv"), {
-                    k: p[k] for k in ("z", "depth", "normal_stress", "normal_stress_ci95", "shear_stress",
-                                      "shear_stress_ci95", "used_in_fit")}))
-    if "rheology" in analyses:
-        rs = rheology_summary([r.record for r in ok])
-        report["rheology"] = rs
-        if any(r.record.get("inertial_number") is not None and r.record.get("mu_eff") is not None for r in ok):
-            figures.append(plots.rheology([r.record for r in ok], rs["fit"], os.path.join(out_dir, "rheology.png")))
-        else:
-            skipped.append(dict(run="(sweep)", analysis="rheology figure", reason="no ok run has both I and mu_eff"))
-        if rs["fit"].get("model") is None:
-            skipped.append(dict(run="(sweep)", analysis="mu(I) fit", reason=rs["fit"].get("reason")))
-    report["trends"] = trends_vs_flow_rate([r.record for r in ok])
-    if "contacts" in analyses:
-        crow = []
-        for r in list(fills.values()) + results:
-            c = r.record.get("contacts")
-            if c:
-                crow.append(dict(c, run=_run_label(r), mass_flux=r.record.get("mass_flux") or 0.0,
-                                 particle_diameter=r.record["particle_diameter"]))
-        if crow:
-            report["contacts"] = crow
-            figures.append(plots.contacts(crow, os.path.join(out_dir, "contacts.png")))
-            tables.append(write_csv(os.path.join(out_dir, "contacts.csv"), {k: [c.get(k) for c in crow] for k in
-                                    ("run", "particle_diameter", "mass_flux", "contacts_per_area", "contacts_per_area_ci95",
-                                     "area_per_contact", "area_per_contact_ci95", "contact_area_fraction",
-                                     "contact_area_fraction_ci95")}))
-    if "waves" in analyses:
+
+def _report_profiles(results, fills, out: _Outputs) -> None:
+    """Velocity and packing profiles: figures and one table per run and source."""
+    vel = [dict(r.record, velocity=r.raw["velocity"], tube_radius=r.run.samples.tube_radius)
+           for r in results if "velocity" in r.raw]
+    if vel:
+        out.figures.append(plots.velocity_profiles(vel, out.path("velocity_profiles.png")))
+        out.figures.append(plots.normalised_profiles(vel, out.path("velocity_profiles_normalised.png")))
         for r in results:
-            if "waves" in r.raw:
-                w, lab = r.raw["waves"], _run_label(r)
-                figures.append(plots.waves_axial(w, lab, os.path.join(out_dir, f"waves_axial_{_safe(lab)}.png")))
-                figures.append(plots.spacetime(w, lab, os.path.join(out_dir, f"spacetime_{_safe(lab)}.png")))
-                if w.get("flow_source") == "crossings":
-                    figures.append(plots.wave_noise_profiles(w, lab, os.path.join(out_dir, f"waves_noise_{_safe(lab)}.png")))
-                cols = {"z": w["z"]}
-                for key in ("phi", "flow"):
-                    for stat in ("mean", "std", "min", "max"):
-                        cols[f"{key}_{stat}"] = w[f"{key}_stats"][stat]
-                tables.append(write_csv(os.path.join(out_dir, f"axial_profiles_{_safe(lab)}.csv"), cols))
-                if not w["long_tube"]:
-                    skipped.append(dict(run=lab, analysis="waves (interpretation)",
-                                        reason=f"short tube (L/D = {w['aspect_ratio']:.1f} < 10): profiles and "
-                                               "space-time shown, but density waves need a long tube to develop"))
-    report["skipped"] = skipped
-    report["figures"] = [os.path.relpath(f, out_dir) for f in figures]
-    report["tables"] = [os.path.relpath(t, out_dir) for t in tables]
-    report["thesis_reference"] = dict(C=0.75, k=1.5, packing_fraction=0.60, shear_band_thickness_d=[1, 2])
-    with open(os.path.join(out_dir, json_name), "w") as fh:
-        json.dump(to_jsonable(report), fh, indent=1, allow_nan=False)
-    return report
+            for key, tag in (("velocity", ""), ("velocity_plane_crossings", "_plane_crossings")):
+                if key not in r.raw:
+                    continue
+                p = r.raw[key]["profile"]
+                cols = {"r_lower": p["r_lower"], "r_upper": p["r_upper"], "r_mean": p["r"], "velocity": p["velocity"],
+                        "velocity_ci95": p["velocity_ci95"], "normalised": p["normalised"], "count": p["count"]}
+                if "phi" in p:
+                    cols.update(phi=p["phi"], phi_ci95=p["phi_ci95"])
+                out.tables.append(write_csv(out.path(f"velocity_profile{tag}_{_safe(_run_label(r))}.csv"), cols))
+    pk = [r for r in list(fills.values()) + results if "packing" in r.raw or "packing_rings" in r.raw]
+    if pk:
+        out.figures.append(plots.packing_profiles(
+            [dict(label=_run_label(r), packing=r.raw.get("packing"), rings=r.raw.get("packing_rings"),
+                  particle_diameter=r.record["particle_diameter"]) for r in pk],
+            out.path("packing_profiles.png")))
+        for r in pk:
+            if "packing" in r.raw:
+                ex, ce = r.raw["packing"]["exact"], r.raw["packing"]["centroid"]
+                out.tables.append(write_csv(out.path(f"packing_profile_{_safe(_run_label(r))}.csv"), {
+                    "r_lower": ex["r_lower"], "r_upper": ex["r_upper"], "phi_exact": ex["phi"],
+                    "phi_exact_ci95": ex["phi_ci95"], "phi_centroid": ce["phi"]}))
+            if "packing_rings" in r.raw:
+                p = r.raw["packing_rings"]["profile"]
+                out.tables.append(write_csv(out.path(f"packing_profile_rings_{_safe(_run_label(r))}.csv"), {
+                    "r_lower": p["r_lower"], "r_upper": p["r_upper"], "phi": p["phi"], "phi_ci95": p["phi_ci95"]}))
+
+
+def _report_walls(results, fills, out: _Outputs) -> None:
+    """Wall stresses against depth: the figure and one table per run."""
+    wl = [r for r in list(fills.values()) + results if "walls" in r.raw]
+    if wl:
+        out.figures.append(plots.wall_stress([dict(label=_run_label(r) + (" (static)" if r.run.stage == "fill" else ""),
+                                               walls=r.raw["walls"], tube_radius=r.run.samples.tube_radius) for r in wl],
+                                         out.path("wall_stress.png")))
+        for r in wl:
+            p = r.raw["walls"]["profile"]
+            out.tables.append(write_csv(out.path(f"wall_stress_{_safe(_run_label(r))}.csv"), {
+                k: p[k] for k in ("z", "depth", "normal_stress", "normal_stress_ci95", "shear_stress",
+                                  "shear_stress_ci95", "used_in_fit")}))
+
+
+def _report_rheology(report, ok, out: _Outputs) -> None:
+    """mu_eff against the inertial number over the ok runs, and its figure."""
+    rs = rheology_summary([r.record for r in ok])
+    report["rheology"] = rs
+    if any(r.record.get("inertial_number") is not None and r.record.get("mu_eff") is not None for r in ok):
+        out.figures.append(plots.rheology([r.record for r in ok], rs["fit"], out.path("rheology.png")))
+    else:
+        out.skipped.append(dict(run="(sweep)", analysis="rheology figure", reason="no ok run has both I and mu_eff"))
+    if rs["fit"].get("model") is None:
+        out.skipped.append(dict(run="(sweep)", analysis="mu(I) fit", reason=rs["fit"].get("reason")))
+
+
+def _report_contacts(report, results, fills, out: _Outputs) -> None:
+    """Particle-wall contacts of every run: the figure and ``contacts.csv``."""
+    crow = []
+    for r in list(fills.values()) + results:
+        c = r.record.get("contacts")
+        if c:
+            crow.append(dict(c, run=_run_label(r), mass_flux=r.record.get("mass_flux") or 0.0,
+                             particle_diameter=r.record["particle_diameter"]))
+    if crow:
+        report["contacts"] = crow
+        out.figures.append(plots.contacts(crow, out.path("contacts.png")))
+        out.tables.append(write_csv(out.path("contacts.csv"), {k: [c.get(k) for c in crow] for k in
+                                ("run", "particle_diameter", "mass_flux", "contacts_per_area", "contacts_per_area_ci95",
+                                 "area_per_contact", "area_per_contact_ci95", "contact_area_fraction",
+                                 "contact_area_fraction_ci95")}))
+
+
+def _report_waves(results, out: _Outputs) -> None:
+    """Density waves: the axial profiles, space-time and noise figures and a table per run."""
+    for r in results:
+        if "waves" in r.raw:
+            w, lab = r.raw["waves"], _run_label(r)
+            out.figures.append(plots.waves_axial(w, lab, out.path(f"waves_axial_{_safe(lab)}.png")))
+            out.figures.append(plots.spacetime(w, lab, out.path(f"spacetime_{_safe(lab)}.png")))
+            if w.get("flow_source") == "crossings":
+                out.figures.append(plots.wave_noise_profiles(w, lab, out.path(f"waves_noise_{_safe(lab)}.png")))
+            cols = {"z": w["z"]}
+            for key in ("phi", "flow"):
+                for stat in ("mean", "std", "min", "max"):
+                    cols[f"{key}_{stat}"] = w[f"{key}_stats"][stat]
+            out.tables.append(write_csv(out.path(f"axial_profiles_{_safe(lab)}.csv"), cols))
+            if not w["long_tube"]:
+                out.skipped.append(dict(run=lab, analysis="waves (interpretation)",
+                                    reason=f"short tube (L/D = {w['aspect_ratio']:.1f} < 10): profiles and "
+                                           "space-time shown, but density waves need a long tube to develop"))

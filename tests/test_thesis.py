@@ -333,6 +333,42 @@ def test_map_prints_the_same_from_records_perturbed_at_1e_12(tmp_path):
     assert M.markdown(moved, moved["plans"]) == M.markdown(base, base["plans"])
 
 
+def test_every_disagreement_of_the_committed_map_carries_its_cause():
+    """No row of the committed map is 'not reproduced' without a cause, and the map opens with the
+    list of disagreements by kind; a definition (another datum, no Hertz area) is 'not comparable'."""
+    with open(os.path.join(ROOT, "docs", "thesis", "results.json")) as fh:
+        rows = json.load(fh)["rows"]
+    text = open(os.path.join(ROOT, "docs", "thesis", "README.md")).read()
+    assert "## Where the package and the thesis disagree" in text
+    for r in rows:
+        if r["verdict"] == "not reproduced":
+            assert r.get("cause") and r.get("cause_kind") in ("genuine", "open"), r["id"]
+        if r.get("cause_kind") == "definition":
+            assert r["verdict"] == "not comparable" and r["verdict_measured"] == "not reproduced", r["id"]
+
+
+def test_causes_are_composed_from_the_rows_they_cite():
+    from drivers import thesis_causes as TC2
+    rows = [dict(id="stiffness_mass_flow_rate", value=0.02, ci95=0.03, verdict="converged", quantity="W(E)"),
+            dict(id="phi_mean", value=0.55, ci95=0.01, verdict="not reproduced", quantity="phi"),
+            dict(id="beverloo_Ck15_D7747_d600", value=0.6, ci95=0.04, verdict="not reproduced", quantity="C"),
+            dict(id="area_per_contact_D7747_d300", value=4e-13, ci95=1e-13, verdict="not reproduced",
+                 thesis="1.1e-08", quantity="area", note="mean force per wall contact 1.6e-05-3.8e-05 N (wall ..."),
+            dict(id="something_new", value=1.0, ci95=0.1, verdict="not reproduced", quantity="x")]
+    summary = TC2.assign_causes(rows)
+    by = {r["id"]: r for r in rows}
+    c = by["beverloo_Ck15_D7747_d600"]["cause"]
+    assert "+2 ± 3 %" in c and "phi = 0.44" in c and "thesis_setup_friction" in c      # 0.55 x 0.6 / 0.75
+    assert by["area_per_contact_D7747_d300"]["verdict"] == "not comparable"
+    assert "1.6e-05-3.8e-05 N" in by["area_per_contact_D7747_d300"]["cause"]
+    assert by["something_new"]["cause_kind"] == "open" and by["something_new"]["cause"] == "no factor examined yet"
+    assert [s["kind"] for s in summary] == ["open", "definition"]
+    # the Hertz force of an area is the inverse of the area of a force (eqs. 5-6)
+    F, R, E, nu = 2e-3, 3e-4, 75.8e9, 0.235
+    a = (3 * F * R / (4 * E / (2 * (1 - nu ** 2)))) ** (1 / 3)
+    assert TC2.hertz_force(math.pi * a * a, 2 * R) == pytest.approx(F, rel=1e-9)
+
+
 # ----------------------------------------------------------------------------- a tiny real group
 def test_tiny_group_runs_records_and_resumes(tmp_path):
     out = tmp_path / "thesis"
@@ -558,7 +594,9 @@ def test_janssen_rows_take_the_free_surface_datum_only_when_every_run_has_it(tmp
     lo, hi, mu = rows["janssen_saturation_3.6mm"], rows["janssen_saturation_5.4mm"], rows["mu_eff_vs_W"]
     assert lo["value"] == pytest.approx(3 * 0.006) and hi["value"] == pytest.approx(3 * 0.0064)
     assert lo["ci95"] == pytest.approx(3 * 0.0003) and "free surface (4.0 mm below" in lo["note"]
-    assert lo["verdict"] == "not reproduced"          # 18 +- 0.9 mm against 30 +- 5 mm
+    # 18 +- 0.9 mm against 30 +- 5 mm, but from the free surface, not the thesis' tube inlet
+    assert lo["verdict"] == "not comparable" and lo["verdict_measured"] == "not reproduced"
+    assert lo["cause_kind"] == "definition" and "tube inlet" in lo["cause"] and "janssen_inlet_depth_3.6mm" in lo["cause"]
     assert mu["value"] == pytest.approx(0.05) and mu["verdict"] == "reproduced" and "free surface" in mu["note"]
     rows = campaign(tmp_path / "b", False)
     lo, hi, mu = rows["janssen_saturation_3.6mm"], rows["janssen_saturation_5.4mm"], rows["mu_eff_vs_W"]
