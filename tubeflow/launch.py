@@ -17,6 +17,7 @@ command line). Plain Python, no YADE.
 from __future__ import annotations
 
 import os
+import shlex
 import shutil
 import subprocess
 from typing import Dict, List, Optional, Sequence
@@ -65,7 +66,7 @@ def as_text(cmd: Sequence[str]) -> str:
     folders)."""
     words = [os.path.basename(cmd[0])] + [os.path.relpath(w, ROOT) if os.path.isabs(w) and w.startswith(ROOT + os.sep)
                                           else w for w in cmd[1:]]
-    return " ".join(words)
+    return shlex.join(words)
 
 
 def scene_env(threads: int = 1, extra: Optional[Dict[str, str]] = None) -> Dict[str, str]:
