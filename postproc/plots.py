@@ -104,14 +104,17 @@ def velocity_profiles(runs: Sequence[Dict], path: str) -> str:
         src = " (ring samples)" if v.get("source") == "ring_samples" else ""
         ax.errorbar(prof["r"] / d, prof["velocity"], yerr=prof["velocity_ci95"], fmt="o", ms=3, color=c, capsize=2,
                     label=f"{_label(r)}{src}, R² = {fit['r2']:.3f}")
-        rr = np.linspace(0, r["tube_radius"] - d / 2, 200)
-        ax.plot(rr / d, gaussian_profile(rr, fit["A"], fit["B"], fit["Y"], fit["Z"]), color=c, lw=1)
+        if prof.get("fitted") is not None:       # eq. 22 through the ring kernel: what the rings measure
+            ax.plot(prof["r"] / d, prof["fitted"], color=c, lw=1)
+        else:
+            rr = np.linspace(0, r["tube_radius"] - d / 2, 200)
+            ax.plot(rr / d, gaussian_profile(rr, fit["A"], fit["B"], fit["Y"], fit["Z"]), color=c, lw=1)
         vm = v["characteristics"].get("mean_velocity_from_flow_rate")
         if vm:
             ax.axhline(vm, color=c, ls=":", lw=0.8)
     ax.set_xlabel("r / d")
     ax.set_ylabel("downward speed -v_z [m/s]")
-    ax.set_title("Radial velocity profiles, Gaussian fits (eq. 22); dotted: W / (rho_b A)", fontsize=10)
+    ax.set_title("Radial velocity profiles, eq. 22 fitted through the rings; dotted: W / (rho_b A)", fontsize=10)
     ax.legend(fontsize=7)
     return _save(fig, path)
 
@@ -124,13 +127,16 @@ def normalised_profiles(runs: Sequence[Dict], path: str) -> str:
         ch, fit, d = v["characteristics"], v["gaussian"], r["particle_diameter"]
         ax.plot(v["profile"]["r"] / d, v["profile"]["normalised"], "o", ms=3, color=c,
                 label=f"{_label(r)}, band {ch['shear_band_thickness_d']:.2f} d")
-        rr = np.linspace(0, ch["slip_radius"], 200)
-        vv = gaussian_profile(rr, fit["A"], fit["B"], fit["Y"], fit["Z"])
-        ax.plot(rr / d, (vv - ch["slip_velocity"]) / (ch["centre_velocity"] - ch["slip_velocity"]), color=c, lw=1)
-    ax.axhline(0.9, color="0.6", ls=":", lw=0.8)
+        prof = v["profile"]
+        if prof.get("fitted") is not None:
+            ax.plot(prof["r"] / d, (np.asarray(prof["fitted"]) - ch["slip_velocity"]) /
+                    (ch["centre_velocity"] - ch["slip_velocity"]), color=c, lw=1)
+        band = ch.get("shear_band_thickness")
+        if band and r.get("tube_radius"):          # the band, read off the profile, measured from the wall
+            ax.axvline((r["tube_radius"] - band) / d, color=c, ls="--", lw=0.8)
     ax.set_xlabel("r / d")
     ax.set_ylabel("(V - V_slip) / (V_c - V_slip)")
-    ax.set_title("Normalised velocity profiles (cf. thesis Fig. 5.10)", fontsize=10)
+    ax.set_title("Normalised velocity profiles (cf. thesis Fig. 5.10); dashed: the shear band's inner edge", fontsize=9)
     ax.legend(fontsize=7)
     return _save(fig, path)
 
