@@ -84,11 +84,20 @@ FUNNEL_WARMUP_TIME = 0.1
 FUNNEL_TARGET = 0.05
 
 
+#: the funnel bed's settle criterion (kinetic energy per particle, in m g d): the lattice in the
+#: funnel collapses slowly (1.29 -> 0.094 m g d over 0.14 s at settle_damping 0.5), so 1e-4 would
+#: cost about 1.3 s of fill, more than both discharges. At 1e-3 the particles' rms speed is
+#: sqrt(2e-3 g d) = 3.4 mm/s against about 0.1 m/s in the tube once the orifice opens, and the
+#: measurement starts 0.1 s after the opening; the intermediate rounds top up at 100x that (0.1).
+FUNNEL_SETTLE_KINETIC_ENERGY = 1e-3
+
+
 def funnel_tube(D: float, d: float, L: float) -> Dict[str, object]:
     """The thesis' set-up: batch funnel (rim 3 D, 60 deg) on a tube of length L, batch feed."""
     return dict(tube_diameter=D, tube_length=L, particle_diameter=d, facets_per_circle=facets_for(D, d),
                 reservoir="funnel", feed="batch", funnel_diameter=3.0 * D, funnel_wall_angle=60.0,
-                wall_segments=int(round(L / D * 2.5)), impact_velocity=0.45)
+                wall_segments=int(round(L / D * 2.5)), impact_velocity=0.45,
+                settle_kinetic_energy=FUNNEL_SETTLE_KINETIC_ENERGY)
 
 
 def short_tube(D: float, d: float) -> Dict[str, object]:

@@ -22,7 +22,9 @@ the package's setup cannot measure the quantity (the reason is given). An interv
 the thesis value but is wider than the row's resolution (25 % of the thesis value unless the
 row says otherwise) is ``not resolved`` too: it would hold very different values as well. The
 package's own stiffness check says ``converged`` / ``not converged`` / ``not resolved``
-(interval wider than :data:`STIFFNESS_RESOLUTION`).
+(interval wider than :data:`STIFFNESS_RESOLUTION`); a set-up factor's effect on W (the thesis'
+set-up against the short tube, which the thesis never compared) says ``distinguishable`` /
+``not distinguishable`` from no effect.
 """
 from __future__ import annotations
 
@@ -33,18 +35,20 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from drivers.thesis_cases import (FIGURES, FRICTION_SWEEPS, GROUPS, THESIS_YOUNG_MODULUS, plan_table, record_ok,
-                                  sweep_suffix)
+from drivers.thesis_cases import (FIGURES, FRICTION_SWEEPS, GROUPS, THESIS_SETUP_BASE, THESIS_SETUP_ORIFICES,
+                                  THESIS_YOUNG_MODULUS, plan_table, record_ok, sweep_suffix)
 from drivers.thesis_cost import carried_cases, cost_section
 from drivers.thesis_figures import write_figures
 from tubeflow.flowrate import CI_DOF
 from tubeflow.hertz_theory import effective_modulus
 from tubeflow.params import GRAVITY
-from drivers.thesis_causes import assign_causes  # noqa: E402
+from drivers.thesis_causes import SETUP_FIGURE, assign_causes  # noqa: E402
 from tubeflow.runfiles import read_json, write_json
 from tubeflow.stats import log_ratio_term, mean_ci95, one_way_pool, paired_log_ratio, t975
 
 VERDICTS = ("reproduced", "not reproduced", "not resolved", "not run", "not comparable")
+#: the verdicts of the package's own checks (stiffness convergence, set-up factors)
+CHECK_VERDICTS = ("converged", "not converged", "distinguishable", "not distinguishable")
 
 
 # ------------------------------------------------------------------------------ loading
@@ -110,21 +114,27 @@ def group_beverloo(recs: Sequence[Dict[str, object]], k_fixed: float = 1.5,
 
 
 def c_at_k(recs: Sequence[Dict[str, object]], k: float, bulk_density: Optional[float] = None,
-           dense_packing_fraction: Optional[float] = None, dilute_drop: float = 0.05) -> Dict[str, object]:
+           dense_packing_fraction: Optional[float] = None, dilute_drop: float = 0.05,
+           min_points: int = 2) -> Dict[str, object]:
     """C of eq. 1 with k held (the friction sweeps: k at the base group's free-fit value). Runs
     whose tube packing fraction lies more than ``dilute_drop`` below ``dense_packing_fraction``
     (the base group's choked value) are un-choked and left out, as in the Beverloo analysis.
     The points weigh by their intervals widened by the scatter about eq. 1 estimated from
-    themselves (``extra_scatter='auto'``, :func:`postproc.beverloo.fit_beverloo_k_fixed`)."""
+    themselves (``extra_scatter='auto'``, :func:`postproc.beverloo.fit_beverloo_k_fixed`).
+    With ``min_points=1`` a single run gives C = W / (rho_b sqrt(g) (D_o - k d)^(5/2)) (eq. 1),
+    its half-width from the run's own W and phi intervals in quadrature (no scatter about eq. 1
+    can be seen from one orifice, nor the fill's offset)."""
     from postproc.beverloo import fit_beverloo_k_fixed
     ok = [r for r in recs if record_ok(r)]
     if dense_packing_fraction is not None:
         ok = [r for r in ok if (_num(r["run"].get("packing_fraction")) or 0.0) >= dense_packing_fraction - dilute_drop]
-    if len(ok) < 2:
-        return dict(available=False, reason=f"{len(ok)} ok run(s); C at fixed k needs 2")
+    if len(ok) < max(1, min_points):
+        return dict(available=False, reason=f"{len(ok)} ok run(s); C at fixed k needs {max(1, min_points)}")
     phi = [_num(r["run"].get("packing_fraction")) for r in ok]
     rho_p = ok[0]["run"]["density"]
     rho_b = bulk_density or (float(np.mean([x for x in phi if x is not None])) * rho_p if any(phi) else 0.6 * rho_p)
+    if len(ok) == 1:
+        return _c_one_run(ok[0], k, rho_b, bulk_density is None)
     try:
         f = fit_beverloo_k_fixed([r["orifice_diameter"] for r in ok], [r["run"]["mass_flow_rate"] for r in ok],
                                  [r["run"].get("mass_flow_rate_ci95") or float("nan") for r in ok],
@@ -135,6 +145,21 @@ def c_at_k(recs: Sequence[Dict[str, object]], k: float, bulk_density: Optional[f
         return dict(available=False, reason=str(exc))
     return dict(available=True, C=f["C"], C_ci95=f["C_ci95"], k=k, n_points=f["n_points"], bulk_density=rho_b,
                 extra_scatter_rel=f["extra_scatter_rel"], files=[r["_file"] for r in ok])
+
+
+def _c_one_run(rec: Dict[str, object], k: float, rho_b: float, phi_counts: bool) -> Dict[str, object]:
+    """C of eq. 1 at k from one run (:func:`c_at_k` with one orifice)."""
+    from postproc.beverloo import beverloo_mass_flow_rate
+    run = rec["run"]
+    B = float(beverloo_mass_flow_rate(rec["orifice_diameter"], 1.0, k, rho_b, run["particle_diameter"], GRAVITY))
+    W, hW = run["mass_flow_rate"], _num(run.get("mass_flow_rate_ci95"))
+    if B <= 0 or not W or hW is None:
+        return dict(available=False, reason="one run without a flow-rate interval or with D_o <= k d")
+    phi, hphi = _num(run.get("packing_fraction")), _num(run.get("packing_fraction_ci95"))
+    rel = math.hypot(hW / W, (hphi / phi) if (phi_counts and phi and hphi) else 0.0)
+    C = W / B
+    return dict(available=True, C=C, C_ci95=C * rel, k=k, n_points=1, bulk_density=rho_b, extra_scatter_rel=None,
+                files=[rec["_file"]])
 
 
 def scatter_note(tau: Optional[float]) -> str:
@@ -1043,15 +1068,39 @@ def _rows_stiffness(row, recs, groups, plans, fills) -> None:
                 note=_missing_note(FIGURES["stiffness"], plans))
 
 
+#: the change of W over a batch window that "constant" allows (thesis section 3.1 gives no figure):
+#: 10 % of W, the smallest effect the set-up's +-5 % cases resolve
+BATCH_CONSTANT_RESOLUTION = 0.10
+
+
 def _rows_by_construction(row, recs, groups, plans, fills) -> None:
-    """The map's rows: Not comparable by construction."""
-    row("batch_constant", "beverloo_tube_diameter", "flow rate constant while the funnel empties", "constant",
-        verdict="not comparable", note="the campaign's feed is recirculating (constant head by construction); the "
-        "batch feed is the quick_batch preset's (docs/study_batch.md)")
+    """The map's rows: the flow rate while the funnel empties, from the thesis' set-up (the only
+    batch-funnel groups): the relative change of W over the inventory each window drained
+    (:func:`postproc.flowrate.flow_rate_against_level`), combined over the runs by inverse
+    variance (independent fills and orifices)."""
+    q = "flow rate constant while the funnel empties: relative change of W over the inventory the window drained"
+    runs = [r for g in FIGURES[SETUP_FIGURE] for r in recs.get(g, []) if record_ok(r)
+            and ((r["run"].get("flow_rate_vs_level") or {}).get("available"))]
+    if not runs:
+        row("batch_constant", SETUP_FIGURE, q, "constant", verdict="not run",
+            note=_missing_note(FIGURES[SETUP_FIGURE], plans) + "; the short-tube groups are recirculating "
+                 "(constant head by construction)")
+        return
+    lv = [r["run"]["flow_rate_vs_level"] for r in runs]
+    ys = [x["relative_change"] for x in lv]
+    ses = [x["relative_change_ci95"] / t975(x["dof"]) for x in lv]
+    # "constant" claims no change in every run: the inverse-variance mean of the runs' changes,
+    # its half-width at the smallest dof of a run (conservative); each run's own is in the note
+    w = np.array([1.0 / se ** 2 for se in ses])
+    v = float(np.sum(w * np.array(ys)) / np.sum(w))
+    h = t975(min(x["dof"] for x in lv)) / math.sqrt(float(np.sum(w)))
+    row("batch_constant", SETUP_FIGURE, q, "constant", value=v, ci95=h, files=[r["_file"] for r in runs],
+        **value_verdict(v, h, 0.0, 0.0, resolution=BATCH_CONSTANT_RESOLUTION),
+        note=f"{len(runs)} run(s): " + ", ".join(
+            f"{r['group']} {r['orifice_diameter'] * 1e3:.1f} mm {x['relative_change']:+.3f} ± {x['relative_change_ci95']:.2g}"
+            for r, x in zip(runs, lv)) + f"; 'constant' read as |change| < {BATCH_CONSTANT_RESOLUTION:.0%} of W")
 
 
-#: the map's sections, in the order their rows appear
-ROW_SECTIONS = (_rows_beverloo, _rows_one_curve, _rows_eq1, _rows_unchoking, _rows_friction, _rows_profiles, _rows_contacts, _rows_janssen, _rows_stiffness, _rows_by_construction)
 
 
 
@@ -1397,22 +1446,58 @@ def hertz_area_note(recs: Sequence[Dict[str, object]], thesis_area: float) -> st
             f"area must be defined otherwise (not stated in its text)")
 
 
+#: each sweep of the thesis' friction figures: (map figure, group key, frictions run, the thesis'
+#: C at the sweep's ends, the friction held)
+FRICTION_FIGURES = (("friction_pw", "fpw", (0.1, 0.3, 0.5, 0.7, 0.9), (1.15, 0.69), "mu_pp = 0.8"),
+                    ("friction_pp", "fpp", (0.3, 0.55, 0.8), (0.95, 0.77), "mu_pw = 0.5"))
+
+
+def _rows_thesis_setup(row, recs, groups, plans, fills) -> None:
+    """The map's rows: C vs friction in the thesis' own set-up (batch funnel on the 75 mm tube),
+    k held at 1.5 as the thesis did (two orifices cannot fit k), the fall paired per orifice
+    (one orifice decides it, with the fill-to-fill term), and the set-up's effect on W against the
+    short tube at the same friction and orifice."""
+    sweeps = tuple((SETUP_FIGURE, key, tuple(v for v in values if v in (0.1, 0.5, 0.9, 0.3, 0.8)), ends, fixed)
+                   for _f, key, values, ends, fixed in FRICTION_FIGURES)
+    _friction_rows(row, groups, recs, plans, fills, "7.747 mm (funnel + 75 mm tube)", THESIS_SETUP_BASE,
+                   list(THESIS_SETUP_ORIFICES), k_fixed=1.5, sweeps=sweeps, min_orifices=1)
+    fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"])
+    short = FRICTION_SWEEPS["7.747 mm"][0]
+    for sfx in ("", "_fpw0.1", "_fpw0.9", "_fpp0.3"):
+        a, b = THESIS_SETUP_BASE + sfx, short + sfx
+        rid = f"W_setup_over_short_tube{sfx}"
+        q = (f"W(funnel + 75 mm tube, batch) / W(short tube: 2 D under a 0.5 D head, recirculating) at the same "
+             f"orifice, {'mu_pw 0.5, mu_pp 0.8' if not sfx else sfx[1:].replace('fpw', 'mu_pw ').replace('fpp', 'mu_pp ')}")
+        pr = paired_c_ratio(recs[a], recs[b], list(THESIS_SETUP_ORIFICES), by_packing=False, min_orifices=1,
+                            **fill_kw) if a in recs and b in recs else dict(available=False)
+        if pr.get("available"):
+            effect = abs(pr["value"] - 1.0) > pr["ci95"]
+            row(rid, SETUP_FIGURE, q, "(the thesis ran only its own set-up)", value=pr["value"], ci95=pr["ci95"],
+                files=pr["files"], verdict="distinguishable" if effect else "not distinguishable",
+                note=(f"the set-up changes W by {pr['value'] - 1.0:+.1%} ± {pr['ci95']:.1%}"
+                      f"{'' if fills['available'] else ' (no fill replicates yet: fill term not counted)'}; per orifice: "
+                      + ", ".join(f"{p['orifice_diameter'] * 1e3:.1f} mm {p['ratio']:.3f} ± {p['ratio_ci95']:.2g}"
+                                  for p in pr["per_orifice"])))
+        else:
+            row(rid, SETUP_FIGURE, q, "(the thesis ran only its own set-up)", verdict="not run",
+                note=pr.get("reason") or _missing_note([g for g in (a, b) if g not in recs], plans))
+
+
 def _friction_rows(row, groups: Dict[str, object], recs: Dict[str, List[Dict[str, object]]], plans, fills,
-                   tube: str, base_name: str, sweep_orifices: Sequence[float]) -> None:
+                   tube: str, base_name: str, sweep_orifices: Sequence[float], k_fixed: Optional[float] = None,
+                   sweeps=FRICTION_FIGURES, min_orifices: int = 2) -> None:
     """The rows of one tube's friction sweeps: C with k held at each end of a sweep
     and the fall of C over it, paired per orifice. Row ids carry the base group (none for the
     5 mm tube, whose ids predate the second tube); ``groups['C_vs_friction_pw' + suffix]`` keeps
-    the curve for the figure."""
+    the curve for the figure. k is held at ``k_fixed`` when given, else at the base group's
+    free-fit k where that fit resolves k (+-0.5), else at 1.5."""
     sfx = sweep_suffix(base_name)
     base = groups.get(base_name, {}).get("beverloo", {})
-    fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"])
-    # k held at the base group's free-fit k where that fit resolves k (+-0.5), else at 1.5
-    k_ref = None
-    if base.get("available"):
+    fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"], min_orifices=min_orifices)
+    k_ref = k_fixed
+    if k_ref is None and base.get("available"):
         k_ref = base["k"] if (base.get("k_ci95") or math.inf) <= 0.5 else 1.5
-    for fig, key, values, thesis_ends, fixed in (
-            ("friction_pw", "fpw", (0.1, 0.3, 0.5, 0.7, 0.9), (1.15, 0.69), "mu_pp = 0.8"),
-            ("friction_pp", "fpp", (0.3, 0.55, 0.8), (0.95, 0.77), "mu_pw = 0.5")):
+    for fig, key, values, thesis_ends, fixed in sweeps:
         curve = []
         # like for like: the base group at the sweep's orifices only
         for mu in values:
@@ -1421,7 +1506,7 @@ def _friction_rows(row, groups: Dict[str, object], recs: Dict[str, List[Dict[str
                 curve.append(dict(mu=mu, group=g, available=False))
                 continue
             c = c_at_k([r for r in recs[g] if r["orifice_diameter"] in sweep_orifices], k_ref,
-                       dense_packing_fraction=base.get("packing_fraction"))
+                       dense_packing_fraction=base.get("packing_fraction"), min_points=min_orifices)
             curve.append(dict(c, mu=mu, group=g))
         groups[f"C_vs_{fig}{sfx}"] = dict(k_ref=k_ref, curve=curve, tube=tube)
         lo, hi = curve[0], curve[-1]
@@ -1462,6 +1547,11 @@ def _friction_rows(row, groups: Dict[str, object], recs: Dict[str, List[Dict[str
         else:
             row(rid, fig, q, f"{ratio_t:.2f}", verdict="not run",
                 note=pr.get("reason") or _missing_note([c["group"] for c in (lo, hi) if c["group"] not in recs], plans))
+
+
+#: the map's sections, in the order their rows appear
+ROW_SECTIONS = (_rows_beverloo, _rows_one_curve, _rows_eq1, _rows_unchoking, _rows_friction, _rows_profiles,
+                _rows_contacts, _rows_janssen, _rows_stiffness, _rows_thesis_setup, _rows_by_construction)
 
 
 def compute(records: Optional[str], scale: str = "thesis", carry_root: Optional[str] = None) -> Dict[str, object]:

@@ -255,7 +255,7 @@ def test_planted_beverloo_is_recovered_and_judged(tmp_path):
     assert rows["beverloo_C_D10922_d600"]["verdict"] == "not run"
     assert "D10922_d600" in rows["beverloo_C_D10922_d600"]["note"]
     for r in res["rows"]:
-        assert r["verdict"] in M.VERDICTS + ("converged", "not converged")
+        assert r["verdict"] in M.VERDICTS + M.CHECK_VERDICTS
 
 
 def test_a_planted_zero_trend_is_not_called(tmp_path):
@@ -538,6 +538,69 @@ def test_flow_rate_ratio_of_one_orifice_covers():
         hit += abs(r["value"] - 1.1) <= r["ci95"]
     assert 0.93 <= hit / 1000 <= 0.985
     assert not M.paired_c_ratio(a, b, by_packing=False)["available"]  # two orifices by default
+
+
+def _setup_records(rng, C_by_mu, short_rel=0.9, level_change=(0.02, -0.03), orifices=TC.THESIS_SETUP_ORIFICES):
+    """The thesis' set-up at one orifice (4.2 mm) per wall friction, C planted per friction, 2 %
+    noise at a stated 2 % half-width; the short tube's runs at ``short_rel`` x its W; each
+    set-up run's flow rate against the funnel's inventory changes by ``level_change``."""
+    d, D = 0.0006, 0.007747
+    recs = []
+    for (mu, C), change in zip(C_by_mu.items(), level_change):
+        for Do in orifices:
+            W = _beverloo(Do, C, 1.5, d) * (1 + 0.01 * rng.standard_normal())
+            r = _record(f"{TC.THESIS_SETUP_BASE}_fpw{mu:g}", Do, W, 0.02 * W, d, D)
+            r["run"]["flow_rate_vs_level"] = dict(available=True, relative_change=change, relative_change_ci95=0.04,
+                                                  dof=8)
+            recs.append(r)
+        for Do in TC.FRICTION_SWEEPS["7.747 mm"][1]:
+            W = _beverloo(Do, C, 1.5, d)
+            recs.append(_record(f"D7747_d600_fpw{mu:g}", Do, short_rel * W, 0.02 * W, d, D))
+    return recs
+
+
+def test_setup_rows_recover_planted_constants_falls_and_the_setups_effect(tmp_path):
+    """C at k = 1.5 from one orifice per friction, the fall paired at that orifice, the set-up's
+    effect on W against the short tube, and the flow rate against the funnel's level."""
+    _write(tmp_path, _setup_records(np.random.default_rng(5), {0.1: 1.0, 0.9: 0.6}, short_rel=0.7))
+    rows = {r["id"]: r for r in M.compute(str(tmp_path))["rows"]}
+    lo, hi = rows["C_fpw0.1_D7747_d600_F75"], rows["C_fpw0.9_D7747_d600_F75"]
+    assert abs(lo["value"] - 1.0) <= lo["ci95"] + 0.01 and abs(hi["value"] - 0.6) <= hi["ci95"] + 0.01
+    assert lo["verdict"] == "not reproduced" and hi["verdict"] == "not reproduced"   # thesis 1.15, 0.69
+    assert "k = 1.5" in lo["note"] and "2 orifices" in lo["note"]
+    fall = rows["C_ratio_fpw_D7747_d600_F75"]
+    assert abs(fall["value"] - 0.6) <= fall["ci95"] + 0.01 and fall["verdict"] == "reproduced"   # thesis 0.60
+    for mu in ("0.1", "0.9"):
+        w = rows[f"W_setup_over_short_tube_fpw{mu}"]
+        # two orifices: the between-orifice rule's t at 1 dof (12.7) makes it wide, still decisive here
+        assert abs(w["value"] - 1 / 0.7) <= w["ci95"] and w["verdict"] == "distinguishable"
+    assert rows["W_setup_over_short_tube"]["verdict"] == "not run"            # no base set-up records
+    assert rows["C_ratio_fpp_D7747_d600_F75"]["verdict"] == "not run"
+    b = rows["batch_constant"]
+    assert b["value"] == pytest.approx(-0.005, abs=1e-9) and b["verdict"] == "reproduced"   # |change| < 10 %
+    # one orifice of two: the same rows, at most 'not resolved' (a partial group)
+    _write(tmp_path / "one", _setup_records(np.random.default_rng(5), {0.1: 1.0, 0.9: 0.6},
+                                            orifices=TC.THESIS_SETUP_ORIFICES[:1]))
+    rows = {r["id"]: r for r in M.compute(str(tmp_path / "one"))["rows"]}
+    fall = rows["C_ratio_fpw_D7747_d600_F75"]
+    assert abs(fall["value"] - 0.6) <= fall["ci95"] + 0.01 and fall["verdict"] == "not resolved"
+    assert "partial" in fall["note"] and "1 orifices" in rows["C_fpw0.1_D7747_d600_F75"]["note"]
+
+
+def test_one_run_c_interval_covers_a_planted_constant():
+    """C from one orifice (:func:`drivers.thesis_map.c_at_k` with ``min_points=1``): W and phi
+    planted with errors of their stated half-widths (t, 8 dof); coverage of C over 2000 runs."""
+    rng = np.random.default_rng(12)
+    d, D, Do, hits = 0.0006, 0.007747, 0.0042, 0
+    for i in range(2000):
+        phi = 0.58 * (1 + 0.01 / 2.306 * rng.standard_t(8))
+        W = _beverloo(Do, 0.7, 1.5, d, phi=0.58) * (1 + 0.03 / 2.306 * rng.standard_t(8))
+        r = _record("g", Do, W, 0.03 * W, d, D, phi=phi)
+        r["run"]["packing_fraction_ci95"], r["_file"] = 0.01 * phi, f"r{i}"
+        c = M.c_at_k([r], 1.5, min_points=1)
+        hits += abs(c["C"] - 0.7) <= c["C_ci95"]
+    assert 0.93 <= hits / 2000 <= 0.975
+    assert not M.c_at_k([r], 1.5)["available"]            # two orifices by default
 
 
 def test_rows_from_a_partial_group_are_at_most_not_resolved():
