@@ -17,12 +17,12 @@
 #                           rates, resumable, ~55 min on 2 cores) + wave table and figures -> docs/waves/
 #
 #   ./run_all.sh thesis [FIGURE ...]
-#                           the thesis' run cases at scaled cost (drivers/thesis.py): resumable groups of
+#                           the thesis' run cases at scaled cost (drivers/thesis/driver.py): resumable groups of
 #                           <= ~1 CPU-h cases (2-4 for d < 600 um), records + figure map in docs/thesis/ (all: ~55 CPU-h;
 #                           FIGURE: stiffness friction_pp friction_pw beverloo_tube_diameter profiles
 #                           beverloo_particle_size contacts janssen thesis_setup_friction); it resumes
 #                           from state another machine packed (outside git) with
-#                           /usr/bin/python3 -m drivers.carry pack --fresh --out runs/thesis --carry DIR
+#                           /usr/bin/python3 -m drivers.thesis.carry pack --fresh --out runs/thesis --carry DIR
 #
 #   ./run_all.sh calibrate  angle of repose -> p-p friction, p-w friction tuning, sensitivity;
 #                           writes runs/calibration/material.json, which later sweeps then use
@@ -41,13 +41,13 @@ DEB_PACKAGES="yade python3-numpy python3-scipy python3-matplotlib python3-h5py p
 
 log() { echo "[run_all] $*"; }
 
-# One run per output folder (tubeflow/runlock.py): this script runs again, the same command, as the
+# One run per output folder (tubeflow/core/runlock.py): this script runs again, the same command, as the
 # holder of FOLDER's lock (its jobs inherit it); a second run on that folder refuses at once,
 # naming the holder, with exit status 4 (docs/exit-status.md).
 hold_folder() {
     local folder=$1; shift
-    "$PY" -m tubeflow.runlock held "$folder" && return 0
-    exec "$PY" -m tubeflow.runlock hold "$folder" "./run_all.sh $*" -- "$ROOT/run_all.sh" "$@"
+    "$PY" -m tubeflow.core.runlock held "$folder" && return 0
+    exec "$PY" -m tubeflow.core.runlock hold "$folder" "./run_all.sh $*" -- "$ROOT/run_all.sh" "$@"
 }
 
 check_deps() {
@@ -108,7 +108,7 @@ sweep() {
     # the campaign's own exit status is kept (4: corrupt state or a held folder; docs/exit-status.md)
     "$PY" -m drivers.campaign run "$out/orifices.table" --jobs "$JOBS" --state "$out/campaign" ${FORCE:+--force} || bad=$?
     # every orifice's own summary, and the sweep summary the report reads
-    "$PY" -m tubeflow.cli check-sweep "$out" "$preset" || [ "$bad" -ne 0 ] || bad=1
+    "$PY" -m tubeflow.core.cli check-sweep "$out" "$preset" || [ "$bad" -ne 0 ] || bad=1
     # 3. analysis: figures, tables, report.json
     "$PY" -m postproc report "$out" --out "$out/report" || { echo "report failed" >&2; [ "$bad" -ne 0 ] || bad=1; }
     log "sweep finished in $((SECONDS - t0)) s; results in $out, report in $out/report"
@@ -132,7 +132,7 @@ case "$mode" in
         hold_folder "${OUT:-runs/bench}" "$@"
         check_deps
         filled=()
-        "$PY" -m tubeflow.cli fill-matches runs/quick/fill quick && filled=(--filled "$ROOT/runs/quick/fill")
+        "$PY" -m tubeflow.core.cli fill-matches runs/quick/fill quick && filled=(--filled "$ROOT/runs/quick/fill")
         "$PY" -m drivers.bench --preset quick --out "${OUT:-runs/bench}" "${filled[@]}" ;;
     reservoir)
         # how tall a head the recirculating feed needs (docs/reservoir_study.*)

@@ -18,7 +18,7 @@ import sys
 # under yade -x, __file__ is /usr/bin/yade: locate the repository from the script path
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(sys.argv[0]))))
 
-from tubeflow import cli, params as P  # noqa: E402
+from tubeflow.core import cli, params as P  # noqa: E402
 from calibration import heap_params as HP  # noqa: E402
 
 

@@ -22,7 +22,7 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from postproc.beverloo import beverloo_mass_flow_rate, fit_beverloo, fit_beverloo_k_fixed  # noqa: E402,F401
-from tubeflow.params import GRAVITY  # noqa: E402
+from tubeflow.core.params import GRAVITY  # noqa: E402
 
 G = GRAVITY
 THESIS_C, THESIS_K, THESIS_PHI = 0.75, 1.5, 0.6

@@ -38,8 +38,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from calibration import common as C  # noqa: E402
 from calibration import heap_params as HP  # noqa: E402
 from calibration.search import Evaluation, local_root_search  # noqa: E402
-from tubeflow import cli, params as P  # noqa: E402
-from tubeflow.runfiles import EXIT_STATE, StateError  # noqa: E402
+from tubeflow.core import cli, params as P  # noqa: E402
 
 SEARCHED = ("friction_pp", "seed")
 
@@ -273,9 +272,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except C.RunFailed as exc:
-        cli.fail(str(exc), cli.EXIT_ERROR)
-    except StateError as exc:             # a corrupt file or an unusable folder (docs/exit-status.md)
-        cli.fail(str(exc), EXIT_STATE)
+    C.run_main(main)

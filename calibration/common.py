@@ -20,10 +20,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-from tubeflow import launch  # noqa: E402
-from tubeflow import cli, params as P  # noqa: E402
-from tubeflow import runfiles  # noqa: E402
-from tubeflow.runfiles import orifice_run_name, write_json  # noqa: E402
+from tubeflow.core import launch  # noqa: E402
+from tubeflow.core import cli, params as P  # noqa: E402
+from tubeflow.core import runfiles  # noqa: E402
+from tubeflow.core.runfiles import orifice_run_name, write_json  # noqa: E402
 
 
 class RunFailed(RuntimeError):
@@ -31,12 +31,12 @@ class RunFailed(RuntimeError):
 
 
 def yade_executable(name: Optional[str] = None) -> str:
-    """The yade executable (:func:`tubeflow.launch.yade_executable`: ``name``, ``$TUBEFLOW_YADE``, PATH)."""
+    """The yade executable (:func:`tubeflow.core.launch.yade_executable`: ``name``, ``$TUBEFLOW_YADE``, PATH)."""
     return launch.yade_executable(name)
 
 
 def params_hash(p: Dict, exclude: Iterable[str] = ()) -> str:
-    """The package's parameter digest (:func:`tubeflow.params.digest`) of ``p`` without
+    """The package's parameter digest (:func:`tubeflow.core.params.digest`) of ``p`` without
     ``exclude``, 10 hex digits (the length the calibration's stored runs carry)."""
     ex = set(exclude)
     return P.digest({k: p[k] for k in sorted(p) if k not in ex}, 10)
@@ -67,13 +67,13 @@ def log_tail(path: str, n: int = 25) -> str:
 
 def read_json(path: str) -> Optional[Dict]:
     """A run's JSON file, None if absent; a corrupt one (invalid JSON) raises
-    :class:`tubeflow.runfiles.CorruptFileError` naming it (:func:`tubeflow.runfiles.read_json`,
+    :class:`tubeflow.core.runfiles.CorruptFileError` naming it (:func:`tubeflow.core.runfiles.read_json`,
     the one reader), never a silent re-run over it."""
     return runfiles.read_json(path, missing_ok=True)
 
 
 def csv_floats(text: str, name: str) -> List[float]:
-    """A comma-separated option's numbers (:func:`tubeflow.cli.number_list`)."""
+    """A comma-separated option's numbers (:func:`tubeflow.core.cli.number_list`)."""
     return cli.number_list(text, name)
 
 
@@ -147,9 +147,9 @@ def report_quantities(run_dir: str, summary: Dict) -> Dict:
 
 # ------------------------------------------------------------------------------ record files
 def write_records(path: str, stage: str, tables: Dict[str, List[Dict]], attrs: Dict[str, object]) -> None:
-    """Write a calibration record file (HDF5, :mod:`tubeflow.schema` tables) atomically."""
-    from tubeflow import provenance
-    from tubeflow.h5io import SampleWriter
+    """Write a calibration record file (HDF5, :mod:`tubeflow.core.schema` tables) atomically."""
+    from tubeflow.core import provenance
+    from tubeflow.core.h5io import SampleWriter
     tmp = path + ".new"
     prov = provenance.basic()
     prov.update({k: (json.dumps(v) if isinstance(v, (dict, list)) else v) for k, v in attrs.items()})
@@ -172,7 +172,7 @@ def finite_or_nan(v) -> float:
 
 def material_file(path: str, p: Dict, names: Sequence[str], calibration: Dict, valid_for: Dict) -> Dict:
     """Write a calibrated material file the discharge scene takes with ``--material``."""
-    from tubeflow import provenance
+    from tubeflow.core import provenance
     params = {k: p[k] for k in names}
     for k in params:
         spec = P.SPEC_BY_NAME.get(k)
@@ -194,11 +194,23 @@ def uniq(values: Iterable[float]) -> List[float]:
     return out
 
 
+def run_main(main) -> None:
+    """Run a calibration driver's ``main()`` and exit with its status; a failed YADE run exits
+    with ``cli.EXIT_ERROR``, a corrupt file or an unusable folder with ``EXIT_STATE``
+    (docs/exit-status.md), each with a one-line message instead of a traceback."""
+    try:
+        sys.exit(main())
+    except RunFailed as exc:
+        cli.fail(str(exc), cli.EXIT_ERROR)
+    except runfiles.StateError as exc:
+        cli.fail(str(exc), runfiles.EXIT_STATE)
+
+
 def start_driver(build_parser, validate, argv=None):
     """Shared start of every calibration driver: parse, validate (bad input -> exit 2, nothing
     written), create the output folder. Returns (args, validated, out_dir, log, t0)."""
-    from tubeflow import cli
-    from tubeflow import params as P
+    from tubeflow.core import cli
+    from tubeflow.core import params as P
     a = build_parser().parse_args(argv)
     try:
         v = validate(a)

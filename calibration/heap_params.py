@@ -1,21 +1,21 @@
 """Parameters of the angle-of-repose heap scene. Pure Python.
 
 The material, contact and numerics parameters are the discharge scene's own
-:class:`tubeflow.params.Spec` objects, taken from :data:`tubeflow.params.SPECS` by name (one
+:class:`tubeflow.core.params.Spec` objects, taken from :data:`tubeflow.core.params.SPECS` by name (one
 definition of each name, unit and range); the heap geometry, the wall removal and the
 measurement have their own specs below. Defaults are the discharge scene's ``quick`` scale
 (d = 1 mm, E = 2 MPa), so a friction calibrated here applies to the quick preset.
 
 Parameter set = defaults <- preset <- material file <- ``--set`` overrides, validated by
-:func:`validate_heap` (via :func:`tubeflow.params.resolve`).
+:func:`validate_heap` (via :func:`tubeflow.core.params.resolve`).
 """
 from __future__ import annotations
 
 import math
 from typing import Any, Dict, List, Optional
 
-from tubeflow import params as P
-from tubeflow.params import ParameterError, Spec
+from tubeflow.core import params as P
+from tubeflow.core.params import ParameterError, Spec
 
 #: Parameters shared with the discharge scene (same Spec objects, same defaults).
 SHARED_NAMES = (
@@ -174,7 +174,7 @@ def derived_heap(p: Dict[str, Any]) -> Dict[str, Any]:
 
 
 def run_hash(p: Dict[str, Any]) -> str:
-    """Digest of every heap parameter (reuse check of a finished run): :func:`tubeflow.params.digest`."""
+    """Digest of every heap parameter (reuse check of a finished run): :func:`tubeflow.core.params.digest`."""
     return P.digest({k: p[k] for k in sorted(p)})
 
 

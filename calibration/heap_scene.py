@@ -9,7 +9,7 @@ damping ``heap_damping``, default 0) until its kinetic energy stays below the re
 criterion, or ``rest_time_max`` passes (status ``not_settled``: no angle is reported).
 ``measure`` fits the free surface (:mod:`calibration.slope`).
 
-Contacts are the discharge scene's (:mod:`tubeflow.contacts`: Hertz-Mindlin, separate p-p and
+Contacts are the discharge scene's (:mod:`tubeflow.scenes.materials`: Hertz-Mindlin, separate p-p and
 p-w friction and restitution); the plate and the container use the wall material. The
 default ``rough`` base covers the plate with a jittered hexagonal layer of fixed particles of
 the particle material (spheres with almost no rolling resistance roll away on a smooth plate
@@ -37,8 +37,8 @@ from yade import O, geom, utils
 from yade.minieigenHP import Vector3
 from yade.wrapper import TranslationEngine
 
-from tubeflow.scenecore import GRAVITY, SceneCore, Timer, pause_after_step
-from tubeflow.tracking import ParticleSet
+from tubeflow.scenes.scenecore import GRAVITY, SceneCore, Timer, pause_after_step
+from tubeflow.scenes.tracking import ParticleSet
 
 from . import heap_params as HP
 from .heap_geometry import count_outside_container, heap_lattice_points, random_base_points, rough_base_points
@@ -52,7 +52,7 @@ MASK_PARTICLE, MASK_PLATE, MASK_BASE, MASK_CONTAINER = 7, 1, 2, 4
 
 class HeapScene(SceneCore):
     """One heap: :meth:`run` does fill, settle, lift, rest and measure and returns the summary.
-    Built on :class:`tubeflow.scenecore.SceneCore` (engines, callbacks, guards, writer, summary)."""
+    Built on :class:`tubeflow.scenes.scenecore.SceneCore` (engines, callbacks, guards, writer, summary)."""
 
     log_tag = "aor"
 
@@ -379,5 +379,5 @@ class HeapScene(SceneCore):
 
 
 def schema_columns(table: str) -> List[str]:
-    from tubeflow import schema
+    from tubeflow.core import schema
     return list(schema.TABLES[table]["columns"])

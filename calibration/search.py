@@ -51,7 +51,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 
-from tubeflow.stats import Z975, sigma_from_ci95, t975  # noqa: E402,F401  (the one statistics module)
+from tubeflow.core.stats import Z975, sigma_from_ci95, t975  # noqa: E402,F401  (the one statistics module)
 
 
 @dataclass

@@ -14,7 +14,7 @@ is fitted with k held (calibration/beverloo_fit.py: fit_C_k_held) and, with 3 or
 with C and k both free (postproc.beverloo.fit_beverloo), both weighing the points as the thesis
 map does (runs' intervals plus their scatter about eq. 1); the fall C(last) / C(first) of each
 sweep is paired at the orifices both frictions ran (W ratios: eq. 1's misfit cancels) with its
-95 % interval (tubeflow.stats.paired_log_ratio, a fill term from --fill-sd-rel);
+95 % interval (tubeflow.core.stats.paired_log_ratio, a fill term from --fill-sd-rel);
 rho_b = phi rho_p with phi = --phi (0.6, as for the thesis' targets).
 
 Writes DIR/sensitivity.json, DIR/sensitivity.h5 (tables sensitivity_runs, sensitivity_fits),
@@ -38,10 +38,10 @@ import numpy as np  # noqa: E402
 from calibration import common as C  # noqa: E402
 from calibration.beverloo_fit import fit_beverloo, fit_C_k_held  # noqa: E402
 from calibration.search import weighted_line, t975  # noqa: E402
-from tubeflow.flowrate import CI_DOF  # noqa: E402
-from tubeflow.stats import log_ratio_term, paired_log_ratio, sigma_from_ci95  # noqa: E402
-from tubeflow import cli, params as P  # noqa: E402
-from tubeflow.runfiles import EXIT_STATE, StateError, orifice_run_name  # noqa: E402
+from tubeflow.core.flowrate import CI_DOF  # noqa: E402
+from tubeflow.core.stats import log_ratio_term, paired_log_ratio, sigma_from_ci95  # noqa: E402
+from tubeflow.core import cli, params as P  # noqa: E402
+from tubeflow.core.runfiles import orifice_run_name  # noqa: E402
 
 THESIS = {
     "friction_pw": dict(fixed="friction_pp", fixed_value=0.8, x=(0.1, 0.9), C=(1.15, 0.69)),
@@ -133,7 +133,7 @@ def fall(runs_first: dict, runs_last: dict, orifices, thesis_ratio: float, fill_
     rho_b the same, eq. 1 gives C_last / C_first = W_last / W_first at every orifice, so the
     orifices' departures from eq. 1 (which make the k-held C of one friction wide) cancel.
     Per orifice y_i = log(W_last / W_first), s_i² the two runs' relative variances (half-width
-    over t_{0.975, dof}); pooled by :func:`tubeflow.stats.paired_log_ratio` (Knapp-Hartung over the
+    over t_{0.975, dof}); pooled by :func:`tubeflow.core.stats.paired_log_ratio` (Knapp-Hartung over the
     orifices, plus the fill term t_{0.975, fill_dof} sqrt(2) fill_sd_rel: each friction is one
     fill). Returns ratio, ratio_ci95, ratio_ci95_fills, n_orifices, effect_distinguishable
     (1 outside the interval), thesis_ratio, thesis_inside; NaN / False with no common orifice."""
@@ -271,9 +271,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except C.RunFailed as exc:
-        cli.fail(str(exc), cli.EXIT_ERROR)
-    except StateError as exc:             # a corrupt file or an unusable folder (docs/exit-status.md)
-        cli.fail(str(exc), EXIT_STATE)
+    C.run_main(main)

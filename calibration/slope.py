@@ -33,7 +33,7 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 
-from tubeflow.stats import t975  # noqa: E402,F401  (the one statistics module)
+from tubeflow.core.stats import t975  # noqa: E402,F401  (the one statistics module)
 
 
 def com_angle_deg(pos: np.ndarray, axis_xy: Optional[Sequence[float]] = None) -> float:

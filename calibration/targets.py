@@ -26,8 +26,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-from tubeflow import cli  # noqa: E402
-from tubeflow.params import ParameterError  # noqa: E402
+from tubeflow.core import cli  # noqa: E402
+from tubeflow.core.params import ParameterError  # noqa: E402
 
 from calibration.beverloo_fit import G, THESIS_C, THESIS_K, THESIS_PHI, beverloo_mass_flow_rate  # noqa: E402
 

@@ -38,14 +38,14 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from calibration import common as C  # noqa: E402
-from tubeflow.flowrate import CI_DOF  # noqa: E402
-from tubeflow.stats import Z975, sigma_from_ci95  # noqa: E402
+from tubeflow.core.flowrate import CI_DOF  # noqa: E402
+from tubeflow.core.stats import Z975, sigma_from_ci95  # noqa: E402
 from calibration import heap_params as HP  # noqa: E402
 from calibration.search import MisfitPoint, regression_secant  # noqa: E402
 from calibration.targets import check_against_scene, read_targets  # noqa: E402
-from tubeflow import cli, params as P  # noqa: E402
-from tubeflow.runfiles import EXIT_STATE, StateError, orifice_run_name  # noqa: E402
-from tubeflow.schema import GUARD_STATUSES  # noqa: E402
+from tubeflow.core import cli, params as P  # noqa: E402
+from tubeflow.core.runfiles import orifice_run_name  # noqa: E402
+from tubeflow.core.schema import GUARD_STATUSES  # noqa: E402
 
 #: d misfit / d friction_pw from the thesis' sweep: ln(0.69 / 1.15) / (0.9 - 0.1)
 THESIS_PRIOR_SLOPE = math.log(0.69 / 1.15) / 0.8
@@ -287,9 +287,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except C.RunFailed as exc:
-        cli.fail(str(exc), cli.EXIT_ERROR)
-    except StateError as exc:             # a corrupt file or an unusable folder (docs/exit-status.md)
-        cli.fail(str(exc), EXIT_STATE)
+    C.run_main(main)

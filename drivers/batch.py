@@ -12,7 +12,7 @@ import os
 import shutil
 from typing import Optional, Sequence
 
-from tubeflow import launch
+from tubeflow.core import launch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")

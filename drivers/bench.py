@@ -21,10 +21,10 @@ import os
 import sys
 import time
 
-from tubeflow import launch  # noqa: E402
-from tubeflow import runlock  # noqa: E402
-from tubeflow import params as P
-from tubeflow.runfiles import orifice_run_name, write_json
+from tubeflow.core import launch  # noqa: E402
+from tubeflow.core import runlock  # noqa: E402
+from tubeflow.core import params as P
+from tubeflow.core.runfiles import orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     ap.add_argument("--orifice", type=float, default=None, help="orifice diameter (m); default: the preset's largest")
     ap.add_argument("--filled", default=None, help="reuse this filled state folder (must match the preset)")
     args = ap.parse_args(argv)
-    # one run per output folder (tubeflow.runlock): a second bench on it refuses at once
+    # one run per output folder (tubeflow.core.runlock): a second bench on it refuses at once
     return runlock.run_holding(args.out, "drivers.bench", lambda: _run(args), "bench")
 
 

@@ -23,7 +23,7 @@ and every case is judged by its own ``summary.json`` (yade-batch exits 0 even wh
    removed: ``corrupt_state``) or a scene exited 4 (corrupt or unusable state, e.g. a full
    disk), else 1 if any case failed, 0 otherwise.
 
-The state folder and every case's ``out`` are held (:mod:`tubeflow.runlock`) while it runs: a
+The state folder and every case's ``out`` are held (:mod:`tubeflow.core.runlock`) while it runs: a
 second driver on any of them refuses at once, naming the holder (exit 4).
 
 ``--slurm`` writes an array job instead (``STATE/slurm/job.sh``: one task per line, the task
@@ -49,11 +49,11 @@ from typing import Callable, Dict, List, Optional, Tuple
 # needs no locks: the driver and the scenes it starts run without them (set before h5py loads).
 os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 
-from tubeflow import launch  # noqa: E402
-from tubeflow import params as P  # noqa: E402
+from tubeflow.core import launch  # noqa: E402
+from tubeflow.core import params as P  # noqa: E402
 from drivers.campaign_table import Case, CampaignTableError, read_campaign  # noqa: E402
-from tubeflow import runlock  # noqa: E402
-from tubeflow.runfiles import EXIT_STATE, StateError, read_json, write_json  # noqa: E402
+from tubeflow.core import runlock  # noqa: E402
+from tubeflow.core.runfiles import EXIT_STATE, StateError, read_json, write_json  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
@@ -110,8 +110,8 @@ def corrupt_state(run_dir: str) -> Optional[str]:
     or ``checkpoint.json``, a checkpoint state whose size/SHA-256 or gzip stream is wrong, a
     ``samples.h5`` HDF5 cannot open or shorter than the checkpoint), else None: the same checks
     the scene makes before a resume. Such a case is never run (nor cleared) by the driver."""
-    from tubeflow import h5io
-    from tubeflow.runfiles import verify_state_file
+    from tubeflow.core import h5io
+    from tubeflow.core.runfiles import verify_state_file
     try:
         if read_summary(run_dir) is not None or not os.path.isfile(os.path.join(run_dir, "checkpoint.json")):
             return None                       # finished (its leftover checkpoint is not used), or none
@@ -208,7 +208,7 @@ def expected_stop_time(p: Dict[str, object], t: float, n_out: int, n_present: in
                        w: Optional[float], ci: Optional[float], dof: Optional[int] = None) -> float:
     """The simulated time at which a running discharge is expected to stop, for its ETA: the
     earlier of ``discharge_time_max`` and the first time the stopping rule
-    (:class:`tubeflow.flowrate.StoppingRule`) can fire, which is the latest of
+    (:class:`tubeflow.core.flowrate.StoppingRule`) can fire, which is the latest of
     ``min_discharge_time``; the crossings of the warm-up and of the minimum window,
     the warm-up's end plus min_window_turnovers x the inventory at the crossing rate seen so far
     (n_out / t); and the time the half-width, shrinking like 1 / sqrt(time), reaches the rule's
@@ -216,7 +216,7 @@ def expected_stop_time(p: Dict[str, object], t: float, n_out: int, n_present: in
     counts from the warm-up's end (the rule's ``t_open``): the later of ``warmup_time`` and
     warmup_turnovers x the inventory at the rate so far (the turnovers only with the
     recirculating feed, as in the scene)."""
-    from tubeflow.flowrate import CI_DOF, StoppingRule
+    from tubeflow.core.flowrate import CI_DOF, StoppingRule
     t_max = float(p["discharge_time_max"])
     f = float(p.get("target_ci95_fraction") or 0.0)
     if f <= 0 or t <= 0:
@@ -283,7 +283,7 @@ class Progress:
             return f"{name}: starting (no samples.h5 yet)"
         try:
             from postproc.io import SampleFile, SampleFileError
-            from tubeflow.flowrate import steady_flow_rate
+            from tubeflow.core.flowrate import steady_flow_rate
             sf = SampleFile(path)
             sysd = sf.read("system_samples", ["time", "n_discharged", "n_present"])
             cr = sf.read("orifice_crossings", ["time", "mass"])
@@ -443,7 +443,7 @@ def run(table: str, jobs: int = 1, force: bool = False, state: Optional[str] = N
         return EXIT_BAD_INPUT
     state = os.path.abspath(state or default_state_dir(table))
     try:
-        # the state folder and every case's output folder: one run each (tubeflow.runlock)
+        # the state folder and every case's output folder: one run each (tubeflow.core.runlock)
         with runlock.hold([state] + [c.out for c in cases], f"drivers.campaign run {table}"):
             return _run_cases(table, cases, jobs, force, state, every, on_case_end, t_start)
     except StateError as exc:
@@ -561,8 +561,8 @@ def collect(table: str, state: Optional[str] = None) -> int:
 # ------------------------------------------------------------------------------ SLURM
 def particles_and_time_step(p: Dict[str, object]) -> Dict[str, float]:
     """Expected particle count (phi = 0.6 of the filled volume) and time step of a parameter set."""
-    from tubeflow.domain import Domain
-    from tubeflow.timestep import choose_time_step, free_fall_velocity
+    from tubeflow.core.domain import Domain
+    from tubeflow.core.timestep import choose_time_step, free_fall_velocity
     d = P.derived(p)
     dom = Domain.from_params(p, d)
     n = 0.6 * dom.volume(d["fill_top"]) / (math.pi * p["particle_diameter"] ** 3 / 6)

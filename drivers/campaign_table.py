@@ -3,7 +3,7 @@
 A campaign table is a ``yade-batch`` table: the first non-blank line names the columns, every
 further non-blank line is one case; ``#`` starts a comment; ``=`` repeats the previous line's
 value; values are Python literals -- numbers, quoted strings, True/False/None, ``inf``/``nan``, lists
-and tuples of these -- read as data by :mod:`tubeflow.literal` before anything runs (YADE's own
+and tuples of these -- read as data by :mod:`tubeflow.core.literal` before anything runs (YADE's own
 reader would ``eval`` them: a table passes to YADE only once every value is proven a literal). Columns are scene parameter names (``--list-params``)
 plus the run-control columns ``description`` (required: the case name, its log name),
 ``preset``, ``out``, ``stage`` (``'discharge'`` or ``'all'``), ``material`` and yade-batch's
@@ -12,7 +12,7 @@ plus the run-control columns ``description`` (required: the case name, its log n
 :func:`read_campaign` returns the cases or raises :class:`CampaignTableError` holding one
 message per bad line (``TABLE:LINE (description): parameter 'x': value ... allowed ...``).
 A campaign line runs exactly one orifice; lines that share ``out`` share its fill
-(``OUT/fill``) and must therefore share every fill parameter (:func:`tubeflow.params.fill_hash`).
+(``OUT/fill``) and must therefore share every fill parameter (:func:`tubeflow.core.params.fill_hash`).
 """
 from __future__ import annotations
 
@@ -22,9 +22,9 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Tuple
 
-from tubeflow import params as P
-from tubeflow.literal import LiteralError, parse_literal
-from tubeflow.runfiles import orifice_run_name
+from tubeflow.core import params as P
+from tubeflow.core.literal import LiteralError, parse_literal
+from tubeflow.core.runfiles import orifice_run_name
 
 #: run-control columns a campaign table may carry (besides scene parameters)
 CONTROL_COLUMNS = ("description", "preset", "out", "stage", "material")
@@ -102,9 +102,9 @@ def read_rows(path: str) -> Tuple[int, List[str], List[Tuple[int, List[str]]]]:
 
 
 def evaluate(text: str) -> Any:
-    """A table value, read as data by the one literal reader (:func:`tubeflow.literal.parse_literal`:
+    """A table value, read as data by the one literal reader (:func:`tubeflow.core.literal.parse_literal`:
     numbers, quoted strings, True/False/None, inf/nan, lists and tuples of these). Nothing is
-    evaluated: a value that is not a literal raises :class:`tubeflow.literal.LiteralError`. A value
+    evaluated: a value that is not a literal raises :class:`tubeflow.core.literal.LiteralError`. A value
     that passes means the same to YADE's ``readParamsFromTable`` (its ``eval`` of a literal is the
     literal)."""
     return parse_literal(text)

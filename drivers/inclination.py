@@ -9,7 +9,7 @@ The quick preset is the thesis' inclined-tube experiment as the scene can build 
 tube fed at its top (``reservoir='tube'``, recirculating feed, no funnel); the scene rotates
 gravity by ``tube_inclination`` about x and keeps the walls along z, so the tube axis is z and
 the orifice plate stays perpendicular to it (a funnel would tilt with the tube: refused by
-:func:`tubeflow.params.validate_cross`). ``tube_inclination`` is a fill parameter (the bed
+:func:`tubeflow.core.params.validate_cross`). ``tube_inclination`` is a fill parameter (the bed
 settles under the rotated gravity), so every angle is its own fill + one recirculating
 discharge (stopping on the preset's interval target), run one after the other, one thread
 each (``yade -n -j1``). Finished angles are reused (their ``summary.json`` exists with status
@@ -35,10 +35,10 @@ import sys
 import time
 from typing import Dict, List
 
-from tubeflow import launch  # noqa: E402
-from tubeflow import runlock  # noqa: E402
-from tubeflow import cli, params as P
-from tubeflow.runfiles import orifice_run_name, write_json
+from tubeflow.core import launch  # noqa: E402
+from tubeflow.core import runlock  # noqa: E402
+from tubeflow.core import cli, params as P
+from tubeflow.core.runfiles import orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
@@ -192,7 +192,7 @@ def main(argv=None) -> int:
     ap.add_argument("--analyse-only", action="store_true", help="no runs: analyse what --out holds")
     ap.add_argument("--note", dest="notes", action="append", default=[], help="a note for the .md (repeatable)")
     a = ap.parse_args(argv)
-    # one run per output folder (tubeflow.runlock): a second inclination on it refuses at once
+    # one run per output folder (tubeflow.core.runlock): a second inclination on it refuses at once
     return runlock.run_holding(a.out, "drivers.inclination", lambda: _run(a), "inclination")
 
 
@@ -212,7 +212,7 @@ def _run(a) -> int:
             run_angle(a.out, a.preset, a.orifice, ang, a.sets, os.path.join(a.out, "logs"))
     p = P.resolve(a.preset, dict(over, orifice_diameters=[a.orifice]))
     res = analyse(a.out, a.orifice, angles)
-    from tubeflow.provenance import git_commit
+    from tubeflow.core.provenance import git_commit
     args = list(argv if argv is not None else sys.argv[1:])
     shown = [x for i, x in enumerate(args) if x != "--note" and (i == 0 or args[i - 1] != "--note")]
     res.update(command="python3 -m drivers.inclination " + shlex.join(shown) + (" --note ..." if a.notes else ""),

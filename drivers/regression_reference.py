@@ -53,7 +53,7 @@ import subprocess
 import sys
 from typing import Dict, List, Optional
 
-from tubeflow import launch  # noqa: E402
+from tubeflow.core import launch  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 REFERENCE = os.path.join(ROOT, "tests", "data", "regression_reference.json")
@@ -247,7 +247,7 @@ def main(argv=None) -> int:
     if bad and not a.allow_wide:
         sys.stderr.write(f"{a.reference} not rewritten: lengthen the scenes or pass --allow-wide\n")
         return 1
-    from tubeflow.provenance import git_commit
+    from tubeflow.core.provenance import git_commit
     doc = dict(
         description="Pinned regression values of the tiny real scenes (tests/test_regression.py). The test runs "
                     "each scene once with reference_seed and compares every quantity with 'value': exactly for "

@@ -26,9 +26,9 @@ import sys
 from typing import Dict, List
 
 from drivers.batch import publish, run_batch
-from tubeflow import cli, params as P
-from tubeflow import runlock  # noqa: E402
-from tubeflow.runfiles import orifice_run_name, write_json
+from tubeflow.core import cli, params as P
+from tubeflow.core import runlock  # noqa: E402
+from tubeflow.core.runfiles import orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -126,7 +126,7 @@ def main(argv=None) -> int:
     ap.add_argument("--docs", default=os.path.join(ROOT, "docs"))
     ap.add_argument("--analyse-only", action="store_true")
     a = ap.parse_args(argv)
-    # one run per output folder (tubeflow.runlock): a second reservoir_study on it refuses at once
+    # one run per output folder (tubeflow.core.runlock): a second reservoir_study on it refuses at once
     return runlock.run_holding(a.out, "drivers.reservoir_study", lambda: _run(a), "reservoir_study")
 
 

@@ -48,13 +48,13 @@ import sys
 import time
 from typing import Dict, List
 
-from tubeflow import launch  # noqa: E402
-from tubeflow import runlock  # noqa: E402
-from tubeflow import params as P
-from tubeflow.schema import GUARD_STATUSES
+from tubeflow.core import launch  # noqa: E402
+from tubeflow.core import runlock  # noqa: E402
+from tubeflow.core import params as P
+from tubeflow.core.schema import GUARD_STATUSES
 from drivers.campaign import PY, ROOT, SCENE, write_batch_table
 from drivers.campaign_table import read_campaign
-from tubeflow.runfiles import orifice_run_name, write_json
+from tubeflow.core.runfiles import orifice_run_name, write_json
 
 PROBE = os.path.join(ROOT, "yade_scripts", "mpi_probe.py")
 #: the large discharge: quick geometry with a 30 mm tube, d = 0.5 mm (D/d = 20, D_o/d = 10; the 25 mm tube
@@ -262,7 +262,7 @@ def main(argv=None) -> int:
     ap.add_argument("--fill-only", action="store_true",
                     help="make (or check) the large fill and stop: the long part, which needs no idle machine")
     a = ap.parse_args(argv)
-    # one run per output folder (tubeflow.runlock): a second scaling on it refuses at once
+    # one run per output folder (tubeflow.core.runlock): a second scaling on it refuses at once
     return runlock.run_holding(a.out, "drivers.scaling", lambda: _run(a), "scaling")
 
 

@@ -13,11 +13,11 @@ cases are skipped) and is measured with :mod:`postproc`'s own functions and wind
 tube packing fraction, the profile's centre and slip velocities, the wall normal stress of the
 deepest/saturated segments), each with its 95 % interval. Then
 
-* the reference seeds are tested against their own intervals (:func:`tubeflow.stats.pooled_replicates`):
+* the reference seeds are tested against their own intervals (:func:`tubeflow.core.stats.pooled_replicates`):
   they scatter more (the steady flow remembers its fill), so each configuration is the mean
   over its seeds and each difference takes its interval from the seed-to-seed variance pooled
-  over all replicated configurations (:func:`tubeflow.stats.one_way_pool`,
-  :func:`tubeflow.stats.group_relative_difference`), and says whether it is distinguishable from 0;
+  over all replicated configurations (:func:`tubeflow.core.stats.one_way_pool`,
+  :func:`tubeflow.core.stats.group_relative_difference`), and says whether it is distinguishable from 0;
 * each numerical choice is compared with its most resolved value (:func:`convergence`): the
   cheapest value at which no quantity is distinguishable is the converged choice;
 * cost: CPU seconds per simulated second, and CPU seconds to a +-3 % flow-rate interval.
@@ -40,12 +40,12 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from drivers.batch import publish, run_batch
-from tubeflow import launch  # noqa: E402
-from tubeflow import params as P
-from tubeflow import runlock
-from tubeflow.provenance import git_commit
-from tubeflow.stats import group_relative_difference, one_way_pool, pooled_replicates
-from tubeflow.runfiles import EXIT_STATE, StateError, orifice_run_name, write_json
+from tubeflow.core import launch  # noqa: E402
+from tubeflow.core import params as P
+from tubeflow.core import runlock
+from tubeflow.core.provenance import git_commit
+from tubeflow.core.stats import group_relative_difference, one_way_pool, pooled_replicates
+from tubeflow.core.runfiles import EXIT_STATE, StateError, orifice_run_name, write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "yade_scripts", "tube_discharge.py")
@@ -284,7 +284,7 @@ def group_key(r: Dict[str, object]):
 
 
 def group_pools(rows: List[Dict[str, object]]) -> Dict[str, Dict[str, object]]:
-    """Per metric, :func:`tubeflow.stats.one_way_pool` over every configuration's ok seeds: the
+    """Per metric, :func:`tubeflow.core.stats.one_way_pool` over every configuration's ok seeds: the
     seed-to-seed variance pooled over all replicated configurations (it holds the fill's memory
     and the runs' own errors)."""
     out = {}
@@ -335,7 +335,7 @@ def group_table(rows: List[Dict[str, object]], pools: Dict[str, Dict[str, object
 def convergence(rows: List[Dict[str, object]], pools: Dict[str, Dict[str, object]]) -> Dict[str, object]:
     """Per numerical factor (:data:`NUMERICAL_FACTORS`): every value's relative difference to the
     most resolved value (flow rate, phi, wall stress; means over the value's seeds, intervals
-    from the pooled seed variance, :func:`tubeflow.stats.group_relative_difference`); a value is
+    from the pooled seed variance, :func:`tubeflow.core.stats.group_relative_difference`); a value is
     converged when it ran ok and no quantity is distinguishable from any finer value that ran ok
     (:data:`FINER`); the cheapest converged value is the converged choice. The preset's own value
     is the reference seeds."""
@@ -496,9 +496,9 @@ def write_markdown(result: Dict[str, object], path: str) -> None:
          f"{', '.join(str(s) for s in result.get('reference_seeds', []))}. Every ± is a 95 % interval; **bold** = "
          "distinguishable from zero.", "",
          "**The steady flow remembers its fill.** The reference seeds scatter more than their own intervals allow "
-         "(Q against χ²_{n−1}, `tubeflow.stats.pooled_replicates`), so a configuration is the mean over its seeds "
+         "(Q against χ²_{n−1}, `tubeflow.core.stats.pooled_replicates`), so a configuration is the mean over its seeds "
          "and every difference takes its interval from the seed-to-seed variance pooled over all replicated "
-         "configurations (`tubeflow.stats.one_way_pool`, `group_relative_difference`; coverage: "
+         "configurations (`tubeflow.core.stats.one_way_pool`, `group_relative_difference`; coverage: "
          "tests/test_coverage_study.py).", "",
          "| quantity | reference mean (seeds) | seeds vs own intervals: Q (p) | seed-to-seed sd, pooled (dof) |",
          "|---|---|---|---|"]
@@ -616,7 +616,7 @@ def main(argv=None) -> int:
                     help="compact per-case results, committed: finished cases are not re-run ('' = off)")
     args = ap.parse_args(argv)
     try:
-        # one run per output folder (tubeflow.runlock): a second study on it refuses at once
+        # one run per output folder (tubeflow.core.runlock): a second study on it refuses at once
         with runlock.hold(args.out, "drivers.study"):
             return _run(args)
     except StateError as exc:

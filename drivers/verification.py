@@ -4,7 +4,7 @@
         [--preset quick] [--case NAME ...]
 
 Runs ``yade -n -j1 -x yade_scripts/verify_contacts.py`` (tiny single-contact scenes of the
-package's own Hertz-Mindlin setup, each with an analytic answer from ``tubeflow.hertz_theory``)
+package's own Hertz-Mindlin setup, each with an analytic answer from ``tubeflow.core.hertz_theory``)
 as a subprocess, checks its exit status (0 all comparisons passed, 4 some failed; anything else
 is an error and nothing is written), then writes the table (case, quantity, theory formula,
 theory value, measured value, tolerance, pass) to ``--out`` and the scene's JSON plus the
@@ -21,8 +21,8 @@ import sys
 import tempfile
 from typing import Dict, List, Optional, Sequence
 
-from tubeflow import launch  # noqa: E402
-from tubeflow.runfiles import write_json
+from tubeflow.core import launch  # noqa: E402
+from tubeflow.core.runfiles import write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join("yade_scripts", "verify_contacts.py")
@@ -108,10 +108,10 @@ def markdown(data: Dict) -> str:
         + (f"; {n_fail} fail (marked FAIL below).**" if n_fail else ".**"),
         "",
         "Every scene is one or two bodies with the package's own contact set-up and engine list "
-        "(`tubeflow.contacts` through `tubeflow.scenecore.SceneCore`: Hertz-Mindlin "
+        "(`tubeflow.scenes.materials` through `tubeflow.scenes.scenecore.SceneCore`: Hertz-Mindlin "
         "`Ip2_FrictMat_FrictMat_MindlinPhys` + `Law2_ScGeom_MindlinPhys_Mindlin`, p-p and p-w values by "
         "`MatchMaker`, hertzian facets, `NewtonIntegrator(damping=0)`) and the package's time step "
-        "(`tubeflow.timestep`, eq. 18-20). The answers are the formulas of `tubeflow.hertz_theory` "
+        "(`tubeflow.core.timestep`, eq. 18-20). The answers are the formulas of `tubeflow.core.hertz_theory` "
         "(pure Python). Impacts run at a converged time step (dt_safety / 10, > 130 steps per contact) "
         "and again at the package's own time step (rows `*_production_dt`, a discretisation-error bound).",
         "",
@@ -211,7 +211,7 @@ THEORY_TEXT = """
   weight's overlap): YADE's Mindlin moment is elastic, k_r x relative rotation, capped at
   eta R_mean |F_n| with R_mean = (R_1 + R_2)/2 of the reference radii (source: `HertzMindlin.cpp`,
   maxBendPl = eta R_mean; `help(Ip2_FrictMat_FrictMat_MindlinPhys)`: eta "coefficient to determine the
-  plastic bending moment"). `tubeflow.contacts` sets eta = mu_r and k_r = factor mu_r^2 R^2 K_N(1e-3 d),
+  plastic bending moment"). `tubeflow.scenes.materials` sets eta = mu_r and k_r = factor mu_r^2 R^2 K_N(1e-3 d),
   so the p-p cap is mu_r R |F_n| (thesis eq. 17 with |r_c| = R). A hertzian facet's reference radius is
   1e8 R: on walls the cap never binds (the p-w row checks that the moment keeps growing elastically).
 * **Static overlap** under the weight F = m g: delta = (9 F^2 / (16 R* E*^2))^(1/3).

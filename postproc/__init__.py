@@ -8,7 +8,7 @@ Modules (each one job; this file imports none of them, so the YADE scene can imp
 
 * :mod:`postproc.io` — :class:`~postproc.io.SampleFile` reader (SWMR, shortest column,
   validation with errors naming file and group), :func:`~postproc.io.discover` run/sweep folders
-* :mod:`tubeflow.stats` (core layer) — fits with Student-t 95 % intervals, batch means, correlation time, propagation
+* :mod:`tubeflow.core.stats` (core layer) — fits with Student-t 95 % intervals, batch means, correlation time, propagation
 * :mod:`postproc.flowrate` — steady window, mass flow rate and its batch-means interval (one
   estimator, batch length from the correlation time), mass flux, the stopping rule's widening
 * :mod:`postproc.beverloo` — eq. 1 fit of C and k, un-choking detection

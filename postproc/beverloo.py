@@ -37,9 +37,9 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.flowrate import CI_DOF
-from tubeflow.params import GRAVITY
-from tubeflow.stats import clean_sigma, fit_curve, paule_mandel_scatter, sigma_from_ci95, t975
+from tubeflow.core.flowrate import CI_DOF
+from tubeflow.core.params import GRAVITY
+from tubeflow.core.stats import clean_sigma, fit_curve, paule_mandel_scatter, sigma_from_ci95, t975
 
 
 def beverloo_mass_flow_rate(orifice_diameter, C: float, k: float, bulk_density, particle_diameter,
@@ -55,7 +55,7 @@ def _as_arrays(n, *values):
 
 def flow_rate_sigma(mass_flow_rate_ci95, mass_flow_rate_dof=None, n: Optional[int] = None) -> np.ndarray:
     """Standard errors of the runs' flow rates from their 95 % half-widths and the dof each was
-    made with (per point; NaN or None -> :data:`tubeflow.flowrate.CI_DOF`)."""
+    made with (per point; NaN or None -> :data:`tubeflow.core.flowrate.CI_DOF`)."""
     ci = np.asarray(mass_flow_rate_ci95, dtype=float)
     n = ci.size if n is None else n
     ci = np.array(np.broadcast_to(ci, (n,)), dtype=float)
@@ -81,7 +81,7 @@ def _scatter_choice(extra_scatter) -> Optional[float]:
 
 def _with_scatter(solve, W, sigma, extra_scatter):
     """(fit at the stated sigmas, fit with the extra relative scatter, tau): sigma_i² + (tau W_i)²,
-    tau fixed or, for 'auto', :func:`tubeflow.stats.paule_mandel_scatter` (chi2_red = 1)."""
+    tau fixed or, for 'auto', :func:`tubeflow.core.stats.paule_mandel_scatter` (chi2_red = 1)."""
     def total(tau):
         return sigma if (tau == 0 or sigma is None) else np.sqrt(sigma ** 2 + (tau * W) ** 2)
     fit0 = solve(sigma)
@@ -106,7 +106,7 @@ def fit_beverloo(orifice_diameter, mass_flow_rate, mass_flow_rate_ci95, particle
     ``extra_scatter``: a relative scatter tau of the points about eq. 1 beyond their own
     intervals, sigma_i² -> sigma_i² + (tau W_i)² (0: none, the weights are the runs' own
     intervals; 'auto': tau estimated so that chi2_red = 1, Paule-Mandel,
-    :func:`tubeflow.stats.paule_mandel_scatter`). Where eq. 1 does not describe the points
+    :func:`tubeflow.core.stats.paule_mandel_scatter`). Where eq. 1 does not describe the points
     (chi2_red >> 1) the stated-sigma weights let the runs that happened to run longest decide
     C and k; with 'auto' each point weighs by its total uncertainty (coverage with planted
     scatter: tests/test_coverage_beverloo.py).

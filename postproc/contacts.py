@@ -21,7 +21,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.stats import time_average
+from tubeflow.core.stats import time_average
 
 
 def contact_statistics(contact_count, contact_area, segment_area, n_batches: int = 10) -> Dict[str, float]:

@@ -1,6 +1,6 @@
 """Flow-rate analysis of a sample file: the core estimator applied to its crossings.
 
-Flow-rate analysis of a sample file: the core estimator (:mod:`tubeflow.flowrate`) applied
+Flow-rate analysis of a sample file: the core estimator (:mod:`tubeflow.core.flowrate`) applied
 to the crossings stored in ``samples.h5``, plus the mass flux and the M(t) series."""
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from typing import Dict, Optional
 
 import numpy as np
 
-from tubeflow.stats import t975
-from tubeflow.flowrate import (N_BATCHES, StoppingRule, batch_means, cumulative_mass,  # noqa: F401
+from tubeflow.core.stats import t975
+from tubeflow.core.flowrate import (N_BATCHES, StoppingRule, batch_means, cumulative_mass,  # noqa: F401
                                detect_steady_window, steady_flow_rate)
 
 
@@ -25,11 +25,11 @@ def analyse_flow_rate(samples, n_batches: Optional[int] = None,
     t, M(t) for the figure, ``record`` = [t_open, t_end], and ``mass_flow_rate_dof`` (the dof
     of the half-width, for converting it to a standard error). ``n_batches`` None: the batch
     count from the measured correlation time. ``stopped_by_target`` = f: the run was stopped
-    by the interval rule with target fraction f (:class:`tubeflow.flowrate.StoppingRule`), so
+    by the interval rule with target fraction f (:class:`tubeflow.core.flowrate.StoppingRule`), so
     the reported half-width is widened the same way, max(h, f W) (the raw one is kept as
     ``mass_flow_rate_ci95_batch_means``), unless ``first_time_check`` (the stop came at the
     first check the minimum window time allowed) and h was well below the target: then h
-    (:meth:`tubeflow.flowrate.StoppingRule.report`).
+    (:meth:`tubeflow.core.flowrate.StoppingRule.report`).
     """
     samples.require("orifice_crossings", ["time", "mass"], min_rows=1, analysis="flowrate")
     oc = samples.read("orifice_crossings", ["time", "mass"])

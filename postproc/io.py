@@ -21,8 +21,8 @@ from typing import Dict, List, Optional, Sequence
 import h5py
 import numpy as np
 
-from tubeflow import runfiles, schema
-from tubeflow.params import GRAVITY
+from tubeflow.core import runfiles, schema
+from tubeflow.core.params import GRAVITY
 
 
 class SampleFileError(ValueError):
@@ -254,7 +254,7 @@ class SampleFile:
 # run and sweep folders
 # ------------------------------------------------------------------------------------------
 def read_json(path: str) -> Optional[dict]:
-    """A JSON file as dict; None if absent (:func:`tubeflow.runfiles.read_json`, the one
+    """A JSON file as dict; None if absent (:func:`tubeflow.core.runfiles.read_json`, the one
     reader). Raises SampleFileError with that reader's one-line message if it is corrupt."""
     if not os.path.isfile(path):
         return None

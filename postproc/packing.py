@@ -7,7 +7,7 @@ that lies inside each cylindrical shell r_1 <= r < r_2 (axially the spheres are 
 centre in a window [z_lo, z_hi], whose edge effects cancel on average). What remains near
 the wall is the real layering of the particles.
 
-The exact sphere ∩ cylinder volumes (and their quadrature) live in :mod:`tubeflow.coarse`,
+The exact sphere ∩ cylinder volumes (and their quadrature) live in :mod:`tubeflow.core.coarse`,
 shared with the scene's per-sample ring table.
 """
 from __future__ import annotations
@@ -17,9 +17,9 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.coarse import (lens_area, ring_volumes, sphere_annulus_volumes,  # noqa: F401
+from tubeflow.core.coarse import (lens_area, ring_volumes, sphere_annulus_volumes,  # noqa: F401
                              sphere_cylinder_volume)
-from tubeflow.stats import time_average
+from tubeflow.core.stats import time_average
 
 def centroid_annulus_volumes(centre_distance, sphere_radius, edges) -> np.ndarray:
     """The thesis' centroid method: each sphere's whole volume goes to the ring holding its
@@ -41,7 +41,7 @@ def packing_fraction_profile(frames: Sequence[Dict[str, np.ndarray]], edges, z_r
 
     Ring volumes are those of the container the scene built: with ``polygon_sides`` = n > 0 the
     outermost rings are cut by the regular n-gon with vertices on ``wall_radius`` (default: the
-    last edge), :func:`tubeflow.coarse.ring_volumes`.
+    last edge), :func:`tubeflow.core.coarse.ring_volumes`.
 
     frames: dicts with x, y, z, radius (m); edges: ring edges (m); z_range: [z_lo, z_hi] (m),
     spheres selected by centre. ``method`` "exact" (sphere–shell volumes) or "centroid".

@@ -16,7 +16,7 @@ Over the n samples of the window:
   v_j = -sum_t Q_j(t) / sum_t S_j(t), the solid-volume-weighted mean speed of the ring.
 
 Intervals: the samples are correlated in time, so the window is cut into n_b equal
-contiguous batches (:func:`tubeflow.stats.batch_plan`: batch length >= 5 integrated
+contiguous batches (:func:`tubeflow.core.stats.batch_plan`: batch length >= 5 integrated
 autocorrelation times tau_int of the sample series — the largest tau_int over the rings and
 over both series — and 10 <= n_b <= 20; the same rule as the flow rate). Then
 
@@ -45,7 +45,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.stats import batch_indices, batch_plan, integrated_autocorrelation_time, t975
+from tubeflow.core.stats import batch_indices, batch_plan, integrated_autocorrelation_time, t975
 
 from .velocity import (fit_gaussian_profile, kernel_gaussian, normalised_profile, profile_characteristics,
                        ring_kernel, ring_mean_radius, shear_band)

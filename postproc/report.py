@@ -28,8 +28,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from tubeflow.flowrate import CI_DOF, StoppingRule, interval_statement
-from tubeflow.params import GRAVITY
+from tubeflow.core.flowrate import CI_DOF, StoppingRule, interval_statement
+from tubeflow.core.params import GRAVITY
 
 from . import __version__, plots
 from .beverloo import beverloo_analysis
@@ -119,7 +119,7 @@ def _stop_rule(run: Run) -> Optional[Tuple[float, bool]]:
     """(target fraction, first_time_check) if the run was stopped by the interval rule
     (``stop_reason`` "ci_target" in summary.json or the file's provenance), else None.
     ``first_time_check``: the stop came at the first check the minimum window time allowed
-    (:meth:`tubeflow.flowrate.StoppingRule.first_time_check`, from the summary's
+    (:meth:`tubeflow.core.flowrate.StoppingRule.first_time_check`, from the summary's
     ``stop_check_time`` / ``stop_check_period`` and warm-up end and the run's
     ``min_discharge_time``)."""
     reason = run.summary.get("stop_reason") or (run.samples.provenance.get("stop_reason") if run.samples else None)

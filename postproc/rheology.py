@@ -24,7 +24,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.stats import fit_curve
+from tubeflow.core.stats import fit_curve
 
 
 def inertial_number(wall_shear_rate, particle_diameter, pressure, particle_density):

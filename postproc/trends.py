@@ -34,8 +34,8 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.flowrate import CI_DOF
-from tubeflow.stats import sigma_from_ci95, t975
+from tubeflow.core.flowrate import CI_DOF
+from tubeflow.core.stats import sigma_from_ci95, t975
 
 #: per-run quantities whose trend with the flow rate the report gives: name -> (record path, unit)
 TREND_QUANTITIES = {

@@ -28,9 +28,9 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.coarse import ring_edges, sphere_annulus_volumes  # noqa: F401  (one definition of the rings)
-from tubeflow.domain import polygon_area_fraction
-from tubeflow.stats import Z975, batch_indices, fit_curve, propagate, t975
+from tubeflow.core.coarse import ring_edges, sphere_annulus_volumes  # noqa: F401  (one definition of the rings)
+from tubeflow.core.domain import polygon_area_fraction
+from tubeflow.core.stats import Z975, batch_indices, fit_curve, propagate, t975
 
 
 def ring_velocity_profile(r, vz, time, edges, window: Optional[Sequence[float]] = None,
@@ -119,7 +119,7 @@ def ring_kernel(r_lower, r_upper, particle_radius: float, slip_radius: float, n_
     lies at distance s from the axis, so with the centres spread uniformly over the
     cross-section 0 <= s <= r_s = R - a its velocity is the kernel average of the centre field
     v(s):  v_j = int K_j(s) v(s) ds / int K_j(s) ds,  K_j(s) = s V_j(s)
-    (V_j: :func:`tubeflow.coarse.sphere_annulus_volumes`, exact sphere-shell volumes). The caps
+    (V_j: :func:`tubeflow.core.coarse.sphere_annulus_volumes`, exact sphere-shell volumes). The caps
     of the wall-touching spheres spill into the rings beyond r_s; the innermost ring averages
     the spheres within a of the axis. Returns (s nodes (n,), K (n_rings, n) with rows summing
     to 1: trapezoid weights included), so that ``K @ v(s)`` is the ring profile of a field."""

@@ -35,7 +35,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.stats import batch_indices, batch_plan, fit_curve, integrated_autocorrelation_time, t975, time_average
+from tubeflow.core.stats import batch_indices, batch_plan, fit_curve, integrated_autocorrelation_time, t975, time_average
 
 
 def janssen_wall_stress(depth, mu_eff: float, saturation_length: float, bulk_density: float, g: float,
@@ -167,7 +167,7 @@ def wall_stress_series(samples, window: Optional[Sequence[float]] = None, last_f
 
 def wall_batches(stress_series, n_batches: Optional[int] = None) -> int:
     """Number of time batches for wall-stress batch means: ``n_batches`` if given (at most the
-    sample count), else :func:`tubeflow.stats.batch_plan` with the largest integrated
+    sample count), else :func:`tubeflow.core.stats.batch_plan` with the largest integrated
     autocorrelation time over the segments' stress series."""
     a = np.asarray(stress_series, float)
     n = a.shape[0]

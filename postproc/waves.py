@@ -29,8 +29,8 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.domain import free_surface_height
-from tubeflow.stats import batch_means_ci95, linear_fit, t975
+from tubeflow.core.domain import free_surface_height
+from tubeflow.core.stats import batch_means_ci95, linear_fit, t975
 
 
 def slab_fields(samples, window: Optional[Sequence[float]] = None) -> Dict[str, np.ndarray]:
@@ -63,7 +63,7 @@ def slab_fields(samples, window: Optional[Sequence[float]] = None) -> Dict[str, 
 
 
 def free_surface(samples, window: Optional[Sequence[float]] = None) -> Dict[str, object]:
-    """The bed's free surface (tubeflow.domain.free_surface_height, half the median tube
+    """The bed's free surface (tubeflow.core.domain.free_surface_height, half the median tube
     packing fraction) at every slab sample of the window: min, max and whether it stayed at or
     above the tube top (``tube_full``: the feed kept the whole tube filled)."""
     cols = ["time", "solid_volume"]
@@ -288,7 +288,7 @@ def count_block_statistics(counts, interval: float, mass: float, n_blocks: int =
     at 20-50 ms correlation times), pseudo-values p_i = n ln(theta) - (n-1) ln(theta_(-i)),
     ln-interval mean(p) +- t_{q, n-1} sd(p)/sqrt(n), q = :data:`COUNT_INTERVAL_QUANTILE`
     (calibrated), back-transformed."""
-    from tubeflow.stats import t_quantile
+    from tubeflow.core.stats import t_quantile
     c = np.asarray(counts, float)
     nz = c.shape[1]
     fifth = max(1, nz // 5)
@@ -348,7 +348,7 @@ def mass_balance(flux: Dict[str, np.ndarray], reference_flow_rate: Optional[floa
                  reference_ci95: Optional[float] = None) -> Dict[str, object]:
     """Time-averaged local flux at every height against the flux through the lowest boundary
     (the orifice plate) over the same intervals: the paired difference series
-    d_j(z) = q_j(z) - q_j(0) has a batch-means 95 % interval (tubeflow.stats, batches from its
+    d_j(z) = q_j(z) - q_j(0) has a batch-means 95 % interval (tubeflow.core.stats, batches from its
     correlation time), so ``balanced`` says whether the difference is distinguishable from zero
     at that height. Steady flow conserves mass: the difference is only the change of the
     inventory below z over the window, divided by its length. With the orifice flow rate from

@@ -9,7 +9,7 @@ runs of the same scene then disagree by more than their intervals.
 
 The check, on one long steady record (crossing times and masses of a run with no stopping
 rule): cut [t_start, t_end) into consecutive, non-overlapping segments of length T; estimate
-each segment with the package's own estimator (``tubeflow.flowrate.steady_flow_rate`` with the
+each segment with the package's own estimator (``tubeflow.core.flowrate.steady_flow_rate`` with the
 segment as its window: batch means, batch length from the measured correlation time), giving
 W_j ± h_j with dof_j. Then, for each T:
 
@@ -34,8 +34,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.flowrate import steady_flow_rate
-from tubeflow.stats import sigma_from_ci95
+from tubeflow.core.flowrate import steady_flow_rate
+from tubeflow.core.stats import sigma_from_ci95
 
 
 def _chi2_ppf(q: float, dof: int) -> float:

@@ -1,5 +1,5 @@
 """Synthetic sample files with planted answers, written with the scene's own writer
-(:class:`tubeflow.h5io.SampleWriter`) so they follow ``docs/hdf5-schema.md`` exactly.
+(:class:`tubeflow.core.h5io.SampleWriter`) so they follow ``docs/hdf5-schema.md`` exactly.
 
 Building blocks (all SI):
 * :func:`geometry` / :func:`geometry_arrays` — ``/geometry`` attributes and datasets
@@ -17,8 +17,8 @@ from typing import Callable, Dict, Optional, Sequence
 
 import numpy as np
 
-from tubeflow import schema
-from tubeflow.h5io import SampleWriter
+from tubeflow.core import schema
+from tubeflow.core.h5io import SampleWriter
 
 DENSITY = 3934.06
 G = 9.81
@@ -433,9 +433,9 @@ def ring_volume_average(profile: Callable, r_lower, r_upper, particle_radius: fl
     (downward speed of a particle whose centre lies at distance s from the axis), with the
     centres spread uniformly over 0 <= s <= r_s = R - a (R = r_upper[-1]): ring j's value
     int s V_j(s) v(s) ds / int s V_j(s) ds, V_j the sphere's exact volume in the ring
-    (:func:`tubeflow.coarse.sphere_annulus_volumes`, the scene's own), Simpson on ``n`` points."""
+    (:func:`tubeflow.core.coarse.sphere_annulus_volumes`, the scene's own), Simpson on ``n`` points."""
     from scipy.integrate import simpson
-    from tubeflow.coarse import sphere_annulus_volumes
+    from tubeflow.core.coarse import sphere_annulus_volumes
     lo, hi = np.asarray(r_lower, float), np.asarray(r_upper, float)
     s = np.linspace(0.0, hi[-1] - particle_radius, n)
     V = sphere_annulus_volumes(s, particle_radius, np.append(lo, hi[-1]))

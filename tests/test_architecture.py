@@ -10,15 +10,20 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from calibration import heap_params as HP  # noqa: E402
-from tubeflow import params as P  # noqa: E402
+from tubeflow.core import params as P  # noqa: E402
 
-#: the non-YADE core: parameters, schema, writer, estimators, statistics, geometry maths
-CORE = {"params", "hertz_theory", "schema", "h5io", "provenance", "runfiles", "timestep", "domain", "packing", "coarse",
-        "stats", "flowrate", "cli", "literal", "launch", "runlock"}
-#: the YADE layer: scene skeleton, geometry objects, samplers, the scenes
-SCENE = {"contacts", "geometry", "tracking", "sampling", "scenecore", "scene", "feed"}
-#: drivers live in their own package (drivers/): they run scenes and analyse through postproc
-DRIVERS: set = set()
+#: the layers are folders: the non-YADE core (parameters, schema, writer, estimators, statistics,
+#: geometry maths) and the YADE scene layer (scene skeleton, materials, walls, samplers, scenes)
+CORE_DIR, SCENE_DIR = os.path.join("tubeflow", "core"), os.path.join("tubeflow", "scenes")
+
+
+def _modules(pkg):
+    d = os.path.join(ROOT, pkg)
+    return sorted(f[:-3] for f in os.listdir(d) if f.endswith(".py") and f != "__init__.py")
+
+
+CORE = set(_modules(CORE_DIR))
+SCENE = set(_modules(SCENE_DIR))
 
 
 def _imports(path):
@@ -47,25 +52,35 @@ def _imports(path):
     return out
 
 
-def _modules(pkg):
-    d = os.path.join(ROOT, pkg)
-    return sorted(f[:-3] for f in os.listdir(d) if f.endswith(".py") and f != "__init__.py")
+def _scene_layer(name):
+    """Does an imported name reach the scene layer (its folder, or an old name of one of its modules)?"""
+    import tubeflow
+    name = tubeflow.MOVED.get(name, name)
+    return name == "tubeflow.scenes" or name.startswith("tubeflow.scenes.")
 
 
-def test_every_tubeflow_module_has_a_layer():
-    unknown = set(_modules("tubeflow")) - CORE - SCENE - DRIVERS
-    assert not unknown, f"tubeflow modules without a declared layer (add them to tests/test_architecture.py): {unknown}"
+def test_the_library_is_two_layer_folders():
+    loose = _modules("tubeflow")
+    assert not loose, f"tubeflow/ holds modules outside its two layers (core/, scenes/): {loose}"
+    assert CORE and SCENE and not CORE & SCENE
+
+
+def test_old_module_names_import_the_moved_modules():
+    import importlib
+    import tubeflow
+    for old, new in tubeflow.MOVED.items():
+        if new.startswith("tubeflow.core."):          # the scenes need YADE
+            assert importlib.import_module(old) is importlib.import_module(new), old
 
 
 @pytest.mark.parametrize("mod", sorted(CORE))
 def test_core_imports_neither_yade_nor_scenes_nor_postproc(mod):
-    imps = _imports(os.path.join(ROOT, "tubeflow", mod + ".py"))
-    bad = {i for i in imps if i.split(".")[0] in ("yade", "postproc", "calibration")
-           or (i.startswith("tubeflow.") and i.split(".")[1] in SCENE | DRIVERS)}
-    assert not bad, f"core module tubeflow.{mod} imports {bad}"
+    imps = _imports(os.path.join(ROOT, CORE_DIR, mod + ".py"))
+    bad = {i for i in imps if i.split(".")[0] in ("yade", "postproc", "calibration", "drivers") or _scene_layer(i)}
+    assert not bad, f"core module tubeflow.core.{mod} imports {bad}"
 
 
-@pytest.mark.parametrize("path", [os.path.join("tubeflow", m + ".py") for m in sorted(SCENE)] +
+@pytest.mark.parametrize("path", [os.path.join(SCENE_DIR, m + ".py") for m in sorted(SCENE)] +
                          ["calibration/heap_scene.py", "yade_scripts/tube_discharge.py"])
 def test_scenes_never_import_postproc(path):
     imps = _imports(os.path.join(ROOT, path))
@@ -76,19 +91,20 @@ def test_scenes_never_import_postproc(path):
 @pytest.mark.parametrize("mod", _modules("postproc") + ["__main__"])
 def test_postproc_never_imports_yade_or_the_scene_layer(mod):
     imps = _imports(os.path.join(ROOT, "postproc", mod + ".py"))
-    bad = {i for i in imps if i.split(".")[0] in ("yade", "calibration")
-           or (i.startswith("tubeflow.") and i.split(".")[1] in SCENE | DRIVERS)}
+    bad = {i for i in imps if i.split(".")[0] in ("yade", "calibration") or _scene_layer(i)}
     assert not bad, f"postproc.{mod} imports {bad}"
 
 
-@pytest.mark.parametrize("mod", sorted(CORE | SCENE))
-def test_the_library_never_imports_the_analysis_or_the_drivers(mod):
-    imps = _imports(os.path.join(ROOT, "tubeflow", mod + ".py"))
+@pytest.mark.parametrize("path", [os.path.join(CORE_DIR, m + ".py") for m in sorted(CORE)] +
+                         [os.path.join(SCENE_DIR, m + ".py") for m in sorted(SCENE)])
+def test_the_library_never_imports_the_analysis_or_the_drivers(path):
+    imps = _imports(os.path.join(ROOT, path))
     bad = {i for i in imps if i.split(".")[0] in ("postproc", "drivers", "calibration")}
-    assert not bad, f"tubeflow.{mod} imports {bad}"
+    assert not bad, f"{path} imports {bad}"
 
 
-@pytest.mark.parametrize("pkg", ["tubeflow", "postproc", "calibration", "drivers"])
+@pytest.mark.parametrize("pkg", ["tubeflow", CORE_DIR, SCENE_DIR, "postproc", "calibration", "drivers",
+                                 os.path.join("drivers", "thesis")])
 def test_every_module_states_its_one_job(pkg):
     for mod in _modules(pkg) + ["__init__"]:
         doc = ast.get_docstring(ast.parse(open(os.path.join(ROOT, pkg, mod + ".py")).read()))
@@ -101,10 +117,13 @@ def test_every_module_states_its_one_job(pkg):
 
 
 def test_package_docstring_names_only_existing_modules():
+    """The package docstring lists each layer's modules: every module, and nothing else."""
     doc = ast.get_docstring(ast.parse(open(os.path.join(ROOT, "tubeflow", "__init__.py")).read()))
-    named = {w.strip("(),.`") for w in doc.replace(",", " ").split()} & (CORE | SCENE | DRIVERS | {"materials", "sampling_math"})
-    assert named <= set(_modules("tubeflow")), named - set(_modules("tubeflow"))
-    assert "materials" not in doc and "sampling_math" not in doc
+    core_part = doc.split("``tubeflow.core``")[1].split("``tubeflow.scenes``")[0]
+    scene_part = doc.split("``tubeflow.scenes``")[1].split("drivers")[0]
+    for part, mods in ((core_part, CORE), (scene_part, SCENE)):
+        named = {w.strip("(),.`;:") for w in part.replace(",", " ").split()}
+        assert mods <= named, mods - named
 
 
 def _parameter_names_read(path):
@@ -125,11 +144,11 @@ def _parameter_names_read(path):
     return names
 
 
-@pytest.mark.parametrize("path,specs", [(os.path.join("tubeflow", m + ".py"), P.SPECS) for m in sorted(SCENE)] +
+@pytest.mark.parametrize("path,specs", [(os.path.join(SCENE_DIR, m + ".py"), P.SPECS) for m in sorted(SCENE)] +
                          [("calibration/heap_scene.py", HP.HEAP_SPECS)])
 def test_scenes_read_only_parameters_of_the_table(path, specs):
     known = {s.name for s in specs} | {"as_dict", "get", "keys"}
-    if path.endswith("contacts.py"):        # shared by both scenes
+    if path.endswith("materials.py"):        # shared by both scenes
         known |= {s.name for s in HP.HEAP_SPECS}
     bad = sorted((n, line) for n, line in _parameter_names_read(os.path.join(ROOT, path)) if n not in known)
     assert not bad, f"{path} reads parameters that are not in the table: {bad}"

@@ -124,7 +124,7 @@ def test_tiny_tuning_loop_moves_the_misfit_towards_zero(tmp_path):
     # the material file is accepted by the discharge scene's parameter resolution
     import sys
     sys.path.insert(0, ROOT)
-    from tubeflow import params as P
+    from tubeflow.core import params as P
     assert P.resolve("tiny", material_file=str(out / "material.json"))["friction_pw"] == s["friction_pw"]
     # rerun: every run is reused, same answer, no YADE run
     proc = subprocess.run([PY, *args], cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)

@@ -20,7 +20,7 @@ from calibration.search import (Evaluation, JsonMemo, MisfitPoint, deterministic
                                 isotonic, local_root_search, regression_secant)
 from calibration.slope import measure_angle, synthetic_heap  # noqa: E402
 from calibration.targets import beverloo_rows, check_against_scene, read_targets, write_targets  # noqa: E402
-from tubeflow import params as P  # noqa: E402
+from tubeflow.core import params as P  # noqa: E402
 
 PY = "/usr/bin/python3" if os.path.exists("/usr/bin/python3") else sys.executable
 D = 0.001
@@ -530,3 +530,22 @@ def test_tuning_evaluator_marks_guard_stops_as_unsound(monkeypatch, tmp_path, st
     evaluate, _ = TW.make_evaluator(a, v, str(tmp_path), lambda s: None)
     p = evaluate(0.3)
     assert p.ok == all(st in ("ok", "clogged") for st in statuses) and p.unsound is unsound
+
+
+@pytest.mark.parametrize("raised,code,text", [("run", 1, "the heap run failed"), ("state", 4, "corrupt memo")])
+def test_calibration_drivers_exit_with_one_line_for_a_failed_run_or_a_corrupt_file(raised, code, text, capsys):
+    """Every calibration driver ends through ``calibration.common.run_main``: a failed YADE run
+    exits 1, a corrupt file or unusable folder EXIT_STATE (4), each with one line on stderr."""
+    from calibration import common as C
+    from tubeflow.core.runfiles import EXIT_STATE, StateError
+
+    def main():
+        raise C.RunFailed("the heap run failed") if raised == "run" else StateError("corrupt memo")
+    with pytest.raises(SystemExit) as exc:
+        C.run_main(main)
+    assert exc.value.code == code and (code != 4 or code == EXIT_STATE)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"tubeflow: error: {text}"]
+    with pytest.raises(SystemExit) as exc:
+        C.run_main(lambda: 0)
+    assert exc.value.code == 0

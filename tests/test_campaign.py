@@ -18,7 +18,7 @@ import pytest
 
 from conftest import ROOT, load_json, requires_yade
 
-from tubeflow import params as P
+from tubeflow.core import params as P
 from drivers.campaign_table import read_campaign
 
 DATA = os.path.join(ROOT, "tests", "data")
@@ -340,7 +340,7 @@ def test_expected_stop_time_honours_every_condition_of_the_stopping_rule():
     inventory at the rate so far), the interval shrinking like 1/sqrt(t) to the rule's stricter
     internal target, the minimum time, and the budget cap, whichever binds."""
     from drivers.campaign import expected_stop_time
-    from tubeflow.flowrate import StoppingRule
+    from tubeflow.core.flowrate import StoppingRule
     p = dict(discharge_time_max=2.0, target_ci95_fraction=0.03, min_discharge_time=0.5,
              warmup_turnovers=1.0, min_window_turnovers=2.0)
     # interval already met, but only 1 of the 3 turnovers crossed at t = 0.2 s: the floor binds

@@ -1,4 +1,4 @@
-"""drivers.carry: a campaign's resumable state packed into a carry folder outside git and
+"""drivers.thesis.carry: a campaign's resumable state packed into a carry folder outside git and
 restored on another machine (synthetic run folders; the scene's own resume is tested in test_scene.py)."""
 import json
 import os
@@ -9,9 +9,9 @@ import h5py
 import numpy as np
 import pytest
 
-from drivers import carry
+from drivers.thesis import carry
 from drivers.campaign import checkpoint_problem
-from tubeflow.h5io import SampleWriter, checkpoint_row, copy_for_resume
+from tubeflow.core.h5io import SampleWriter, checkpoint_row, copy_for_resume
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GROUP = "D7747_d300"          # a real group: prune() reads its orifices
@@ -105,8 +105,8 @@ def test_recorded_cases_and_unneeded_fills_are_dropped(tmp_path):
     lines = carry.prune(str(tmp_path / "carry"), str(records))
     assert lines == [f"{GROUP}/orifice_0.00720: has a record, dropped from the carry"]
     assert (tmp_path / "carry" / GROUP / "fill" / "filled.yade.gz").is_file()    # other orifices need it
-    from drivers.thesis_cases import GROUPS
-    from tubeflow.runfiles import orifice_run_name
+    from drivers.thesis.cases import GROUPS
+    from tubeflow.core.runfiles import orifice_run_name
     for o in GROUPS[GROUP].orifices:
         (records / GROUP / (orifice_run_name(o) + ".json")).write_text("{}")
     assert carry.prune(str(tmp_path / "carry"), str(records)) == [
@@ -132,7 +132,7 @@ def test_copy_for_resume_refuses_a_file_shorter_than_its_checkpoint(tmp_path):
 
 
 def test_cli_bad_folder_is_a_clear_error(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "drivers.carry", "pack", "--out", str(tmp_path / "nope"),
+    r = subprocess.run([sys.executable, "-m", "drivers.thesis.carry", "pack", "--out", str(tmp_path / "nope"),
                         "--carry", str(tmp_path / "carry")], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 2 and "--out" in r.stderr and "no such folder" in r.stderr
     assert not (tmp_path / "carry").exists()
@@ -142,7 +142,7 @@ def test_thesis_run_unpacks_the_carried_state_of_its_cases_first(tmp_path, monke
     """On a fresh machine ``drivers.thesis run`` resumes from the carry: the carried fill and
     checkpoint are in place when the campaign starts (the campaign itself is stubbed here), and
     a case the driver does not run is not unpacked."""
-    from drivers import thesis
+    from drivers.thesis import driver as thesis
     _, w = _running_case(str(tmp_path / "old"), case="orifice_0.00720")
     w.f.close()
     _, w = _running_case(str(tmp_path / "old"), case="orifice_0.00600")
@@ -174,7 +174,7 @@ def test_fresh_pack_asks_running_cases_for_a_checkpoint_and_waits(tmp_path):
     and its last periodic checkpoint carried, the request file removed."""
     import threading
     import time as _time
-    from tubeflow.runfiles import CHECKPOINT_REQUEST
+    from tubeflow.core.runfiles import CHECKPOINT_REQUEST
     root = str(tmp_path / "runs")
     live, w1 = _running_case(root, case="orifice_0.00720")
     dead, w2 = _running_case(root, case="orifice_0.00600")

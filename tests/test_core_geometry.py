@@ -10,9 +10,9 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from tubeflow import coarse, params as P  # noqa: E402
-from tubeflow.domain import Domain, free_surface_height  # noqa: E402
-from tubeflow.packing import free_layer_positions, lattice_points, zone_lattice_sites  # noqa: E402
+from tubeflow.core import coarse, params as P  # noqa: E402
+from tubeflow.core.domain import Domain, free_surface_height  # noqa: E402
+from tubeflow.core.insertion import free_layer_positions, lattice_points, zone_lattice_sites  # noqa: E402
 
 
 def test_ring_sample_volumes_and_velocity_are_exact_for_planted_spheres():
@@ -115,7 +115,7 @@ def test_straight_head_domain_has_tube_radius_everywhere_and_its_volume():
     dom = Domain.from_params(p, d)
     assert d["funnel_height"] == 0 and dom.top == pytest.approx(d["domain_top"])
     assert np.allclose(dom.wall_radius(np.linspace(0, dom.top, 20)), 0.004)
-    from tubeflow.domain import polygon_area_fraction
+    from tubeflow.core.domain import polygon_area_fraction
     assert dom.polygon_sides == 16
     assert dom.volume(dom.top) == pytest.approx(polygon_area_fraction(16) * math.pi * 0.004 ** 2 * dom.top)
     pts = lattice_points(dom, 0.001, d["fill_top"], 1.04, 0.01, 16, 60.0, np.random.RandomState(1))
@@ -136,7 +136,7 @@ def test_feed_parameters_are_checked(over, needle):
 
 
 def test_boundary_crossings_counts_every_edge_passed():
-    from tubeflow.domain import boundary_crossings
+    from tubeflow.core.domain import boundary_crossings
     edges = np.array([0.0, 0.002, 0.004, 0.006])
     before = np.array([0.0050, 0.0010, 0.0030, 0.0030, 0.0020, 0.0001])
     after = np.array([0.0010, 0.0050, 0.0030, -0.0010, 0.0019, 0.0001])
@@ -160,7 +160,7 @@ def test_boundary_crossings_counts_every_edge_passed():
 def test_polygon_disc_area_limits_and_monte_carlo():
     """The n-gon ∩ disc area: pi rho^2 inside the apothem, the polygon's area beyond the
     vertices, and in between the fraction of uniform points of the polygon inside the disc."""
-    from tubeflow.domain import polygon_area_fraction, polygon_disc_area
+    from tubeflow.core.domain import polygon_area_fraction, polygon_disc_area
     R = 0.004
     for n in (12, 16, 24, 48):
         An = polygon_area_fraction(n) * math.pi * R * R
@@ -183,8 +183,8 @@ def test_polygon_disc_area_limits_and_monte_carlo():
 
 
 def test_domain_and_ring_volumes_are_the_polygons():
-    from tubeflow.coarse import ring_edges, ring_volumes
-    from tubeflow.domain import Domain, polygon_area_fraction, polygon_perimeter_fraction
+    from tubeflow.core.coarse import ring_edges, ring_volumes
+    from tubeflow.core.domain import Domain, polygon_area_fraction, polygon_perimeter_fraction
     R, L, n = 0.004, 0.012, 16
     dom = Domain(tube_radius=R, tube_length=L, funnel_radius=R, funnel_height=0.0, wall_segments=3,
                  slab_height=0.002, head_height=0.004, polygon_sides=n)

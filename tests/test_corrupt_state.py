@@ -14,7 +14,7 @@ import pytest
 
 from conftest import ROOT, load_json, requires_yade, run_yade
 
-from tubeflow.runfiles import EXIT_STATE, CorruptFileError, read_json
+from tubeflow.core.runfiles import EXIT_STATE, CorruptFileError, read_json
 
 RUN = "orifice_0.00600"
 SCENE = "yade_scripts/tube_discharge.py"
@@ -260,20 +260,20 @@ def test_one_json_reader_names_the_corrupt_file_everywhere(tmp_path):
     assert postproc_read_json(str(tmp_path / "absent.json")) is None
 
 
-#: enable once drivers.thesis_cases.load_record reads through tubeflow.runfiles.read_json
+#: enable once drivers.thesis.cases.load_record reads through tubeflow.core.runfiles.read_json
 #: (docs/exit-status.md, "A thesis record JSON ...")
 RECORD_READER_ENABLED = True
 
 
 def _thesis_plan():
-    from drivers.thesis_cases import GROUPS, TINY_ORIFICES, plan_case
+    from drivers.thesis.cases import GROUPS, TINY_ORIFICES, plan_case
     name = sorted(GROUPS)[0]
     return dict(plan_case(GROUPS[name], TINY_ORIFICES[0], "tiny"), group=name, orifice_diameter=TINY_ORIFICES[0])
 
 
 def test_thesis_record_with_another_parameter_hash_is_not_stored(tmp_path):
     """A changed parameter (another hash) means 'not stored: run again' -- not an error."""
-    from drivers.thesis_cases import load_record, record_path
+    from drivers.thesis.cases import load_record, record_path
     plan = _thesis_plan()
     path = record_path(str(tmp_path), plan["group"], plan["orifice_diameter"])
     os.makedirs(os.path.dirname(path))
@@ -282,10 +282,10 @@ def test_thesis_record_with_another_parameter_hash_is_not_stored(tmp_path):
     assert load_record(str(tmp_path), plan) is None
 
 
-@pytest.mark.skipif(not RECORD_READER_ENABLED, reason="drivers.thesis_cases.load_record does not use "
-                    "tubeflow.runfiles.read_json yet (docs/exit-status.md)")
+@pytest.mark.skipif(not RECORD_READER_ENABLED, reason="drivers.thesis.cases.load_record does not use "
+                    "tubeflow.core.runfiles.read_json yet (docs/exit-status.md)")
 def test_corrupt_thesis_record_names_the_file(tmp_path):
-    from drivers.thesis_cases import load_record, record_path
+    from drivers.thesis.cases import load_record, record_path
     plan = _thesis_plan()
     path = record_path(str(tmp_path), plan["group"], plan["orifice_diameter"])
     os.makedirs(os.path.dirname(path))

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from postproc.beverloo import beverloo_analysis, beverloo_mass_flow_rate, fit_beverloo, fit_beverloo_k_fixed
-from tubeflow.stats import t975
+from tubeflow.core.stats import t975
 
 C_TRUE, K_TRUE = 0.75, 1.5
 D_P, RHO_B, G = 0.001, 0.6 * 3934.06, 9.81
@@ -120,7 +120,7 @@ def test_extra_scatter_is_zero_for_points_within_their_intervals_and_bad_values_
 
 def test_paule_mandel_root_on_a_known_chi_square():
     """chi2_red(tau) = 4 / (1 + (tau / 0.1)²) is 1 at tau = 0.1 * sqrt(3)."""
-    from tubeflow.stats import paule_mandel_scatter
+    from tubeflow.core.stats import paule_mandel_scatter
     tau = paule_mandel_scatter(lambda t: 4.0 / (1.0 + (t / 0.1) ** 2), rel_tol=1e-6)
     assert tau == pytest.approx(0.1 * np.sqrt(3), rel=1e-5)
     assert paule_mandel_scatter(lambda t: 0.7) == 0.0

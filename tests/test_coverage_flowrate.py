@@ -24,8 +24,8 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))
 import synthetic as S  # noqa: E402
 
-from tubeflow.flowrate import steady_flow_rate, steady_window_bins  # noqa: E402
-from tubeflow.stats import batch_plan, integrated_autocorrelation_time, t975  # noqa: E402
+from tubeflow.core.flowrate import steady_flow_rate, steady_window_bins  # noqa: E402
+from tubeflow.core.stats import batch_plan, integrated_autocorrelation_time, t975  # noqa: E402
 
 RATE, T = 2000.0, 1.0
 N_REP = 2000         # replicates per stream for the interval coverage (>= 200)
@@ -147,7 +147,7 @@ def test_slow_fluctuation_4_percent_of_the_window_is_nearly_covered():
 
 
 def test_multilevel_correlation_time_finds_the_slow_scale():
-    from tubeflow.flowrate import multilevel_correlation_time
+    from tubeflow.core.flowrate import multilevel_correlation_time
     rng = np.random.default_rng(3)
     t = S.ou_modulated_times(2000.0, SLOW_T, 0.2, 0.15, rng, regular=0.5)
     delta = SLOW_T / 1000

@@ -1,4 +1,4 @@
-"""The interval stopping rule (tubeflow.flowrate.StoppingRule): records generated long and
+"""The interval stopping rule (tubeflow.core.flowrate.StoppingRule): records generated long and
 cut where the rule stops them (checks every 0.05 s from 0.25 s on, as the scene would); the
 intervals the stopped runs report must cover the true rate in >= 94 % of 200 replicates per
 stream (Poisson and a correlated, granular-like stream), and not absurdly often (<= 99.5 %).
@@ -12,7 +12,7 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))
 import synthetic as S  # noqa: E402
 
-from tubeflow.flowrate import StoppingRule, run_stopping_rule  # noqa: E402
+from tubeflow.core.flowrate import StoppingRule, run_stopping_rule  # noqa: E402
 
 RATE, T_MAX, N_REP = 2000.0, 4.0, 200
 TARGET, CHECK, MIN_TIME = 0.08, 0.05, 0.25

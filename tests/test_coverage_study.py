@@ -1,6 +1,6 @@
 """Coverage of the study's intervals (planted answers): the seed-pooled reference mean
-(:func:`tubeflow.stats.pooled_replicates`) and a single-seed case's relative difference to it
-(:func:`tubeflow.stats.relative_difference` with ``extra_sd = tau_upper``).
+(:func:`tubeflow.core.stats.pooled_replicates`) and a single-seed case's relative difference to it
+(:func:`tubeflow.core.stats.relative_difference` with ``extra_sd = tau_upper``).
 
 Synthetic runs: each run's value is the mean of 10 batch means (its interval a Student-t one with
 9 dof, as a scene's batch-means flow rate), relative standard error 1.5 % (a +-3 % run), shifted
@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(__file__)))
-from tubeflow.stats import pooled_replicates, relative_difference, t975  # noqa: E402
+from tubeflow.core.stats import pooled_replicates, relative_difference, t975  # noqa: E402
 
 N_REPLICATES = 1000
 
@@ -75,7 +75,7 @@ def test_pooled_replicates_and_difference_reject_bad_input():
 def test_one_way_pool_difference_covers(tau_over_se):
     """Five configurations with 3 seeds and a reference with 5, a planted +5 % effect on one:
     the group difference covers it >= 94 % (measured 0.95-0.96) whatever the seed effect."""
-    from tubeflow.stats import group_relative_difference, one_way_pool
+    from tubeflow.core.stats import group_relative_difference, one_way_pool
     rng = np.random.default_rng(int(10 * tau_over_se) + 3)
     mu, se = 2.9e-3, 2.9e-3 * 0.015
     cover = 0
@@ -90,7 +90,7 @@ def test_one_way_pool_difference_covers(tau_over_se):
 
 
 def test_one_way_pool_needs_replicates():
-    from tubeflow.stats import group_relative_difference, one_way_pool
+    from tubeflow.core.stats import group_relative_difference, one_way_pool
     pool = one_way_pool({"a": [1.0], "b": [2.0]})
     assert pool["dof"] == 0
     with pytest.raises(ValueError, match="no replicated configuration"):
@@ -100,7 +100,7 @@ def test_one_way_pool_needs_replicates():
 
 
 def test_log_ratio_term_by_hand_and_missing_values():
-    from tubeflow.stats import log_ratio_term
+    from tubeflow.core.stats import log_ratio_term
     a, b = (2.0, 0.1, 9), (1.0, 0.04, None)
     t = log_ratio_term(a, b, extra_log_ses=[0.01], missing_dof=4)
     sa, sb = 0.1 / t975(9) / 2.0, 0.04 / t975(4) / 1.0
@@ -117,7 +117,7 @@ def test_log_ratio_term_single_orifice_interval_covers(batches):
     """Two flow rates, each a mean of few batches with its t interval, planted ratio 0.8: the
     single-orifice interval t_{0.975, nu} s (Welch-Satterthwaite nu) covers >= 94 %; the normal
     quantile on the same s covers visibly less (measured ~0.91-0.92 with 4-5 batches)."""
-    from tubeflow.stats import Z975, log_ratio_term
+    from tubeflow.core.stats import Z975, log_ratio_term
     rng = np.random.default_rng(sum(batches))
     cover = cover_normal = 0
     for _ in range(N_REPLICATES):

@@ -6,7 +6,7 @@ The scene rotates gravity, g = (0, -g sin(a), -g cos(a)), and keeps the walls al
 axis *is* z, so the re-insertion layer (a height above the bed's top), the orifice plate and the
 removal depth (heights along z), the leak test (distance from the z axis) and the slabs are all
 along the tube axis. With a funnel the funnel would tilt with the tube, which is not the
-experiment: ``tube_inclination > 0`` needs ``reservoir='tube'`` (:func:`tubeflow.params.validate_cross`).
+experiment: ``tube_inclination > 0`` needs ``reservoir='tube'`` (:func:`tubeflow.core.params.validate_cross`).
 """
 import math
 
@@ -16,7 +16,7 @@ import pytest
 
 from conftest import load_json, requires_yade, run_yade
 
-from tubeflow import params as P
+from tubeflow.core import params as P
 
 ORIFICE = "orifice_0.00500"
 ANGLES = (30.0, 45.0)

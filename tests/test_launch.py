@@ -1,4 +1,4 @@
-"""One launcher: every YADE and yade-batch subprocess is built by tubeflow.launch and honours
+"""One launcher: every YADE and yade-batch subprocess is built by tubeflow.core.launch and honours
 TUBEFLOW_YADE. A stand-in ``yade`` (and ``yade-batch`` beside it) records its command line; each
 driver's launch goes to it."""
 import json
@@ -10,7 +10,7 @@ import pytest
 
 from conftest import ROOT
 
-from tubeflow import launch
+from tubeflow.core import launch
 
 FAKE = """#!/bin/sh
 # stand-in for {name}: record the command line, write nothing else
@@ -65,7 +65,7 @@ def test_every_driver_launches_through_tubeflow_yade(fake_yade, tmp_path):
 
 
 def test_no_other_module_writes_a_yade_command_line():
-    """Outside tubeflow/launch.py no driver or library module spells a yade executable into a
+    """Outside tubeflow/core/launch.py no driver or library module spells a yade executable into a
     command (tests, the scenes themselves and the shell driver are not launch sites)."""
     pattern = re.compile(r"""\[\s*["'](?:yade|yade-batch)["']|which\(["']yade|["']/usr/bin/yade["']""")
     bad = []

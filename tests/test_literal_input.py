@@ -1,5 +1,5 @@
 """Input is data: every path that reads a table value or a ``--set`` value reads it with the one
-literal reader (:mod:`tubeflow.literal`) and refuses code before any of it runs.
+literal reader (:mod:`tubeflow.core.literal`) and refuses code before any of it runs.
 
 Each escape expression below would create a marker file if it were ever evaluated; the tests
 refuse every one through every path (the reader itself, ``--set``, ``drivers.campaign
@@ -13,8 +13,8 @@ import pytest
 
 from conftest import ROOT, requires_yade, run_yade
 
-from tubeflow import params as P
-from tubeflow.literal import LiteralError, MAX_LENGTH, parse_literal
+from tubeflow.core import params as P
+from tubeflow.core.literal import LiteralError, MAX_LENGTH, parse_literal
 
 PY = "/usr/bin/python3" if os.path.exists("/usr/bin/python3") else sys.executable
 

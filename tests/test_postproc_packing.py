@@ -148,7 +148,7 @@ def test_tube_packing_is_clipped_at_the_free_surface(tmp_path):
 def test_clipped_packing_interval_covers(tmp_path):
     """Coverage of the run record's column packing fraction (clipped at the measured free
     surface) and of the figure map's re-derivation from the whole-tube mean
-    (drivers.thesis_map.clip_packing), 400 replicates: a bed planted at phi = 0.6 up to 24 mm of
+    (drivers.thesis.figure_map.clip_packing), 400 replicates: a bed planted at phi = 0.6 up to 24 mm of
     a 30 mm tube, time-correlated (AR(1) 0.6: tau_int = 4 samples, 400 samples, so the 10
     batches are 10 tau_int long) with a part the whole column shares (it breathes) and a part per
     slab; the record's interval covers 0.6 in >= 94 % and <= 99.5 % (measured 94.5 %), the map's
@@ -156,7 +156,7 @@ def test_clipped_packing_interval_covers(tmp_path):
     a stored record holds in place of the surface's interval, so it is conservative). (With 200 samples the 10 batches are 5 tau_int long and the batch-means
     interval of postproc.packing.tube_packing_fraction covers 93.6 %, 4000 replicates of the
     same series: a limit of fixed batch counts on short records.)"""
-    from drivers.thesis_map import clip_packing
+    from drivers.thesis.figure_map import clip_packing
     from postproc.report import run_record
     geo = S.geometry(orifice_diameter=0.004)
     arrays = S.geometry_arrays(geo)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from postproc.trends import trends_vs_flow_rate, weighted_slope
-from tubeflow.stats import t975
+from tubeflow.core.stats import t975
 
 X = np.array([2.0, 2.8, 4.4, 6.0, 7.1, 8.9]) * 1e-3        # the quick sweep's flow rates (kg/s)
 A_TRUE, B_TRUE = 2.7, -41.0                               # shear band (d) and its slope (d per kg/s)

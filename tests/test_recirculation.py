@@ -12,7 +12,7 @@ from conftest import ROOT, load_json, requires_yade, run_yade, scene_folder  # n
 
 import sys
 sys.path.insert(0, ROOT)
-from tubeflow.domain import free_surface_height  # noqa: E402
+from tubeflow.core.domain import free_surface_height  # noqa: E402
 
 pytestmark = requires_yade
 ORIFICE = "orifice_0.00500"
@@ -128,7 +128,7 @@ def test_lattice_placement_conserves_and_keeps_the_flow_rate(recirculating, tmp_
     """reinsertion_placement='lattice' on the same fill: exact conservation, no overlapping
     re-insertion, re-inserted particles on the zone's lattice sites first, and the flow rate of
     the random placement within the intervals (the feed must not change what it feeds)."""
-    from tubeflow.packing import zone_lattice_sites
+    from tubeflow.core.insertion import zone_lattice_sites
     out = tmp_path / "lattice"
     s = _discharge_on_fill(recirculating, out, "reinsertion_placement='lattice'", "discharge_time_max=0.4")
     ref = load_json(recirculating / ORIFICE / "summary.json")

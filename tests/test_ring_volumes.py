@@ -1,6 +1,6 @@
 """Ring solid volumes are exact sphere-ring volumes, not whole spheres counted by their centre:
 a sphere straddling ring edges is split as the analytic (on the axis) or a fine Monte Carlo
-(off the axis) answer says, in the scene's sampler (:func:`tubeflow.coarse.ring_sample`) and in
+(off the axis) answer says, in the scene's sampler (:func:`tubeflow.core.coarse.ring_sample`) and in
 postproc's snapshot profile (:func:`postproc.packing.packing_fraction_profile`, default method);
 and in the real tiny fill the ring at the wall, which holds no particle centre, holds solid."""
 import math
@@ -14,7 +14,7 @@ import pytest
 from conftest import ROOT, requires_yade
 
 sys.path.insert(0, ROOT)
-from tubeflow import coarse  # noqa: E402
+from tubeflow.core import coarse  # noqa: E402
 
 
 def _axis_sphere_in_cylinder(a, rho):

@@ -1,4 +1,4 @@
-"""One run per output folder (tubeflow.runlock): a second run on a held folder refuses at once,
+"""One run per output folder (tubeflow.core.runlock): a second run on a held folder refuses at once,
 naming the holder, with exit status 4 -- for ./run_all.sh, the campaign, thesis and study
 drivers and the scene itself; the holder's own jobs go on under its lock."""
 import os
@@ -11,8 +11,8 @@ import pytest
 
 from conftest import ROOT, requires_yade, run_yade
 
-from tubeflow import runlock
-from tubeflow.runfiles import EXIT_STATE
+from tubeflow.core import runlock
+from tubeflow.core.runfiles import EXIT_STATE
 
 PY = "/usr/bin/python3" if os.path.exists("/usr/bin/python3") else sys.executable
 
@@ -48,7 +48,7 @@ def _stop(proc):
 def held(tmp_path):
     """``tmp_path/out`` held by another process (a sleeper started under the lock)."""
     out = tmp_path / "out"
-    proc = _start([PY, "-m", "tubeflow.runlock", "hold", str(out), "a test holder", "--", "sleep", "60"])
+    proc = _start([PY, "-m", "tubeflow.core.runlock", "hold", str(out), "a test holder", "--", "sleep", "60"])
     holder = _wait_for_holder(str(out), "a test holder", proc)
     yield out, proc, holder
     _stop(proc)
@@ -131,7 +131,7 @@ def test_campaign_refuses_a_held_case_folder(held, tmp_path):
 
 def test_a_second_campaign_on_the_same_state_folder_is_refused(tmp_path):
     state = tmp_path / "state"
-    holder = _start([PY, "-m", "tubeflow.runlock", "hold", str(state), "drivers.campaign run t.table", "--",
+    holder = _start([PY, "-m", "tubeflow.core.runlock", "hold", str(state), "drivers.campaign run t.table", "--",
                      "sleep", "60"])
     try:
         _wait_for_holder(str(state), "drivers.campaign", holder)

@@ -258,7 +258,7 @@ def test_killed_discharge_resumes_without_gaps_or_duplicates(tiny_sweep, tmp_pat
 
 
 def test_a_checkpoint_on_request_resumes_like_a_periodic_one(tiny_sweep, tmp_path):
-    """drivers.carry's request file (tubeflow.runfiles.CHECKPOINT_REQUEST) makes a running
+    """drivers.thesis.carry's request file (tubeflow.core.runfiles.CHECKPOINT_REQUEST) makes a running
     discharge write a checkpoint now, between periodic ones (here none is due: the interval is
     longer than the run); killed right after it, the run resumes to the uninterrupted steps with
     identical crossings up to the checkpoint."""
@@ -266,7 +266,7 @@ def test_a_checkpoint_on_request_resumes_like_a_periodic_one(tiny_sweep, tmp_pat
     import subprocess
     import time as _time
     from conftest import YADE
-    from tubeflow.runfiles import CHECKPOINT_REQUEST
+    from tubeflow.core.runfiles import CHECKPOINT_REQUEST
     args = lambda out: [a.replace("checkpoint_interval=0.05", "checkpoint_interval=1.0") for a in _resume_args(tiny_sweep, out)]
     full = tmp_path / "full"
     proc = run_yade("yade_scripts/tube_discharge.py", *args(full))
@@ -351,7 +351,7 @@ import sys, time, builtins
 sys.path.insert(0, {ROOT!r})
 from yade import O
 from yade.wrapper import PyRunner
-from tubeflow.scenecore import pause_after_step
+from tubeflow.scenes.scenecore import pause_after_step
 seen = []
 builtins.stop_now = lambda: pause_after_step() if O.iter == 5 else None
 def late():

@@ -8,7 +8,7 @@ shared tiny fill with a warm-up, the steady window starting after the warm-up in
 summary and in postproc.
 
 Two small YADE scripts (written to the test's temporary folder) do the measuring: the first
-builds empty tubes through :class:`tubeflow.scene.TubeScene` (a few seconds), the second
+builds empty tubes through :class:`tubeflow.scenes.scene.TubeScene` (a few seconds), the second
 discharges the ``tiny_sweep`` fill through ``TubeScene.discharge`` and then probes the world it
 leaves (about 20 s). Each writes its measurements as JSON; the tests below judge them.
 """
@@ -26,7 +26,7 @@ sys.path.insert(0, ROOT)
 
 pytestmark = requires_yade
 
-#: standard gravity as the package states it (tubeflow.params.GRAVITY), written out here so that
+#: standard gravity as the package states it (tubeflow.core.params.GRAVITY), written out here so that
 #: a change of the package's constant is caught too
 G = 9.81
 
@@ -38,8 +38,8 @@ sys.path.insert(0, ROOT)
 import numpy as np
 from yade import O, utils
 from yade.wrapper import PyRunner, Facet, Sphere, NewtonIntegrator, Law2_ScGeom_MindlinPhys_Mindlin
-from tubeflow import params as P
-from tubeflow.scene import TubeScene
+from tubeflow.core import params as P
+from tubeflow.scenes.scene import TubeScene
 
 def facet_vertices(b):
     return [list(b.state.pos + b.state.ori * v) for v in b.shape.vertices]
@@ -109,8 +109,8 @@ def free_fall(n_steps=400, height=1.0):
 '''
 
 PROBE_BUILD = _COMMON + r'''
-from tubeflow.feed import RecirculatingFeed
-from tubeflow.tracking import ParticleTracker
+from tubeflow.scenes.feed import RecirculatingFeed
+from tubeflow.scenes.tracking import ParticleTracker
 out = {}
 
 # 1. gravity: the tube scene's engine list on an empty world, vertical and inclined tube

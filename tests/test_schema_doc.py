@@ -1,8 +1,8 @@
 """docs/hdf5-schema.md is enough to write a sample file: the document's tables and lists are
-parsed (no tubeflow.schema, no SampleWriter), a discharge file with planted physics is written
+parsed (no tubeflow.core.schema, no SampleWriter), a discharge file with planted physics is written
 with plain h5py from them, and postproc reads it back and recovers the planted numbers (ring
 profiles through the ring kernel, the tube packing fraction, the flow rate). The document's
-lists are also checked against tubeflow.schema (every attribute, status and axis it defines)."""
+lists are also checked against tubeflow.core.schema (every attribute, status and axis it defines)."""
 import math
 import os
 import re
@@ -20,7 +20,7 @@ from postproc.io import SampleFile  # noqa: E402
 from postproc.packing import tube_packing_fraction  # noqa: E402
 from postproc.profiles import analyse_ring_profiles  # noqa: E402
 from postproc.velocity import ring_edges  # noqa: E402
-from tubeflow import schema  # noqa: E402
+from tubeflow.core import schema  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOC = open(os.path.join(ROOT, "docs", "hdf5-schema.md"), encoding="utf-8").read()

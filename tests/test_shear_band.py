@@ -2,7 +2,7 @@
 (postproc.velocity.ring_kernel) it is seen through.
 
 * The kernel is what the scene's solid-volume-weighted rings measure: particles placed at
-  random and sampled with the scene's own ring writer (tubeflow.coarse.ring_sample) agree with
+  random and sampled with the scene's own ring writer (tubeflow.core.coarse.ring_sample) agree with
   K @ v(s).
 * The band definition (twice the gradient-weighted mean distance from the wall) returns the
   planted width of a wall layer of the centre field within 0.1 d after the rings' smearing,
@@ -28,7 +28,7 @@ import synthetic as S  # noqa: E402
 
 from postproc.profiles import ring_profiles  # noqa: E402
 from postproc.velocity import _band_of, ring_edges, ring_kernel, shear_band  # noqa: E402
-from tubeflow.coarse import ring_sample  # noqa: E402
+from tubeflow.core.coarse import ring_sample  # noqa: E402
 
 N_REP = 400
 R, D = 0.0038735, 0.0006          # the 7.747 mm tube with 600 um particles (R / d = 6.5)

@@ -8,8 +8,8 @@ import pytest
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(__file__)))
 from drivers import study  # noqa: E402
-from tubeflow.stats import group_relative_difference  # noqa: E402,F401
-from tubeflow.stats import pooled_replicates  # noqa: E402
+from tubeflow.core.stats import group_relative_difference  # noqa: E402,F401
+from tubeflow.core.stats import pooled_replicates  # noqa: E402
 
 W, PHI, SIG = 2.7e-3, 0.58, 60.0
 

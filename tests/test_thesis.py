@@ -13,12 +13,12 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from drivers import thesis as T  # noqa: E402
-from drivers import thesis_cases as TC  # noqa: E402
-from drivers import thesis_map as M  # noqa: E402
-from drivers import thesis_cost as COST  # noqa: E402
-from tubeflow.stats import t975  # noqa: E402
-from tubeflow import params as P  # noqa: E402
+from drivers.thesis import driver as T  # noqa: E402
+from drivers.thesis import cases as TC  # noqa: E402
+from drivers.thesis import figure_map as M  # noqa: E402
+from drivers.thesis import cost as COST  # noqa: E402
+from tubeflow.core.stats import t975  # noqa: E402
+from tubeflow.core import params as P  # noqa: E402
 
 G = 9.81
 
@@ -111,11 +111,11 @@ def test_unknown_figure_is_a_clear_error():
 
 
 def test_feed_carries_every_case_and_leaves_the_recorded_cases_alone():
-    """The feed's placement and speed (drivers.thesis_cases.feed_settings): the default random feed
+    """The feed's placement and speed (drivers.thesis.cases.feed_settings): the default random feed
     where its measured capacity holds eq. 1's flow rate at C = FEED_C, the lattice feed (at
     most FEED_SPEED_MAX) elsewhere; the choked 5 mm cases recorded before the option keep their
     parameters (no override: same hash)."""
-    from tubeflow import params as P
+    from tubeflow.core import params as P
     for k, v in TC.ADDED_AFTER_RECORDS.items():
         assert P.resolve(TC.PRESET, {})[k] == v              # the old behaviour is the default
     for name, grp in TC.GROUPS.items():
@@ -348,7 +348,7 @@ def test_every_disagreement_of_the_committed_map_carries_its_cause():
 
 
 def test_causes_are_composed_from_the_rows_they_cite():
-    from drivers import thesis_causes as TC2
+    from drivers.thesis import causes as TC2
     rows = [dict(id="stiffness_mass_flow_rate", value=0.02, ci95=0.03, verdict="converged", quantity="W(E)"),
             dict(id="phi_mean", value=0.55, ci95=0.01, verdict="not reproduced", quantity="phi"),
             dict(id="beverloo_Ck15_D7747_d600", value=0.6, ci95=0.04, verdict="not reproduced", quantity="C"),
@@ -410,7 +410,7 @@ def _recs_with(values, path=("packing_fraction",)):
 
 @pytest.mark.parametrize("n", [3, 5, 8])
 def test_run_mean_interval_covers_the_planted_mean(n):
-    """The mean over runs (t_{0.975, n-1} s / sqrt(n), tubeflow.stats.mean_ci95, also the wall
+    """The mean over runs (t_{0.975, n-1} s / sqrt(n), tubeflow.core.stats.mean_ci95, also the wall
     slip's interval over 8 runs) and the difference of two such means (half-widths combined in
     quadrature): coverage on planted normal runs with a known answer."""
     rng = np.random.default_rng(7 + n)
@@ -588,7 +588,7 @@ def test_setup_rows_recover_planted_constants_falls_and_the_setups_effect(tmp_pa
 
 
 def test_one_run_c_interval_covers_a_planted_constant():
-    """C from one orifice (:func:`drivers.thesis_map.c_at_k` with ``min_points=1``): W and phi
+    """C from one orifice (:func:`drivers.thesis.figure_map.c_at_k` with ``min_points=1``): W and phi
     planted with errors of their stated half-widths (t, 8 dof); coverage of C over 2000 runs."""
     rng = np.random.default_rng(12)
     d, D, Do, hits = 0.0006, 0.007747, 0.0042, 0
@@ -718,7 +718,7 @@ def test_cost_section_totals_like_for_like_and_says_when_nothing_is_left():
 
 
 def test_expected_discharge_time_counts_the_minimum_time_from_the_warm_up():
-    """The planner's expected stop (drivers.thesis_cases.expected_discharge_time) follows the scene:
+    """The planner's expected stop (drivers.thesis.cases.expected_discharge_time) follows the scene:
     min_discharge_time is a minimum *window* (StoppingRule's t_open is the warm-up's end), the
     window is at least min_window_turnovers, the budget caps it."""
     p = dict(warmup_time=0.0, warmup_turnovers=0.5, min_window_turnovers=1.0, min_discharge_time=0.5)
@@ -727,7 +727,7 @@ def test_expected_discharge_time_counts_the_minimum_time_from_the_warm_up():
     assert TC.expected_discharge_time(dict(p, warmup_time=0.3), 0.2, 5.0) == pytest.approx(0.3 + 0.5)
     assert TC.expected_discharge_time(p, 1.0, 1.2) == pytest.approx(1.2)             # the budget caps it
     # the scene's own rule on the same numbers: no stop before t_open + min_time
-    from tubeflow.flowrate import StoppingRule
+    from tubeflow.core.flowrate import StoppingRule
     rule = StoppingRule(0.5, min_time=0.5, min_crossings=1)
     times = list(np.sort(np.random.default_rng(1).uniform(0.0, 0.69, 700)))    # a steady stream, +-50 % target
     assert not rule.check(times, 1e-6, 0.2, 0.69)[0]     # 0.49 s after the warm-up: too early at any precision
@@ -738,7 +738,7 @@ def test_hertz_area_check_round_trips_a_planted_hertz_contact():
     """A record whose wall contacts are Hertz contacts (eqs. 5-6) at the force wall stress /
     contacts per area: measured / Hertz = 1; the force the thesis' area needs at 75.8 GPa, put
     back into Hertz, gives that area; the E* it needs at the bed's force gives it too."""
-    from tubeflow.hertz_theory import effective_modulus
+    from tubeflow.core.hertz_theory import effective_modulus
     d, E, nu = 0.0006, 2e6, 0.235
     sigma, n_c = 120.0, 1.6e6
     F, R = sigma / n_c, d / 2
@@ -953,7 +953,7 @@ def test_map_writes_one_beverloo_figure_per_thesis_figure(tmp_path):
 
 
 def test_carried_part_runs_are_costed_at_their_own_rate(tmp_path):
-    """drivers.thesis_map.carried_cases: a missing case with a carried checkpoint is left at its own
+    """drivers.thesis.figure_map.carried_cases: a missing case with a carried checkpoint is left at its own
     CPU per simulated second x (t_expected - t); a stored case or one without a checkpoint is not
     listed; without a carry folder nothing is."""
     rows = [dict(group="G", orifice_diameter=0.0036, stored=False, t_max=0.7, t_expected=0.6, cpu_hours_estimate=4.0),

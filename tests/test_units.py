@@ -12,10 +12,10 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from tubeflow import params as P, schema, timestep  # noqa: E402
-from tubeflow.domain import Domain, sphere_slab_volumes  # noqa: E402
-from tubeflow.h5io import SampleWriter, checkpoint_row  # noqa: E402
-from tubeflow.packing import lattice_points  # noqa: E402
+from tubeflow.core import params as P, schema, timestep  # noqa: E402
+from tubeflow.core.domain import Domain, sphere_slab_volumes  # noqa: E402
+from tubeflow.core.h5io import SampleWriter, checkpoint_row  # noqa: E402
+from tubeflow.core.insertion import lattice_points  # noqa: E402
 
 
 # ----------------------------------------------------------------------------- parameters
@@ -233,7 +233,7 @@ def test_resume_after_a_killed_swmr_writer(tmp_path):
     code = f"""
 import os, sys, numpy as np
 sys.path.insert(0, {ROOT!r})
-from tubeflow.h5io import SampleWriter, checkpoint_row
+from tubeflow.core.h5io import SampleWriter, checkpoint_row
 w = SampleWriter({str(path)!r}, stage="discharge", n_segments=2, n_slabs=2, geometry={{}}, geometry_arrays={{}},
                  provenance={{}})
 w.add_rows("orifice_crossings", step=[1, 2], time=[0.1, 0.2], id=[5, 6], x=[0, 0], y=[0, 0], z=[0, 0],
@@ -258,12 +258,13 @@ os.kill(os.getpid(), 9)
 
 
 def test_one_parameter_digest_behind_every_reuse_check():
-    """Every "same parameters?" check is tubeflow.params.digest of its own parameter set, and the
+    """Every "same parameters?" check is tubeflow.core.params.digest of its own parameter set, and the
     digest is the one the stored records were made with (sha256 of the sorted JSON)."""
     import hashlib
     import json
     from calibration import common, heap_params
-    from drivers import study, thesis_cases
+    from drivers import study
+    from drivers.thesis import cases as thesis_cases
     p = P.resolve("tiny")
     want = hashlib.sha256(json.dumps({s.name: p[s.name] for s in P.SPECS if s.fill}, sort_keys=True).encode())
     assert P.fill_hash(p) == want.hexdigest()[:16] == P.digest({s.name: p[s.name] for s in P.SPECS if s.fill})
@@ -278,7 +279,7 @@ def test_one_parameter_digest_behind_every_reuse_check():
 
 
 def test_one_parser_of_comma_separated_options():
-    from tubeflow import cli
+    from tubeflow.core import cli
     assert cli.number_list("4.2, 5.4", "--orifices") == [4.2, 5.4]
     for text, positive, why in (("4.2,x", False, "is not a comma-separated list of numbers"), (" , ", False, "holds no number"),
                                 ("1,-2", True, "every number must be > 0")):

@@ -1,6 +1,6 @@
 """Contact-law verification: the tiny single-contact YADE scenes (yade_scripts/verify_contacts.py)
 against their analytic answers, the report driver (drivers.verification), and the pure-Python
-theory formulas (tubeflow.hertz_theory) against known values. The whole scene runs in seconds."""
+theory formulas (tubeflow.core.hertz_theory) against known values. The whole scene runs in seconds."""
 import json
 import math
 
@@ -9,9 +9,9 @@ import pytest
 from conftest import load_json, requires_yade, run_yade
 
 from drivers import verification as V
-from tubeflow import hertz_theory as H
-from tubeflow import params as P
-from tubeflow.timestep import hertz_impact_time
+from tubeflow.core import hertz_theory as H
+from tubeflow.core import params as P
+from tubeflow.core.timestep import hertz_impact_time
 
 SCENE = "yade_scripts/verify_contacts.py"
 
@@ -20,7 +20,7 @@ SCENE = "yade_scripts/verify_contacts.py"
 #: shear force set by tangential_restitution is added without bound, so in a grazing impact the
 #: tangential impulse exceeds mu x the normal impulse at a converged time step. These rows fail
 #: the Coulomb bound; the test below pins the measured excess (it fails, and must be revisited,
-#: when tubeflow.contacts changes the tangential damping).
+#: when tubeflow.scenes.materials changes the tangential damping).
 KNOWN_COULOMB_EXCESS = {"oblique_pw_sliding_converged_dt": (1.15, 1.25),   # measured 1.19
                         "oblique_pp_sliding_converged_dt": (1.01, 1.06),   # measured 1.029
                         "oblique_pw_sliding_slow": (1.05, 1.15)}           # measured 1.10 (package's own dt)

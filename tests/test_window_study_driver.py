@@ -8,7 +8,7 @@ import numpy as np
 
 import synthetic as S
 from drivers import window_study as WS
-from tubeflow.runfiles import orifice_run_name
+from tubeflow.core.runfiles import orifice_run_name
 
 
 def test_analyse_only_on_a_stationary_synthetic_run(tmp_path):

@@ -24,7 +24,9 @@ from yade import O  # noqa: E402
 from yade.wrapper import (Bo1_Facet_Aabb, Bo1_Sphere_Aabb, ForceResetter, InsertionSortCollider,  # noqa: E402
                           NewtonIntegrator, Sphere)
 
-from tubeflow import contacts, geometry, params as P  # noqa: E402
+from tubeflow.scenes import geometry, materials  # noqa: E402
+
+from tubeflow.core import params as P  # noqa: E402
 
 
 def main(argv):
@@ -50,7 +52,7 @@ def main(argv):
         ForceResetter(),
         InsertionSortCollider([Bo1_Sphere_Aabb(), Bo1_Facet_Aabb()], verletDist=p["verlet_distance_fraction"] * radius,
                               label="collider"),
-        contacts.interaction_loop(p, mat_p, mat_w),
+        materials.interaction_loop(p, mat_p, mat_w),
         NewtonIntegrator(gravity=(0, 0, -P.GRAVITY), damping=0.0, label="newton"),
     ]
     spheres = [b for b in O.bodies if b is not None and isinstance(b.shape, Sphere)]

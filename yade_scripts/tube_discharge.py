@@ -22,8 +22,8 @@ os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 # under yade -x, __file__ is /usr/bin/yade: locate the repository from the script path
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(sys.argv[0]))))
 
-from tubeflow import cli, params as P, runlock  # noqa: E402
-from tubeflow.runfiles import EXIT_STATE, StateError, read_json, unwritable_error, unwritable_reason  # noqa: E402
+from tubeflow.core import cli, params as P, runlock  # noqa: E402
+from tubeflow.core.runfiles import EXIT_STATE, StateError, read_json, unwritable_error, unwritable_reason  # noqa: E402
 
 
 def main(argv):
@@ -37,8 +37,8 @@ def main(argv):
     except P.ParameterError as exc:
         cli.fail(str(exc), cli.EXIT_BAD_INPUT)
 
-    from tubeflow.runfiles import orifice_run_name
-    from tubeflow.scene import TubeScene  # needs YADE
+    from tubeflow.core.runfiles import orifice_run_name
+    from tubeflow.scenes.scene import TubeScene  # needs YADE
     out = control["out"] or "."
     runlock.refuse_if_held(out)                 # another run (not the one that started this) holds it
     scene = TubeScene(p, out)

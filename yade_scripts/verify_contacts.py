@@ -2,10 +2,10 @@
 
     yade -n -j1 -x yade_scripts/verify_contacts.py [--preset quick] [--case NAME ...] --json OUT.json
 
-Every scene uses the package's own contact setup and engine list (``tubeflow.contacts`` through
-``tubeflow.scenecore.SceneCore``: materials, Hertz-Mindlin ``InteractionLoop``, hertzian facets,
-``NewtonIntegrator(damping=0)``) and the package's time step (``tubeflow.timestep``, eq. 18-20)
-for the chosen preset's materials; the answers come from ``tubeflow.hertz_theory``.
+Every scene uses the package's own contact setup and engine list (``tubeflow.scenes.materials`` through
+``tubeflow.scenes.scenecore.SceneCore``: materials, Hertz-Mindlin ``InteractionLoop``, hertzian facets,
+``NewtonIntegrator(damping=0)``) and the package's time step (``tubeflow.core.timestep``, eq. 18-20)
+for the chosen preset's materials; the answers come from ``tubeflow.core.hertz_theory``.
 
 Cases (``--case``, repeatable; default all):
   normal_pp, normal_pw   head-on impacts at 3 speeds (no gravity): restitution and contact time at a
@@ -33,8 +33,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(sys.argv[0]))
 from yade import O, utils  # noqa: E402
 from yade.minieigenHP import Vector3  # noqa: E402
 
-from tubeflow import hertz_theory as H, params as P  # noqa: E402
-from tubeflow.scenecore import GRAVITY, SceneCore  # noqa: E402
+from tubeflow.core import hertz_theory as H, params as P  # noqa: E402
+from tubeflow.scenes.scenecore import GRAVITY, SceneCore  # noqa: E402
 
 EXIT_FAILED = 4
 IMPACT_SPEEDS = (0.05, 0.2, 0.5)       # m/s: dense-flow collisions .. free fall of a few cm
@@ -96,7 +96,7 @@ class Setup:
 
     def world(self, gravity=(0.0, 0.0, 0.0), impact_velocity=0.0, dt_factor=1.0):
         """A fresh scene with the package's materials, engine list (Newton damping 0) and time step
-        (tubeflow.timestep via SceneCore, for the preset's characteristic velocity or
+        (tubeflow.core.timestep via SceneCore, for the preset's characteristic velocity or
         ``impact_velocity`` if larger; ``dt_factor`` scales dt_safety)."""
         p = dict(self.p)
         v_char = p["impact_velocity"] or math.sqrt(2.0 * GRAVITY * self.d["characteristic_fall_height"])
@@ -411,7 +411,7 @@ def case_rolling(s, rows):
         r_star, e_star = (s.Rs_pp, s.E_pp) if pair == "pp" else (s.Rs_pw, s.E_pw)
         delta = H.static_overlap(s.m * GRAVITY, r_star, e_star)      # the weight's overlap
         fn = H.hertz_force(delta, e_star, r_star)
-        # k_r as documented in tubeflow.contacts: factor mu_r^2 R^2 K_N(delta_ref = 1e-3 d), eq. 4, p-p pair
+        # k_r as documented in tubeflow.scenes.materials: factor mu_r^2 R^2 K_N(delta_ref = 1e-3 d), eq. 4, p-p pair
         kn_ref = 4.0 / 3.0 * s.E_pp * math.sqrt(1e-3 * p["particle_diameter"] * s.Rs_pp)
         kr = p["rolling_stiffness_factor"] * mu_r ** 2 * s.R ** 2 * kn_ref
         cap = H.rolling_moment_limit(mu_r, s.R, s.R, fn)
@@ -436,7 +436,7 @@ def case_rolling(s, rows):
         m_end, fn_end = series[-1][1], series[-1][2]
         note = f"omega = {omega:.3g} rad/s for {n_steps} steps (3x the rotation to reach the cap); F_n = {fn_end:.4g} N"
         rows.add(f"rolling_{pair}", "elastic rolling stiffness dM/dtheta [N m/rad]",
-                 "rolling_stiffness_factor mu_r^2 R^2 K_N(1e-3 d) (tubeflow.contacts)", kr, slope, 0.01, note=note)
+                 "rolling_stiffness_factor mu_r^2 R^2 K_N(1e-3 d) (tubeflow.scenes.materials)", kr, slope, 0.01, note=note)
         if pair == "pp":
             rows.add("rolling_pp", "rolling moment cap [N m]", "mu_r R |F_n| (YADE: eta (R1+R2)/2 |F_n|; thesis eq. 17)",
                      H.rolling_moment_limit(mu_r, s.R, s.R, fn_end), m_end, 0.01,
@@ -447,7 +447,7 @@ def case_rolling(s, rows):
                      "k_r theta (elastic: no cap on hertzian facets, R_mean = (1e8+1) R/2)",
                      kr * omega * (series[-1][0] - series[0][0] + O.dt), m_end, 0.02,
                      note=f"the thesis cap mu_r R |F_n| = {cap:.4g} N m is exceeded {m_end / cap:.2f}x: "
-                          f"particle-wall rolling friction is elastic only (as tubeflow.contacts documents)")
+                          f"particle-wall rolling friction is elastic only (as tubeflow.scenes.materials documents)")
 
 
 # ------------------------------------------------------------------------------- main

@@ -8,7 +8,7 @@ import socket
 import subprocess
 import sys
 
-REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def git_commit(repo: str = REPO_ROOT) -> str:
@@ -34,7 +34,7 @@ def yade_version() -> str:
 
 
 def basic() -> dict:
-    from . import __version__
+    from tubeflow import __version__
     return dict(
         yade_version=yade_version(), python_version=platform.python_version(),
         git_commit=git_commit(), tubeflow_version=__version__,

@@ -1,4 +1,4 @@
-"""Appendable, crash-tolerant writer for sample files (layout: :mod:`tubeflow.schema`).
+"""Appendable, crash-tolerant writer for sample files (layout: :mod:`tubeflow.core.schema`).
 
 Plain h5py, no YADE. Files are written in HDF5's single-writer/multiple-reader (SWMR) mode:
 every table is created up front, rows are buffered in memory and appended + flushed at each
@@ -17,8 +17,8 @@ from typing import Dict, Iterable, Optional
 import h5py
 import numpy as np
 
-from . import schema
-from .runfiles import CorruptFileError, raise_if_unwritable
+from tubeflow.core import schema
+from tubeflow.core.runfiles import CorruptFileError, raise_if_unwritable
 
 _STR = h5py.string_dtype(encoding="utf-8")
 
@@ -104,8 +104,8 @@ class SampleWriter:
 
         The file is checked read-only first (:func:`check_for_resume`): one that HDF5 cannot
         open (truncated) or whose tables are shorter than the checkpoint's lengths raises
-        :class:`tubeflow.runfiles.CorruptFileError` (``fix``: what to do) before anything is
-        changed; a read-only folder or a full disk raises :class:`tubeflow.runfiles.StateError`."""
+        :class:`tubeflow.core.runfiles.CorruptFileError` (``fix``: what to do) before anything is
+        changed; a read-only folder or a full disk raises :class:`tubeflow.core.runfiles.StateError`."""
         check_for_resume(path, table_lengths, fix)
         try:
             f = h5py.File(path, "r+", libver="latest")
@@ -239,7 +239,7 @@ def check_for_resume(path: str, table_lengths: Dict[str, int], fix: str = "") ->
     """Refuse, before anything is written, a sample file a resume cannot append to: missing,
     not openable by HDF5 (truncated, as by a kill or a full disk during a flush), of another
     schema version, or with a table shorter than the checkpoint's ``table_lengths``. Raises
-    :class:`tubeflow.runfiles.CorruptFileError` naming the file and what is wrong."""
+    :class:`tubeflow.core.runfiles.CorruptFileError` naming the file and what is wrong."""
     fix = fix or "move or delete the run folder to run this case again"
     if not os.path.isfile(path):
         raise CorruptFileError(f"{path} is missing (the checkpoint needs it to resume); {fix}")

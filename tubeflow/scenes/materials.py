@@ -32,7 +32,7 @@ from yade.wrapper import (FrictMat, Ig2_Facet_Sphere_ScGeom, Ig2_Sphere_Sphere_S
                           InteractionLoop, Law2_ScGeom_MindlinPhys_Mindlin, Law2_ScGeom_ViscElPhys_Basic,
                           MatchMaker, ViscElMat)
 
-from .timestep import hertz_impact_time
+from tubeflow.core.timestep import hertz_impact_time
 
 REFERENCE_OVERLAP = 1e-3  # fraction of d used to define "the" Hertz stiffness for k_r
 LINEAR_REFERENCE_VELOCITY = 0.1  # m/s: typical collision speed in the dense flow (linear law's t_c)

@@ -8,7 +8,7 @@ number with its 95 % interval and a verdict, built from the stored case records 
 Inputs: ``docs/thesis/cases/GROUP/orifice_X.json`` (written by :mod:`drivers.thesis`). Every
 number in the table is computed here from those records with postproc's pure functions
 (:func:`postproc.beverloo.beverloo_analysis`, :func:`postproc.beverloo.fit_beverloo_k_fixed`,
-:func:`postproc.trends.weighted_slope`, :func:`tubeflow.stats.one_way_pool`) and stored in
+:func:`postproc.trends.weighted_slope`, :func:`tubeflow.core.stats.one_way_pool`) and stored in
 ``results.json`` with the record files it came from; the test suite recomputes it.
 
 Verdicts. A thesis number is quoted to its last digit (C = 0.75 means 0.745 - 0.755): its
@@ -35,16 +35,16 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from drivers.thesis_cases import (FIGURES, FRICTION_SWEEPS, GROUPS, THESIS_SETUP_BASE, THESIS_SETUP_ORIFICES,
+from drivers.thesis.cases import (FIGURES, FRICTION_SWEEPS, GROUPS, THESIS_SETUP_BASE, THESIS_SETUP_ORIFICES,
                                   THESIS_YOUNG_MODULUS, plan_table, record_ok, sweep_suffix)
-from drivers.thesis_cost import carried_cases, cost_section
-from drivers.thesis_figures import write_figures
-from tubeflow.flowrate import CI_DOF
-from tubeflow.hertz_theory import effective_modulus
-from tubeflow.params import GRAVITY
-from drivers.thesis_causes import SETUP_FIGURE, assign_causes  # noqa: E402
-from tubeflow.runfiles import read_json, write_json
-from tubeflow.stats import log_ratio_term, mean_ci95, one_way_pool, paired_log_ratio, t975
+from drivers.thesis.cost import carried_cases, cost_section
+from drivers.thesis.figures import write_figures
+from tubeflow.core.flowrate import CI_DOF
+from tubeflow.core.hertz_theory import effective_modulus
+from tubeflow.core.params import GRAVITY
+from drivers.thesis.causes import SETUP_FIGURE, assign_causes  # noqa: E402
+from tubeflow.core.runfiles import read_json, write_json
+from tubeflow.core.stats import log_ratio_term, mean_ci95, one_way_pool, paired_log_ratio, t975
 
 VERDICTS = ("reproduced", "not reproduced", "not resolved", "not run", "not comparable")
 #: the verdicts of the package's own checks (stiffness convergence, set-up factors)
@@ -194,7 +194,7 @@ def janssen_datum(recs: Sequence[Dict[str, object]]):
 
 
 # ------------------------------------------------------------------------------ measures re-derived from the records
-#: the scene's default profile zone (tubeflow.params profile_zone_lower/upper_fraction), for
+#: the scene's default profile zone (tubeflow.core.params profile_zone_lower/upper_fraction), for
 #: records that do not store their ring zone
 PROFILE_ZONE_FRACTIONS = (1.0 / 3.0, 2.0 / 3.0)
 #: degrees of freedom of a record's ring intervals: the ring batch plan has >= 10 batches
@@ -456,7 +456,7 @@ def _flow_per_phi(run: Dict[str, object], phi: float):
 def fill_scatter(recs: Dict[str, List[Dict[str, object]]]) -> Dict[str, object]:
     """The fill-to-fill scatter of one run's flow rate at this scale: the pooled seed variance of
     log W over the stiffness groups (same case, one fill per seed, per Young's modulus;
-    :func:`tubeflow.stats.one_way_pool`). It holds each run's own error too. Returns the relative
+    :func:`tubeflow.core.stats.one_way_pool`). It holds each run's own error too. Returns the relative
     sd ``sd_rel``, its ``dof`` (0: no replicated configuration)."""
     pool = one_way_pool({E: [math.log(r["run"]["mass_flow_rate"]) for n, rs in recs.items() if "_E" in n
                              for r in rs if record_ok(r) and r["young_modulus"] == E] for E in (2e6, 2e7)})
@@ -474,10 +474,10 @@ def paired_c_ratio(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[st
     With k the same for both groups, eq. 1 at one orifice gives C_a / C_b =
     (W_a / phi_a) / (W_b / phi_b) exactly (rho_b = phi rho_p, same rho_p and (D_o - k d)): the
     orifice-to-orifice departures from eq. 1 cancel, so the ratio does not inherit the scatter of
-    C between orifices. Per orifice i (:func:`tubeflow.stats.log_ratio_term`): y_i = log r_i with
+    C between orifices. Per orifice i (:func:`tubeflow.core.stats.log_ratio_term`): y_i = log r_i with
     s_i² the sum of the four runs' relative variances (each half-width over its t quantile) and
     nu_i the Welch-Satterthwaite dof of the flow-rate terms. Combined by
-    :func:`tubeflow.stats.paired_log_ratio` (random-effects, modified Knapp-Hartung): y = sum w_i y_i / sum w_i, w_i = 1 / s_i², half-width
+    :func:`tubeflow.core.stats.paired_log_ratio` (random-effects, modified Knapp-Hartung): y = sum w_i y_i / sum w_i, w_i = 1 / s_i², half-width
     t_{0.975, n-1} sqrt(max(1, Q / (n - 1)) / sum w_i), Q = sum w_i (y_i - y)²; it holds when
     the friction effect itself differs between orifices (coverage: tests/test_thesis.py, planted
     equal and orifice-dependent ratios). Returns exp(y) and the delta-method half-width
@@ -1048,7 +1048,7 @@ def _rows_janssen(row, recs, groups, plans, fills) -> None:
 
 def _rows_stiffness(row, recs, groups, plans, fills) -> None:
     """The map's rows: The package's own check: stiffness at this scale."""
-    from tubeflow.stats import group_relative_difference
+    from tubeflow.core.stats import group_relative_difference
     stiff = [r for n, rs in recs.items() if "_E" in n for r in rs if record_ok(r)]
     files = [r["_file"] for r in stiff]
     for key, label in (("mass_flow_rate", "flow rate"), ("packing_fraction", "tube packing fraction")):
@@ -1359,7 +1359,7 @@ def _fmt(v, h=None) -> str:
 
 def disagreement_summary(causes: List[Dict[str, object]], rows: List[Dict[str, object]]) -> List[str]:
     """The map's opening list: the disagreements by kind (genuine, open, a definition), each with
-    the results it holds (:func:`drivers.thesis_causes.assign_causes`)."""
+    the results it holds (:func:`drivers.thesis.causes.assign_causes`)."""
     if not causes:
         return []
     out = ["## Where the package and the thesis disagree", ""]
@@ -1377,8 +1377,8 @@ def markdown(result: Dict[str, object], plans_rows: List[Dict[str, object]]) -> 
              "(every number below is in `results.json` with the record files it came from). "
              "System: Table 4.1's material with E = 2 MPa (the `stiffness` row checks it at this scale), "
              "recirculating short tubes (L = 2 D under a 0.5 D head) for the flow rate and the profiles, the "
-             "thesis' 75 mm tube for the wall stress. Intervals are 95 %. Verdicts: see `drivers/thesis_map.py`; "
-             "every disagreement's cause: `drivers/thesis_causes.py`.", ""]
+             "thesis' 75 mm tube for the wall stress. Intervals are 95 %. Verdicts: see `drivers/thesis/figure_map.py`; "
+             "every disagreement's cause: `drivers/thesis/causes.py`.", ""]
     lines += disagreement_summary(result.get("causes") or [], rows)
     lines += ["| result | command | package (95 %) | thesis | verdict | note |", "|---|---|---|---|---|---|"]
     for r in rows:

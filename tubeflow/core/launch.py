@@ -22,7 +22,7 @@ import shutil
 import subprocess
 from typing import Dict, List, Optional, Sequence
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 #: the environment variable naming the yade executable
 YADE_ENV = "TUBEFLOW_YADE"
 #: the discharge scene

@@ -1,8 +1,8 @@
 """What the thesis campaign cost and what is still to run (the figure map's cost section).
 
 A driver, plain Python: the measured-to-planned CPU ratio of the stored records, the part-runs
-carried to another machine (:mod:`drivers.carry`) at their own rate, and the figure map's cost
-section (:func:`cost_section`, used by :func:`drivers.thesis_map.markdown`).
+carried to another machine (:mod:`drivers.thesis.carry`) at their own rate, and the figure map's cost
+section (:func:`cost_section`, used by :func:`drivers.thesis.figure_map.markdown`).
 """
 from __future__ import annotations
 
@@ -12,14 +12,14 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from drivers.thesis_cases import FIGURES, GROUPS
-from tubeflow.runfiles import orifice_run_name
+from drivers.thesis.cases import FIGURES, GROUPS
+from tubeflow.core.runfiles import orifice_run_name
 
 
 def cost_calibration(recs: Dict[str, List[Dict[str, object]]],
                      replan: Optional[Callable[[str, float], Optional[float]]] = None) -> Optional[Dict[str, object]]:
     """Measured CPU seconds over the plan's estimate, over the records that have both: median and
-    quartiles (the plan assumes drivers.thesis_cases.SPEED_PARTICLE_STEPS; runs stop early on their
+    quartiles (the plan assumes drivers.thesis.cases.SPEED_PARTICLE_STEPS; runs stop early on their
     interval target, and the speed depends on how many jobs share the cores), and the records
     costed by wall time (drivers.thesis.resumed_without_cpu). With ``replan`` (group, orifice ->
     CPU seconds, e.g. :func:`plan_lookup` of the current plan table) the ratio is taken against the planner that
@@ -46,7 +46,7 @@ def cost_calibration(recs: Dict[str, List[Dict[str, object]]],
 
 def carried_cases(plans_rows: Sequence[Dict[str, object]], carry_root: Optional[str]) -> List[Dict[str, object]]:
     """The missing cases that a stop carried part-run (``carry_root``/GROUP/orifice_X/checkpoint.json,
-    drivers.carry): simulated time and CPU seconds so far, and what is left at the case's own
+    drivers.thesis.carry): simulated time and CPU seconds so far, and what is left at the case's own
     rate, cpu / t x (t_expected - t) (the opening's transient is in that rate: a slight overestimate)."""
     out: List[Dict[str, object]] = []
     if not carry_root:

@@ -6,7 +6,7 @@ A scene is run either as
 
 or as one line of a ``yade-batch`` table whose columns are parameter names (the same names
 as ``--set``) plus the run-control columns ``preset``, ``out``, ``stage``, ``material``.
-In table mode every value is first read by the literal reader (:mod:`tubeflow.literal`), then
+In table mode every value is first read by the literal reader (:mod:`tubeflow.core.literal`), then
 with YADE's ``readParamsFromTable``, which ``eval``s it (a literal evaluates to itself).
 """
 from __future__ import annotations
@@ -18,8 +18,8 @@ import os
 import sys
 from typing import Dict, List, Optional, Tuple
 
-from . import params as P
-from .runfiles import read_json
+from tubeflow.core import params as P
+from tubeflow.core.runfiles import read_json
 
 EXIT_OK = 0
 EXIT_ERROR = 1
@@ -52,11 +52,11 @@ def build_parser(prog: str, description: str, stages: Tuple[str, ...] = (), pres
 
 
 def check_table_line(table_file: str, line_no: int, columns: Dict[str, str]) -> Dict[str, object]:
-    """Every value of one table line read by the literal reader (:mod:`tubeflow.literal`), before
+    """Every value of one table line read by the literal reader (:mod:`tubeflow.core.literal`), before
     YADE's ``readParamsFromTable`` evaluates any of them; raises :class:`ParameterError` naming the
     line, the column and the value. ``!`` columns other than ``!THREADS`` / ``!OMP_NUM_THREADS``
     are refused (yade-batch acts on ``!EXEC``, ``!SCRIPT``, ``!AFFINITY``, ``!COUNT`` itself)."""
-    from .literal import LiteralError, parse_literal, shown
+    from tubeflow.core.literal import LiteralError, parse_literal, shown
     values: Dict[str, object] = {}
     for k, text in columns.items():
         if k == "description":
@@ -143,7 +143,7 @@ def fail(message: str, code: int) -> None:
 def rebuild_sweep_summary(out_dir: str) -> Dict[str, object]:
     """Collect every ``orifice_*/summary.json`` under ``out_dir`` into ``out_dir/summary.json``
     (under a file lock, so parallel jobs of one sweep do not lose each other's entries)."""
-    from .runfiles import write_json
+    from tubeflow.core.runfiles import write_json
     lock_path = os.path.join(out_dir, ".summary.lock")
     with open(lock_path, "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -167,7 +167,7 @@ def rebuild_sweep_summary(out_dir: str) -> Dict[str, object]:
 def check_sweep(out_dir: str, preset: str) -> int:
     """After a batch: every orifice of ``preset`` must have a summary with an accepted status.
     Prints one line per run; returns the number of failed runs (yade-batch itself exits 0)."""
-    from .runfiles import orifice_run_name
+    from tubeflow.core.runfiles import orifice_run_name
     bad = 0
     for do in P.resolve(preset)["orifice_diameters"]:
         path = os.path.join(out_dir, orifice_run_name(do), "summary.json")
@@ -195,10 +195,10 @@ def fill_matches(fill_dir: str, preset: str, material: str = "") -> bool:
     return meta is not None and meta.get("fill_hash") == P.fill_hash(P.resolve(preset, material_file=material or None))
 
 
-if __name__ == "__main__":  # python3 -m tubeflow.cli check-sweep OUT PRESET | fill-matches FILL_DIR PRESET
+if __name__ == "__main__":  # python3 -m tubeflow.core.cli check-sweep OUT PRESET | fill-matches FILL_DIR PRESET
     if len(sys.argv) == 4 and sys.argv[1] == "check-sweep":
         sys.exit(1 if check_sweep(sys.argv[2], sys.argv[3]) else 0)
     if len(sys.argv) in (4, 5) and sys.argv[1] == "fill-matches":
         sys.exit(0 if fill_matches(*sys.argv[2:]) else 1)
-    print("usage: python3 -m tubeflow.cli check-sweep OUT PRESET | fill-matches FILL_DIR PRESET", file=sys.stderr)
+    print("usage: python3 -m tubeflow.core.cli check-sweep OUT PRESET | fill-matches FILL_DIR PRESET", file=sys.stderr)
     sys.exit(2)

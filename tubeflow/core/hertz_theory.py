@@ -1,7 +1,7 @@
 """Analytic answers for single-contact tests of the Hertz-Mindlin law (pure Python, no YADE).
 
 The verification scene (``yade_scripts/verify_contacts.py``) compares YADE's contact law, set up
-by :mod:`tubeflow.contacts`, with the formulas here; nothing here re-implements YADE's law.
+by :mod:`tubeflow.scenes.materials`, with the formulas here; nothing here re-implements YADE's law.
 
 Notation: effective radius R* (eq. 6; R* = R for a sphere on a flat wall, R_wall = inf),
 effective modulus E* (eq. 5), effective mass m* (eq. 8; m* = m on a fixed wall), impact (relative
@@ -40,7 +40,7 @@ from __future__ import annotations
 import math
 from typing import Dict, Optional
 
-from .params import GRAVITY
+from tubeflow.core.params import GRAVITY
 
 #: t_c = C delta_max / v for an elastic Hertz impact: C = 2 int_0^1 (1 - x^(5/2))^(-1/2) dx
 HERTZ_TIME_COEFFICIENT = 2.0 * math.sqrt(math.pi) * math.gamma(1.4) / math.gamma(0.9)

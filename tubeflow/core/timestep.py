@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from typing import Dict
 
-from .params import GRAVITY
+from tubeflow.core.params import GRAVITY
 
 
 def rayleigh_velocity(young_modulus: float, poisson_ratio: float, density: float) -> float:

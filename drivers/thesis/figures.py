@@ -2,7 +2,7 @@
 
 The thesis figure map's figures (a driver, plain Python, matplotlib Agg): the Beverloo curves
 (Figs. 5.18-5.19), C against friction, the velocity profiles, the Janssen profile and the contact
-figures, drawn from :func:`drivers.thesis_map.compute`'s result and the stored records.
+figures, drawn from :func:`drivers.thesis.figure_map.compute`'s result and the stored records.
 """
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from drivers.thesis_cases import FIGURES, FRICTION_SWEEPS, GROUPS, record_ok, sweep_suffix
+from drivers.thesis.cases import FIGURES, FRICTION_SWEEPS, GROUPS, record_ok, sweep_suffix
 from postproc.beverloo import beverloo_mass_flow_rate
-from tubeflow.params import GRAVITY
+from tubeflow.core.params import GRAVITY
 
 
 def _plt():

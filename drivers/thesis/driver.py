@@ -27,7 +27,7 @@ per-run record (:func:`postproc.report.run_record`: flow rate, packing, profile 
 wall stress / Janssen, contacts), the run's cost, and the hash of its parameters; a record is
 reused (the case not re-run) only for the same parameters, so the campaign can be completed
 piecewise on fresh machines. The groups, budgets and the record store are
-:mod:`drivers.thesis_cases`; :mod:`drivers.thesis_map` builds the figure map
+:mod:`drivers.thesis.cases`; :mod:`drivers.thesis.figure_map` builds the figure map
 (``docs/thesis/README.md``) from the records alone.
 """
 from __future__ import annotations
@@ -41,16 +41,18 @@ from typing import Dict, List, Optional, Sequence
 
 os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")   # as drivers.campaign: SWMR readers need no locks
 
-from drivers import campaign, carry  # noqa: E402
-from tubeflow import cli, params as P  # noqa: E402
-from tubeflow.flowrate import StoppingRule, interval_statement  # noqa: E402
-from tubeflow.provenance import git_commit  # noqa: E402
-from tubeflow import runlock  # noqa: E402
-from tubeflow.runfiles import EXIT_STATE, StateError, orifice_run_name, read_json  # noqa: E402
-from drivers.thesis_cases import (DOCS, FIGURE_ORDER, GROUPS, PRESET, ROOT, SCALES, THESIS_YOUNG_MODULUS,  # noqa: E402
+from drivers import campaign  # noqa: E402
+
+from drivers.thesis import carry  # noqa: E402
+from tubeflow.core import cli, params as P  # noqa: E402
+from tubeflow.core.flowrate import StoppingRule, interval_statement  # noqa: E402
+from tubeflow.core.provenance import git_commit  # noqa: E402
+from tubeflow.core import runlock  # noqa: E402
+from tubeflow.core.runfiles import EXIT_STATE, StateError, orifice_run_name, read_json  # noqa: E402
+from drivers.thesis.cases import (DOCS, FIGURE_ORDER, GROUPS, PRESET, ROOT, SCALES, THESIS_YOUNG_MODULUS,  # noqa: E402
                                   TINY_ORIFICES, ThesisError, figure_groups, load_record, params_hash, plan_case,
                                   plan_table, save_record)
-from drivers.thesis_map import write_map  # noqa: E402
+from drivers.thesis.figure_map import write_map  # noqa: E402
 
 
 #: every run's per-run analyses (postproc.report.run_record steps)
@@ -184,7 +186,7 @@ def make_record(run_dir: str, plan: Dict[str, object]) -> Dict[str, object]:
 
 def restate_interval(rec: Dict[str, object], params: Dict[str, object]) -> bool:
     """Re-derive a stored record's reported flow-rate interval from its stored batch-means
-    half-width by the current stopping rule (:meth:`tubeflow.flowrate.StoppingRule.report`):
+    half-width by the current stopping rule (:meth:`tubeflow.core.flowrate.StoppingRule.report`):
     a record made before the rule reported h itself for a stop at the first check the minimum
     window time allowed (h well below the target) carries max(h, f W) instead. The stop time is
     the record's ``stop_check`` (the scene's check) or else its simulated time (a step or two
@@ -217,7 +219,7 @@ def restate_interval(rec: Dict[str, object], params: Dict[str, object]) -> bool:
 def restate(records: str, scale: str = "thesis") -> int:
     """:func:`restate_interval` on every stored record whose parameters are its case's current
     ones (others are left as they are: the map does not use them); prints what changed."""
-    from drivers.thesis_map import load_records
+    from drivers.thesis.figure_map import load_records
     n = 0
     for group, recs in load_records(records).items():
         for rec in recs:
@@ -257,7 +259,7 @@ def run(figures: Sequence[str], out_root: str, jobs: int = 2, records: Optional[
         only_orifices: Optional[Sequence[float]] = None, carry_root: Optional[str] = None) -> int:
     """Run the groups of ``figures`` (skipping cases with a stored record), record each case as
     its job ends (not only when the whole campaign does); ``only_orifices`` (m) restricts every
-    group to those of its orifices (each must belong to at least one of the groups); the state carried in ``carry_root`` (:mod:`drivers.carry`)
+    group to those of its orifices (each must belong to at least one of the groups); the state carried in ``carry_root`` (:mod:`drivers.thesis.carry`)
     for the cases to run is unpacked first (thesis scale only: the carried state is the campaign's).
     Returns 0 when every case has a record, 1 otherwise."""
     names = figure_groups(figures)
@@ -289,7 +291,7 @@ def run(figures: Sequence[str], out_root: str, jobs: int = 2, records: Optional[
             continue
         os.makedirs(out, exist_ok=True)
         if carry_root and scale == "thesis" and os.path.isdir(carry_root):
-            # a fresh machine: the fill and checkpoints an earlier machine packed (drivers.carry)
+            # a fresh machine: the fill and checkpoints an earlier machine packed (drivers.thesis.carry)
             wanted = {name: [orifice_run_name(pl["orifice_diameter"]) for pl in todo]}
             for line in carry.unpack(carry_root, out_root, only=wanted):
                 print(f"[thesis] carry: {line}", flush=True)
@@ -376,7 +378,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--groups", default="", help="comma-separated groups to run or re-record (default: the figures' groups)")
     ap.add_argument("--orifices", default="", help="comma-separated orifice diameters in mm: run only these "
                     "of each group (default: all)")
-    ap.add_argument("--carry", default=carry.CARRY, help="state carried from another machine (drivers.carry), "
+    ap.add_argument("--carry", default=carry.CARRY, help="state carried from another machine (drivers.thesis.carry), "
                     "unpacked before the cases run ('' for none; never at --scale tiny)")
     args = ap.parse_args(argv)
     figures = args.figures or list(FIGURE_ORDER)
@@ -416,7 +418,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         if args.command == "restate":
             status = restate(records, args.scale)
         if args.command == "run":
-            # one run per output folder (tubeflow.runlock): a second driver on it refuses at once
+            # one run per output folder (tubeflow.core.runlock): a second driver on it refuses at once
             with runlock.hold(args.out, f"drivers.thesis run {' '.join(args.figures) or 'all'}"):
                 status = run(figures, args.out, args.jobs, records, args.scale,
                              [g for g in args.groups.split(",") if g] or None, orifices or None,

@@ -3,12 +3,12 @@
 Runs inside YADE.
 
 A scene is a *geometry* (a small object that builds its facets and knows its volumes and
-areas, e.g. :class:`tubeflow.geometry.TubeGeometry`) plus its *stages* (methods that set the
+areas, e.g. :class:`tubeflow.scenes.geometry.TubeGeometry`) plus its *stages* (methods that set the
 engines with :meth:`SceneCore.run_stage` and decide when a stage is done). Everything else
 lives here, once:
 
 * the engine list, one readable place: ``ForceResetter``, ``InsertionSortCollider`` (label
-  ``collider``), the contact law's ``InteractionLoop`` (:mod:`tubeflow.contacts`),
+  ``collider``), the contact law's ``InteractionLoop`` (:mod:`tubeflow.scenes.materials`),
   ``NewtonIntegrator`` (label ``newton``), then the scene's extra engines (e.g. a
   ``TranslationEngine``), then its labelled ``PyRunner`` callbacks;
 * callback registration: a ``PyRunner`` calls ``tf_call('<label>')``, the one dispatcher this
@@ -20,7 +20,7 @@ lives here, once:
 * the sample writer with provenance (:meth:`SceneCore.open_writer`), particle snapshots;
 * checkpoints written as a consistent pair (a state file with a unique name, then the JSON that
   names it, then the older state is deleted: a kill at any moment leaves the last good pair);
-* summaries (:meth:`SceneCore.finish`) and the scene exit statuses (:data:`tubeflow.schema.GUARD_STATUSES`).
+* summaries (:meth:`SceneCore.finish`) and the scene exit statuses (:data:`tubeflow.core.schema.GUARD_STATUSES`).
 """
 from __future__ import annotations
 
@@ -34,11 +34,13 @@ from yade import O, utils
 from yade.wrapper import (Bo1_Facet_Aabb, Bo1_Sphere_Aabb, ForceResetter, InsertionSortCollider,
                           NewtonIntegrator, PyRunner, VTKRecorder)
 
-from . import contacts, h5io, params as P, provenance
-from .runfiles import (CorruptFileError, StateError, check_output_folder, file_fingerprint, output_problem, read_json,
+from tubeflow.scenes import materials
+
+from tubeflow.core import h5io, params as P, provenance
+from tubeflow.core.runfiles import (CorruptFileError, StateError, check_output_folder, file_fingerprint, output_problem, read_json,
                        state_reserve_bytes, unwritable_error, unwritable_reason, verify_state_file, write_json)
-from .timestep import choose_time_step, free_fall_velocity
-from .tracking import ParticleSet
+from tubeflow.core.timestep import choose_time_step, free_fall_velocity
+from tubeflow.scenes.tracking import ParticleSet
 
 GRAVITY = P.GRAVITY
 
@@ -77,9 +79,9 @@ class SceneAbort(RuntimeError):
 class SceneCore:
     """State and services shared by every scene; a scene subclasses it and adds its stages.
 
-    ``p`` is the resolved parameter dict (validated by :func:`tubeflow.params.resolve`); it is
+    ``p`` is the resolved parameter dict (validated by :func:`tubeflow.core.params.resolve`); it is
     held as a frozen typed view (``self.p.name`` or ``self.p["name"]``, an unknown name raises
-    :class:`tubeflow.params.ParameterError`). ``fall_height`` sets the characteristic impact
+    :class:`tubeflow.core.params.ParameterError`). ``fall_height`` sets the characteristic impact
     velocity of the time step (eq. 19-20) unless ``impact_velocity`` is given.
     """
 
@@ -124,7 +126,7 @@ class SceneCore:
     def new_world(self, wall_young_modulus: float) -> None:
         """An empty simulation with the two materials (particle, wall) and the fixed time step."""
         O.reset()
-        self.mat_p, self.mat_w = contacts.add_materials(self.p, wall_young_modulus)
+        self.mat_p, self.mat_w = materials.add_materials(self.p, wall_young_modulus)
         O.dt = self.dt
 
     def runner(self, label: str, callback: Callable[[], None], period_steps: int) -> PyRunner:
@@ -138,7 +140,7 @@ class SceneCore:
             ForceResetter(),
             InsertionSortCollider([Bo1_Sphere_Aabb(), Bo1_Facet_Aabb()],
                                   verletDist=self.p.verlet_distance_fraction * self.radius, label="collider"),
-            contacts.interaction_loop(self.p, self.mat_p, self.mat_w),
+            materials.interaction_loop(self.p, self.mat_p, self.mat_w),
             NewtonIntegrator(gravity=self.gravity, damping=damping, label="newton"),
         ] + list(extra) + list(runners)
 
@@ -279,9 +281,9 @@ class SceneCore:
     @staticmethod
     def save_state(path: str) -> Dict[str, object]:
         """``O.save`` to a temporary name, then rename (O.save writes in place); returns the
-        file's size and SHA-256 (:func:`tubeflow.runfiles.file_fingerprint`), recorded beside
+        file's size and SHA-256 (:func:`tubeflow.core.runfiles.file_fingerprint`), recorded beside
         it and checked before it is loaded. A full disk or a read-only folder raises
-        :class:`tubeflow.runfiles.StateError` and leaves the earlier file as it was."""
+        :class:`tubeflow.core.runfiles.StateError` and leaves the earlier file as it was."""
         tmp = path + ".tmp.yade.gz"
         check_output_folder(os.path.dirname(os.path.abspath(path)), state_reserve_bytes(len(O.bodies)) // 2)
         try:
@@ -344,7 +346,7 @@ def restart_hint(run_dir: str) -> str:
 
 def read_checkpoint(run_dir: str, missing_ok: bool = False) -> Optional[Dict]:
     """The run's ``checkpoint.json`` (None if absent and ``missing_ok``); invalid JSON raises
-    :class:`tubeflow.runfiles.CorruptFileError`."""
+    :class:`tubeflow.core.runfiles.CorruptFileError`."""
     path = os.path.join(run_dir, "checkpoint.json")
     if not os.path.exists(path):
         if missing_ok:
@@ -358,7 +360,7 @@ def read_checkpoint(run_dir: str, missing_ok: bool = False) -> Optional[Dict]:
 
 def verify_checkpoint(run_dir: str, ck: Dict) -> str:
     """The checkpoint's state file, checked before use (size and SHA-256 recorded when it was
-    written, else a full gzip read); raises :class:`tubeflow.runfiles.CorruptFileError`."""
+    written, else a full gzip read); raises :class:`tubeflow.core.runfiles.CorruptFileError`."""
     path = os.path.join(run_dir, ck["state_file"])
     verify_state_file(path, ck, restart_hint(run_dir))
     return path

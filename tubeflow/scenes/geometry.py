@@ -2,7 +2,7 @@
 
 Runs inside YADE.
 
-:class:`TubeGeometry` wraps the pure :class:`tubeflow.domain.Domain` (heights, radii, segment
+:class:`TubeGeometry` wraps the pure :class:`tubeflow.core.domain.Domain` (heights, radii, segment
 areas, slab volumes) and builds from it: the measuring tube as stacked ``facetCylinder`` bands
 (one per wall segment, so per-segment wall forces are ``O.forces.f(id)`` summed over the band),
 the straight head above it (recirculating feed) or the conical funnel (batch feed), and the
@@ -27,8 +27,8 @@ import numpy as np
 from yade import O, geom
 from yade.minieigenHP import Vector3
 
-from .domain import Domain
-from .packing import lattice_points, wall_clearance_radius
+from tubeflow.core.domain import Domain
+from tubeflow.core.insertion import lattice_points, wall_clearance_radius
 
 WALL_COLOR = (0.6, 0.6, 0.7)
 PLUG_COLOR = (0.9, 0.2, 0.2)

@@ -11,7 +11,7 @@ checkpoints and sample files are never committed: they would make every clone he
 * each group's filled state (``fill/filled.yade.gz``, ``fill_meta.json``, ``summary.json``);
 * each unfinished case's last checkpoint (with ``--fresh`` one written on request first, so a
   running case loses nothing since its last periodic one; then stop the drivers): ``checkpoint.json``, the state it names, and its
-  ``samples.h5`` cut to the checkpoint's table lengths (:func:`tubeflow.h5io.copy_for_resume`,
+  ``samples.h5`` cut to the checkpoint's table lengths (:func:`tubeflow.core.h5io.copy_for_resume`,
   gzip, read in SWMR mode, so a case still running yields a consistent copy).
 
 A case whose record is stored (``docs/thesis/cases/GROUP/orifice_X.json``) is dropped from the
@@ -19,9 +19,9 @@ carry folder, and so is a group's fill once no carried case and no missing recor
 ``unpack`` never replaces newer state: a run folder whose own checkpoint is at a later simulated
 time, or a finished one, is left alone; a fill is copied only where none is present.
 
-    /usr/bin/python3 -m drivers.carry pack   --out runs/thesisB [--carry DIR] [--fresh]
-    /usr/bin/python3 -m drivers.carry unpack --out runs/thesisB [--carry DIR]
-    /usr/bin/python3 -m drivers.carry list   [--carry DIR]
+    /usr/bin/python3 -m drivers.thesis.carry pack   --out runs/thesisB [--carry DIR] [--fresh]
+    /usr/bin/python3 -m drivers.thesis.carry unpack --out runs/thesisB [--carry DIR]
+    /usr/bin/python3 -m drivers.thesis.carry list   [--carry DIR]
 
 ``drivers.thesis run`` unpacks the carried state of the cases it is about to run by itself, so
 on the next machine the campaign command resumes where the last machine's ``pack`` left it.
@@ -40,11 +40,11 @@ from typing import Dict, List, Optional, Sequence
 os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 
 from drivers.campaign import checkpoint_problem  # noqa: E402
-from drivers.thesis_cases import DOCS, GROUPS  # noqa: E402
-from tubeflow import h5io  # noqa: E402
-from tubeflow.runfiles import CHECKPOINT_REQUEST, orifice_run_name, read_json  # noqa: E402
+from drivers.thesis.cases import DOCS, GROUPS  # noqa: E402
+from tubeflow.core import h5io  # noqa: E402
+from tubeflow.core.runfiles import CHECKPOINT_REQUEST, orifice_run_name, read_json  # noqa: E402
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CARRY = os.path.join(ROOT, "runs", "carry")
 FILL_FILES = ("filled.yade.gz", "fill_meta.json", "summary.json")
 #: largest file carried: a d = 300 um state is a few tens of MB
@@ -95,7 +95,7 @@ def _unfinished_cases(out_root: str) -> List[str]:
 def request_checkpoints(out_root: str, wait_seconds: float = 600.0, alive_seconds: float = ALIVE_SECONDS,
                         poll: float = 1.0) -> List[str]:
     """Ask every running case under ``out_root`` (no summary, its ``samples.h5`` written within
-    ``alive_seconds``) for a checkpoint now (:data:`tubeflow.runfiles.CHECKPOINT_REQUEST`, which
+    ``alive_seconds``) for a checkpoint now (:data:`tubeflow.core.runfiles.CHECKPOINT_REQUEST`, which
     the scene looks for every 1 ms of simulated time) and wait until each has written it or finished."""
     now = time.time()
     asked = {}
@@ -274,7 +274,7 @@ def listing(carry_root: str) -> List[str]:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog="python3 -m drivers.carry", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python3 -m drivers.thesis.carry", description=__doc__.splitlines()[0])
     ap.add_argument("command", choices=("pack", "unpack", "list"))
     ap.add_argument("--out", default=os.path.join(ROOT, "runs", "thesis"), help="the run root (drivers.thesis --out)")
     ap.add_argument("--carry", default=CARRY, help="the carry folder (outside git; default runs/carry)")

@@ -24,7 +24,7 @@ import math  # noqa: F401
 
 import numpy as np
 
-from .domain import polygon_disc_area
+from tubeflow.core.domain import polygon_disc_area
 
 
 def ring_edges(tube_radius: float, particle_diameter: float, core_width: float = 0.5,
@@ -108,7 +108,7 @@ def ring_volumes(edges, height: float, polygon_sides: int = 0, wall_radius: floa
     """Container volume (m^3) of each ring edges[j] <= r < edges[j+1] over ``height``: the
     annulus, or with ``polygon_sides`` = n > 0 the annulus inside the regular n-gon whose
     vertices lie on ``wall_radius`` (the tube the scene builds; only rings reaching beyond the
-    polygon's apothem differ, :func:`tubeflow.domain.polygon_disc_area`)."""
+    polygon's apothem differ, :func:`tubeflow.core.domain.polygon_disc_area`)."""
 
     e = np.asarray(edges, float)
     if polygon_sides == 0:

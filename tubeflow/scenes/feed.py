@@ -7,9 +7,9 @@ At the opening the insertion zone is fixed: z_insert = (highest particle centre)
 reached ``drop_depth`` below the plate (it was counted as discharged when it crossed the
 orifice) is moved — same body, id and mass — to a random point of that zone that keeps a gap
 of at least ``reinsertion_clearance`` d to every particle and to the walls (checked against all
-particles near the zone, :func:`tubeflow.packing.free_layer_positions`; with
+particles near the zone, :func:`tubeflow.core.insertion.free_layer_positions`; with
 ``reinsertion_placement = 'lattice'`` the zone's hexagonal-layer sites are tried first,
-:func:`tubeflow.packing.zone_lattice_sites`), with velocity
+:func:`tubeflow.core.insertion.zone_lattice_sites`), with velocity
 (0, 0, -``reinsertion_velocity``) and no spin; the downward speed clears the zone for the next
 ones (a zone of area A holds about A / (1.2 d^2) particles per layer and is cleared in
 d / v). A particle that finds no free point is *pending*: parked at rest beside the exit
@@ -28,7 +28,7 @@ from typing import Dict, Optional
 import numpy as np
 from yade import O
 
-from .packing import free_layer_positions, zone_lattice_sites
+from tubeflow.core.insertion import free_layer_positions, zone_lattice_sites
 
 # seeds the re-insertion positions apart from the lattice jitter of the fill
 _SEED_OFFSET = 104729
@@ -55,7 +55,7 @@ class RecirculatingFeed:
         z_ins = z_top + 1.5 * d
         limit = scene.domain.top - 0.5 * d
         if z_ins > limit:
-            from .scenecore import SceneAbort
+            from tubeflow.scenes.scenecore import SceneAbort
             raise SceneAbort("leak", f"no room above the bed to re-insert particles: bed top {z_top:.4g} m + 1.5 d "
                                      f"> domain top - d/2 = {limit:.4g} m (lower funnel_fill_fraction)")
         seed = (int(scene.p.seed) * 1000003 + int(round(orifice_diameter * 1e7)) + _SEED_OFFSET) % (2 ** 32)

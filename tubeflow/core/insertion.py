@@ -16,7 +16,7 @@ from typing import Optional
 
 import numpy as np
 
-from .domain import Domain
+from tubeflow.core.domain import Domain
 
 
 def wall_clearance_radius(domain: Domain, z: np.ndarray, radius: float, n_facets: int,

@@ -16,7 +16,7 @@ from typing import Dict, List, Optional
 import numpy as np
 from yade import O, utils
 
-from .domain import sphere_slab_volumes
+from tubeflow.core.domain import sphere_slab_volumes
 
 
 class WallSampler:

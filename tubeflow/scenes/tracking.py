@@ -13,7 +13,7 @@ import numpy as np
 from yade import O
 from yade.minieigenHP import Vector3
 
-from .domain import boundary_crossings
+from tubeflow.core.domain import boundary_crossings
 
 
 class ParticleSet:

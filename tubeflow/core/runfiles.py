@@ -34,7 +34,7 @@ class CorruptFileError(StateError, ValueError):
     """A file is there but cannot be used (invalid JSON, a truncated or mismatched state)."""
 
 
-#: a file that asks a running discharge for a checkpoint now (``drivers.carry pack --fresh``); the
+#: a file that asks a running discharge for a checkpoint now (``drivers.thesis.carry pack --fresh``); the
 #: scene looks for it every 1 ms of simulated time, writes the checkpoint and deletes the file
 CHECKPOINT_REQUEST = "checkpoint.request"
 

@@ -4,7 +4,7 @@ The thesis campaign's cases: its groups (one filled state and its orifices each)
 the figures they serve, each case's parameters, time budget and cost estimate, and the store of
 the compact case records (``docs/thesis/cases/GROUP/orifice_X.json``, reused only for the same
 parameters). No YADE, no running: :mod:`drivers.thesis` runs the cases and writes the records,
-:mod:`drivers.thesis_map` reads them into the figure map; both import this module.
+:mod:`drivers.thesis.figure_map` reads them into the figure map; both import this module.
 """
 from __future__ import annotations
 
@@ -14,10 +14,10 @@ from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from drivers import campaign
-from tubeflow import params as P
-from tubeflow.runfiles import orifice_run_name, read_json, write_json
+from tubeflow.core import params as P
+from tubeflow.core.runfiles import orifice_run_name, read_json, write_json
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DOCS = os.path.join(ROOT, "docs", "thesis")
 PRESET = "thesis_scaled"
 #: the planning speed: particle-steps per CPU second assumed for one job of the discharge scene
@@ -160,7 +160,7 @@ def _groups() -> Dict[str, Group]:
     # the opening transient), so these two groups take 2 and 4 CPU-h per case (checkpointed every
     # 0.25 s: a killed case resumes on the same machine) and d = 300 um six orifices. A 300 um case
     # (2.5-3.5 h of one core beside another job) outlasts a three-hour allocation, so it could be carried to the next
-    # machine (drivers.carry): it checkpoints every 0.05 s of simulated time (a 40 MB state, about
+    # machine (drivers.thesis.carry): it checkpoints every 0.05 s of simulated time (a 40 MB state, about
     # 25 min of CPU apart on the slower machine, ~1.5 % of the run spent writing), so a pack at a
     # allocation's end loses at most that much
     for d, n, hours, extra in ((0.000475, 9, 2.0, {}), (0.0003, 6, 4.0, dict(checkpoint_interval=0.05))):
@@ -317,7 +317,7 @@ def plan_case(group: Group, orifice: float, scale: str = "thesis") -> Dict[str, 
     params = P.resolve(PRESET, explicit)
     # expected simulated time: the warm-up, then the minimum window (the +-3 % target is usually met
     # by then) -- at least min_discharge_time long, since the scene counts that time from the
-    # warm-up's end (tubeflow.scene: StoppingRule's t_open is the estimate's start) -- at most the budget
+    # warm-up's end (tubeflow.scenes.scene: StoppingRule's t_open is the estimate's start) -- at most the budget
     if scale == "tiny" or group.long_tube or group.batch_funnel:
         t_expected = t_max
     else:

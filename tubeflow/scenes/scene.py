@@ -2,8 +2,8 @@
 
 Runs inside YADE.
 
-Built on :class:`tubeflow.scenecore.SceneCore` (engines, callbacks, guards, writer, checkpoints,
-summaries) and :class:`tubeflow.geometry.TubeGeometry` (facets, volumes, areas). Stages, each an
+Built on :class:`tubeflow.scenes.scenecore.SceneCore` (engines, callbacks, guards, writer, checkpoints,
+summaries) and :class:`tubeflow.scenes.geometry.TubeGeometry` (facets, volumes, areas). Stages, each an
 explicit method: :meth:`TubeScene.fill` (lattice insertion rounds, settle on a kinetic-energy
 criterion, save the filled state) and :meth:`TubeScene.discharge` (load the filled state, open
 the orifice, run until the stopping rule; :meth:`TubeScene.resume` continues a killed one).
@@ -15,7 +15,7 @@ finds a violated invariant records the status and pauses; no result is written f
 
 Feed (``feed``): ``batch`` — the reservoir empties, as in the thesis; ``recirculate`` — every
 particle that reaches ``drop_depth`` below the plate is moved back to a free position on a layer
-just above the bed's top at opening (:class:`tubeflow.feed.RecirculatingFeed`), so the inventory
+just above the bed's top at opening (:class:`tubeflow.scenes.feed.RecirculatingFeed`), so the inventory
 and the free surface stay constant. The conservation invariant, checked at every crossing check:
 
     n_inserted = (n_present - n_pending) + n_discharged - n_reinserted
@@ -34,15 +34,17 @@ import numpy as np
 from yade import O
 from yade.utils import sphere
 
-from . import coarse, params as P, sampling
-from .feed import RecirculatingFeed
-from .flowrate import StoppingRule, steady_flow_rate
-from .geometry import TubeGeometry, orifice_hole
-from .runfiles import (CHECKPOINT_REQUEST, CorruptFileError, check_output_folder, orifice_run_name, read_json,
+from tubeflow.core import coarse, params as P
+
+from tubeflow.scenes import sampling
+from tubeflow.scenes.feed import RecirculatingFeed
+from tubeflow.core.flowrate import StoppingRule, steady_flow_rate
+from tubeflow.scenes.geometry import TubeGeometry, orifice_hole
+from tubeflow.core.runfiles import (CHECKPOINT_REQUEST, CorruptFileError, check_output_folder, orifice_run_name, read_json,
                        state_reserve_bytes, verify_state_file, write_json)
-from .scenecore import (GRAVITY, SceneAbort, SceneCore, Timer, pause_after_step, read_checkpoint, restart_hint,
+from tubeflow.scenes.scenecore import (GRAVITY, SceneAbort, SceneCore, Timer, pause_after_step, read_checkpoint, restart_hint,
                         verify_checkpoint)
-from .tracking import ParticleTracker
+from tubeflow.scenes.tracking import ParticleTracker
 
 PARTICLE_COLOR = (0.85, 0.7, 0.3)
 __all__ = ["TubeScene", "SceneAbort"]
@@ -231,7 +233,7 @@ class TubeScene(SceneCore):
             self.message = f"no particle crossed the orifice for {t - last:.3g} s (clog_time={p.clog_time} s)"
         if not self.stop_reason and self.stopping_rule.active and self.t_estimate_start is not None:
             # a stricter internal target + the target width reported: intervals stay honest
-            # although the stop looks at the data (tubeflow.flowrate.StoppingRule)
+            # although the stop looks at the data (tubeflow.core.flowrate.StoppingRule)
             stop, _ = self.stopping_rule.check(self.crossing_times, self.particle_mass, self.t_estimate_start, t)
             if stop:
                 self.stop_reason = "ci_target"
@@ -255,7 +257,7 @@ class TubeScene(SceneCore):
             pause_after_step()
 
     def _cb_checkpoint_request(self) -> None:
-        """A checkpoint now when ``CHECKPOINT_REQUEST`` is in the run folder (drivers.carry asks
+        """A checkpoint now when ``CHECKPOINT_REQUEST`` is in the run folder (drivers.thesis.carry asks
         before it packs a case for the next machine); the file is deleted once seen."""
         request = os.path.join(self.run_dir, CHECKPOINT_REQUEST)
         if O.iter > self.iter0 and not self.stop_reason and os.path.exists(request):   # not at the start: no state yet
@@ -446,7 +448,7 @@ class TubeScene(SceneCore):
     def resume(self, fill_dir: str, orifice_diameter: float) -> Dict:
         """Continue a killed discharge from its last checkpoint, appending to the same samples.h5
         (every table is cut back to its length at the checkpoint: no gaps, no duplicates)."""
-        from . import h5io
+        from tubeflow.core import h5io
         run_dir = os.path.join(self.out, orifice_run_name(orifice_diameter))
         ck = read_checkpoint(run_dir)
         state = verify_checkpoint(run_dir, ck)          # every check before anything is written

@@ -3,7 +3,7 @@
 Every entry point that owns an output folder (``./run_all.sh``'s sweeps, ``drivers.campaign``,
 ``drivers.thesis``, ``drivers.study``) holds its folder's lock while it runs; a second one on the
 same folder refuses at once with :class:`FolderBusy` (exit status
-:data:`tubeflow.runfiles.EXIT_STATE`), naming the holder written in the lock file (process id,
+:data:`tubeflow.core.runfiles.EXIT_STATE`), naming the holder written in the lock file (process id,
 command, host, start time). The lock is ``flock`` on the file, so it is released when its
 holder ends, however it ends (a killed holder leaves a file whose lock is free and whose text
 the next holder overwrites).
@@ -14,9 +14,9 @@ parent's lock; a scene started by hand on a folder another run holds refuses
 (:func:`refuse_if_held`) but takes no lock itself, so the parallel jobs of one sweep share
 their folder.
 
-    /usr/bin/python3 -m tubeflow.runlock hold FOLDER WHAT -- COMMAND ...   take the lock, then become
+    /usr/bin/python3 -m tubeflow.core.runlock hold FOLDER WHAT -- COMMAND ...   take the lock, then become
         COMMAND (same process id): it and every process it starts hold the lock until the last ends
-    /usr/bin/python3 -m tubeflow.runlock held FOLDER      exit 0 if an ancestor holds it, 1 if not
+    /usr/bin/python3 -m tubeflow.core.runlock held FOLDER      exit 0 if an ancestor holds it, 1 if not
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ import socket
 import sys
 from typing import Callable, Dict, Iterator, List, Optional
 
-from .runfiles import EXIT_STATE, StateError, raise_if_unwritable
+from tubeflow.core.runfiles import EXIT_STATE, StateError, raise_if_unwritable
 
 LOCK_NAME = ".tubeflow.lock"
 #: lock files held by this process or an ancestor (os.pathsep-separated real paths)
@@ -186,7 +186,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         if path in _held:              # the command (same process id) and its children keep the lock
             os.set_inheritable(_held[path][0].fileno(), True)
         os.execvp(argv[4], argv[4:])
-    print("usage: python3 -m tubeflow.runlock hold FOLDER WHAT -- COMMAND ... | held FOLDER", file=sys.stderr)
+    print("usage: python3 -m tubeflow.core.runlock hold FOLDER WHAT -- COMMAND ... | held FOLDER", file=sys.stderr)
     return 2
 
 

@@ -18,7 +18,7 @@ Method
    >= 5 integrated autocorrelation times of the crossing counts, measured on every time scale
    (:func:`multilevel_correlation_time`), and >= 25 crossings, with 5 <= n_b <= 20, so the
    half-width has 4..19 dof (reported as ``dof``; use it with
-   :func:`tubeflow.stats.sigma_from_ci95`). When even 5 batches are shorter than wanted,
+   :func:`tubeflow.core.stats.sigma_from_ci95`). When even 5 batches are shorter than wanted,
    ``short_batches`` says so: the window is too short for the flow's correlation time. The
    least-squares slope of M(t) is kept as ``slope_rate`` for comparison only.
 4. Stopping on a target precision (:class:`StoppingRule`): a stricter internal target and a
@@ -32,9 +32,9 @@ from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .stats import (BATCH_TAU_FACTOR, MAX_BATCHES, MIN_BATCHES, batch_plan, integrated_autocorrelation_time,
+from tubeflow.core.stats import (BATCH_TAU_FACTOR, MAX_BATCHES, MIN_BATCHES, batch_plan, integrated_autocorrelation_time,
                     t_quantile)
-from .stats import t975 as _t975
+from tubeflow.core.stats import t975 as _t975
 
 #: the fixed batch count of :func:`batch_means` when asked for one (old default)
 N_BATCHES = 10
@@ -323,11 +323,11 @@ def flow_rate_batches(times: Sequence[float], masses: Sequence[float], t0: float
     * Fine bins: the window is cut into n_f = clip(N / ``fine_crossings``, 16, 4096) bins of
       width delta (about ``fine_crossings`` crossings each); c_j their crossing counts.
     * Correlation time: tau_int = 1 + 2 sum_{k=1}^{M} rho_c(k) of the counts (Sokal's window,
-      :func:`tubeflow.stats.integrated_autocorrelation_time`), on the fine bins and on every
+      :func:`tubeflow.core.stats.integrated_autocorrelation_time`), on the fine bins and on every
       coarser level of pairwise-summed bins (:func:`multilevel_correlation_time`: a slow
       fluctuation the fine-level window misses is seen there); ``correlation_time`` =
       tau_int delta (s), tau_int in fine bins.
-    * Batches (:func:`tubeflow.stats.batch_plan`): wanted length
+    * Batches (:func:`tubeflow.core.stats.batch_plan`): wanted length
       b* = max(``tau_factor`` max(tau_int, 1) delta, ``min_batch_crossings`` / crossing rate);
       n_b = clip(floor(T / b*), ``min_batches`` (5), ``max_batches`` (20)) equal batches of length
       b = T / n_b cover the window exactly (``n_batches`` given: that many, no measurement).
