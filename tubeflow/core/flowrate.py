@@ -125,6 +125,49 @@ def multilevel_correlation_time(counts: np.ndarray, delta: float, min_bins: int 
     return dict(correlation_time=float(best), tau_int_bins=float(best / delta), level=level, levels=levels)
 
 
+def _crossing_bins(times, masses, t_start: float, t_end: Optional[float], min_per_bin: float):
+    """The crossings sorted by time and their mass per bin in mean particle masses: n =
+    clip(N / ``min_per_bin``, 8, 60) equal bins over [t_start, t_end] (:func:`steady_window_bins`).
+    Returns (sorted times, counts x, n, bin width, mean particle mass)."""
+    t_raw = np.asarray(times, dtype=float)
+    order = np.argsort(t_raw, kind="stable")
+    t = t_raw[order]
+    m = np.asarray(np.broadcast_to(np.asarray(masses, dtype=float), t_raw.shape))[order]
+    if t_end is None:
+        t_end = float(t[-1]) if t.size else t_start
+    span = t_end - t_start
+    if t.size < 4 * min_per_bin / 2 or span <= 0:
+        raise ValueError(f"too few crossings ({t.size}) to find a steady window")
+    n_bins = int(min(60, max(8, t.size // min_per_bin)))
+    width = span / n_bins
+    inside = (t >= t_start) & (t < t_end)
+    idx = np.clip(((t[inside] - t_start) / width).astype(int), 0, n_bins - 1)
+    mean_mass = float(m.mean())
+    x = np.bincount(idx, weights=m[inside], minlength=n_bins) / mean_mass
+    return t, x, n_bins, width, mean_mass
+
+
+def _trim_tails(x, plateau: float, fano_1: float, bad, i0: int, i1: int, lo_limit: int, hi_limit: int,
+                tail_z: float):
+    """Pass 3 of :func:`steady_window_bins`: once a transient was found at an end, trim its
+    tail inward (not past ``lo_limit`` / ``hi_limit``) while single bins still deviate the same
+    way by more than ``tail_z`` sigma, sigma = sqrt(F_1 p (1 + 1/n_w)). Returns (i0, i1,
+    transient at the start, transient at the end)."""
+    n_bins = len(x)
+    s_1 = math.sqrt(fano_1 * max(plateau, 1.0) * (1.0 + 1.0 / (i1 - i0 + 1)))
+    dev = x - plateau
+    start_found, end_found = bool(bad[:max(i0, 1)].any()), bool(bad[i1 + 1:].any())
+    if start_found:                               # the start-up transient's tail
+        sgn = np.sign(dev[max(i0 - 1, 0)])
+        while i0 < lo_limit and sgn * dev[i0] > tail_z * s_1:
+            i0 += 1
+    if end_found:                                 # the funnel running dry / a late clog
+        sgn = np.sign(dev[min(i1 + 1, n_bins - 1)])
+        while i1 > hi_limit and sgn * dev[i1] > tail_z * s_1:
+            i1 -= 1
+    return i0, i1, start_found, end_found
+
+
 def steady_window_bins(times: Sequence[float], masses: Sequence[float], t_start: float = 0.0,
                        t_end: Optional[float] = None, rel_tol: float = 0.05, persist: int = 2,
                        min_per_bin: float = 30.0, false_alarm: float = 0.05, outer: float = 1.0 / 3.0,
@@ -160,21 +203,7 @@ def steady_window_bins(times: Sequence[float], masses: Sequence[float], t_start:
     Returns t0, t1, i0, i1 (first/last bin of the window), n_bins, width, edges, plateau
     (kg/s), fano (dict k -> F_k), transient_start, transient_end (bools).
     """
-    t_raw = np.asarray(times, dtype=float)
-    order = np.argsort(t_raw, kind="stable")
-    t = t_raw[order]
-    m = np.asarray(np.broadcast_to(np.asarray(masses, dtype=float), t_raw.shape))[order]
-    if t_end is None:
-        t_end = float(t[-1]) if t.size else t_start
-    span = t_end - t_start
-    if t.size < 4 * min_per_bin / 2 or span <= 0:
-        raise ValueError(f"too few crossings ({t.size}) to find a steady window")
-    n_bins = int(min(60, max(8, t.size // min_per_bin)))
-    width = span / n_bins
-    inside = (t >= t_start) & (t < t_end)
-    idx = np.clip(((t[inside] - t_start) / width).astype(int), 0, n_bins - 1)
-    mean_mass = float(m.mean())
-    x = np.bincount(idx, weights=m[inside], minlength=n_bins) / mean_mass
+    t, x, n_bins, width, mean_mass = _crossing_bins(times, masses, t_start, t_end, min_per_bin)
     lo_i, hi_i = n_bins // 4, max(n_bins // 4 + 1, (3 * n_bins) // 4)
     n_out = max(1, int(math.floor(outer * n_bins)))
     n_lo, n_hi = n_out, n_bins - n_out           # bins 1..n_lo and n_hi..n-1 may be trimmed
@@ -233,22 +262,11 @@ def steady_window_bins(times: Sequence[float], masses: Sequence[float], t_start:
         if i1_gross < i1:
             i1 = i1_gross
             bad[i1 + 1:] = True
-    nw = i1 - i0 + 1
-    s_1 = math.sqrt(fano.get(1, 1.0) * max(plateau, 1.0) * (1.0 + 1.0 / nw))
-    dev = x - plateau
-    start_found, end_found = bool(bad[:max(i0, 1)].any()), bool(bad[i1 + 1:].any())
     # a gross transient found inside the middle third (pass 0) may be followed further inward
     mid = (lo_i + hi_i) // 2
-    lo_limit = mid if i0_gross > n_lo else n_lo
-    hi_limit = mid if i1_gross < n_hi else n_hi
-    if start_found:                               # the start-up transient's tail
-        sgn = np.sign(dev[max(i0 - 1, 0)])
-        while i0 < lo_limit and sgn * dev[i0] > tail_z * s_1:
-            i0 += 1
-    if end_found:                                 # the funnel running dry / a late clog
-        sgn = np.sign(dev[min(i1 + 1, n_bins - 1)])
-        while i1 > hi_limit and sgn * dev[i1] > tail_z * s_1:
-            i1 -= 1
+    i0, i1, start_found, end_found = _trim_tails(x, plateau, fano.get(1, 1.0), bad, i0, i1,
+                                                 mid if i0_gross > n_lo else n_lo,
+                                                 mid if i1_gross < n_hi else n_hi, tail_z)
     edges = t_start + width * np.arange(n_bins + 1)
     return dict(t0=float(edges[i0]), t1=float(edges[i1 + 1]), i0=int(i0), i1=int(i1), n_bins=n_bins, width=width,
                 edges=edges, plateau=plateau * mean_mass / width, fano=fano, transient_start=start_found,
