@@ -1012,3 +1012,34 @@ def test_committed_records_carry_the_current_rules_interval():
             pl = TC.plan_case(TC.GROUPS[group], rec["orifice_diameter"], "thesis")
             if rec.get("params_hash") == TC.params_hash(pl["params"]):
                 assert not T.restate_interval(json.loads(json.dumps(rec)), pl["params"]), rec["_file"]
+
+
+def test_a_short_tube_fall_the_setup_reproduces_is_caused_by_the_setup(tmp_path):
+    """Planted: no wall-friction effect in the short tube (C 0.6 at mu_pw 0.1 and 0.9) and the
+    thesis' fall (0.6) in the thesis' set-up: the short tube's fall row is 'not reproduced' and
+    its cause is the set-up (kind 'set-up'), citing the set-up's fall; with the set-up's fall
+    also absent, the short tube's row is genuine."""
+    d, D = 0.0006, 0.007747
+    rng = np.random.default_rng(8)
+
+    def campaign(folder, setup_high):
+        recs = []
+        for name in ("D7747_d600", "D7747_d600_fpw0.1", "D7747_d600_fpw0.9"):
+            for Do in TC.GROUPS[name].orifices:
+                W = _beverloo(Do, 0.6, 1.5, d) * (1 + 0.005 * rng.standard_normal())
+                recs.append(_record(name, Do, W, 0.02 * W, d, D))
+        for mu, C in ((0.1, 1.0), (0.9, setup_high)):
+            for Do in TC.THESIS_SETUP_ORIFICES:
+                W = _beverloo(Do, C, 1.5, d) * (1 + 0.005 * rng.standard_normal())
+                recs.append(_record(f"{TC.THESIS_SETUP_BASE}_fpw{mu:g}", Do, W, 0.02 * W, d, D))
+        _write(folder, recs)
+        return {r["id"]: r for r in M.compute(str(folder))["rows"]}
+    rows = campaign(tmp_path / "a", 0.6)
+    short = rows["C_ratio_fpw_D7747_d600"]
+    assert short["verdict"] == "not reproduced" and short["cause_kind"] == "set-up", short
+    assert "C_ratio_fpw_D7747_d600_F75" in short["cause"]
+    assert rows["C_ratio_fpw_D7747_d600_F75"]["verdict"] == "reproduced"
+    rows = campaign(tmp_path / "b", 1.0)
+    assert rows["C_ratio_fpw_D7747_d600_F75"]["verdict"] == "not reproduced"
+    assert rows["C_ratio_fpw_D7747_d600"]["cause_kind"] == "genuine"
+    assert rows["C_ratio_fpw_D7747_d600_F75"]["cause_kind"] == "genuine"

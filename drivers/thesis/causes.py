@@ -48,13 +48,27 @@ def _join(parts: Sequence[Optional[str]]) -> str:
     return "; ".join(p for p in parts if p)
 
 
+#: the thesis' set-up's rows: its base group's suffix in the row ids
+SETUP_SUFFIX = "_D7747_d600_F75"
+
+
 def _setup_state(rows) -> str:
-    """Whether the thesis' set-up groups have records yet (their rows in the map)."""
+    """What the thesis' set-up groups measured (their rows in the map), or that they have no records yet."""
     have = [r for r in rows.values() if r.get("figure") == SETUP_FIGURE and r.get("verdict") not in ("not run", None)]
-    return ("the thesis' set-up (batch funnel on the 75 mm tube) is measured in the "
-            f"`{SETUP_FIGURE}` rows" if have else
-            f"not yet tested: the thesis' set-up (batch funnel on the 75 mm tube, `{SETUP_FIGURE}`; its cases are "
-            "planned, not run)")
+    if not have:
+        return (f"not yet tested: the thesis' set-up (batch funnel on the 75 mm tube, `{SETUP_FIGURE}`; its cases are "
+                "planned, not run)")
+    parts = []
+    for key, label in (("fpw", "mu_pw"), ("fpp", "mu_pp")):
+        fall = _val(rows, f"C_ratio_{key}{SETUP_SUFFIX}")
+        if fall:
+            parts.append(f"fall of C over {label} {fall['value']:.3g} ± {fall['ci95']:.2g} ({fall['verdict']}, "
+                         f"C_ratio_{key}{SETUP_SUFFIX})")
+    for sfx in ("", "_fpw0.1", "_fpw0.9", "_fpp0.3"):
+        w = _val(rows, f"W_setup_over_short_tube{sfx}")
+        if w:
+            parts.append(f"W(set-up) / W(short tube) {w['value']:.3g} ± {w['ci95']:.2g} (W_setup_over_short_tube{sfx})")
+    return "the thesis' set-up (batch funnel on the 75 mm tube) measured: " + (_join(parts) or "see its rows")
 
 
 def hertz_force(area: float, particle_diameter: float, young_modulus: float = THESIS_E, nu: float = NU) -> float:
@@ -126,10 +140,32 @@ def _eq1_shape(rows, r) -> Dict[str, str]:
 
 
 def _friction(rows, r) -> Dict[str, str]:
+    """The short tube's friction rows: open until the thesis' set-up has measured the same fall;
+    then explained by the set-up (it gives the thesis' fall) or genuine (it does not either)."""
+    key = "fpp" if "fpp" in r["id"] else "fpw"
+    setup = _val(rows, f"C_ratio_{key}{SETUP_SUFFIX}")
+    short = ("in the short tube (2 D under a 0.5 D head, recirculating) the wall carries little of the bed above the "
+             "orifice, so the wall friction's effect on C depends on the set-up")
+    length = _effect(rows, "tube_length_W", "tube length alone (W at 75 mm vs 2 D, recirculating)")
+    if not r["id"].startswith("C_ratio_") and setup:     # C at one end: Beverloo's C gap as well
+        return dict(_setup_c(rows, r), text=_join([short, _setup_c(rows, r)["text"]]))
+    if setup and setup["verdict"] == "reproduced":
+        return dict(kind="set-up", text=_join([short, length, _setup_state(rows)]))
+    if setup and setup["verdict"] == "not reproduced":
+        return dict(kind="genuine", text=_join([
+            "tested: the thesis' own set-up; " + _setup_state(rows), length,
+            _effect(rows, "stiffness_mass_flow_rate", "stiffness (W at 2 vs 20 MPa)"),
+            "not yet varied in the set-up: d = 300 um"]))
+    return dict(kind="open", text=_join([short, length, _setup_state(rows)]))
+
+
+def _setup_c(rows, r) -> Dict[str, str]:
+    """C at one friction in the thesis' set-up: below the thesis' as Beverloo's C is in every group."""
+    b = rows.get("beverloo_Ck15_D7747_d600")
     return dict(kind="open", text=_join([
-        "in the short tube (2 D under a 0.5 D head, recirculating) the wall carries little of the bed above the "
-        "orifice, so the wall friction's effect on C depends on the set-up",
-        _effect(rows, "tube_length_W", "tube length alone (W at 75 mm vs 2 D, recirculating)"),
+        "C at k = 1.5 lies below the thesis' in every group, whatever the friction (Beverloo's C at k = 1.5, "
+        f"D = 7.747 mm: {b['value']:.3g}, beverloo_Ck15_D7747_d600)" if b and b.get("value") is not None else None,
+        "the friction's effect is the fall (C_ratio rows), which Beverloo's C cancels",
         _setup_state(rows)]))
 
 
@@ -151,10 +187,12 @@ RULES: List[tuple] = [
     (r"^janssen_saturation_", _janssen_free_surface, "the Janssen saturation depth from the free surface"),
     (r"^beverloo_C(k15)?_", _beverloo_c, "Beverloo's C, below the thesis' 0.75"),
     (r"^eq1_fit_", _eq1_shape, "eq. 1's shape: the choked points scatter about it"),
+    (r"^C_(fpw|fpp)[0-9.]+" + SETUP_SUFFIX + "$", _setup_c, "C per friction in the thesis' set-up"),
     (r"^C_(fpw|fpp|ratio_)", _friction, "the friction's effect on C"),
     (r"^phi_", _packing, "the packing fraction, below the thesis' 0.60"),
 ]
 KINDS = {"definition": "not the thesis' quantity (now 'not comparable')",
+         "set-up": "the short tube's set-up: the thesis' own set-up gives the thesis' result",
          "genuine": "genuine: the factors tested do not explain it",
          "open": "open: a factor it depends on is not yet varied"}
 
@@ -183,4 +221,4 @@ def assign_causes(rows: List[Dict[str, object]]) -> List[Dict[str, object]]:
             r["verdict"] = "not comparable"
         groups.setdefault(c["kind"], {}).setdefault(c["theme"], []).append(r["id"])
     return [dict(kind=k, meaning=KINDS[k], themes=groups[k], rows=[i for ids in groups[k].values() for i in ids])
-            for k in ("genuine", "open", "definition") if k in groups]
+            for k in ("genuine", "open", "set-up", "definition") if k in groups]
