@@ -30,7 +30,7 @@ import numpy as np
 
 from tubeflow.core.coarse import ring_edges, sphere_annulus_volumes  # noqa: F401  (one definition of the rings)
 from tubeflow.core.domain import polygon_area_fraction
-from tubeflow.core.stats import Z975, batch_indices, fit_curve, propagate, t975
+from tubeflow.core.stats import Z975, batch_indices, best_of_starts, fit_curve, propagate, t975
 
 
 def ring_velocity_profile(r, vz, time, edges, window: Optional[Sequence[float]] = None,
@@ -216,21 +216,10 @@ def fit_gaussian_profile(r, velocity, velocity_ci95=None, tube_radius: Optional[
     R = tube_radius if tube_radius else float(r.max())
     bounds = ([-np.inf, -2 * R, 1e-3 * R, -np.inf], [np.inf, 2 * R, 20 * R, np.inf])
     vmin, vmax = float(v.min()), float(v.max())
-    best = None
-    for B0 in (0.0, 0.5 * R, float(r[np.argmax(v)])):
-        for Y0 in (0.3 * R, 0.7 * R, 1.5 * R):
-            try:
-                f = fit_curve(func, x, v, p0=[vmax - vmin + 1e-9, B0, Y0, vmin], sigma=sig, bounds=bounds,
-                              names=["A", "B", "Y", "Z"], jac=jac)
-            except ValueError:
-                continue
-            w = 1.0 if sig is None or not np.all(np.isfinite(sig) & (sig > 0)) else sig
-            cost = float(np.sum((f["residuals"] / w) ** 2))
-            if best is None or cost < best[0]:
-                best = (cost, f)
-    if best is None:
-        raise ValueError("Gaussian fit (eq. 22) did not converge")
-    f = best[1]
+    starts = [(B0, Y0) for B0 in (0.0, 0.5 * R, float(r[np.argmax(v)])) for Y0 in (0.3 * R, 0.7 * R, 1.5 * R)]
+    f = best_of_starts(lambda s0: fit_curve(func, x, v, p0=[vmax - vmin + 1e-9, s0[0], s0[1], vmin], sigma=sig,
+                                            bounds=bounds, names=["A", "B", "Y", "Z"], jac=jac),
+                       starts, sigma=sig, what="Gaussian fit (eq. 22)")
     out = dict(f["params"])
     out.update(r2=f["r2"], ci95=f["ci95"], ci95_fit=dict(f["ci95"]), cov=f["cov"].tolist(), n_points=int(r.size),
                popt=f["popt"].tolist(), interval="fit covariance scaled by the scatter of the rings (t, n - 4 dof)",

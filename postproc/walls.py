@@ -35,7 +35,8 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-from tubeflow.core.stats import batch_indices, batch_plan, fit_curve, integrated_autocorrelation_time, t975, time_average
+from tubeflow.core.stats import (batch_indices, batch_plan, best_of_starts, fit_curve, integrated_autocorrelation_time,
+                                  t975, time_average)
 
 
 def janssen_wall_stress(depth, mu_eff: float, saturation_length: float, bulk_density: float, g: float,
@@ -92,19 +93,10 @@ def fit_janssen(depth, normal_stress, bulk_density: float, g: float, tube_radius
         func = lambda x, mu, lam: janssen_wall_stress(x, mu, lam, bulk_density, g, tube_radius)
         p0, names = [mu0, lam0], ["mu_eff", "saturation_length"]
         bounds = ([1e-4, 1e-6 * span], [100.0, 1e3 * span])
-    best = None
-    for lam_start in (lam0, 0.3 * lam0, 3 * lam0):
-        p0[1] = lam_start
-        try:
-            f = fit_curve(func, z, s, p0=list(p0), sigma=sig, bounds=bounds, names=names)
-        except ValueError:
-            continue
-        cost = float(np.sum(f["residuals"] ** 2))
-        if best is None or cost < best[0]:
-            best = (cost, f)
-    if best is None:
-        raise ValueError("Janssen fit (eq. 24) did not converge")
-    f = best[1]
+    # the starts' cost is the plain sum of squares (as the segments' sigmas may be missing)
+    f = best_of_starts(lambda lam: fit_curve(func, z, s, p0=[p0[0], lam] + p0[2:], sigma=sig, bounds=bounds,
+                                             names=names),
+                       (lam0, 0.3 * lam0, 3 * lam0), sigma=None, what="Janssen fit (eq. 24)")
     out = dict(f["params"])
     out.update({k + "_ci95": v for k, v in f["ci95"].items()})
     out.update({k + "_ci95_fit": v for k, v in f["ci95"].items()})

@@ -16,7 +16,7 @@ from __future__ import annotations
 import functools
 import math
 import warnings
-from typing import Callable, Dict, Optional, Sequence
+from typing import Callable, Dict, Iterable, Optional, Sequence
 
 import numpy as np
 
@@ -69,6 +69,28 @@ def clean_sigma(sigma: Optional[Sequence[float]], n: int) -> Optional[np.ndarray
         return None
     s[~good] = float(np.median(s[good]))
     return s
+
+
+def best_of_starts(fit_one: Callable[[object], Dict[str, object]], starts: Iterable[object],
+                   sigma: Optional[np.ndarray] = None, what: str = "fit") -> Dict[str, object]:
+    """The :func:`fit_curve` result with the least residual sum of squares over several starting
+    points (a multi-start least-squares fit). ``fit_one(start)`` returns a fit or raises
+    ValueError (that start is skipped); the cost is sum((residual / sigma)²) with ``sigma`` when
+    every value is finite and positive, else the plain sum of squared residuals. Raises
+    ValueError naming ``what`` when no start converges."""
+    best = None
+    w = 1.0 if sigma is None or not np.all(np.isfinite(sigma) & (np.asarray(sigma) > 0)) else sigma
+    for start in starts:
+        try:
+            f = fit_one(start)
+        except ValueError:
+            continue
+        cost = float(np.sum((f["residuals"] / w) ** 2))
+        if best is None or cost < best[0]:
+            best = (cost, f)
+    if best is None:
+        raise ValueError(f"{what} did not converge")
+    return best[1]
 
 
 def fit_curve(func: Callable, x, y, p0: Sequence[float], sigma=None, bounds=(-np.inf, np.inf),
