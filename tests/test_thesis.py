@@ -78,10 +78,15 @@ def test_groups_of_a_figure_share_nothing_but_what_they_vary():
 
 def test_thesis_setup_groups_are_the_funnel_on_the_75_mm_tube_varying_only_friction():
     """The thesis' own set-up (section 4.2): a batch funnel on a 10 D tube; its friction groups
-    differ from its base in their friction only, at the same choked orifices."""
-    names = TC.FIGURES["thesis_setup_friction"]
+    differ from its base in their friction only, at the same choked orifices; one more group is
+    the stiffness check (mu_pw 0.9 at 2 MPa against the set-up's 4 MPa, at one orifice)."""
+    names = list(TC.FIGURES["thesis_setup_friction"])
     base = TC.GROUPS[TC.THESIS_SETUP_BASE]
-    assert names[0] == TC.THESIS_SETUP_BASE and len(names) == 4
+    assert names[0] == TC.THESIS_SETUP_BASE and len(names) == 5
+    check = TC.GROUPS[names.pop()]
+    pc, p9 = check.params(0.0042), TC.GROUPS[f"{TC.THESIS_SETUP_BASE}_fpw0.9"].params(0.0042)
+    assert check.name.endswith("_E2e6") and {k for k in pc if pc[k] != p9[k]} == {"young_modulus"}
+    assert pc["young_modulus"] == 2e6 and p9["young_modulus"] == TC.FUNNEL_YOUNG_MODULUS
     o = base.orifices[0]
     pb = base.params(o)
     assert pb["reservoir"] == "funnel" and pb["feed"] == "batch" and pb["tube_length"] == pytest.approx(10 * pb["tube_diameter"], rel=0.04)

@@ -90,6 +90,13 @@ FUNNEL_TARGET = 0.05
 #: sqrt(2e-3 g d) = 3.4 mm/s against about 0.1 m/s in the tube once the orifice opens, and the
 #: measurement starts 0.1 s after the opening; the intermediate rounds top up at 100x that (0.1).
 FUNNEL_SETTLE_KINETIC_ENERGY = 1e-3
+#: Young's modulus of the set-up's groups: at 2 MPa the 10 D column with mu_pw 0.1 (Janssen
+#: length R / (2 K mu_pw) ~ 40 mm, so the bottom carries most of the column) overlapped 3.8 % d
+#: (median) and broke the 5 % d guard at 0.265 s of discharge (mu_pw 0.9: median 2.4 %, largest
+#: 4.2 %); Hertz overlaps fall as E^(-2/5..-2/3), so 4 MPa keeps them near 3.3-4 % d for 1.3x the
+#: cost (dt at eq. 20's Rayleigh limit). The group ``_fpw0.9_E2e6`` keeps the 2 MPa run: the
+#: stiffness's effect on W in this set-up.
+FUNNEL_YOUNG_MODULUS = 4.0e6
 
 
 def funnel_tube(D: float, d: float, L: float) -> Dict[str, object]:
@@ -97,7 +104,7 @@ def funnel_tube(D: float, d: float, L: float) -> Dict[str, object]:
     return dict(tube_diameter=D, tube_length=L, particle_diameter=d, facets_per_circle=facets_for(D, d),
                 reservoir="funnel", feed="batch", funnel_diameter=3.0 * D, funnel_wall_angle=60.0,
                 wall_segments=int(round(L / D * 2.5)), impact_velocity=0.45,
-                settle_kinetic_energy=FUNNEL_SETTLE_KINETIC_ENERGY)
+                settle_kinetic_energy=FUNNEL_SETTLE_KINETIC_ENERGY, young_modulus=FUNNEL_YOUNG_MODULUS)
 
 
 def short_tube(D: float, d: float) -> Dict[str, object]:
@@ -199,6 +206,8 @@ def _groups() -> Dict[str, Group]:
                   dict(fun, friction_pw=mu), list(THESIS_SETUP_ORIFICES), batch_funnel=True))
     add(Group(f"{THESIS_SETUP_BASE}_fpp0.3", "mu_pp = 0.3 (mu_pw 0.5), funnel + 75 mm tube",
               dict(fun, friction_pp=0.3), list(THESIS_SETUP_ORIFICES), batch_funnel=True))
+    add(Group(f"{THESIS_SETUP_BASE}_fpw0.9_E2e6", "mu_pw = 0.9, E = 2 MPa (the stiffness check), funnel + 75 mm tube",
+              dict(fun, friction_pw=0.9, young_modulus=2.0e6), list(THESIS_SETUP_ORIFICES[:1]), batch_funnel=True))
     return g
 
 
@@ -206,10 +215,12 @@ def _groups() -> Dict[str, Group]:
 THESIS_SETUP_BASE = "D7747_d600_F75"
 THESIS_SETUP_ORIFICES = (0.0042, 0.0054)
 GROUPS: Dict[str, Group] = _groups()
+#: the stiffness check at the cheapest scale (six fills per modulus, D = 5 mm): the fill-to-fill scatter's source too
+STIFFNESS_GROUPS: List[str] = [n for n in GROUPS if n.startswith("D5000_d600_E")]
 
 #: thesis figure -> the groups it needs (``./run_all.sh thesis FIGURE``)
 FIGURES: Dict[str, List[str]] = {
-    "stiffness": [n for n in GROUPS if "_E" in n],
+    "stiffness": STIFFNESS_GROUPS,
     "beverloo_tube_diameter": ["D5000_d600", "D7747_d600", "D10922_d600"],
     "beverloo_particle_size": ["D7747_d600", "D7747_d475", "D7747_d300"],
     "friction_pw": [b for b, _o in FRICTION_SWEEPS.values()] + [n for n in GROUPS if "_fpw" in n and not

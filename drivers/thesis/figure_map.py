@@ -35,7 +35,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from drivers.thesis.cases import (FIGURES, FRICTION_SWEEPS, GROUPS, THESIS_SETUP_BASE, THESIS_SETUP_ORIFICES,
+from drivers.thesis.cases import (FIGURES, FRICTION_SWEEPS, GROUPS, STIFFNESS_GROUPS, THESIS_SETUP_BASE,
+                                  THESIS_SETUP_ORIFICES,
                                   THESIS_YOUNG_MODULUS, plan_table, record_ok, sweep_suffix)
 from drivers.thesis.cost import carried_cases, cost_section
 from drivers.thesis.figures import write_figures
@@ -458,7 +459,7 @@ def fill_scatter(recs: Dict[str, List[Dict[str, object]]]) -> Dict[str, object]:
     log W over the stiffness groups (same case, one fill per seed, per Young's modulus;
     :func:`tubeflow.core.stats.one_way_pool`). It holds each run's own error too. Returns the relative
     sd ``sd_rel``, its ``dof`` (0: no replicated configuration)."""
-    pool = one_way_pool({E: [math.log(r["run"]["mass_flow_rate"]) for n, rs in recs.items() if "_E" in n
+    pool = one_way_pool({E: [math.log(r["run"]["mass_flow_rate"]) for n, rs in recs.items() if n in STIFFNESS_GROUPS
                              for r in rs if record_ok(r) and r["young_modulus"] == E] for E in (2e6, 2e7)})
     if pool["dof"] < 1:
         return dict(available=False, sd_rel=None, dof=0)
@@ -1049,7 +1050,7 @@ def _rows_janssen(row, recs, groups, plans, fills) -> None:
 def _rows_stiffness(row, recs, groups, plans, fills) -> None:
     """The map's rows: The package's own check: stiffness at this scale."""
     from tubeflow.core.stats import group_relative_difference
-    stiff = [r for n, rs in recs.items() if "_E" in n for r in rs if record_ok(r)]
+    stiff = [r for n, rs in recs.items() if n in STIFFNESS_GROUPS for r in rs if record_ok(r)]
     files = [r["_file"] for r in stiff]
     for key, label in (("mass_flow_rate", "flow rate"), ("packing_fraction", "tube packing fraction")):
         pool = one_way_pool({E: [r["run"][key] for r in stiff if r["young_modulus"] == E and _num(r["run"].get(key)) is not None]
@@ -1463,23 +1464,25 @@ def _rows_thesis_setup(row, recs, groups, plans, fills) -> None:
                    list(THESIS_SETUP_ORIFICES), k_fixed=1.5, sweeps=sweeps, min_orifices=1)
     fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"])
     short = FRICTION_SWEEPS["7.747 mm"][0]
-    for sfx in ("", "_fpw0.1", "_fpw0.9", "_fpp0.3"):
-        a, b = THESIS_SETUP_BASE + sfx, short + sfx
-        rid = f"W_setup_over_short_tube{sfx}"
-        q = (f"W(funnel + 75 mm tube, batch) / W(short tube: 2 D under a 0.5 D head, recirculating) at the same "
-             f"orifice, {'mu_pw 0.5, mu_pp 0.8' if not sfx else sfx[1:].replace('fpw', 'mu_pw ').replace('fpp', 'mu_pp ')}")
+    pairs = [(THESIS_SETUP_BASE + sfx, short + sfx, f"W_setup_over_short_tube{sfx}",
+              "W(funnel + 75 mm tube, batch) / W(short tube: 2 D under a 0.5 D head, recirculating) at the same "
+              f"orifice, {'mu_pw 0.5, mu_pp 0.8' if not sfx else sfx[1:].replace('fpw', 'mu_pw ').replace('fpp', 'mu_pp ')}")
+             for sfx in ("", "_fpw0.1", "_fpw0.9", "_fpp0.3")]
+    pairs.append((f"{THESIS_SETUP_BASE}_fpw0.9", f"{THESIS_SETUP_BASE}_fpw0.9_E2e6", "W_setup_E4_over_E2_fpw0.9",
+                  "W(E = 4 MPa) / W(E = 2 MPa) in the thesis' set-up, mu_pw 0.9, at the same orifice (the stiffness check)"))
+    for a, b, rid, q in pairs:
         pr = paired_c_ratio(recs[a], recs[b], list(THESIS_SETUP_ORIFICES), by_packing=False, min_orifices=1,
                             **fill_kw) if a in recs and b in recs else dict(available=False)
         if pr.get("available"):
             effect = abs(pr["value"] - 1.0) > pr["ci95"]
-            row(rid, SETUP_FIGURE, q, "(the thesis ran only its own set-up)", value=pr["value"], ci95=pr["ci95"],
+            row(rid, SETUP_FIGURE, q, "(no thesis value: a factor of the set-up)", value=pr["value"], ci95=pr["ci95"],
                 files=pr["files"], verdict="distinguishable" if effect else "not distinguishable",
-                note=(f"the set-up changes W by {pr['value'] - 1.0:+.1%} ± {pr['ci95']:.1%}"
+                note=(f"the factor changes W by {pr['value'] - 1.0:+.1%} ± {pr['ci95']:.1%}"
                       f"{'' if fills['available'] else ' (no fill replicates yet: fill term not counted)'}; per orifice: "
                       + ", ".join(f"{p['orifice_diameter'] * 1e3:.1f} mm {p['ratio']:.3f} ± {p['ratio_ci95']:.2g}"
                                   for p in pr["per_orifice"])))
         else:
-            row(rid, SETUP_FIGURE, q, "(the thesis ran only its own set-up)", verdict="not run",
+            row(rid, SETUP_FIGURE, q, "(no thesis value: a factor of the set-up)", verdict="not run",
                 note=pr.get("reason") or _missing_note([g for g in (a, b) if g not in recs], plans))
 
 
