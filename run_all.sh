@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # tubeflow batch driver.
 #
-#   ./run_all.sh            the quick sweep: fill once, 6 orifices in 2 parallel jobs, report (21 min idle)
+#   ./run_all.sh            the quick sweep: fill once, 6 orifices in 2 parallel jobs, report (23 min 31 s on an idle 2-core x86-64 machine)
 #   ./run_all.sh sweep PRESET [OUT]   the same for another preset (e.g. thesis: days of CPU)
 #   ./run_all.sh study      the speed/accuracy study (docs/study.csv, docs/study_pareto.png)
 #   ./run_all.sh bench      the performance benchmark (runs/bench/bench.json)
