@@ -1095,7 +1095,9 @@ def _rows_by_construction(row, recs, groups, plans, fills) -> None:
     w = np.array([1.0 / se ** 2 for se in ses])
     v = float(np.sum(w * np.array(ys)) / np.sum(w))
     h = t975(min(x["dof"] for x in lv)) / math.sqrt(float(np.sum(w)))
-    row("batch_constant", SETUP_FIGURE, q, "constant", value=v, ci95=h, files=[r["_file"] for r in runs],
+    # a question each run answers by itself (its own window against its own funnel): a group's
+    # missing orifices do not make it partial (per_run)
+    row("batch_constant", SETUP_FIGURE, q, "constant", value=v, ci95=h, files=[r["_file"] for r in runs], per_run=True,
         **value_verdict(v, h, 0.0, 0.0, resolution=BATCH_CONSTANT_RESOLUTION),
         note=f"{len(runs)} run(s): " + ", ".join(
             f"{r['group']} {r['orifice_diameter'] * 1e3:.1f} mm {x['relative_change']:+.3f} ± {x['relative_change_ci95']:.2g}"
