@@ -590,6 +590,7 @@ def test_setup_rows_recover_planted_constants_falls_and_the_setups_effect(tmp_pa
     fall = rows["C_ratio_fpw_D7747_d600_F75"]
     assert abs(fall["value"] - 0.6) <= fall["ci95"] + 0.01 and fall["verdict"] == "not resolved"
     assert "partial" in fall["note"] and "1 orifices" in rows["C_fpw0.1_D7747_d600_F75"]["note"]
+    assert rows["batch_constant"]["verdict"] == "reproduced"      # each run answers it by itself
 
 
 def test_one_run_c_interval_covers_a_planted_constant():
