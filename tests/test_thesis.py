@@ -1049,3 +1049,17 @@ def test_a_short_tube_fall_the_setup_reproduces_is_caused_by_the_setup(tmp_path)
     assert rows["C_ratio_fpw_D7747_d600_F75"]["verdict"] == "not reproduced"
     assert rows["C_ratio_fpw_D7747_d600"]["cause_kind"] == "genuine"
     assert rows["C_ratio_fpw_D7747_d600_F75"]["cause_kind"] == "genuine"
+
+
+def test_pooled_change_of_runs_covers_a_planted_zero():
+    """batch_constant's combination (:func:`drivers.thesis.figure_map.pooled_change`): five runs
+    with unequal standard errors and t-distributed errors (8-18 dof), planted change 0; coverage
+    of the combined interval over 4000 campaigns."""
+    rng = np.random.default_rng(21)
+    ses, dofs = np.array([0.045, 0.03, 0.07, 0.04, 0.07]), np.array([8, 18, 10, 12, 9])
+    hits = 0
+    for _ in range(4000):
+        ys = ses * rng.standard_t(dofs)
+        v, h = M.pooled_change(ys, ses, dofs)
+        hits += abs(v) <= h
+    assert 0.94 <= hits / 4000 <= 0.99

@@ -1069,6 +1069,15 @@ def _rows_stiffness(row, recs, groups, plans, fills) -> None:
                 note=_missing_note(FIGURES["stiffness"], plans))
 
 
+def pooled_change(values: Sequence[float], ses: Sequence[float], dofs: Sequence[float]):
+    """One change from independent runs that all claim none ("constant"): the inverse-variance
+    mean sum(w y) / sum(w), w = 1 / se², half-width t_{0.975, min dof} / sqrt(sum w) (the smallest
+    run dof: conservative). Coverage: tests/test_thesis.py (planted zero change, t errors)."""
+    w = 1.0 / np.asarray(ses, dtype=float) ** 2
+    v = float(np.sum(w * np.asarray(values, dtype=float)) / np.sum(w))
+    return v, t975(min(dofs)) / math.sqrt(float(np.sum(w)))
+
+
 #: the change of W over a batch window that "constant" allows (thesis section 3.1 gives no figure):
 #: 10 % of W, the smallest effect the set-up's +-5 % cases resolve
 BATCH_CONSTANT_RESOLUTION = 0.10
@@ -1090,11 +1099,7 @@ def _rows_by_construction(row, recs, groups, plans, fills) -> None:
     lv = [r["run"]["flow_rate_vs_level"] for r in runs]
     ys = [x["relative_change"] for x in lv]
     ses = [x["relative_change_ci95"] / t975(x["dof"]) for x in lv]
-    # "constant" claims no change in every run: the inverse-variance mean of the runs' changes,
-    # its half-width at the smallest dof of a run (conservative); each run's own is in the note
-    w = np.array([1.0 / se ** 2 for se in ses])
-    v = float(np.sum(w * np.array(ys)) / np.sum(w))
-    h = t975(min(x["dof"] for x in lv)) / math.sqrt(float(np.sum(w)))
+    v, h = pooled_change(ys, ses, [x["dof"] for x in lv])
     # a question each run answers by itself (its own window against its own funnel): a group's
     # missing orifices do not make it partial (per_run)
     row("batch_constant", SETUP_FIGURE, q, "constant", value=v, ci95=h, files=[r["_file"] for r in runs], per_run=True,
