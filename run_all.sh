@@ -20,7 +20,7 @@
 #                           the thesis' run cases at scaled cost (drivers/thesis/driver.py): resumable groups of
 #                           <= ~1 CPU-h cases (2-4 for d < 600 um), records + figure map in docs/thesis/ (all: ~55 CPU-h;
 #                           FIGURE: stiffness friction_pp friction_pw beverloo_tube_diameter profiles
-#                           beverloo_particle_size contacts janssen thesis_setup_friction); it resumes
+#                           beverloo_particle_size contacts janssen thesis_setup_friction setup_factors); it resumes
 #                           from state another machine packed (outside git) with
 #                           /usr/bin/python3 -m drivers.thesis.carry pack --fresh --out runs/thesis --carry DIR
 #

@@ -1063,3 +1063,94 @@ def test_pooled_change_of_runs_covers_a_planted_zero():
         v, h = M.pooled_change(ys, ses, dofs)
         hits += abs(v) <= h
     assert 0.94 <= hits / 4000 <= 0.99
+
+
+def _fall_change_coverage(reps, fill_sd, fill_term, shape="normal", seed=21):
+    """Coverage of fall_change for a planted change 0.8: the falls C(0.9) / C(0.1) are 0.8 and 1.0
+    at one orifice, each of the four groups its own fill (offset ``fill_sd`` in log W, normal or
+    uniform with the same sd), runs +-1.5 % on 8 dof; the fill sd estimated from 2 x 3 planted
+    fills (4 dof) when ``fill_term``."""
+    rng = np.random.default_rng(seed)
+    hit = 0
+    base = dict(a_hi=0.8 * 5e-3, a_lo=5e-3, b_hi=5.5e-3, b_lo=5.5e-3)
+
+    def offset(size=None):
+        if shape == "uniform":
+            return fill_sd * math.sqrt(3.0) * rng.uniform(-1.0, 1.0, size)
+        return fill_sd * rng.standard_normal(size)
+    for _ in range(reps):
+        recs = {name: _paired_recs(name, [0.0054], [w * math.exp(offset())], 0.015, 8, rng) for name, w in base.items()}
+        fills = dict(available=False, sd_rel=None, dof=0)
+        if fill_term:
+            f = offset((2, 3))
+            s2 = float(np.sum((f - f.mean(axis=1, keepdims=True)) ** 2) / 4) + 0.015 ** 2
+            fills = dict(available=True, sd_rel=math.sqrt(s2), dof=4)
+        r = M.fall_change(recs, "a_hi", "a_lo", "b_hi", "b_lo", 0.0054, fills)
+        hit += abs(r["value"] - 0.8) <= r["ci95"]
+    return hit / reps
+
+
+def test_fall_change_covers_a_planted_change_of_the_friction_fall():
+    """A factor's effect on the wall friction's fall, from four fills at one orifice: the interval
+    covers the planted 0.8 with the fill term (normal and uniform fill offsets), and under-covers
+    without it when the fills scatter."""
+    assert _fall_change_coverage(1000, 0.0, False) >= 0.94
+    assert _fall_change_coverage(1000, 0.03, True) >= 0.95
+    assert _fall_change_coverage(1000, 0.03, True, shape="uniform", seed=22) >= 0.95
+    assert _fall_change_coverage(1000, 0.03, False) < 0.90
+
+
+def test_fall_change_is_the_ratio_of_the_two_paired_falls():
+    rng = np.random.default_rng(23)
+    recs = {n: _paired_recs(n, [0.0054], [w], 0.015, 8, rng) for n, w in
+            (("a_hi", 4e-3), ("a_lo", 5e-3), ("b_hi", 5.2e-3), ("b_lo", 5.5e-3))}
+    fills = dict(available=False, sd_rel=None, dof=0)
+    r = M.fall_change(recs, "a_hi", "a_lo", "b_hi", "b_lo", 0.0054, fills)
+    c = {n: v[0]["run"]["mass_flow_rate"] / v[0]["run"]["packing_fraction"] for n, v in recs.items()}
+    assert r["value"] == pytest.approx((c["a_hi"] / c["a_lo"]) / (c["b_hi"] / c["b_lo"]), rel=1e-9)
+    assert r["fall_a"] == pytest.approx(c["a_hi"] / c["a_lo"], rel=1e-9)
+    assert not M.fall_change({k: v for k, v in recs.items() if k != "b_lo"}, "a_hi", "a_lo", "b_hi", "b_lo",
+                             0.0054, fills)["available"]
+
+
+def test_funnel_on_the_short_tube_groups_differ_from_the_setup_in_the_tube_length_only():
+    """The set-up's factors: the same funnel on the 2 D tube, at mu_pw 0.1 and 0.9, at the set-up's
+    larger orifice; against the set-up's group of the same friction only the tube (and so the
+    wall's segments) differs."""
+    names = TC.FIGURES["setup_factors"]
+    assert names == [f"{TC.FUNNEL_SHORT_BASE}_fpw0.1", f"{TC.FUNNEL_SHORT_BASE}_fpw0.9"]
+    for name in names:
+        g, s = TC.GROUPS[name], TC.GROUPS[name.replace(TC.FUNNEL_SHORT_BASE, TC.THESIS_SETUP_BASE)]
+        assert g.batch_funnel and g.orifices == [TC.THESIS_SETUP_ORIFICES[1]]
+        p, ps = g.params(g.orifices[0]), s.params(g.orifices[0])
+        assert {k for k in p if p[k] != ps[k]} == {"tube_length", "wall_segments"}
+        assert p["tube_length"] == pytest.approx(2 * p["tube_diameter"])
+
+
+def test_setup_factor_rows_recover_planted_effects_and_the_fall_cites_them(tmp_path):
+    """Planted at 5.4 mm: no friction fall in the short tube, none with the funnel on the 2 D tube
+    (the funnel raises W 10 %), a fall of 0.6 on the 75 mm tube under the funnel: the tube length
+    carries the fall (fall_change_tube_length 0.6, distinguishable), the funnel does not
+    (fall_change_funnel 1, not distinguishable), and the short tube's fall row cites them."""
+    d, D, o = 0.0006, 0.007747, TC.THESIS_SETUP_ORIFICES[1]
+    rng = np.random.default_rng(31)
+    planted = {"D7747_d600_fpw0.1": 1.0, "D7747_d600_fpw0.9": 1.0, f"{TC.FUNNEL_SHORT_BASE}_fpw0.1": 1.1,
+               f"{TC.FUNNEL_SHORT_BASE}_fpw0.9": 1.1, f"{TC.THESIS_SETUP_BASE}_fpw0.1": 1.2,
+               f"{TC.THESIS_SETUP_BASE}_fpw0.9": 0.72}
+    recs = []
+    for name, rel in planted.items():
+        for Do in TC.GROUPS[name].orifices:
+            W = _beverloo(Do, 0.6, 1.5, d) * rel * (1 + 0.003 * rng.standard_normal())
+            recs.append(_record(name, Do, W, 0.01 * W, d, D))
+    _write(tmp_path, recs)
+    rows = {r["id"]: r for r in M.compute(str(tmp_path))["rows"]}
+    for rid, want, verdict in (("W_funnel_over_head_fpw0.1", 1.1, "distinguishable"),
+                               ("W_tube_length_under_funnel_fpw0.9", 0.72 / 1.1, "distinguishable"),
+                               ("C_ratio_fpw_D7747_d600_F15", 1.0, "not distinguishable"),
+                               ("fall_change_funnel", 1.0, "not distinguishable"),
+                               ("fall_change_tube_length", 0.6, "distinguishable")):
+        r = rows[rid]
+        assert abs(r["value"] - want) <= r["ci95"] + 0.01 and r["verdict"] == verdict, (rid, r)
+    assert rows["W_funnel_over_head_L75"]["verdict"] == "not run"
+    short = rows["C_ratio_fpw_D7747_d600"]
+    assert "fall_change_tube_length" in short["cause"] and "fall_change_funnel" in short["cause"]

@@ -206,6 +206,13 @@ def _groups() -> Dict[str, Group]:
                   dict(fun, friction_pw=mu), list(THESIS_SETUP_ORIFICES), batch_funnel=True))
     add(Group(f"{THESIS_SETUP_BASE}_fpp0.3", "mu_pp = 0.3 (mu_pw 0.5), funnel + 75 mm tube",
               dict(fun, friction_pp=0.3), list(THESIS_SETUP_ORIFICES), batch_funnel=True))
+    # one factor of the set-up at a time: the same funnel on the short tube (2 D), so the funnel's
+    # effect (against the short tube's straight head) and the tube length's (against the 75 mm tube
+    # under the same funnel) each come from one pair; one orifice, the two ends of the mu_pw sweep
+    fun_short = funnel_tube(0.007747, 0.0006, 2.0 * 0.007747)
+    for mu in (0.1, 0.9):
+        add(Group(f"{FUNNEL_SHORT_BASE}_fpw{mu:g}", f"mu_pw = {mu:g} (mu_pp 0.8), funnel + 2 D tube (the set-up's factors)",
+                  dict(fun_short, friction_pw=mu), list(THESIS_SETUP_ORIFICES[1:]), batch_funnel=True))
     add(Group(f"{THESIS_SETUP_BASE}_fpw0.9_E2e6", "mu_pw = 0.9, E = 2 MPa (the stiffness check), funnel + 75 mm tube",
               dict(fun, friction_pw=0.9, young_modulus=2.0e6), list(THESIS_SETUP_ORIFICES[:1]), batch_funnel=True))
     return g
@@ -214,6 +221,8 @@ def _groups() -> Dict[str, Group]:
 #: the thesis' set-up group (funnel + 75 mm tube, batch) and its orifices
 THESIS_SETUP_BASE = "D7747_d600_F75"
 THESIS_SETUP_ORIFICES = (0.0042, 0.0054)
+#: the same batch funnel on the short tube (L = 2 D): the set-up's factors one at a time
+FUNNEL_SHORT_BASE = "D7747_d600_F15"
 GROUPS: Dict[str, Group] = _groups()
 #: the stiffness check at the cheapest scale (six fills per modulus, D = 5 mm): the fill-to-fill scatter's source too
 STIFFNESS_GROUPS: List[str] = [n for n in GROUPS if n.startswith("D5000_d600_E")]
@@ -224,18 +233,19 @@ FIGURES: Dict[str, List[str]] = {
     "beverloo_tube_diameter": ["D5000_d600", "D7747_d600", "D10922_d600"],
     "beverloo_particle_size": ["D7747_d600", "D7747_d475", "D7747_d300"],
     "friction_pw": [b for b, _o in FRICTION_SWEEPS.values()] + [n for n in GROUPS if "_fpw" in n and not
-                                                                 n.startswith(THESIS_SETUP_BASE)],
+                                                                 n.startswith((THESIS_SETUP_BASE, FUNNEL_SHORT_BASE))],
     "friction_pp": [b for b, _o in FRICTION_SWEEPS.values()] + [n for n in GROUPS if "_fpp" in n and not
-                                                                 n.startswith(THESIS_SETUP_BASE)],
+                                                                 n.startswith((THESIS_SETUP_BASE, FUNNEL_SHORT_BASE))],
     "janssen": ["D7747_d600_L75"],
     "thesis_setup_friction": [n for n in GROUPS if n.startswith(THESIS_SETUP_BASE)],
+    "setup_factors": [n for n in GROUPS if n.startswith(FUNNEL_SHORT_BASE)],
     "profiles": ["D5000_d600", "D7747_d600", "D10922_d600"],
     "contacts": ["D7747_d600", "D7747_d475", "D7747_d300"],
 }
 #: the order ``./run_all.sh thesis`` runs the figures in (cheapest first)
 FIGURE_ORDER = ("stiffness", "friction_pp", "friction_pw", "beverloo_tube_diameter", "profiles",
                 "beverloo_particle_size", "contacts", "janssen",
-                "thesis_setup_friction")
+                "thesis_setup_friction", "setup_factors")
 
 
 def figure_groups(figures: Sequence[str]) -> List[str]:

@@ -71,6 +71,28 @@ def _setup_state(rows) -> str:
     return "the thesis' set-up (batch funnel on the 75 mm tube) measured: " + (_join(parts) or "see its rows")
 
 
+#: the set-up's factors one at a time (their rows, ``setup_factors``), as the causes cite them
+FACTOR_ROWS = (("C_ratio_fpw_D7747_d600_F15", "fall of C over mu_pw with the funnel on the 2 D tube"),
+               ("fall_change_funnel", "the funnel's effect on that fall"),
+               ("fall_change_tube_length", "the 75 mm tube's effect on it under the funnel"),
+               ("W_funnel_over_head_fpw0.1", "the funnel's effect on W (mu_pw 0.1)"),
+               ("W_funnel_over_head_fpw0.9", "(mu_pw 0.9)"),
+               ("W_tube_length_under_funnel_fpw0.1", "the tube length's effect on W under the funnel (mu_pw 0.1)"),
+               ("W_tube_length_under_funnel_fpw0.9", "(mu_pw 0.9)"),
+               ("W_funnel_over_head_L75", "the funnel's effect on W on the 75 mm tube (mu_pw 0.5)"))
+
+
+def _factor_state(rows) -> Optional[str]:
+    """The set-up's factors measured one at a time at one orifice (each ratio with its interval and
+    whether it is distinguishable from 1), or None before any was run."""
+    parts = []
+    for rid, label in FACTOR_ROWS:
+        r = _val(rows, rid)
+        if r:
+            parts.append(f"{label} {r['value']:.3g} ± {r['ci95']:.2g} ({r['verdict']}, {rid})")
+    return ("factor by factor at 5.4 mm: " + "; ".join(parts)) if parts else None
+
+
 def hertz_force(area: float, particle_diameter: float, young_modulus: float = THESIS_E, nu: float = NU) -> float:
     """The normal force (N) a sphere-wall Hertz contact (eqs. 5-6, the wall of the sphere's
     material) needs for a contact area ``area`` (m²): a = sqrt(area / pi), E* = E / (2 (1 - nu²)),
@@ -150,13 +172,13 @@ def _friction(rows, r) -> Dict[str, str]:
     if not r["id"].startswith("C_ratio_") and setup:     # C at one end: Beverloo's C gap as well
         return dict(_setup_c(rows, r), text=_join([short, _setup_c(rows, r)["text"]]))
     if setup and setup["verdict"] == "reproduced":
-        return dict(kind="set-up", text=_join([short, length, _setup_state(rows)]))
+        return dict(kind="set-up", text=_join([short, length, _setup_state(rows), _factor_state(rows)]))
     if setup and setup["verdict"] == "not reproduced":
         return dict(kind="genuine", text=_join([
-            "tested: the thesis' own set-up; " + _setup_state(rows), length,
+            "tested: the thesis' own set-up; " + _setup_state(rows), _factor_state(rows), length,
             _effect(rows, "stiffness_mass_flow_rate", "stiffness (W at 2 vs 20 MPa)"),
             "not yet varied in the set-up: d = 300 um"]))
-    return dict(kind="open", text=_join([short, length, _setup_state(rows)]))
+    return dict(kind="open", text=_join([short, length, _setup_state(rows), _factor_state(rows)]))
 
 
 def _setup_c(rows, r) -> Dict[str, str]:

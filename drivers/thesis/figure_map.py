@@ -35,8 +35,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from drivers.thesis.cases import (FIGURES, FRICTION_SWEEPS, GROUPS, STIFFNESS_GROUPS, THESIS_SETUP_BASE,
-                                  THESIS_SETUP_ORIFICES,
+from drivers.thesis.cases import (FIGURES, FRICTION_SWEEPS, FUNNEL_SHORT_BASE, GROUPS, STIFFNESS_GROUPS,
+                                  THESIS_SETUP_BASE, THESIS_SETUP_ORIFICES,
                                   THESIS_YOUNG_MODULUS, plan_table, record_ok, sweep_suffix)
 from drivers.thesis.cost import carried_cases, cost_section
 from drivers.thesis.figures import write_figures
@@ -518,7 +518,8 @@ def paired_c_ratio(recs_a: Sequence[Dict[str, object]], recs_b: Sequence[Dict[st
         ys.append(y)
         ses.append(term["se"])
         ws_dofs.append(term["dof"])
-        per.append(dict(orifice_diameter=o, ratio=math.exp(y), ratio_ci95=math.exp(y) * t975(term["dof"]) * ses[-1]))
+        per.append(dict(orifice_diameter=o, ratio=math.exp(y), ratio_ci95=math.exp(y) * t975(term["dof"]) * ses[-1],
+                        log_se=term["se"], dof=term["dof"]))
         files += [by_a[o]["_file"], by_b[o]["_file"]]
     n = len(ys)
     if n < max(1, min_orifices):
@@ -1089,7 +1090,7 @@ def _rows_by_construction(row, recs, groups, plans, fills) -> None:
     (:func:`postproc.flowrate.flow_rate_against_level`), combined over the runs by inverse
     variance (independent fills and orifices)."""
     q = "flow rate constant while the funnel empties: relative change of W over the inventory the window drained"
-    runs = [r for g in FIGURES[SETUP_FIGURE] for r in recs.get(g, []) if record_ok(r)
+    runs = [r for g in FIGURES[SETUP_FIGURE] + FIGURES["setup_factors"] for r in recs.get(g, []) if record_ok(r)
             and ((r["run"].get("flow_rate_vs_level") or {}).get("available"))]
     if not runs:
         row("batch_constant", SETUP_FIGURE, q, "constant", verdict="not run",
@@ -1469,28 +1470,103 @@ def _rows_thesis_setup(row, recs, groups, plans, fills) -> None:
                    for _f, key, values, ends, fixed in FRICTION_FIGURES)
     _friction_rows(row, groups, recs, plans, fills, "7.747 mm (funnel + 75 mm tube)", THESIS_SETUP_BASE,
                    list(THESIS_SETUP_ORIFICES), k_fixed=1.5, sweeps=sweeps, min_orifices=1)
-    fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"])
     short = FRICTION_SWEEPS["7.747 mm"][0]
     pairs = [(THESIS_SETUP_BASE + sfx, short + sfx, f"W_setup_over_short_tube{sfx}",
               "W(funnel + 75 mm tube, batch) / W(short tube: 2 D under a 0.5 D head, recirculating) at the same "
-              f"orifice, {'mu_pw 0.5, mu_pp 0.8' if not sfx else sfx[1:].replace('fpw', 'mu_pw ').replace('fpp', 'mu_pp ')}")
-             for sfx in ("", "_fpw0.1", "_fpw0.9", "_fpp0.3")]
+              f"orifice, {_friction_label(sfx)}") for sfx in ("", "_fpw0.1", "_fpw0.9", "_fpp0.3")]
     pairs.append((f"{THESIS_SETUP_BASE}_fpw0.9", f"{THESIS_SETUP_BASE}_fpw0.9_E2e6", "W_setup_E4_over_E2_fpw0.9",
                   "W(E = 4 MPa) / W(E = 2 MPa) in the thesis' set-up, mu_pw 0.9, at the same orifice (the stiffness check)"))
     for a, b, rid, q in pairs:
-        pr = paired_c_ratio(recs[a], recs[b], list(THESIS_SETUP_ORIFICES), by_packing=False, min_orifices=1,
-                            **fill_kw) if a in recs and b in recs else dict(available=False)
-        if pr.get("available"):
-            effect = abs(pr["value"] - 1.0) > pr["ci95"]
-            row(rid, SETUP_FIGURE, q, "(no thesis value: a factor of the set-up)", value=pr["value"], ci95=pr["ci95"],
-                files=pr["files"], verdict="distinguishable" if effect else "not distinguishable",
-                note=(f"the factor changes W by {pr['value'] - 1.0:+.1%} ± {pr['ci95']:.1%}"
-                      f"{'' if fills['available'] else ' (no fill replicates yet: fill term not counted)'}; per orifice: "
-                      + ", ".join(f"{p['orifice_diameter'] * 1e3:.1f} mm {p['ratio']:.3f} ± {p['ratio_ci95']:.2g}"
-                                  for p in pr["per_orifice"])))
-        else:
-            row(rid, SETUP_FIGURE, q, "(no thesis value: a factor of the set-up)", verdict="not run",
-                note=pr.get("reason") or _missing_note([g for g in (a, b) if g not in recs], plans))
+        _factor_row(row, rid, SETUP_FIGURE, q, recs, a, b, THESIS_SETUP_ORIFICES, fills, plans)
+
+
+def _friction_label(sfx: str) -> str:
+    """'mu_pw 0.5, mu_pp 0.8' for the base group's suffix '', else the suffix's friction ('_fpw0.1' -> 'mu_pw 0.1')."""
+    return "mu_pw 0.5, mu_pp 0.8" if not sfx else sfx[1:].replace("fpw", "mu_pw ").replace("fpp", "mu_pp ")
+
+
+def _factor_row(row, rid: str, figure: str, q: str, recs, a: str, b: str, orifices: Sequence[float], fills, plans,
+                by_packing: bool = False) -> None:
+    """One set-up factor's row: W(a) / W(b) (or C(a) / C(b) with ``by_packing``) paired at the
+    orifices both groups ran (:func:`paired_c_ratio`, one orifice allowed, the fill-to-fill term
+    counted), judged against no effect (ratio 1)."""
+    fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"])
+    pr = paired_c_ratio(recs[a], recs[b], list(orifices), by_packing=by_packing, min_orifices=1,
+                        **fill_kw) if a in recs and b in recs else dict(available=False)
+    thesis = "(no thesis value: a factor of the set-up)"
+    if not pr.get("available"):
+        row(rid, figure, q, thesis, verdict="not run",
+            note=pr.get("reason") or _missing_note([g for g in (a, b) if g not in recs], plans))
+        return
+    effect = abs(pr["value"] - 1.0) > pr["ci95"]
+    row(rid, figure, q, thesis, value=pr["value"], ci95=pr["ci95"], files=pr["files"],
+        verdict="distinguishable" if effect else "not distinguishable",
+        note=(f"the factor changes {'C' if by_packing else 'W'} by {pr['value'] - 1.0:+.1%} ± {pr['ci95']:.1%}"
+              f"{'' if fills['available'] else ' (no fill replicates yet: fill term not counted)'}; per orifice: "
+              + ", ".join(f"{p['orifice_diameter'] * 1e3:.1f} mm {p['ratio']:.3f} ± {p['ratio_ci95']:.2g}"
+                          for p in pr["per_orifice"])))
+
+
+def fall_change(recs, hi_a: str, lo_a: str, hi_b: str, lo_b: str, orifice: float, fills) -> Dict[str, object]:
+    """How a factor changes the wall friction's fall at one orifice: [C(hi_a) / C(lo_a)] /
+    [C(hi_b) / C(lo_b)], k held (each C ratio is (W / phi) / (W / phi), :func:`paired_c_ratio`).
+    y = y_a - y_b of the two paired log ratios, s² = s_a² + s_b², Welch-Satterthwaite dof; the
+    four groups are four fills, so the fill-to-fill term is t sqrt(4) sd (passed to
+    :func:`tubeflow.core.stats.paired_log_ratio` as sqrt(2) sd, which it doubles again)."""
+    names = (hi_a, lo_a, hi_b, lo_b)
+    if any(n not in recs for n in names):
+        return dict(available=False, missing=[n for n in names if n not in recs])
+    ra, rb = (paired_c_ratio(recs[h], recs[lo], [orifice], min_orifices=1) for h, lo in ((hi_a, lo_a), (hi_b, lo_b)))
+    if not (ra.get("available") and rb.get("available")):
+        return dict(available=False, missing=[], reason=ra.get("reason") or rb.get("reason"))
+    (ya, sa, na), (yb, sb, nb) = ((math.log(r["value"]), r["per_orifice"][0]["log_se"], r["per_orifice"][0]["dof"])
+                                  for r in (ra, rb))
+    se = math.hypot(sa, sb)
+    inv = sum(s ** 4 / n for s, n in ((sa, na), (sb, nb)) if math.isfinite(n))
+    dof = se ** 4 / inv if inv > 0 else math.inf
+    sd = fills["sd_rel"] * math.sqrt(2.0) if fills.get("available") else None
+    pooled = paired_log_ratio([ya - yb], [se], [dof], sd, fills.get("dof") or 0)
+    return dict(available=True, **pooled, fall_a=ra["value"], fall_a_ci95=ra["ci95"], fall_b=rb["value"],
+                fall_b_ci95=rb["ci95"], files=ra["files"] + rb["files"])
+
+
+def _rows_setup_factors(row, recs, groups, plans, fills) -> None:
+    """The map's rows: the thesis' set-up taken apart, one factor at a time, at D_o = 5.4 mm:
+    the same funnel on the 2 D tube against the short tube's straight head (the funnel), the
+    75 mm tube against the 2 D tube under the same funnel (the tube length), the funnel on the
+    75 mm tube against the straight head on it (``D7747_d600_L75``), each on W, and the wall
+    friction's fall C(mu_pw 0.9) / C(mu_pw 0.1) with each factor (:func:`fall_change`)."""
+    fig, o = "setup_factors", THESIS_SETUP_ORIFICES[1]
+    short, f15, f75 = FRICTION_SWEEPS["7.747 mm"][0], FUNNEL_SHORT_BASE, THESIS_SETUP_BASE
+    for sfx in ("_fpw0.1", "_fpw0.9"):
+        _factor_row(row, f"W_funnel_over_head{sfx}", fig, (
+            f"the funnel: W(funnel + 2 D tube, batch, E 4 MPa) / W(0.5 D straight head on the 2 D tube, recirculating, "
+            f"E 2 MPa), {_friction_label(sfx)}"), recs, f15 + sfx, short + sfx, [o], fills, plans)
+        _factor_row(row, f"W_tube_length_under_funnel{sfx}", fig, (
+            f"the tube length under the funnel: W(funnel + 75 mm tube) / W(funnel + 2 D tube), {_friction_label(sfx)}"),
+            recs, f75 + sfx, f15 + sfx, [o], fills, plans)
+    _factor_row(row, "W_funnel_over_head_L75", fig, (
+        "the funnel on the 75 mm tube: W(funnel, batch, E 4 MPa) / W(0.5 D straight head, recirculating, E 2 MPa), "
+        "mu_pw 0.5, mu_pp 0.8"), recs, f75, "D7747_d600_L75", [o], fills, plans)
+    _factor_row(row, "C_ratio_fpw_D7747_d600_F15", fig,
+                "fall of C over mu_pw: C(0.9) / C(0.1), funnel + 2 D tube (k held: (W / phi) paired)",
+                recs, f15 + "_fpw0.9", f15 + "_fpw0.1", [o], fills, plans, by_packing=True)
+    for rid, q, a, b in (
+            ("fall_change_funnel", "the funnel's effect on the fall of C over mu_pw: fall(funnel + 2 D tube) / "
+                                   "fall(straight head on the 2 D tube)", f15, short),
+            ("fall_change_tube_length", "the tube length's effect on the fall of C over mu_pw under the funnel: "
+                                        "fall(funnel + 75 mm tube) / fall(funnel + 2 D tube)", f75, f15)):
+        fc = fall_change(recs, a + "_fpw0.9", a + "_fpw0.1", b + "_fpw0.9", b + "_fpw0.1", o, fills)
+        thesis = "(no thesis value: a factor of the set-up)"
+        if not fc["available"]:
+            row(rid, fig, q, thesis, verdict="not run", note=fc.get("reason") or _missing_note(fc["missing"], plans))
+            continue
+        effect = abs(fc["value"] - 1.0) > fc["ci95"]
+        row(rid, fig, q, thesis, value=fc["value"], ci95=fc["ci95"], files=fc["files"],
+            verdict="distinguishable" if effect else "not distinguishable",
+            note=(f"at {o * 1e3:.1f} mm: fall {fc['fall_a']:.3f} ± {fc['fall_a_ci95']:.2g} against "
+                  f"{fc['fall_b']:.3f} ± {fc['fall_b_ci95']:.2g}; the factor changes the fall by "
+                  f"{fc['value'] - 1.0:+.1%} ± {fc['ci95']:.1%} (four fills: fill term counted 4 x)"))
 
 
 def _friction_rows(row, groups: Dict[str, object], recs: Dict[str, List[Dict[str, object]]], plans, fills,
@@ -1561,7 +1637,8 @@ def _friction_rows(row, groups: Dict[str, object], recs: Dict[str, List[Dict[str
 
 #: the map's sections, in the order their rows appear
 ROW_SECTIONS = (_rows_beverloo, _rows_one_curve, _rows_eq1, _rows_unchoking, _rows_friction, _rows_profiles,
-                _rows_contacts, _rows_janssen, _rows_stiffness, _rows_thesis_setup, _rows_by_construction)
+                _rows_contacts, _rows_janssen, _rows_stiffness, _rows_thesis_setup, _rows_setup_factors,
+                _rows_by_construction)
 
 
 def compute(records: Optional[str], scale: str = "thesis", carry_root: Optional[str] = None) -> Dict[str, object]:
