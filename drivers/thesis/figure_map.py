@@ -1493,18 +1493,25 @@ def _factor_row(row, rid: str, figure: str, q: str, recs, a: str, b: str, orific
     fill_kw = dict(fill_sd_rel=fills["sd_rel"], fill_dof=fills["dof"])
     pr = paired_c_ratio(recs[a], recs[b], list(orifices), by_packing=by_packing, min_orifices=1,
                         **fill_kw) if a in recs and b in recs else dict(available=False)
+    per = (lambda: ", ".join(f"{p['orifice_diameter'] * 1e3:.1f} mm {p['ratio']:.3f} ± {p['ratio_ci95']:.2g}"
+                             for p in pr["per_orifice"]))
+    _one_factor(row, rid, figure, q, pr, pr.get("reason") or _missing_note([g for g in (a, b) if g not in recs], plans),
+                lambda: (f"the factor changes {'C' if by_packing else 'W'} by {pr['value'] - 1.0:+.1%} ± {pr['ci95']:.1%}"
+                         f"{'' if fills['available'] else ' (no fill replicates yet: fill term not counted)'}; per "
+                         f"orifice: {per()}"))
+
+
+def _one_factor(row, rid: str, figure: str, q: str, res: Dict[str, object], missing: str, note) -> None:
+    """A factor's row from its ratio ``res`` (value, ci95, files): 'distinguishable' from no effect
+    (ratio 1) when the interval excludes 1; 'not run' with ``missing`` when unavailable; ``note()``
+    writes the note of a measured row."""
     thesis = "(no thesis value: a factor of the set-up)"
-    if not pr.get("available"):
-        row(rid, figure, q, thesis, verdict="not run",
-            note=pr.get("reason") or _missing_note([g for g in (a, b) if g not in recs], plans))
+    if not res.get("available"):
+        row(rid, figure, q, thesis, verdict="not run", note=missing)
         return
-    effect = abs(pr["value"] - 1.0) > pr["ci95"]
-    row(rid, figure, q, thesis, value=pr["value"], ci95=pr["ci95"], files=pr["files"],
-        verdict="distinguishable" if effect else "not distinguishable",
-        note=(f"the factor changes {'C' if by_packing else 'W'} by {pr['value'] - 1.0:+.1%} ± {pr['ci95']:.1%}"
-              f"{'' if fills['available'] else ' (no fill replicates yet: fill term not counted)'}; per orifice: "
-              + ", ".join(f"{p['orifice_diameter'] * 1e3:.1f} mm {p['ratio']:.3f} ± {p['ratio_ci95']:.2g}"
-                          for p in pr["per_orifice"])))
+    effect = abs(res["value"] - 1.0) > res["ci95"]
+    row(rid, figure, q, thesis, value=res["value"], ci95=res["ci95"], files=res["files"],
+        verdict="distinguishable" if effect else "not distinguishable", note=note())
 
 
 def fall_change(recs, hi_a: str, lo_a: str, hi_b: str, lo_b: str, orifice: float, fills) -> Dict[str, object]:
@@ -1557,16 +1564,10 @@ def _rows_setup_factors(row, recs, groups, plans, fills) -> None:
             ("fall_change_tube_length", "the tube length's effect on the fall of C over mu_pw under the funnel: "
                                         "fall(funnel + 75 mm tube) / fall(funnel + 2 D tube)", f75, f15)):
         fc = fall_change(recs, a + "_fpw0.9", a + "_fpw0.1", b + "_fpw0.9", b + "_fpw0.1", o, fills)
-        thesis = "(no thesis value: a factor of the set-up)"
-        if not fc["available"]:
-            row(rid, fig, q, thesis, verdict="not run", note=fc.get("reason") or _missing_note(fc["missing"], plans))
-            continue
-        effect = abs(fc["value"] - 1.0) > fc["ci95"]
-        row(rid, fig, q, thesis, value=fc["value"], ci95=fc["ci95"], files=fc["files"],
-            verdict="distinguishable" if effect else "not distinguishable",
-            note=(f"at {o * 1e3:.1f} mm: fall {fc['fall_a']:.3f} ± {fc['fall_a_ci95']:.2g} against "
-                  f"{fc['fall_b']:.3f} ± {fc['fall_b_ci95']:.2g}; the factor changes the fall by "
-                  f"{fc['value'] - 1.0:+.1%} ± {fc['ci95']:.1%} (four fills: fill term counted 4 x)"))
+        _one_factor(row, rid, fig, q, fc, fc.get("reason") or _missing_note(fc.get("missing") or [], plans),
+                    lambda: (f"at {o * 1e3:.1f} mm: fall {fc['fall_a']:.3f} ± {fc['fall_a_ci95']:.2g} against "
+                             f"{fc['fall_b']:.3f} ± {fc['fall_b_ci95']:.2g}; the factor changes the fall by "
+                             f"{fc['value'] - 1.0:+.1%} ± {fc['ci95']:.1%} (four fills: fill term counted 4 x)"))
 
 
 def _friction_rows(row, groups: Dict[str, object], recs: Dict[str, List[Dict[str, object]]], plans, fills,
