@@ -150,7 +150,7 @@ def _beverloo_c(rows, r) -> Dict[str, str]:
         _effect(rows, "tube_length_W", "tube length (W at 75 mm vs 2 D)"),
     ])
     return dict(kind="open", text=_join([f"tested: {tested}; none moves C by the {0.75 - r['value']:.2f} it lacks",
-                                         implied, _setup_state(rows)]))
+                                         implied, _setup_state(rows), _factor_state(rows)]))
 
 
 def _eq1_shape(rows, r) -> Dict[str, str]:
