@@ -78,12 +78,17 @@ def test_groups_of_a_figure_share_nothing_but_what_they_vary():
 
 def test_thesis_setup_groups_are_the_funnel_on_the_75_mm_tube_varying_only_friction():
     """The thesis' own set-up (section 4.2): a batch funnel on a 10 D tube; its friction groups
-    differ from its base in their friction only, at the same choked orifices; one more group is
-    the stiffness check (mu_pw 0.9 at 2 MPa against the set-up's 4 MPa, at one orifice)."""
+    differ from its base in their friction only, at the same choked orifices; two more groups are
+    the stiffness checks (mu_pw 0.9 at 2 MPa and mu_pw 0.1 at 8 MPa against the set-up's 4 MPa, one
+    orifice each)."""
     names = list(TC.FIGURES["thesis_setup_friction"])
     base = TC.GROUPS[TC.THESIS_SETUP_BASE]
-    assert names[0] == TC.THESIS_SETUP_BASE and len(names) == 5
+    assert names[0] == TC.THESIS_SETUP_BASE and len(names) == 6
     check = TC.GROUPS[names.pop()]
+    check8 = TC.GROUPS[names.pop()]
+    p8, p1 = check8.params(0.0054), TC.GROUPS[f"{TC.THESIS_SETUP_BASE}_fpw0.1"].params(0.0054)
+    assert check8.name.endswith("_E8e6") and {k for k in p8 if p8[k] != p1[k]} == {"young_modulus"}
+    assert p8["young_modulus"] == 8e6 and check8.orifices == [0.0054]
     pc, p9 = check.params(0.0042), TC.GROUPS[f"{TC.THESIS_SETUP_BASE}_fpw0.9"].params(0.0042)
     assert check.name.endswith("_E2e6") and {k for k in pc if pc[k] != p9[k]} == {"young_modulus"}
     assert pc["young_modulus"] == 2e6 and p9["young_modulus"] == TC.FUNNEL_YOUNG_MODULUS

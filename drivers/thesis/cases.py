@@ -213,6 +213,11 @@ def _groups() -> Dict[str, Group]:
     for mu in (0.1, 0.9):
         add(Group(f"{FUNNEL_SHORT_BASE}_fpw{mu:g}", f"mu_pw = {mu:g} (mu_pp 0.8), funnel + 2 D tube (the set-up's factors)",
                   dict(fun_short, friction_pw=mu), list(THESIS_SETUP_ORIFICES[1:]), batch_funnel=True))
+    # the stiffness where the orifice carries most of the column (mu_pw 0.1: 2 MPa broke the overlap
+    # guard there, so the check goes up: 8 MPa, dt / sqrt(2), 1.5 CPU-h for the same 0.3 s)
+    add(Group(f"{THESIS_SETUP_BASE}_fpw0.1_E8e6", "mu_pw = 0.1, E = 8 MPa (the stiffness check at low wall friction), "
+              "funnel + 75 mm tube", dict(fun, friction_pw=0.1, young_modulus=8.0e6), list(THESIS_SETUP_ORIFICES[1:]),
+              batch_funnel=True, case_cpu_hours=1.5))
     add(Group(f"{THESIS_SETUP_BASE}_fpw0.9_E2e6", "mu_pw = 0.9, E = 2 MPa (the stiffness check), funnel + 75 mm tube",
               dict(fun, friction_pw=0.9, young_modulus=2.0e6), list(THESIS_SETUP_ORIFICES[:1]), batch_funnel=True))
     return g

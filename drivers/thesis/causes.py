@@ -79,7 +79,9 @@ FACTOR_ROWS = (("C_ratio_fpw_D7747_d600_F15", "fall of C over mu_pw with the fun
                ("W_funnel_over_head_fpw0.9", "(mu_pw 0.9)"),
                ("W_tube_length_under_funnel_fpw0.1", "the tube length's effect on W under the funnel (mu_pw 0.1)"),
                ("W_tube_length_under_funnel_fpw0.9", "(mu_pw 0.9)"),
-               ("W_funnel_over_head_L75", "the funnel's effect on W on the 75 mm tube (mu_pw 0.5)"))
+               ("W_funnel_over_head_L75", "the funnel's effect on W on the 75 mm tube (mu_pw 0.5)"),
+               ("W_setup_E8_over_E4_fpw0.1", "the stiffness's effect on W in the set-up, 8 vs 4 MPa at mu_pw 0.1"),
+               ("W_setup_E4_over_E2_fpw0.9", "4 vs 2 MPa at mu_pw 0.9 (4.2 mm)"))
 
 
 def _factor_state(rows) -> Optional[str]:
@@ -90,7 +92,7 @@ def _factor_state(rows) -> Optional[str]:
         r = _val(rows, rid)
         if r:
             parts.append(f"{label} {r['value']:.3g} ± {r['ci95']:.2g} ({r['verdict']}, {rid})")
-    return ("factor by factor at 5.4 mm: " + "; ".join(parts)) if parts else None
+    return ("factor by factor (5.4 mm unless stated): " + "; ".join(parts)) if parts else None
 
 
 def hertz_force(area: float, particle_diameter: float, young_modulus: float = THESIS_E, nu: float = NU) -> float:

@@ -1476,6 +1476,9 @@ def _rows_thesis_setup(row, recs, groups, plans, fills) -> None:
               f"orifice, {_friction_label(sfx)}") for sfx in ("", "_fpw0.1", "_fpw0.9", "_fpp0.3")]
     pairs.append((f"{THESIS_SETUP_BASE}_fpw0.9", f"{THESIS_SETUP_BASE}_fpw0.9_E2e6", "W_setup_E4_over_E2_fpw0.9",
                   "W(E = 4 MPa) / W(E = 2 MPa) in the thesis' set-up, mu_pw 0.9, at the same orifice (the stiffness check)"))
+    pairs.append((f"{THESIS_SETUP_BASE}_fpw0.1_E8e6", f"{THESIS_SETUP_BASE}_fpw0.1", "W_setup_E8_over_E4_fpw0.1",
+                  "W(E = 8 MPa) / W(E = 4 MPa) in the thesis' set-up, mu_pw 0.1, at the same orifice (the stiffness "
+                  "check where the orifice carries most of the column)"))
     for a, b, rid, q in pairs:
         _factor_row(row, rid, SETUP_FIGURE, q, recs, a, b, THESIS_SETUP_ORIFICES, fills, plans)
 
