@@ -76,12 +76,13 @@ FACTOR_ROWS = (("C_ratio_fpw_D7747_d600_F15", "fall of C over mu_pw with the fun
                ("fall_change_funnel", "the funnel's effect on that fall"),
                ("fall_change_tube_length", "the 75 mm tube's effect on it under the funnel"),
                ("W_funnel_over_head_fpw0.1", "the funnel's effect on W (mu_pw 0.1)"),
-               ("W_funnel_over_head_fpw0.9", "(mu_pw 0.9)"),
+               ("W_funnel_over_head_fpw0.9", "the funnel's effect on W (mu_pw 0.9)"),
                ("W_tube_length_under_funnel_fpw0.1", "the tube length's effect on W under the funnel (mu_pw 0.1)"),
-               ("W_tube_length_under_funnel_fpw0.9", "(mu_pw 0.9)"),
+               ("W_tube_length_under_funnel_fpw0.9", "the tube length's effect on W under the funnel (mu_pw 0.9)"),
                ("W_funnel_over_head_L75", "the funnel's effect on W on the 75 mm tube (mu_pw 0.5)"),
                ("W_setup_E8_over_E4_fpw0.1", "the stiffness's effect on W in the set-up, 8 vs 4 MPa at mu_pw 0.1"),
-               ("W_setup_E4_over_E2_fpw0.9", "4 vs 2 MPa at mu_pw 0.9 (4.2 mm)"))
+               ("W_setup_E4_over_E2_fpw0.9", "the stiffness's effect on W in the set-up, 4 vs 2 MPa at mu_pw 0.9 "
+                                             "(4.2 mm)"))
 
 
 def _factor_state(rows) -> Optional[str]:
