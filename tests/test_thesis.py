@@ -379,6 +379,25 @@ def test_causes_are_composed_from_the_rows_they_cite():
     assert TC2.hertz_force(math.pi * a * a, 2 * R) == pytest.approx(F, rel=1e-9)
 
 
+def test_beverloo_c_is_genuine_only_when_the_setup_cannot_lift_it_to_the_thesis():
+    """Beverloo's C (0.60 +- 0.04) against 0.75: 'open' until the thesis' set-up at the same
+    friction is measured; 'genuine' when even the upper end of the set-up's W ratio times C's
+    upper end stays below 0.745, 'open' when it reaches 0.75."""
+    from drivers.thesis import causes as TC2
+
+    def kind(ratio=None, h=0.05):
+        rows = [dict(id="beverloo_Ck15_D7747_d600", value=0.6, ci95=0.04, verdict="not reproduced", quantity="C")]
+        if ratio is not None:
+            rows.append(dict(id="W_setup_over_short_tube", value=ratio, ci95=h, verdict="not distinguishable",
+                             quantity="W ratio"))
+        TC2.assign_causes(rows)
+        return rows[0]["cause_kind"], rows[0]["cause"]
+    assert kind()[0] == "open"
+    k, text = kind(1.02)                   # (1.07) x (0.64) = 0.685 < 0.745
+    assert k == "genuine" and "C at most 0.685" in text and "still below 0.75" in text
+    assert kind(1.12)[0] == "open"         # (1.17) x (0.64) = 0.749: 0.75 not excluded
+
+
 # ----------------------------------------------------------------------------- a tiny real group
 def test_tiny_group_runs_records_and_resumes(tmp_path):
     out = tmp_path / "thesis"

@@ -96,6 +96,19 @@ def _factor_state(rows) -> Optional[str]:
     return ("factor by factor (5.4 mm unless stated): " + "; ".join(parts)) if parts else None
 
 
+def _fall_carrier(rows) -> Optional[str]:
+    """Which of the set-up's factors carries its wall-friction fall (the factor rows that are
+    distinguishable from no change of the fall), once both have been measured."""
+    f, t = _val(rows, "fall_change_funnel"), _val(rows, "fall_change_tube_length")
+    if not (f and t):
+        return None
+    carriers = [name for name, r in (("the funnel", f), ("the 10 D tube", t)) if r["verdict"] == "distinguishable"]
+    return ((" and ".join(carriers) if carriers else "neither the funnel nor the 10 D tube alone")
+            + f" carries the set-up's fall (fall x {t['value']:.3g} ± {t['ci95']:.2g} from the tube length, "
+            f"x {f['value']:.3g} ± {f['ci95']:.2g} from the funnel); what remains between the set-up's fall and the "
+            "thesis' is not explained by the factors tested")
+
+
 def hertz_force(area: float, particle_diameter: float, young_modulus: float = THESIS_E, nu: float = NU) -> float:
     """The normal force (N) a sphere-wall Hertz contact (eqs. 5-6, the wall of the sphere's
     material) needs for a contact area ``area`` (m²): a = sqrt(area / pi), E* = E / (2 (1 - nu²)),
@@ -152,8 +165,18 @@ def _beverloo_c(rows, r) -> Dict[str, str]:
             if _val(rows, f"beverloo_Ck15_{g}")) + ")",
         _effect(rows, "tube_length_W", "tube length (W at 75 mm vs 2 D)"),
     ])
-    return dict(kind="open", text=_join([f"tested: {tested}; none moves C by the {0.75 - r['value']:.2f} it lacks",
-                                         implied, _setup_state(rows), _factor_state(rows)]))
+    setup = _val(rows, "W_setup_over_short_tube")
+    kind, verdict = "open", None
+    if setup and r.get("ci95") is not None:
+        # the thesis' set-up at the same friction (mu_pw 0.5, mu_pp 0.8) scales W, so C, by its ratio
+        upper = (setup["value"] + setup["ci95"]) * (r["value"] + r["ci95"])
+        genuine = upper < 0.745
+        kind = "genuine" if genuine else "open"
+        verdict = (f"the thesis' set-up at the same friction scales W by {setup['value']:.3g} ± {setup['ci95']:.2g} "
+                   f"(W_setup_over_short_tube): C at most {upper:.3g} there, "
+                   + ("still below 0.75" if genuine else "which does not exclude 0.75"))
+    return dict(kind=kind, text=_join([f"tested: {tested}; none moves C by the {0.75 - r['value']:.2f} it lacks",
+                                       verdict, implied, _setup_state(rows), _factor_state(rows)]))
 
 
 def _eq1_shape(rows, r) -> Dict[str, str]:
@@ -178,7 +201,7 @@ def _friction(rows, r) -> Dict[str, str]:
         return dict(kind="set-up", text=_join([short, length, _setup_state(rows), _factor_state(rows)]))
     if setup and setup["verdict"] == "not reproduced":
         return dict(kind="genuine", text=_join([
-            "tested: the thesis' own set-up; " + _setup_state(rows), _factor_state(rows), length,
+            "tested: the thesis' own set-up; " + _setup_state(rows), _fall_carrier(rows), _factor_state(rows), length,
             _effect(rows, "stiffness_mass_flow_rate", "stiffness (W at 2 vs 20 MPa)"),
             "not yet varied in the set-up: d = 300 um"]))
     return dict(kind="open", text=_join([short, length, _setup_state(rows), _factor_state(rows)]))
