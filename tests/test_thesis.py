@@ -1178,3 +1178,14 @@ def test_setup_factor_rows_recover_planted_effects_and_the_fall_cites_them(tmp_p
     assert rows["W_funnel_over_head_L75"]["verdict"] == "not run"
     short = rows["C_ratio_fpw_D7747_d600"]
     assert "fall_change_tube_length" in short["cause"] and "fall_change_funnel" in short["cause"]
+
+
+def test_batch_constant_allows_a_small_resolved_change_and_refuses_a_large_one(tmp_path):
+    """'Constant while the funnel empties' allows |change| < 10 % of W: a planted steady -3 % per
+    window (four runs) is resolved as a change and still judged constant; -25 % is not."""
+    for folder, change, verdict in (("small", -0.03, "reproduced"), ("large", -0.25, "not reproduced")):
+        _write(tmp_path / folder, _setup_records(np.random.default_rng(6), {0.1: 1.0, 0.9: 0.6},
+                                                 level_change=(change, change)))
+        b = {r["id"]: r for r in M.compute(str(tmp_path / folder))["rows"]}["batch_constant"]
+        assert b["value"] == pytest.approx(change, abs=1e-9) and b["verdict"] == verdict, b
+        assert "distinguishable from zero" in b["note"] and "not distinguishable" not in b["note"]

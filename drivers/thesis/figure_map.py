@@ -1104,10 +1104,11 @@ def _rows_by_construction(row, recs, groups, plans, fills) -> None:
     # a question each run answers by itself (its own window against its own funnel): a group's
     # missing orifices do not make it partial (per_run)
     row("batch_constant", SETUP_FIGURE, q, "constant", value=v, ci95=h, files=[r["_file"] for r in runs], per_run=True,
-        **value_verdict(v, h, 0.0, 0.0, resolution=BATCH_CONSTANT_RESOLUTION),
+        **value_verdict(v, h, 0.0, BATCH_CONSTANT_RESOLUTION, resolution=BATCH_CONSTANT_RESOLUTION),
         note=f"{len(runs)} run(s): " + ", ".join(
             f"{r['group']} {r['orifice_diameter'] * 1e3:.1f} mm {x['relative_change']:+.3f} ± {x['relative_change_ci95']:.2g}"
-            for r, x in zip(runs, lv)) + f"; 'constant' read as |change| < {BATCH_CONSTANT_RESOLUTION:.0%} of W")
+            for r, x in zip(runs, lv)) + f"; 'constant' read as |change| < {BATCH_CONSTANT_RESOLUTION:.0%} of W; the "
+             f"change is {'distinguishable' if abs(v) > h else 'not distinguishable'} from zero")
 
 
 
