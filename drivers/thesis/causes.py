@@ -22,6 +22,8 @@ from typing import Callable, Dict, List, Optional, Sequence
 
 #: the thesis' set-up groups (a batch funnel on the 10 D tube): the factor the short tube lacks
 SETUP_FIGURE = "thesis_setup_friction"
+#: the thesis' Beverloo C and its lower end (quoted to its last digit: tolerance half of it)
+THESIS_C, THESIS_C_LOW = 0.75, 0.745
 #: Young's modulus of Table 4.1 (Pa) and the particle-wall Poisson ratio, for the Hertz force
 THESIS_E, NU = 75.8e9, 0.235
 
@@ -152,9 +154,8 @@ def _beverloo_c(rows, r) -> Dict[str, str]:
     phi = _val(rows, "phi_mean")
     implied = ""
     if phi and r.get("value"):
-        thesis_c = 0.75
         implied = (f"the thesis' C = 0.75 with this W would need a bulk density of phi = "
-                   f"{phi['value'] * r['value'] / thesis_c:.2f} (measured {phi['value']:.3f})")
+                   f"{phi['value'] * r['value'] / THESIS_C:.2f} (measured {phi['value']:.3f})")
     tested = _join([
         _effect(rows, "stiffness_mass_flow_rate", "stiffness (W at 2 vs 20 MPa)"),
         "particle size (C at k = 1.5: 600 / 475 / 300 um " + ", ".join(
@@ -170,7 +171,7 @@ def _beverloo_c(rows, r) -> Dict[str, str]:
     if setup and r.get("ci95") is not None:
         # the thesis' set-up at the same friction (mu_pw 0.5, mu_pp 0.8) scales W, so C, by its ratio
         upper = (setup["value"] + setup["ci95"]) * (r["value"] + r["ci95"])
-        genuine = upper < 0.745
+        genuine = upper < THESIS_C_LOW
         kind = "genuine" if genuine else "open"
         verdict = (f"the thesis' set-up at the same friction scales W by {setup['value']:.3g} ± {setup['ci95']:.2g} "
                    f"(W_setup_over_short_tube): C at most {upper:.3g} there, "
