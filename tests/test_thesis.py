@@ -394,8 +394,9 @@ def test_beverloo_c_is_genuine_only_when_the_setup_cannot_lift_it_to_the_thesis(
         return rows[0]["cause_kind"], rows[0]["cause"]
     assert kind()[0] == "open"
     k, text = kind(1.02)                   # (1.07) x (0.64) = 0.685 < 0.745
-    assert k == "genuine" and "C at most 0.685" in text and "still below 0.75" in text
-    assert kind(1.12)[0] == "open"         # (1.17) x (0.64) = 0.749: 0.75 not excluded
+    assert k == "genuine" and "C at most 0.685" in text and "below the thesis' 0.75" in text
+    k, text = kind(1.12)                   # (1.17) x (0.64) = 0.749: reaches 0.745
+    assert k == "open" and "which reaches the thesis' 0.75 (its lower end 0.745)" in text
 
 
 # ----------------------------------------------------------------------------- a tiny real group
@@ -596,18 +597,18 @@ def test_setup_rows_recover_planted_constants_falls_and_the_setups_effect(tmp_pa
     lo, hi = rows["C_fpw0.1_D7747_d600_F75"], rows["C_fpw0.9_D7747_d600_F75"]
     assert abs(lo["value"] - 1.0) <= lo["ci95"] + 0.01 and abs(hi["value"] - 0.6) <= hi["ci95"] + 0.01
     assert lo["verdict"] == "not reproduced" and hi["verdict"] == "not reproduced"   # thesis 1.15, 0.69
-    assert "k = 1.5" in lo["note"] and "2 orifices" in lo["note"]
+    assert "k = 1.5" in lo["note"] and f"{len(TC.THESIS_SETUP_ORIFICES)} orifices" in lo["note"]
     fall = rows["C_ratio_fpw_D7747_d600_F75"]
     assert abs(fall["value"] - 0.6) <= fall["ci95"] + 0.01 and fall["verdict"] == "reproduced"   # thesis 0.60
     for mu in ("0.1", "0.9"):
         w = rows[f"W_setup_over_short_tube_fpw{mu}"]
-        # two orifices: the between-orifice rule's t at 1 dof (12.7) makes it wide, still decisive here
+        # the between-orifice rule's t at n - 1 dof (4.3 at three orifices) makes it wide, still decisive here
         assert abs(w["value"] - 1 / 0.7) <= w["ci95"] and w["verdict"] == "distinguishable"
     assert rows["W_setup_over_short_tube"]["verdict"] == "not run"            # no base set-up records
     assert rows["C_ratio_fpp_D7747_d600_F75"]["verdict"] == "not run"
     b = rows["batch_constant"]
     assert b["value"] == pytest.approx(-0.005, abs=1e-9) and b["verdict"] == "reproduced"   # |change| < 10 %
-    # one orifice of two: the same rows, at most 'not resolved' (a partial group)
+    # one orifice of the set-up's: the same rows, at most 'not resolved' (a partial group)
     _write(tmp_path / "one", _setup_records(np.random.default_rng(5), {0.1: 1.0, 0.9: 0.6},
                                             orifices=TC.THESIS_SETUP_ORIFICES[:1]))
     rows = {r["id"]: r for r in M.compute(str(tmp_path / "one"))["rows"]}
@@ -1145,7 +1146,7 @@ def test_funnel_on_the_short_tube_groups_differ_from_the_setup_in_the_tube_lengt
     assert names == [f"{TC.FUNNEL_SHORT_BASE}_fpw0.1", f"{TC.FUNNEL_SHORT_BASE}_fpw0.9"]
     for name in names:
         g, s = TC.GROUPS[name], TC.GROUPS[name.replace(TC.FUNNEL_SHORT_BASE, TC.THESIS_SETUP_BASE)]
-        assert g.batch_funnel and g.orifices == [TC.THESIS_SETUP_ORIFICES[1]]
+        assert g.batch_funnel and g.orifices == [TC.THESIS_SETUP_FACTOR_ORIFICE]
         p, ps = g.params(g.orifices[0]), s.params(g.orifices[0])
         assert {k for k in p if p[k] != ps[k]} == {"tube_length", "wall_segments"}
         assert p["tube_length"] == pytest.approx(2 * p["tube_diameter"])
@@ -1156,7 +1157,7 @@ def test_setup_factor_rows_recover_planted_effects_and_the_fall_cites_them(tmp_p
     (the funnel raises W 10 %), a fall of 0.6 on the 75 mm tube under the funnel: the tube length
     carries the fall (fall_change_tube_length 0.6, distinguishable), the funnel does not
     (fall_change_funnel 1, not distinguishable), and the short tube's fall row cites them."""
-    d, D, o = 0.0006, 0.007747, TC.THESIS_SETUP_ORIFICES[1]
+    d, D, o = 0.0006, 0.007747, TC.THESIS_SETUP_FACTOR_ORIFICE
     rng = np.random.default_rng(31)
     planted = {"D7747_d600_fpw0.1": 1.0, "D7747_d600_fpw0.9": 1.0, f"{TC.FUNNEL_SHORT_BASE}_fpw0.1": 1.1,
                f"{TC.FUNNEL_SHORT_BASE}_fpw0.9": 1.1, f"{TC.THESIS_SETUP_BASE}_fpw0.1": 1.2,

@@ -197,7 +197,8 @@ def _groups() -> Dict[str, Group]:
               case_cpu_hours=2.0, notes="2 CPU-h per case (checkpointed every 0.25 s, so a killed case resumes): "
                                         "1 CPU-h holds 0.37 s, too short a window after the 0.25 s warm-up"))
     # the thesis' own set-up for the friction results: batch funnel on the 75 mm tube (10 D),
-    # d = 600 um, two choked orifices shared with the short tube's sweep (4.2 and 5.4 mm)
+    # d = 600 um, the three choked orifices of the short tube's sweep (4.2, 4.8 and 5.4 mm: three
+    # give the k-fixed C a between-orifice interval at 2 dof, two only at 1)
     fun = funnel_tube(0.007747, 0.0006, 0.075)
     add(Group(THESIS_SETUP_BASE, "funnel + 75 mm tube, D = 7.747 mm, d = 600 um, batch", fun, list(THESIS_SETUP_ORIFICES),
               batch_funnel=True))
@@ -212,20 +213,22 @@ def _groups() -> Dict[str, Group]:
     fun_short = funnel_tube(0.007747, 0.0006, 2.0 * 0.007747)
     for mu in (0.1, 0.9):
         add(Group(f"{FUNNEL_SHORT_BASE}_fpw{mu:g}", f"mu_pw = {mu:g} (mu_pp 0.8), funnel + 2 D tube (the set-up's factors)",
-                  dict(fun_short, friction_pw=mu), list(THESIS_SETUP_ORIFICES[1:]), batch_funnel=True))
+                  dict(fun_short, friction_pw=mu), [THESIS_SETUP_FACTOR_ORIFICE], batch_funnel=True))
     # the stiffness where the orifice carries most of the column (mu_pw 0.1: 2 MPa broke the overlap
     # guard there, so the check goes up: 8 MPa, dt / sqrt(2), 1.5 CPU-h for the same 0.3 s)
     add(Group(f"{THESIS_SETUP_BASE}_fpw0.1_E8e6", "mu_pw = 0.1, E = 8 MPa (the stiffness check at low wall friction), "
-              "funnel + 75 mm tube", dict(fun, friction_pw=0.1, young_modulus=8.0e6), list(THESIS_SETUP_ORIFICES[1:]),
+              "funnel + 75 mm tube", dict(fun, friction_pw=0.1, young_modulus=8.0e6), [THESIS_SETUP_FACTOR_ORIFICE],
               batch_funnel=True, case_cpu_hours=1.5))
     add(Group(f"{THESIS_SETUP_BASE}_fpw0.9_E2e6", "mu_pw = 0.9, E = 2 MPa (the stiffness check), funnel + 75 mm tube",
-              dict(fun, friction_pw=0.9, young_modulus=2.0e6), list(THESIS_SETUP_ORIFICES[:1]), batch_funnel=True))
+              dict(fun, friction_pw=0.9, young_modulus=2.0e6), [THESIS_SETUP_ORIFICES[0]], batch_funnel=True))
     return g
 
 
 #: the thesis' set-up group (funnel + 75 mm tube, batch) and its orifices
 THESIS_SETUP_BASE = "D7747_d600_F75"
-THESIS_SETUP_ORIFICES = (0.0042, 0.0054)
+THESIS_SETUP_ORIFICES = (0.0042, 0.0048, 0.0054)
+#: the orifice the set-up's factors are measured at (one orifice each: the larger, the cheaper turnover)
+THESIS_SETUP_FACTOR_ORIFICE = 0.0054
 #: the same batch funnel on the short tube (L = 2 D): the set-up's factors one at a time
 FUNNEL_SHORT_BASE = "D7747_d600_F15"
 GROUPS: Dict[str, Group] = _groups()

@@ -175,8 +175,9 @@ def _beverloo_c(rows, r) -> Dict[str, str]:
         kind = "genuine" if genuine else "open"
         verdict = (f"the thesis' set-up at the same friction scales W by {setup['value']:.3g} ± {setup['ci95']:.2g} "
                    f"(W_setup_over_short_tube): C at most {upper:.3g} there, "
-                   + ("still below 0.75" if genuine else "which does not exclude 0.75"))
-    return dict(kind=kind, text=_join([f"tested: {tested}; none moves C by the {0.75 - r['value']:.2f} it lacks",
+                   + (f"below the thesis' {THESIS_C:g} (its lower end {THESIS_C_LOW:g})" if genuine
+                      else f"which reaches the thesis' {THESIS_C:g} (its lower end {THESIS_C_LOW:g})"))
+    return dict(kind=kind, text=_join([f"tested: {tested}; none moves C by the {THESIS_C - r['value']:.2f} it lacks",
                                        verdict, implied, _setup_state(rows), _factor_state(rows)]))
 
 

@@ -36,7 +36,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from drivers.thesis.cases import (FIGURES, FRICTION_SWEEPS, FUNNEL_SHORT_BASE, GROUPS, STIFFNESS_GROUPS,
-                                  THESIS_SETUP_BASE, THESIS_SETUP_ORIFICES,
+                                  THESIS_SETUP_BASE, THESIS_SETUP_FACTOR_ORIFICE, THESIS_SETUP_ORIFICES,
                                   THESIS_YOUNG_MODULUS, plan_table, record_ok, sweep_suffix)
 from drivers.thesis.cost import carried_cases, cost_section
 from drivers.thesis.figures import write_figures
@@ -1464,7 +1464,7 @@ FRICTION_FIGURES = (("friction_pw", "fpw", (0.1, 0.3, 0.5, 0.7, 0.9), (1.15, 0.6
 
 def _rows_thesis_setup(row, recs, groups, plans, fills) -> None:
     """The map's rows: C vs friction in the thesis' own set-up (batch funnel on the 75 mm tube),
-    k held at 1.5 as the thesis did (two orifices cannot fit k), the fall paired per orifice
+    k held at 1.5 as the thesis did (three orifices over 4.2-5.4 mm do not separate C from k), the fall paired per orifice
     (one orifice decides it, with the fill-to-fill term), and the set-up's effect on W against the
     short tube at the same friction and orifice."""
     sweeps = tuple((SETUP_FIGURE, key, tuple(v for v in values if v in (0.1, 0.5, 0.9, 0.3, 0.8)), ends, fixed)
@@ -1547,7 +1547,7 @@ def _rows_setup_factors(row, recs, groups, plans, fills) -> None:
     75 mm tube against the 2 D tube under the same funnel (the tube length), the funnel on the
     75 mm tube against the straight head on it (``D7747_d600_L75``), each on W, and the wall
     friction's fall C(mu_pw 0.9) / C(mu_pw 0.1) with each factor (:func:`fall_change`)."""
-    fig, o = "setup_factors", THESIS_SETUP_ORIFICES[1]
+    fig, o = "setup_factors", THESIS_SETUP_FACTOR_ORIFICE
     short, f15, f75 = FRICTION_SWEEPS["7.747 mm"][0], FUNNEL_SHORT_BASE, THESIS_SETUP_BASE
     for sfx in ("_fpw0.1", "_fpw0.9"):
         _factor_row(row, f"W_funnel_over_head{sfx}", fig, (
