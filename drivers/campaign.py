@@ -236,6 +236,23 @@ def expected_stop_time(p: Dict[str, object], t: float, n_out: int, n_present: in
     return min(t_max, max(t, t_warm + float(p.get("min_discharge_time") or 0.0), t_cross, t_ci))
 
 
+def warmup_end_time(p: Dict[str, object], times, n_discharged, n_present) -> Optional[float]:
+    """The simulated time a running discharge's warm-up ended, from its system samples, as the
+    scene decides it (:mod:`tubeflow.scenes.scene`): the first sample at or after ``warmup_time``
+    by which, with the recirculating feed, ``warmup_turnovers`` x the inventory (the first
+    sample's particles) has been discharged; None while the warm-up lasts. The progress line's W
+    is the record's window from here on, not the opening's transient."""
+    if len(times) == 0:
+        return None
+    recirculating = p.get("feed", "recirculate") == "recirculate"
+    need = float(p.get("warmup_turnovers") or 0.0) * float(n_present[0]) if recirculating else 0.0
+    t_min = float(p.get("warmup_time") or 0.0)
+    for t, n_out in zip(times, n_discharged):
+        if float(t) >= t_min and float(n_out) >= need:
+            return float(t)
+    return None
+
+
 class Progress:
     """Progress of one running discharge from its samples.h5 (SWMR: readable while written)."""
 
@@ -298,10 +315,12 @@ class Progress:
         self._clock(now, t)
         p = c.params
         rate_text, w, ci, dof = "W = -", None, None, None
+        t_warm = warmup_end_time(p, sysd["time"], sysd["n_discharged"], sysd["n_present"])
         try:
-            est = steady_flow_rate(cr["time"], cr["mass"], t_start=0.0, t_end=t)
+            est = steady_flow_rate(cr["time"], cr["mass"], t_start=0.0 if t_warm is None else t_warm, t_end=t)
             w, ci, dof = est["mass_flow_rate"], est["mass_flow_rate_ci95"], est.get("dof")
-            rate_text = f"W = {w * 1e3:.4g} +- {ci * 1e3:.2g} g/s"
+            rate_text = (f"W = {w * 1e3:.4g} +- {ci * 1e3:.2g} g/s "
+                         + ("(warm-up: from the opening)" if t_warm is None else f"(from t = {t_warm:.3g} s)"))
         except (ValueError, IndexError):
             pass
         t_end = expected_stop_time(p, t, n_out, n_present, w, ci, dof)

@@ -369,6 +369,22 @@ def test_expected_stop_time_honours_every_condition_of_the_stopping_rule():
     assert math.isclose(expected_stop_time(dict(p, feed="batch"), 0.2, 2000, 1000, 1.0, 0.001, 19), 0.5)
 
 
+def test_progress_flow_rate_counts_from_the_warm_up_end_as_the_scene_does():
+    """The progress line's W is the record's window: from the first sample at or after
+    warmup_time by which (recirculating feed) warmup_turnovers x the inventory has gone out."""
+    from drivers.campaign import warmup_end_time
+    t = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]
+    out = [0, 300, 700, 1100, 1500, 1900]
+    present = [1000] * 6
+    p = dict(feed="recirculate", warmup_turnovers=1.0, warmup_time=0.0)
+    assert warmup_end_time(p, t, out, present) == 0.3                        # 1100 >= 1 x 1000
+    assert warmup_end_time(dict(p, warmup_time=0.45), t, out, present) == 0.5
+    assert warmup_end_time(dict(p, warmup_turnovers=2.0), t, out, present) is None   # still warming up
+    # the batch feed has no turnovers: warmup_time alone (the funnel's 0.1 s)
+    assert warmup_end_time(dict(feed="batch", warmup_turnovers=5.0, warmup_time=0.1), t, out, present) == 0.1
+    assert warmup_end_time(p, [], [], []) is None
+
+
 def test_progress_eta_is_timed_from_the_first_advance_and_counts_down_between_samples():
     """A resumed case first shows the samples its previous run left; the restart's jump to the
     checkpoint's time is not simulation at the running speed. The rate is timed from the first
