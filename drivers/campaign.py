@@ -237,20 +237,18 @@ def expected_stop_time(p: Dict[str, object], t: float, n_out: int, n_present: in
 
 
 def warmup_end_time(p: Dict[str, object], times, n_discharged, n_present) -> Optional[float]:
-    """The simulated time a running discharge's warm-up ended, from its system samples, as the
-    scene decides it (:mod:`tubeflow.scenes.scene`): the first sample at or after ``warmup_time``
-    by which, with the recirculating feed, ``warmup_turnovers`` x the inventory (the first
-    sample's particles) has been discharged; None while the warm-up lasts. The progress line's W
-    is the record's window from here on, not the opening's transient."""
+    """The simulated time a running discharge's warm-up ended, from its system samples: the first
+    sample at which the scene's rule (:func:`tubeflow.core.flowrate.warmup_over`, the inventory
+    being the first sample's particles) holds; None while the warm-up lasts. The progress line's
+    W is the record's window from here on, not the opening's transient."""
+    from tubeflow.core.flowrate import warmup_over
     if len(times) == 0:
         return None
     recirculating = p.get("feed", "recirculate") == "recirculate"
-    need = float(p.get("warmup_turnovers") or 0.0) * float(n_present[0]) if recirculating else 0.0
-    t_min = float(p.get("warmup_time") or 0.0)
-    for t, n_out in zip(times, n_discharged):
-        if float(t) >= t_min and float(n_out) >= need:
-            return float(t)
-    return None
+    rule = (float(n_present[0]), float(p.get("warmup_time") or 0.0), float(p.get("warmup_turnovers") or 0.0),
+            recirculating)
+    return next((float(t) for t, n_out in zip(times, n_discharged) if warmup_over(float(t), float(n_out), *rule)),
+                None)
 
 
 class Progress:

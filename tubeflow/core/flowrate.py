@@ -433,6 +433,14 @@ def steady_flow_rate(times: Sequence[float], masses: Sequence[float], t_start: f
                 correlation_time=bm["correlation_time"], short_batches=bm["short_batches"], slope_rate=slope)
 
 
+def warmup_over(t: float, n_discharged: float, inventory: float, warmup_time: float, warmup_turnovers: float,
+                recirculating: bool) -> bool:
+    """A discharge's warm-up rule (the flow rate is measured from the first time it holds): at
+    least ``warmup_time`` since the opening and, with the recirculating feed, ``warmup_turnovers``
+    x the inventory discharged (the batch feed has no turnovers to wait for)."""
+    return t >= warmup_time and (not recirculating or n_discharged >= warmup_turnovers * inventory)
+
+
 class StoppingRule:
     """The interval-based stopping rule of a discharge: stop once the flow rate is known to
     ``target_fraction`` (95 % half-width / rate), with an interval that stays honest although

@@ -38,7 +38,7 @@ from tubeflow.core import coarse, params as P
 
 from tubeflow.scenes import sampling
 from tubeflow.scenes.feed import RecirculatingFeed
-from tubeflow.core.flowrate import StoppingRule, steady_flow_rate
+from tubeflow.core.flowrate import StoppingRule, steady_flow_rate, warmup_over
 from tubeflow.scenes.geometry import TubeGeometry, orifice_hole
 from tubeflow.core.runfiles import (CHECKPOINT_REQUEST, CorruptFileError, check_output_folder, orifice_run_name, read_json,
                        state_reserve_bytes, verify_state_file, write_json)
@@ -154,8 +154,9 @@ class TubeScene(SceneCore):
                           r=math.hypot(x, y), vx=vx, vy=vy, vz=vz, direction=direction, radius=rad)
         if recirculate:
             self.feed.handle_below(res["below"], res["z"], self._now(), w)
-        if self.t_estimate_start is None and self._now() >= self.p.warmup_time and \
-                (not recirculate or self.feed.n_discharged >= self.p.warmup_turnovers * self.n_inserted):
+        if self.t_estimate_start is None and warmup_over(
+                self._now(), self.feed.n_discharged if recirculate else 0, self.n_inserted, self.p.warmup_time,
+                self.p.warmup_turnovers, recirculate):
             self.t_estimate_start = self._now()
             self.say(f"  warm-up done at t = {self.t_estimate_start:.3f} s ({self.p.warmup_turnovers:g} turnover(s) "
                      f"of the inventory, at least {self.p.warmup_time:g} s): the flow rate is measured from here")
